@@ -1,0 +1,60 @@
+"""The ``gatepose`` command: one sub-command (group) per job, each a thin wrapper.
+
+Every group lives in its own module ``gatepose.cli.<group>`` exposing
+``register(subparsers)``, which adds its parser(s) and sets ``func`` to a callable
+``func(args) -> int``. The callable parses nothing itself: it calls one library
+function and prints the result object (``--json`` for JSON).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from gatepose.errors import GateposeError
+
+# Order of the groups in --help.
+GROUPS = ("label", "synth", "dataset", "train", "val", "export", "map", "bench", "report",
+          "refine", "bag", "demo")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gatepose",
+        description="Racing-gate corners, PnP gate poses and track maps (TII dataset format).",
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for group in GROUPS:
+        try:
+            module = importlib.import_module(f"gatepose.cli.{group}")
+        except ModuleNotFoundError as e:
+            if e.name == f"gatepose.cli.{group}":
+                continue  # group not built yet
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
+                        format="%(levelname)s %(name)s: %(message)s")
+    if not hasattr(args, "func"):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except GateposeError as e:
+        print(f"gatepose {args.command}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
