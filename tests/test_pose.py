@@ -1,0 +1,197 @@
+"""PnP: exact recovery on noise-free projections, agreement with cv2.solvePnP, rejections."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import gatepose.pose as pose_mod
+from gatepose.camera import Camera
+from gatepose.gate import GateModel
+from gatepose.geometry import axis_angle_to_matrix, invert, rotation_angle, se3
+from gatepose.pose import R_G_Q, PnPConfig, estimate_gate_pose, square_object_points
+
+CAM = Camera.preset("tii-ellipse-lemniscate")
+GATE = GateModel()
+# Gate facing the camera: gate x (normal) -> camera z, gate y (left) -> camera -x, gate z (up) -> camera -y.
+R_C_G0 = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+def random_visible_poses(n: int, seed: int = 0, camera: Camera = CAM, max_tilt_deg: float = 55.0,
+                         dist_range=(2.0, 12.0)) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        R = axis_angle_to_matrix(axis * np.deg2rad(rng.uniform(0, max_tilt_deg))) @ R_C_G0
+        d = rng.uniform(*dist_range)
+        ray = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.45, 0.45), 1.0])
+        T = se3(R, d * ray / np.linalg.norm(ray))
+        _, ok = camera.project(GATE.inner_corners() @ R.T + T[:3, 3])
+        if ok.all():
+            out.append(T)
+    return out
+
+
+def project_corners(T_c_g: np.ndarray, camera: Camera = CAM) -> np.ndarray:
+    pix, ok = camera.project(GATE.inner_corners() @ T_c_g[:3, :3].T + T_c_g[:3, 3])
+    assert ok.all()
+    return pix
+
+
+def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    dt = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+    dr = float(np.rad2deg(rotation_angle(T_a[:3, :3].T @ T_b[:3, :3])))
+    return dt, dr
+
+
+def test_object_point_mapping_matches_gate_corners():
+    # The fixed square-frame -> gate-frame rotation sends OpenCV's corner order onto tl, tr, br, bl.
+    q = square_object_points(GATE.inner_side)
+    np.testing.assert_allclose(q @ R_G_Q.T, GATE.inner_corners(), atol=1e-15)
+    assert np.isclose(np.linalg.det(R_G_Q), 1.0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_noise_free_recovery_exact(seed):
+    for T_true in random_visible_poses(25, seed=seed):
+        est = estimate_gate_pose(project_corners(T_true), CAM, GATE, visibility=np.full(4, 2))
+        assert est.ok, est.reason
+        dt, dr = pose_error(est.T_c_g, T_true)
+        assert dt < 1e-3 and dr < 0.01, (dt, dr)
+        assert est.reprojection_error_px < 1e-6
+
+
+def test_agrees_with_cv2_solvepnp():
+    # OpenCV's own iterative PnP on the gate-frame corners with the full distortion model.
+    n_cmp = 0
+    for T_true in random_visible_poses(30, seed=7, max_tilt_deg=35.0, dist_range=(2.0, 8.0)):
+        pix = project_corners(T_true)
+        est = estimate_gate_pose(pix, CAM, GATE)
+        ok, rvec, tvec = cv2.solvePnP(GATE.inner_corners(), pix.reshape(4, 1, 2), CAM.K, CAM.dist,
+                                      flags=cv2.SOLVEPNP_ITERATIVE)
+        assert ok
+        T_cv = se3(cv2.Rodrigues(rvec)[0], tvec.reshape(3))
+        # cv2's approximate undistortion may start it in a wrong basin: compare where it converged.
+        if pose_error(T_cv, T_true)[0] > 0.05:
+            continue
+        n_cmp += 1
+        dt, dr = pose_error(est.T_c_g, T_cv)
+        assert dt < 1e-3 and dr < 0.01, (dt, dr)
+    assert n_cmp >= 20
+
+
+def test_agrees_with_cv2_ippe_square_without_distortion():
+    pinhole = CAM.with_intrinsics(dist=np.zeros(5))
+    for T_true in random_visible_poses(10, seed=3, camera=pinhole):
+        pix = project_corners(T_true, pinhole)
+        est = estimate_gate_pose(pix, pinhole, GATE)
+        ok, rvec, tvec = cv2.solvePnP(square_object_points(GATE.inner_side), pix.reshape(4, 1, 2),
+                                      pinhole.K, np.zeros(5), flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        T_cv = se3(cv2.Rodrigues(rvec)[0], tvec.reshape(3)) @ invert(se3(R_G_Q, np.zeros(3)))
+        dt, dr = pose_error(est.T_c_g, T_cv)
+        assert dt < 1e-3 and dr < 0.01
+
+
+def test_seen_from_behind_returns_flipped_gate():
+    T_true = random_visible_poses(1, seed=11)[0]
+    # The camera now sees the back: image top-left is the gate's (0, -s/2, +s/2).
+    T_back = T_true @ np.diag([-1.0, -1.0, 1.0, 1.0])
+    pix = project_corners(T_back)
+    est = estimate_gate_pose(pix, CAM, GATE)
+    assert est.ok
+    dt, dr = pose_error(est.T_c_g, T_back)
+    assert dt < 1e-3 and dr < 0.01
+
+
+def test_noisy_corners_small_error():
+    rng = np.random.default_rng(5)
+    T_true = random_visible_poses(1, seed=2, dist_range=(3.0, 4.0))[0]
+    pix = project_corners(T_true) + rng.normal(scale=0.5, size=(4, 2))
+    est = estimate_gate_pose(pix, CAM, GATE)
+    assert est.ok and 0 < est.reprojection_error_px < 2.0
+    assert pose_error(est.T_c_g, T_true)[0] < 0.15
+
+
+GOOD = project_corners(random_visible_poses(1, seed=1, dist_range=(3.0, 5.0))[0])
+
+
+def _repeated():
+    c = GOOD.copy()
+    c[1] = c[0] + 0.2
+    return c
+
+
+def _collinear():
+    c = GOOD.copy()
+    c[1] = (c[0] + c[2]) / 2  # tr on the tl-br diagonal
+    return c
+
+
+def _nonconvex():
+    c = GOOD.copy()
+    centre = c.mean(axis=0)
+    c[1] = centre - 0.3 * (c[1] - centre)  # tr pulled past the centre: a reflex angle
+    return c
+
+
+def _nan():
+    c = GOOD.copy()
+    c[2, 0] = np.nan
+    return c
+
+
+def _far_edge():
+    c = GOOD.copy()
+    c[0] = [1.0, 240.0]  # the calibration cannot reach the image's left edge
+    return c
+
+
+@pytest.mark.parametrize("corners, visibility, reason", [
+    (_nan(), None, "non-finite corners"),
+    (np.full((4, 2), np.inf), None, "non-finite corners"),
+    (GOOD[:3], None, "bad shape"),
+    ("abc", None, "bad shape"),
+    (GOOD, [2, 2, 0, 2], "fewer than 4 visible corners"),
+    (GOOD, [2, 2, 2], "fewer than 4 visible corners"),
+    (_repeated(), None, "repeated corners"),
+    (np.tile(GOOD[:1], (4, 1)), None, "repeated corners"),
+    (_collinear(), None, "collinear corners"),
+    (_nonconvex(), None, "not a convex quadrilateral"),
+    (_far_edge(), None, "outside calibrated radius"),
+])
+def test_rejections(corners, visibility, reason):
+    est = estimate_gate_pose(corners, CAM, GATE, visibility=visibility)
+    assert not est.ok
+    assert est.reason == reason
+    assert np.all(np.isnan(est.T_c_g))
+
+
+def test_good_corners_accepted_with_visibility():
+    assert estimate_gate_pose(GOOD, CAM, GATE, visibility=[2, 1, 2, 2]).ok
+
+
+def test_solution_behind_camera_rejected(monkeypatch):
+    # Force IPPE to return only a mirrored solution behind the camera (z < 0).
+    def fake(xy_n, side):
+        return [(np.zeros(3), np.array([0.0, 0.0, -4.0]))]
+
+    monkeypatch.setattr(pose_mod, "_solve_ippe", fake)
+    monkeypatch.setattr(pose_mod, "_refine_lm", lambda c, cam, s, r, t, it: (r, t))
+    est = estimate_gate_pose(GOOD, CAM, GATE)
+    assert not est.ok and est.reason == "behind camera"
+
+
+def test_no_solution_rejected(monkeypatch):
+    monkeypatch.setattr(pose_mod, "_solve_ippe", lambda xy_n, side: [])
+    est = estimate_gate_pose(GOOD, CAM, GATE)
+    assert not est.ok and est.reason == "no PnP solution"
+
+
+def test_config_threshold_changes_repeated_check():
+    c = GOOD.copy()
+    c[1] = c[0] + np.array([3.0, 0.0])
+    assert estimate_gate_pose(c, CAM, GATE, config=PnPConfig(min_corner_distance_px=5.0)).reason == \
+        "repeated corners"
