@@ -1,0 +1,324 @@
+"""The dataset's two autonomous trajectories, their speed profiles and a quadrotor attitude.
+
+Paths (``../shared/spec/tii-dataset.md``, the dataset's own generator parameters), both
+in the world (MoCap) frame ``w``, centred at (0, 0, 0.7) m, flown counter-clockwise seen
+from above at the gates on the +y side:
+
+- **ellipse**: x = 9 cos u, y = 1.5 sin u (semi-axes 9 x 1.5 m), two laps, speed ramped
+  with a constant jerk from 0 to the top speed (21.8 m/s autonomous) and back;
+- **lemniscate** (Bernoulli): x = a cos u / (1 + sin^2 u), y = a b sin u cos u / (1 + sin^2 u),
+  a = 6 m, b = 0.708, two laps, speed knots 0, 4, 8, 6, 10 m/s at successive half-lobes
+  (constant-jerk transitions between them), back to 0 over the last half-lobe.
+
+The speed is a function of arc length: the constant-jerk envelope, capped by a lateral
+acceleration limit (the ellipse's tips have a 0.25 m radius of curvature: no quadrotor
+takes them at 21.8 m/s) and a tangential acceleration limit, then the arc length over
+time is smoothed with a Gaussian (sigma 0.1 s) so that velocity and acceleration are
+continuous. The attitude is a quadrotor's: thrust axis (body z) along acceleration plus
+gravity, body x (forward, FLU) along the path tangent projected onto the thrust plane.
+
+Everything is sampled at arbitrary times ``t`` (s, 0 = start of the flight, which
+begins and ends with a hover of ``hover_s`` seconds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from gatepose.errors import ConfigError
+from gatepose.geometry import se3
+
+__all__ = [
+    "GRAVITY",
+    "TRAJECTORIES",
+    "TrajectoryConfig",
+    "TrajectorySample",
+    "Trajectory",
+    "make_trajectory",
+    "path_points",
+    "quadrotor_attitude",
+]
+
+GRAVITY = 9.81  # m/s^2
+TRAJECTORIES = ("ellipse", "lemniscate")
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Parameters of one trajectory (defaults: the dataset's generator, thesis Table 3.1).
+
+    Attributes:
+        kind: ``"ellipse"`` or ``"lemniscate"``.
+        centre: (3,) path centre in the world frame (m); spec: (0, 0, 0.7).
+        laps: number of laps (2 in the dataset's generator).
+        top_speed: ellipse top speed (m/s); thesis Table 3.1: 21.83 autonomous.
+        knots: lemniscate speeds (m/s) at the start of successive half-lobes; the last
+            one is held until the final half-lobe, which ramps to 0.
+        speed_scale: multiplies every speed (short, slow test flights).
+        max_lateral_accel: cap on v^2 * curvature (m/s^2); 4 g, a racing quadrotor's.
+        max_tangential_accel: cap on dv/dt (m/s^2).
+        smooth_s: Gaussian sigma (s) applied to the arc length over time.
+        hover_s: hover before and after the motion (s).
+    """
+
+    kind: str = "ellipse"
+    centre: tuple = (0.0, 0.0, 0.7)
+    laps: int = 2
+    top_speed: float = 21.8
+    knots: tuple = (0.0, 4.0, 8.0, 6.0, 10.0)
+    speed_scale: float = 1.0
+    max_lateral_accel: float = 40.0
+    max_tangential_accel: float = 30.0
+    smooth_s: float = 0.1
+    hover_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in TRAJECTORIES:
+            raise ConfigError(f"trajectory: unknown kind '{self.kind}', choose from {TRAJECTORIES}")
+        if int(self.laps) < 1:
+            raise ConfigError(f"trajectory.laps must be >= 1, got {self.laps}")
+        for name in ("top_speed", "speed_scale", "max_lateral_accel", "max_tangential_accel", "smooth_s"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ConfigError(f"trajectory.{name} must be positive, got {v}")
+        if not np.isfinite(self.hover_s) or self.hover_s < 0:
+            raise ConfigError(f"trajectory.hover_s must be >= 0, got {self.hover_s}")
+        if len(self.centre) != 3:
+            raise ConfigError("trajectory.centre must have 3 values (x, y, z)")
+
+
+@dataclass(frozen=True)
+class TrajectorySample:
+    """Trajectory at ``N`` times, all in the world frame.
+
+    Attributes:
+        t: (N,) s.
+        position: (N, 3) m; velocity (N, 3) m/s; acceleration (N, 3) m/s^2.
+        R_w_b: (N, 3, 3) body (FLU) attitude; omega_b (N, 3) body angular rate (rad/s).
+        s: (N,) arc length travelled (m); speed (N,) m/s.
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    R_w_b: np.ndarray
+    omega_b: np.ndarray
+    s: np.ndarray
+    speed: np.ndarray
+
+    @property
+    def T_w_b(self) -> np.ndarray:
+        """Body poses (N, 4, 4) in the world frame."""
+        return se3(self.R_w_b, self.position)
+
+    @property
+    def specific_force_b(self) -> np.ndarray:
+        """What an ideal accelerometer reads (N, 3) in the body frame: R^T (a + g z)."""
+        f = self.acceleration + np.array([0.0, 0.0, GRAVITY])
+        return np.einsum("nji,nj->ni", self.R_w_b, f)
+
+
+# ------------------------------------------------------------------ geometry
+def _curve(kind: str, u: np.ndarray, centre) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Point, first and second derivative w.r.t. the parameter ``u`` (each (N, 3))."""
+    u = np.asarray(u, dtype=float)
+    z = np.zeros_like(u)
+    if kind == "ellipse":
+        A, B = 9.0, 1.5
+        p = np.stack([A * np.cos(u), B * np.sin(u), z], -1)
+        d1 = np.stack([-A * np.sin(u), B * np.cos(u), z], -1)
+        d2 = np.stack([-A * np.cos(u), -B * np.sin(u), z], -1)
+    else:
+        a, b = 6.0, 0.708
+        s, c = np.sin(u), np.cos(u)
+        q = 1 + s * s
+        x = a * c / q
+        y = a * b * s * c / q
+        # derivatives of x = a c / q and y = a b (s c) / q, q' = 2 s c, q'' = 2 cos 2u
+        qp, qpp = 2 * s * c, 2 * np.cos(2 * u)
+        xp = a * (-s * q - c * qp) / q**2
+        num_y, num_yp, num_ypp = s * c, np.cos(2 * u), -2 * np.sin(2 * u)
+        yp = a * b * (num_yp * q - num_y * qp) / q**2
+        # second derivatives via the quotient rule applied twice
+        n_x, n_xp, n_xpp = c, -s, -c
+        xpp = a * (n_xpp / q - 2 * n_xp * qp / q**2 - n_x * qpp / q**2 + 2 * n_x * qp**2 / q**3)
+        ypp = a * b * (num_ypp / q - 2 * num_yp * qp / q**2 - num_y * qpp / q**2
+                       + 2 * num_y * qp**2 / q**3)
+        p = np.stack([x, y, z], -1)
+        d1 = np.stack([xp, yp, z], -1)
+        d2 = np.stack([xpp, ypp, z], -1)
+    return p + np.asarray(centre, dtype=float), d1, d2
+
+
+def path_points(kind: str, n: int = 2000, centre=(0.0, 0.0, 0.7)) -> np.ndarray:
+    """One lap of the path (n, 3) in the world frame (m), e.g. for plots and track layout."""
+    u = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return _curve(kind, u, centre)[0]
+
+
+@lru_cache(maxsize=8)
+def _arc_table(kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """Parameter ``u`` (M,) and arc length ``s`` (M,) for one lap, fine enough for 0.1 mm."""
+    u = np.linspace(0, 2 * np.pi, 400001)
+    _, d1, _ = _curve(kind, u, (0, 0, 0))
+    speed = np.linalg.norm(d1, axis=1)
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(u))])
+    return u, s
+
+
+def _scurve(v0: float, v1: float, length: float, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-jerk transition from ``v0`` to ``v1`` over ``length`` metres.
+
+    Jerk +j for the first half of the time, -j for the second (acceleration a triangle),
+    so the mean speed is (v0 + v1) / 2 and the duration ``T = 2 length / (v0 + v1)``.
+    Returns ``(s (n,), v (n,))`` from 0 to ``length``.
+    """
+    if v0 + v1 <= 0:
+        return np.linspace(0, length, n), np.zeros(n)
+    T = 2 * length / (v0 + v1)
+    j = 4 * (v1 - v0) / T**2
+    t = np.linspace(0, T, n)
+    h = T / 2
+    first = t <= h
+    v = np.where(first, v0 + 0.5 * j * t**2, v1 - 0.5 * j * (T - t) ** 2)
+    s_first = v0 * t + j * t**3 / 6
+    tt = T - t
+    s_second = length - (v1 * tt - j * tt**3 / 6)
+    return np.where(first, s_first, s_second), v
+
+
+class Trajectory:
+    """A flown trajectory: call :meth:`sample` at any times (s).
+
+    Build with :func:`make_trajectory`. ``duration_s`` is hover + motion + hover.
+    """
+
+    def __init__(self, config: TrajectoryConfig, dt: float = 1e-3):
+        self.config = config
+        kind = config.kind
+        u_tab, s_tab = _arc_table(kind)
+        lap = float(s_tab[-1])
+        self.lap_length_m = lap
+        L = lap * int(config.laps)
+        self.length_m = L
+        scale = float(config.speed_scale)
+        # 1) envelope over arc length
+        ds = 0.002
+        s = np.arange(0.0, L + ds / 2, ds)
+        if kind == "ellipse":
+            knots_s = np.array([0.0, L / 2, L])
+            knots_v = np.array([0.0, config.top_speed, 0.0])
+        else:
+            half = lap / 4  # half-lobe
+            n_half = 4 * int(config.laps)
+            kv = list(config.knots)
+            v_list = [kv[min(i, len(kv) - 1)] for i in range(n_half)] + [0.0]
+            knots_s = np.arange(n_half + 1) * half
+            knots_v = np.array(v_list, dtype=float)
+        env = np.empty_like(s)
+        for k in range(len(knots_s) - 1):
+            ss, vv = _scurve(knots_v[k], knots_v[k + 1], knots_s[k + 1] - knots_s[k])
+            m = (s >= knots_s[k]) & (s <= knots_s[k + 1])
+            env[m] = np.interp(s[m] - knots_s[k], ss, vv)
+        env *= scale
+        # 2) lateral acceleration cap from the curvature
+        u = np.interp(np.mod(s, lap), s_tab, u_tab)
+        _, d1, d2 = _curve(kind, u, (0, 0, 0))
+        cross = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+        kappa = cross / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-12)
+        v = np.minimum(env, np.sqrt(config.max_lateral_accel / np.maximum(kappa, 1e-9)))
+        # 3) tangential acceleration limit: forward and backward passes (v^2 <= v0^2 + 2 a ds)
+        a2 = 2 * config.max_tangential_accel * ds
+        v2 = v**2
+        for i in range(1, len(v2)):
+            if v2[i] > v2[i - 1] + a2:
+                v2[i] = v2[i - 1] + a2
+        for i in range(len(v2) - 2, -1, -1):
+            if v2[i] > v2[i + 1] + a2:
+                v2[i] = v2[i + 1] + a2
+        v = np.sqrt(v2)
+        # 4) time of each arc-length sample (midpoint speeds: finite at the v = 0 ends)
+        vm = np.maximum(0.5 * (v[1:] + v[:-1]), 1e-3)
+        t_of_s = np.concatenate([[0.0], np.cumsum(ds / vm)])
+        self.motion_s = float(t_of_s[-1])
+        hover = float(config.hover_s)
+        self.duration_s = self.motion_s + 2 * hover
+        # 5) arc length on a fine time grid, Gaussian-smoothed (continuous v and a)
+        pad = 5 * config.smooth_s
+        tg = np.arange(-pad, self.duration_s + pad + dt, dt)
+        sg = np.interp(tg - hover, t_of_s, s, left=0.0, right=L)
+        sig = config.smooth_s / dt
+        kx = np.arange(-int(4 * sig), int(4 * sig) + 1)
+        kern = np.exp(-0.5 * (kx / sig) ** 2)
+        kern /= kern.sum()
+        padded = np.concatenate([np.full(len(kx) // 2, sg[0]), sg, np.full(len(kx) // 2, sg[-1])])
+        sm = np.convolve(padded, kern, mode="valid")
+        self._t = tg
+        self._s = sm
+        self._v = np.gradient(sm, dt)
+        self._a = np.gradient(self._v, dt)
+        self._u_tab, self._s_tab = u_tab, s_tab
+        self.top_speed_m_s = float(self._v.max())
+
+    def _geometry(self, s: np.ndarray):
+        lap = self.lap_length_m
+        u = np.interp(np.mod(s, lap), self._s_tab, self._u_tab)
+        p, d1, d2 = _curve(self.config.kind, u, self.config.centre)
+        n1 = np.linalg.norm(d1, axis=1, keepdims=True)
+        T = d1 / n1
+        # curvature vector d^2p/ds^2 = (d2 - (d2.T) T) / |d1|^2
+        k_vec = (d2 - np.sum(d2 * T, axis=1, keepdims=True) * T) / n1**2
+        return p, T, k_vec
+
+    def sample(self, t: np.ndarray) -> TrajectorySample:
+        """Position, velocity, acceleration and attitude at times ``t`` (N,) s.
+
+        Times outside ``[0, duration_s]`` hold the hover pose.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        s = np.interp(t, self._t, self._s)
+        v = np.interp(t, self._t, self._v)
+        a = np.interp(t, self._t, self._a)
+        p, T, k_vec = self._geometry(s)
+        vel = v[:, None] * T
+        acc = a[:, None] * T + (v**2)[:, None] * k_vec
+        R = quadrotor_attitude(acc, T)
+        # body rates from the attitude 1 ms either side (central difference)
+        h = 1e-3
+        Rm = self._attitude_at(t - h)
+        Rp = self._attitude_at(t + h)
+        dR = np.einsum("nji,njk->nik", Rm, Rp)  # R(t-h)^T R(t+h)
+        omega = np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0],
+                          dR[:, 1, 0] - dR[:, 0, 1]], -1) / (4 * h)
+        return TrajectorySample(t, p, vel, acc, R, omega, s, v)
+
+    def _attitude_at(self, t: np.ndarray) -> np.ndarray:
+        s = np.interp(t, self._t, self._s)
+        v = np.interp(t, self._t, self._v)
+        a = np.interp(t, self._t, self._a)
+        _, T, k_vec = self._geometry(s)
+        return quadrotor_attitude(a[:, None] * T + (v**2)[:, None] * k_vec, T)
+
+
+def quadrotor_attitude(acceleration_w: np.ndarray, heading_w: np.ndarray) -> np.ndarray:
+    """Body attitude R_w_b (N, 3, 3) of a quadrotor with acceleration (N, 3) in the world.
+
+    Thrust axis body z along ``a + g`` (z up), body x along ``heading_w`` (N, 3) projected
+    onto the plane orthogonal to body z (FLU: y = z x x).
+    """
+    f = np.asarray(acceleration_w, dtype=float) + np.array([0.0, 0.0, GRAVITY])
+    zb = f / np.linalg.norm(f, axis=1, keepdims=True)
+    h = np.asarray(heading_w, dtype=float)
+    xb = h - np.sum(h * zb, axis=1, keepdims=True) * zb
+    xb /= np.linalg.norm(xb, axis=1, keepdims=True)
+    yb = np.cross(zb, xb)
+    return np.stack([xb, yb, zb], axis=-1)
+
+
+def make_trajectory(kind: str = "ellipse", speed_scale: float = 1.0, **overrides) -> Trajectory:
+    """A :class:`Trajectory` of ``kind`` with the dataset's defaults (see :class:`TrajectoryConfig`)."""
+    return Trajectory(TrajectoryConfig(kind=kind, speed_scale=speed_scale, **overrides))
