@@ -1,0 +1,146 @@
+"""YOLO-pose label TXT files of the TII dataset: strict reader, atomic writer.
+
+One line per gate (``docs/dataset.md``), all values normalised by the image size:
+
+``0 cx cy w h tlx tly tlv trx try trv brx bry brv blx bly blv``
+
+- class 0 (the only class), box centre and size, then the four inner corners tl, tr, br,
+  bl **as seen in the image**, each ``x y v`` with COCO visibility (0 outside the image,
+  then ``x = y = 0``; 1 occluded; 2 visible). This is Ultralytics' YOLO-pose layout with
+  ``kpt_shape: [4, 3]`` and ``flip_idx: [1, 0, 3, 2]``.
+
+The reader is strict: a wrong field count, a non-number or non-finite number, a
+coordinate outside [0, 1], a non-integer class or a visibility outside {0, 1, 2} raises
+:class:`gatepose.errors.InputError` naming file, line and field.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from gatepose.containers import GateLabel
+from gatepose.errors import InputError
+
+__all__ = ["FIELD_NAMES", "N_FIELDS", "FLIP_IDX", "KEYPOINT_NAMES", "read_labels", "parse_label_line",
+           "format_label_line", "write_labels", "atomic_write_text"]
+
+KEYPOINT_NAMES = ("tl", "tr", "br", "bl")
+#: Keypoint permutation of a horizontal image flip (Ultralytics ``flip_idx``).
+FLIP_IDX = (1, 0, 3, 2)
+#: Field names of one label line, in file order.
+FIELD_NAMES = ("class", "cx", "cy", "w", "h") + tuple(
+    f"{k}_{c}" for k in KEYPOINT_NAMES for c in ("x", "y", "v"))
+N_FIELDS = len(FIELD_NAMES)  # 17
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def parse_label_line(line: str, width: int = 640, height: int = 480, *, where: str = "<line>") -> GateLabel:
+    """One label line -> :class:`GateLabel` in pixels.
+
+    ``where`` prefixes error messages (``"file:line"``). Raises InputError on any defect.
+    """
+    parts = line.split()
+    if len(parts) != N_FIELDS:
+        raise InputError(f"{where}: expected {N_FIELDS} fields "
+                         f"(class cx cy w h then x y v for tl tr br bl), got {len(parts)}")
+    values = []
+    for i, (tok, name) in enumerate(zip(parts, FIELD_NAMES)):
+        try:
+            v = float(tok)
+        except ValueError:
+            raise InputError(f"{where}: field {i + 1} ({name}): not a number: {tok!r}") from None
+        if not math.isfinite(v):
+            raise InputError(f"{where}: field {i + 1} ({name}): not finite: {tok!r}")
+        if name == "class":
+            if v != int(v) or v < 0:
+                raise InputError(f"{where}: field 1 (class): must be a non-negative integer, got {tok!r}")
+        elif name.endswith("_v"):
+            if v not in (0.0, 1.0, 2.0):
+                raise InputError(f"{where}: field {i + 1} ({name}): visibility must be 0, 1 or 2, got {tok!r}")
+        elif not 0.0 <= v <= 1.0:
+            raise InputError(f"{where}: field {i + 1} ({name}): coordinate outside [0, 1]: {tok!r}")
+        values.append(v)
+    a = np.asarray(values)
+    scale_xy = np.array([width, height], dtype=float)
+    box = a[1:5] * np.array([width, height, width, height], dtype=float)
+    kp = a[5:].reshape(4, 3)
+    return GateLabel(box_xywh=box, corners_px=kp[:, :2] * scale_xy, visibility=kp[:, 2].astype(int),
+                     class_id=int(a[0]))
+
+
+def read_labels(path: str | Path, width: int = 640, height: int = 480) -> list[GateLabel]:
+    """Read a label TXT into a list of :class:`GateLabel` (pixels; ``gate_id`` -1).
+
+    Blank lines are ignored. ``width``/``height`` (px) undo the normalisation.
+    Raises InputError naming the file, the 1-based line and field of the first defect.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: label file not found") from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a text file ({e.reason})") from None
+    labels = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        if line.strip():
+            labels.append(parse_label_line(line, width, height, where=f"{path}:{lineno}"))
+    return labels
+
+
+def _norm(v: float, lo: float = 0.0, hi: float = 1.0) -> float:
+    return min(max(float(v), lo), hi)
+
+
+def format_label_line(label: GateLabel, width: int = 640, height: int = 480) -> str:
+    """The label line of one :class:`GateLabel` (pixels -> normalised, 6 decimals).
+
+    Corners with visibility 0 are written as ``0 0 0``. Values are clipped to [0, 1]
+    (a visible corner lies in ``[0, width)``, so clipping only removes rounding noise).
+    """
+    cx, cy, w, h = label.box_xywh
+    out = [str(int(label.class_id)), *(f"{_norm(x):.6f}" for x in (cx / width, cy / height, w / width, h / height))]
+    for (x, y), v in zip(label.corners_px, label.visibility):
+        if v == 0:
+            out += ["0.000000", "0.000000", "0"]
+        else:
+            out += [f"{_norm(x / width):.6f}", f"{_norm(y / height):.6f}", str(int(v))]
+    return " ".join(out)
+
+
+def write_labels(path: str | Path, labels: Iterable[GateLabel], width: int = 640, height: int = 480) -> Path:
+    """Write labels (pixels) to a YOLO-pose TXT atomically; an empty list writes an empty file.
+
+    Returns the path. An empty file means "no gate in this image" (a background image).
+    """
+    lines = [format_label_line(lb, width, height) for lb in labels]
+    atomic_write_text(path, "".join(line + "\n" for line in lines))
+    return Path(path)
+
+
+def labels_to_array(labels: Sequence[GateLabel], width: int = 640, height: int = 480) -> np.ndarray:
+    """Labels as a normalised (L, 17) array in file layout (class, box, corners x y v)."""
+    rows = [np.array(format_label_line(lb, width, height).split(), dtype=float) for lb in labels]
+    return np.stack(rows) if rows else np.zeros((0, N_FIELDS))
