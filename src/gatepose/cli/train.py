@@ -1,0 +1,39 @@
+"""``gatepose train``: the sigma curriculum (or one straight stage) with Ultralytics."""
+
+from __future__ import annotations
+
+from gatepose.cli._common import add_output_flags, emit
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train", help="train the gate-corner pose model (sigma curriculum 0.25 -> 0.05 -> 0.025)",
+        description="Train YOLO-pose on a dataset YAML from `gatepose dataset build` through the "
+                    "sigma curriculum of configs/curriculum.yaml. Stages resume after an "
+                    "interruption (re-run the same command).")
+    p.add_argument("--config", default=None, help="curriculum YAML (default: thesis curriculum)")
+    p.add_argument("--imgsz", type=int, default=None, help="input size (default: config's, 224)")
+    p.add_argument("--data", default=None, help="dataset YAML (overrides the config's 'data')")
+    p.add_argument("--weights", default=None, help="start stage 1 from these weights (.pt)")
+    p.add_argument("--model", default=None,
+                   help="model YAML (yolov8n-pose.yaml, yolo11n-pose.yaml, ...) or .pt")
+    p.add_argument("--device", default=None, help="Ultralytics device: cpu, 0, 0,1,2,3 (DDP)")
+    p.add_argument("--batch", type=int, default=None, help="batch size (default: config's)")
+    p.add_argument("--straight", action="store_true",
+                   help="one stage at sigma 0.025 (thesis Figure 4.2 comparison)")
+    p.add_argument("--epochs-scale", type=float, default=1.0,
+                   help="multiply every stage's epochs (e.g. 0.2 for a short CPU run)")
+    p.add_argument("--out", default="runs/train", help="run folder (one sub-folder per stage)")
+    add_output_flags(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from gatepose.train.curriculum import train_curriculum
+
+    result = train_curriculum(args.config, imgsz=args.imgsz, device=args.device,
+                              weights=args.weights, straight=args.straight, data=args.data,
+                              model=args.model, out_dir=args.out,
+                              epochs_scale=args.epochs_scale, batch=args.batch)
+    emit(result, args)
+    return 0
