@@ -62,6 +62,9 @@ class TrajectoryConfig:
         max_tangential_accel: cap on dv/dt (m/s^2).
         smooth_s: Gaussian sigma (s) applied to the arc length over time.
         hover_s: hover before and after the motion (s).
+        wobble_m: amplitude (m) of a smooth position error added along the whole flight
+            (a real quadrotor never hovers still nor tracks its reference exactly):
+            three sinusoids per axis at 0.21-0.73 Hz with fixed phases.
     """
 
     kind: str = "ellipse"
@@ -74,6 +77,7 @@ class TrajectoryConfig:
     max_tangential_accel: float = 30.0
     smooth_s: float = 0.1
     hover_s: float = 1.0
+    wobble_m: float = 0.02
 
     def __post_init__(self) -> None:
         if self.kind not in TRAJECTORIES:
@@ -84,6 +88,8 @@ class TrajectoryConfig:
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ConfigError(f"trajectory.{name} must be positive, got {v}")
+        if not np.isfinite(self.wobble_m) or self.wobble_m < 0:
+            raise ConfigError(f"trajectory.wobble_m must be >= 0, got {self.wobble_m}")
         if not np.isfinite(self.hover_s) or self.hover_s < 0:
             raise ConfigError(f"trajectory.hover_s must be >= 0, got {self.hover_s}")
         if len(self.centre) != 3:
@@ -284,8 +290,10 @@ class Trajectory:
         v = np.interp(t, self._t, self._v)
         a = np.interp(t, self._t, self._a)
         p, T, k_vec = self._geometry(s)
-        vel = v[:, None] * T
-        acc = a[:, None] * T + (v**2)[:, None] * k_vec
+        wp, wv, wa = self._wobble(t)
+        p = p + wp
+        vel = v[:, None] * T + wv
+        acc = a[:, None] * T + (v**2)[:, None] * k_vec + wa
         R = quadrotor_attitude(acc, T)
         # body rates from the attitude 1 ms either side (central difference)
         h = 1e-3
@@ -301,7 +309,23 @@ class Trajectory:
         v = np.interp(t, self._t, self._v)
         a = np.interp(t, self._t, self._a)
         _, T, k_vec = self._geometry(s)
-        return quadrotor_attitude(a[:, None] * T + (v**2)[:, None] * k_vec, T)
+        _, _, wa = self._wobble(t)
+        return quadrotor_attitude(a[:, None] * T + (v**2)[:, None] * k_vec + wa, T)
+
+    # frequencies (Hz) and phases (rad) of the wobble, per axis (fixed: part of the model)
+    _WOBBLE_F = np.array([[0.21, 0.43, 0.67], [0.29, 0.51, 0.73], [0.23, 0.37, 0.61]])
+    _WOBBLE_P = np.array([[0.3, 2.1, 4.0], [1.2, 5.1, 0.7], [2.6, 3.3, 5.9]])
+
+    def _wobble(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity, acceleration (each (N, 3)) of the smooth tracking error."""
+        A = float(self.config.wobble_m) / np.sqrt(3.0)
+        w = 2 * np.pi * self._WOBBLE_F  # (3 axes, 3 terms)
+        ph = w[None] * t[:, None, None] + self._WOBBLE_P[None]
+        z_scale = np.array([1.0, 1.0, 0.5])[None, :]  # height is held tighter
+        p = A * np.sin(ph).sum(-1) * z_scale
+        v = A * (w[None] * np.cos(ph)).sum(-1) * z_scale
+        a = -A * (w[None] ** 2 * np.sin(ph)).sum(-1) * z_scale
+        return p, v, a
 
 
 def quadrotor_attitude(acceleration_w: np.ndarray, heading_w: np.ndarray) -> np.ndarray:

@@ -1,0 +1,110 @@
+"""Trajectories: geometry against the curves' implicit equations, derivatives against
+finite differences, attitude against its definition (thrust along a + g, yaw along v)."""
+
+import numpy as np
+import pytest
+
+from gatepose.errors import ConfigError
+from gatepose.synth.track import default_track
+from gatepose.synth.trajectories import GRAVITY, TrajectoryConfig, Trajectory, make_trajectory
+
+
+@pytest.fixture(scope="module", params=["ellipse", "lemniscate"])
+def traj(request):
+    return make_trajectory(request.param, wobble_m=0.0)
+
+
+def _dense(tr, n=6000):
+    t = np.linspace(0.0, tr.duration_s, n)
+    return t, tr.sample(t)
+
+
+def test_paths_lie_on_their_curves(traj):
+    _, s = _dense(traj)
+    x, y, z = (s.position - np.array([0, 0, 0.7])).T
+    if traj.config.kind == "ellipse":
+        resid = (x / 9.0) ** 2 + (y / 1.5) ** 2 - 1
+    else:
+        a, b = 6.0, 0.708
+        Y = y / b  # the scaled curve is the Bernoulli lemniscate (x^2+Y^2)^2 = a^2 (x^2 - Y^2)
+        resid = ((x**2 + Y**2) ** 2 - a**2 * (x**2 - Y**2)) / a**4
+    assert np.abs(resid).max() < 1e-6
+    assert np.abs(z).max() < 1e-12
+
+
+def test_two_laps_arc_length():
+    tr = make_trajectory("ellipse")
+    A, B = 9.0, 1.5
+    h = ((A - B) / (A + B)) ** 2  # Ramanujan's second approximation of the perimeter
+    perim = np.pi * (A + B) * (1 + 3 * h / (10 + np.sqrt(4 - 3 * h)))
+    assert tr.length_m == pytest.approx(2 * perim, rel=1e-5)
+
+
+def test_derivatives_match_finite_differences(traj):
+    t, s = _dense(traj, 20000)
+    dt = t[1] - t[0]
+    v_fd = np.gradient(s.position, dt, axis=0)
+    a_fd = np.gradient(s.velocity, dt, axis=0)
+    assert np.abs(v_fd - s.velocity)[2:-2].max() < 0.01  # m/s
+    scale = np.linalg.norm(s.acceleration, axis=1).max()
+    assert np.abs(a_fd - s.acceleration)[2:-2].max() < 0.01 * scale
+
+
+def test_speed_profile_starts_and_ends_at_rest_and_respects_top_speed(traj):
+    t, s = _dense(traj)
+    assert s.speed[0] < 1e-6 and s.speed[-1] < 1e-6
+    top = 21.8 if traj.config.kind == "ellipse" else 10.0
+    assert s.speed.max() <= top + 1e-6
+    assert s.speed.max() > 0.8 * top  # the profile does reach (near) its top speed
+
+
+def test_speed_scale_slows_down():
+    fast = make_trajectory("lemniscate")
+    slow = make_trajectory("lemniscate", speed_scale=0.25)
+    assert slow.top_speed_m_s == pytest.approx(0.25 * fast.top_speed_m_s, rel=0.05)
+    assert slow.motion_s > 3.5 * fast.motion_s
+
+
+def test_attitude_is_a_quadrotors(traj):
+    _, s = _dense(traj, 3000)
+    R = s.R_w_b
+    assert np.allclose(np.einsum("nji,njk->nik", R, R), np.eye(3), atol=1e-9)
+    assert np.allclose(np.linalg.det(R), 1.0)
+    f = s.acceleration + np.array([0, 0, GRAVITY])
+    f /= np.linalg.norm(f, axis=1, keepdims=True)
+    assert np.allclose(R[:, :, 2], f, atol=1e-9)  # thrust axis along a + g
+    moving = s.speed > 0.5
+    v = s.velocity[moving] / s.speed[moving, None]
+    # yaw along the velocity: body y is orthogonal to it, body x points along it
+    assert np.abs(np.sum(R[moving, :, 1] * v, axis=1)).max() < 1e-6
+    assert np.min(np.sum(R[moving, :, 0] * v, axis=1)) > 0.0
+
+
+def test_body_rates_match_finite_differences(traj):
+    t, s = _dense(traj, 20000)
+    dt = t[1] - t[0]
+    R = s.R_w_b
+    dR = np.einsum("nji,njk->nik", R[:-1], R[1:])  # R_i^T R_{i+1} ~ I + [w dt]x
+    w_fd = np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0], dR[:, 1, 0] - dR[:, 0, 1]], 1) / (2 * dt)
+    w_mid = 0.5 * (s.omega_b[1:] + s.omega_b[:-1])
+    assert np.abs(w_fd - w_mid).max() < 0.02 * max(1.0, np.abs(w_mid).max())
+
+
+def test_paths_pass_through_the_gate_openings(traj):
+    track = default_track()
+    _, s = _dense(make_trajectory(traj.config.kind), 40000)  # with the default wobble
+    half = track.gate_model.inner_side / 2
+    for T in track.T_w_g:
+        p_g = (s.position - T[:3, 3]) @ T[:3, :3]  # points in the gate frame
+        cross = np.where(np.diff(np.sign(p_g[:, 0])) != 0)[0]
+        near = cross[np.abs(p_g[cross, 1]) < 1.0]
+        assert len(near) >= 2  # two laps -> at least two passes
+        for i in near:
+            assert abs(p_g[i, 1]) < half - 0.3 and abs(p_g[i, 2]) < half - 0.25
+
+
+@pytest.mark.parametrize("kw", [{"kind": "circle"}, {"laps": 0}, {"top_speed": -1.0},
+                                {"speed_scale": 0.0}, {"hover_s": -1.0}, {"centre": (0, 0)}])
+def test_bad_config_raises(kw):
+    with pytest.raises(ConfigError):
+        TrajectoryConfig(**kw)
