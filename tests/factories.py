@@ -52,7 +52,8 @@ def make_flight(n_frames: int = 120, n_gates: int = 4, seed: int = 0, *, name: s
     ``nan_rows`` get a NaN drone pose (MoCap dropout), ``frozen_rows`` repeat the previous
     row's pose exactly (frozen MoCap); ``valid`` is False on both. ``T_w_g_rigid`` is the
     static layout per row, ``gate_markers`` its outer frame corners (tl, tr, br, bl).
-    ``noise_m`` adds Gaussian noise (m) to the drone positions (seeded).
+    ``noise_m`` adds Gaussian noise (m) to the drone positions (seeded). ``laps < 0``
+    flies clockwise, through every gate from its back side.
     """
     from gatepose.dataset.tii import markers_from_gate_pose
 
@@ -66,6 +67,8 @@ def make_flight(n_frames: int = 120, n_gates: int = 4, seed: int = 0, *, name: s
     p[:, 2] += 0.1 * np.sin(3 * phase)  # a little climb and descent
     if noise_m > 0:
         p += rng.normal(0, noise_m, p.shape)
+    if laps < 0:
+        t = -t  # flying clockwise: gates are passed from behind
     yaw = np.arctan2(t[:, 1], t[:, 0])
     rpy = np.stack([np.zeros(n), np.full(n, np.deg2rad(pitch_deg)), yaw], axis=1)
     T_w_b = geo.se3(geo.rpy_to_matrix(rpy), p)

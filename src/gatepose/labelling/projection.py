@@ -1,0 +1,354 @@
+"""Projection labels: MoCap gate poses -> YOLO-pose corner labels per frame, vectorised.
+
+For frame n, ``T_c_w = inv(T_w_b[n] @ T_b_c)``; each gate's inner corners (static
+``T_w_g`` from :func:`gatepose.dataset.tii.gate_poses`) are projected with
+:meth:`Camera.project` for all frames at once. Visibility per corner:
+
+- 0: behind the camera, beyond the distortion polynomial's monotonic radius, or outside
+  the image (``Camera.project``'s ``valid``); coordinates are then 0;
+- 1: a nearer solid lies on the ray to the corner (another gate's frame, stand or base,
+  or the gate's own frame at a grazing angle: :mod:`gatepose.labelling.occlusion`);
+- 2: otherwise.
+
+Corner order is as seen in the image: when the camera is behind the gate (on its +x
+side) the label's tl, tr, br, bl are the gate's tr, tl, bl, br (``flip_idx`` 1, 0, 3, 2).
+The box covers the outer frame: its outer edges are sampled, projected, clipped to the
+image. A gate is kept when at least ``min_corners_in_image`` corners are in the image.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gatepose import geometry as geo
+from gatepose.camera import Camera
+from gatepose.containers import Flight, GateLabel
+from gatepose.errors import ConfigError, InputError
+from gatepose.gate import GateModel
+from gatepose.labelling.occlusion import corners_occluded
+
+__all__ = ["project_labels", "project_flight", "ProjectedFlight", "label_flight", "LabelResult",
+           "BEHIND_PERM", "frame_poses"]
+
+log = logging.getLogger(__name__)
+
+#: Gate-frame corner index of each image corner (tl, tr, br, bl) for a gate seen from behind.
+BEHIND_PERM = np.array([1, 0, 3, 2])
+
+
+@dataclass(frozen=True, eq=False)
+class ProjectedFlight:
+    """Arrays of a projected flight (F frames, G gates; frames not ok hold zeros).
+
+    ``labels``: per frame the kept GateLabels (empty for frames not ok); ``frame_ok``
+    (F,) True where the drone pose was valid (and, with a time offset, interpolated);
+    ``corners_px`` (F, G, 4, 2) and ``visibility`` (F, G, 4) in image order; ``kept``
+    (F, G); ``behind`` (F, G) camera on the gate's back side; ``box_xyxy`` (F, G, 4).
+    """
+
+    labels: list
+    frame_ok: np.ndarray
+    corners_px: np.ndarray
+    visibility: np.ndarray
+    kept: np.ndarray
+    behind: np.ndarray
+    box_xyxy: np.ndarray
+    gate_ids: np.ndarray
+
+
+def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Drone poses at the frames' times shifted by ``time_offset_s``: ``(T_w_b (N, 4, 4), ok (N,))``.
+
+    Frame n uses the MoCap pose at ``t_n + time_offset_s`` (s), linear + SLERP
+    interpolated between valid rows; ``ok`` is False for invalid rows and outside the
+    valid rows' time range. With a zero offset the rows are used as they are.
+    """
+    ok = flight.valid.copy()
+    if time_offset_s == 0.0 or len(flight) == 0:
+        return np.array(flight.T_w_b), ok
+    t = flight.timestamps_us.astype(float) / 1e6
+    keep = flight.valid.copy()
+    # interpolation needs strictly increasing sample times: drop repeated stamps
+    idx = np.flatnonzero(keep)
+    if len(idx) == 0:
+        return np.array(flight.T_w_b), ok
+    ts = t[idx]
+    inc = np.concatenate([[True], np.diff(ts) > 0])
+    while not np.all(inc):
+        idx = idx[inc]
+        ts = t[idx]
+        inc = np.concatenate([[True], np.diff(ts) > 0])
+    T, in_range = geo.interpolate_poses(t + time_offset_s, ts, flight.T_w_b[idx])
+    return T, ok & in_range
+
+
+def _outer_samples(gate_model: GateModel, per_edge: int) -> np.ndarray:
+    """Points (4 * per_edge, 3) along the outer frame edges (gate frame), front and back faces."""
+    oc = gate_model.outer_corners()
+    s = np.linspace(0.0, 1.0, per_edge, endpoint=False)
+    pts = np.concatenate([oc[k] + s[:, None] * (oc[(k + 1) % 4] - oc[k]) for k in range(4)])
+    d = gate_model.depth / 2
+    return np.concatenate([pts + [-d, 0, 0], pts + [d, 0, 0]])
+
+
+def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model: GateModel | None = None, *,
+                   time_offset_s: float = 0.0, gate_source: str = "rigid-body", min_corners_in_image: int = 1,
+                   self_occlusion_m: float | None = None, box_samples_per_edge: int = 12,
+                   T_w_g: np.ndarray | None = None) -> ProjectedFlight:
+    """Project every gate into every frame (vectorised over frames and gates).
+
+    Args:
+        flight: the flight (N rows).
+        camera: intrinsics and image size.
+        T_b_c: (4, 4) camera pose in the body frame.
+        gate_model: gate sizes and solids (default ``GateModel()``).
+        time_offset_s: label frame n with the MoCap pose at ``t_n + time_offset_s``.
+        gate_source: ``"rigid-body"`` or ``"markers"`` (:func:`gate_poses`).
+        min_corners_in_image: keep a gate with at least this many corners (v > 0).
+        self_occlusion_m: see :func:`corners_occluded` (default: frame depth).
+        box_samples_per_edge: outer-edge samples per side for the box.
+        T_w_g: (G, 4, 4) gate poses overriding ``gate_source``.
+
+    Returns:
+        :class:`ProjectedFlight`.
+    """
+    from gatepose.dataset.tii import gate_poses
+
+    gm = gate_model or GateModel()
+    if min_corners_in_image < 1 or min_corners_in_image > 4:
+        raise ConfigError(f"min_corners_in_image must be 1..4, got {min_corners_in_image}")
+    T_b_c = np.asarray(T_b_c, dtype=float)
+    if T_b_c.shape != (4, 4) or not np.all(np.isfinite(T_b_c)):
+        raise ConfigError(f"T_b_c must be a finite 4x4 transform, got shape {T_b_c.shape}")
+    n = len(flight)
+    gates = np.asarray(gate_poses(flight, gate_source) if T_w_g is None else T_w_g, dtype=float).reshape(-1, 4, 4)
+    g_all = len(gates)
+    gate_ok = np.all(np.isfinite(gates.reshape(g_all, -1)), axis=1)
+    T_w_b, frame_ok = frame_poses(flight, time_offset_s)
+    W, H = camera.width, camera.height
+    corners_px = np.zeros((n, g_all, 4, 2))
+    vis = np.zeros((n, g_all, 4), dtype=int)
+    kept = np.zeros((n, g_all), dtype=bool)
+    behind = np.zeros((n, g_all), dtype=bool)
+    boxes = np.zeros((n, g_all, 4))
+    fi = np.flatnonzero(frame_ok)
+    gi = np.flatnonzero(gate_ok)
+    F, G = len(fi), len(gi)
+    if F and G:
+        Tg = gates[gi]
+        T_w_c = T_w_b[fi] @ T_b_c
+        T_c_w = geo.invert(T_w_c)
+        cam_w = T_w_c[:, :3, 3]  # (F, 3)
+        inner_g = gm.inner_corners()  # (4, 3)
+        corners_w = np.einsum("gij,kj->gki", Tg[:, :3, :3], inner_g) + Tg[:, None, :3, 3]  # (G, 4, 3)
+        pc = np.einsum("fij,gkj->fgki", T_c_w[:, :3, :3], corners_w) + T_c_w[:, None, None, :3, 3]
+        pix, valid = camera.project(pc.reshape(-1, 3))
+        pix = pix.reshape(F, G, 4, 2)
+        valid = valid.reshape(F, G, 4)
+        # camera centre in each gate frame: x > 0 means seen from behind
+        T_g_w = geo.invert(Tg)
+        cam_g_x = np.einsum("gj,fj->fg", T_g_w[:, 0, :3], cam_w) + T_g_w[None, :, 0, 3]
+        beh = cam_g_x > 0
+        # 3D occlusion for corners in the image
+        ff, gg, kk = np.nonzero(valid)
+        occ = corners_occluded(cam_w[ff], corners_w[gg, kk], gg, Tg, gm, self_occlusion_m)
+        v = np.zeros((F, G, 4), dtype=int)
+        v[ff, gg, kk] = np.where(occ, 1, 2)
+        pix = np.where(valid[..., None], pix, 0.0)
+        # image order: seen from behind, swap left and right
+        pix = np.where(beh[..., None, None], pix[:, :, BEHIND_PERM], pix)
+        v = np.where(beh[..., None], v[:, :, BEHIND_PERM], v)
+        keep = np.sum(v > 0, axis=2) >= min_corners_in_image
+        # box: outer frame edges, projected where modelled, clipped to the image (kept gates only)
+        bx = np.full((F, G, 4), np.nan)
+        kf, kg = np.nonzero(keep)
+        if len(kf):
+            samples = _outer_samples(gm, box_samples_per_edge)  # (S, 3)
+            samp_w = np.einsum("gij,sj->gsi", Tg[:, :3, :3], samples) + Tg[:, None, :3, 3]  # (G, S, 3)
+            R, t = T_c_w[kf, :3, :3], T_c_w[kf, :3, 3]
+            sc = np.einsum("kij,ksj->ksi", R, samp_w[kg]) + t[:, None, :]
+            spix, _ = camera.project(sc.reshape(-1, 3), require_in_image=False)
+            spix = spix.reshape(len(kf), -1, 2)
+            cpix = np.where(v[kf, kg][..., None] > 0, pix[kf, kg], np.nan)
+            allpix = np.concatenate([spix, cpix], axis=1)
+            allpix[..., 0] = np.clip(allpix[..., 0], 0.0, W)
+            allpix[..., 1] = np.clip(allpix[..., 1], 0.0, H)
+            with np.errstate(all="ignore"), _quiet_nan():
+                bx[kf, kg] = np.concatenate([np.nanmin(allpix, axis=1), np.nanmax(allpix, axis=1)], axis=1)
+        keep &= np.all(np.isfinite(bx), axis=2)
+        corners_px[np.ix_(fi, gi)] = pix
+        vis[np.ix_(fi, gi)] = v
+        kept[np.ix_(fi, gi)] = keep
+        behind[np.ix_(fi, gi)] = beh
+        boxes[np.ix_(fi, gi)] = np.nan_to_num(bx)
+    labels: list[list[GateLabel]] = [[] for _ in range(n)]
+    gate_ids = np.asarray(flight.gate_ids, dtype=int)
+    for f, g in zip(*np.nonzero(kept)):
+        x1, y1, x2, y2 = boxes[f, g]
+        labels[f].append(GateLabel(box_xywh=[(x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1],
+                                   corners_px=corners_px[f, g], visibility=vis[f, g],
+                                   gate_id=int(gate_ids[g]) if g < len(gate_ids) else int(g)))
+    return ProjectedFlight(labels=labels, frame_ok=frame_ok, corners_px=corners_px, visibility=vis, kept=kept,
+                           behind=behind, box_xyxy=boxes, gate_ids=gate_ids)
+
+
+class _quiet_nan:
+    """Silence numpy's "All-NaN slice" RuntimeWarning (a gate with no modelled sample)."""
+
+    def __enter__(self):
+        import warnings
+
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        return self._w.__exit__(*exc)
+
+
+def project_labels(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model: GateModel | None = None, *,
+                   time_offset_s: float = 0.0, gate_source: str = "rigid-body", min_corners_in_image: int = 1,
+                   self_occlusion_m: float | None = None) -> list[list[GateLabel]]:
+    """Labels per frame (N lists of :class:`GateLabel`, pixels, image corner order).
+
+    Frames whose drone pose is invalid (MoCap dropout) get an empty list: use
+    :func:`project_flight` (``frame_ok``) to tell them from frames with no gate in view.
+    Arguments as :func:`project_flight`.
+    """
+    return project_flight(flight, camera, T_b_c, gate_model, time_offset_s=time_offset_s,
+                          gate_source=gate_source, min_corners_in_image=min_corners_in_image,
+                          self_occlusion_m=self_occlusion_m).labels
+
+
+# ----------------------------------------------------------------- whole flights
+@dataclass
+class LabelResult:
+    """What :func:`label_flight` wrote and counted."""
+
+    flight: str
+    out_dir: Path
+    coco_path: Path | None
+    frames: int
+    labelled: int
+    skipped_invalid: int
+    skipped_no_image: int
+    dropouts_nan: int
+    dropouts_frozen: int
+    gates: int
+    gates_seen_from_behind: int
+    corners_v0: int
+    corners_v1: int
+    corners_v2: int
+    camera: str
+    extrinsics_key: str | None
+    gate_source: str
+    time_offset_s: float
+    seconds: float
+    projection_seconds: float = field(default=0.0)
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        d = asdict(self)
+        d["out_dir"] = str(self.out_dir)
+        d["coco_path"] = None if self.coco_path is None else str(self.coco_path)
+        return d
+
+    def summary(self) -> str:
+        return (f"{self.flight}: labelled {self.labelled}/{self.frames} frames "
+                f"({self.skipped_invalid} MoCap dropouts skipped: {self.dropouts_nan} NaN, "
+                f"{self.dropouts_frozen} frozen; {self.skipped_no_image} without image), "
+                f"{self.gates} gates ({self.gates_seen_from_behind} from behind), corners "
+                f"v2={self.corners_v2} v1={self.corners_v1} v0={self.corners_v0}; "
+                f"camera {self.camera}, labels in {self.out_dir}"
+                + (f", COCO {self.coco_path}" if self.coco_path else "")
+                + f" [{self.seconds:.2f} s]")
+
+
+def _camera_from(camera: Any, flight_name: str) -> Camera:
+    from gatepose.camera import CameraError
+    from gatepose.dataset.tii import camera_for_flight
+
+    if isinstance(camera, Camera):
+        return camera
+    try:
+        if camera is None:
+            return camera_for_flight(flight_name)
+        return Camera.from_file(camera)
+    except CameraError as e:
+        raise InputError(str(e)) from None
+
+
+def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, camera: Camera | str | Path | None = None,
+                 T_b_c: np.ndarray | None = None, gate_model: GateModel | None = None, *,
+                 extrinsics_path: str | Path | None = None, extrinsics_key: str | None = None,
+                 time_offset_s: float = 0.0, gate_source: str = "rigid-body", min_corners_in_image: int = 1,
+                 coco_path: str | Path | None = None, write_coco: bool = True,
+                 csv: str = "cam_ts_sync") -> LabelResult:
+    """Label a flight folder: one YOLO-pose TXT per valid frame plus a COCO keypoints JSON.
+
+    Args:
+        flight_dir: a TII flight folder.
+        out_dir: where the TXTs go (default ``<flight>/labels_<flight>/``, the layout's place).
+        camera: a Camera, a calibration file (JSON/NPZ), or None for the preset matching
+            the flight's name (:func:`gatepose.dataset.tii.camera_for_flight`).
+        T_b_c: (4, 4), or None to load ``extrinsics_path`` (default: the packaged
+            ``drone_to_camera.json``) with ``extrinsics_key`` (default from the name).
+        gate_model, time_offset_s, gate_source, min_corners_in_image: see :func:`project_flight`.
+        coco_path: the COCO JSON (default ``<out_dir>/../<flight>_coco_keypoints.json``).
+
+    Frames with a MoCap dropout (or outside the pose range with a time offset) and rows
+    without an image get no TXT (counted); a valid frame with no gate gets an empty TXT.
+    """
+    from tqdm import tqdm
+
+    from gatepose.dataset.coco import write_coco_keypoints
+    from gatepose.dataset.labels import write_labels
+    from gatepose.dataset.tii import FlightLayout, dropout_counts, extrinsics_key_for, load_T_b_c, read_flight
+
+    t0 = time.perf_counter()
+    flight_dir = Path(flight_dir)
+    if not flight_dir.is_dir():
+        raise InputError(f"{flight_dir}: not a flight folder")
+    flight = read_flight(flight_dir, csv=csv, read_labels=False)
+    cam = _camera_from(camera, flight.name)
+    key = None
+    if T_b_c is None:
+        key = extrinsics_key if extrinsics_key is not None else extrinsics_key_for(flight.name)
+        T_b_c = load_T_b_c(extrinsics_path, flight.name, key)
+    tp = time.perf_counter()
+    proj = project_flight(flight, cam, T_b_c, gate_model, time_offset_s=time_offset_s, gate_source=gate_source,
+                          min_corners_in_image=min_corners_in_image)
+    tp = time.perf_counter() - tp
+    layout = FlightLayout.from_dir(flight_dir)
+    out = Path(out_dir) if out_dir is not None else layout.labels_dir
+    out.mkdir(parents=True, exist_ok=True)
+    has_img = np.array([p is not None for p in flight.image_paths] if flight.image_paths else [False] * len(flight))
+    write = proj.frame_ok & has_img
+    images, per_image = [], []
+    for i in tqdm(np.flatnonzero(write), desc=f"label {flight.name}", unit="frame", disable=None, leave=False):
+        name = flight.image_paths[i].name
+        write_labels(out / (Path(name).stem + ".txt"), proj.labels[i], cam.width, cam.height)
+        images.append({"id": int(i) + 1, "file_name": f"{layout.camera_dir.name}/{name}"})
+        per_image.append(proj.labels[i])
+    cpath = None
+    if write_coco:
+        cpath = Path(coco_path) if coco_path is not None else out.parent / f"{flight.name}_coco_keypoints.json"
+        write_coco_keypoints(cpath, images, per_image, cam.width, cam.height)
+    k = proj.kept & write[:, None]
+    v = proj.visibility[k]
+    dc = dropout_counts(flight)
+    return LabelResult(
+        flight=flight.name, out_dir=out, coco_path=cpath, frames=len(flight), labelled=int(write.sum()),
+        skipped_invalid=int(np.sum(~proj.frame_ok)), skipped_no_image=int(np.sum(proj.frame_ok & ~has_img)),
+        dropouts_nan=dc.nan, dropouts_frozen=dc.frozen, gates=int(k.sum()),
+        gates_seen_from_behind=int(np.sum(proj.behind & k)), corners_v0=int(np.sum(v == 0)),
+        corners_v1=int(np.sum(v == 1)), corners_v2=int(np.sum(v == 2)), camera=cam.name or "custom",
+        extrinsics_key=key, gate_source=gate_source, time_offset_s=float(time_offset_s),
+        seconds=time.perf_counter() - t0, projection_seconds=tp)
