@@ -1,0 +1,786 @@
+"""OpenGL (moderngl, headless EGL) renderer of racing-gate scenes through the real camera.
+
+A :class:`Scene` is a small picklable description: the camera pose ``T_w_c``, gates
+(:class:`SceneGate`, solids from :meth:`GateModel.mesh`), point lights (:class:`Light`),
+an optional :class:`Arena` (floor, walls, ceiling, clutter :class:`Box` es), an optional
+background picture behind everything, and the sensor (:class:`Sensor`: exposure, noise).
+:class:`Renderer` turns it into a :class:`RenderResult`: the 8-bit BGR image, a per-pixel
+gate-index mask and part mask, and the camera-frame depth, all from the same geometry.
+
+How a frame is made (why: sub-pixel honesty, see ``docs/synthesis.md``):
+
+1. Pass 1 rasterises the scene into an *undistorted pinhole* image with the camera's
+   own ``K`` (principal point shifted) that is wider than 640x480, so that it holds
+   every ray of the distorted image, at ``supersample`` x its resolution (optionally
+   with 4x MSAA). The projection matrix puts a camera-frame point that
+   :meth:`Camera.project` (no distortion) sends to pinhole pixel ``(u, v)`` (OpenCV:
+   pixel centres at integers) at GL window position ``s * (u + 0.5, v + 0.5)``, the
+   centre of that pixel's ``s x s`` block (GL: centres at +0.5). Rows are not flipped:
+   GL row ``j`` is image row ``j``.
+2. The colour is box-averaged to pinhole resolution (an exact 2x2 mip level, symmetric,
+   so an edge keeps its position), then pass 2 applies the lens distortion with one
+   precomputed map per camera: for each output pixel, the pinhole pixel of the same ray
+   (:meth:`Camera.undistort_points`), sampled bilinearly. Masks and depth are point
+   samples of the nearest super-sample (no blending across objects).
+3. Sensor model in numpy (linear light): optional blur kernel, gain (fixed or auto),
+   shot + read noise, gamma 2.2, 8-bit BGR.
+
+Pixels beyond the radius where the distortion polynomial is monotonic
+(``Camera.r2_max``) have no ray in the model; they get a radial continuation of the
+rays at that radius so the picture has no black corners (labels there are visibility 0).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from gatepose.camera import Camera
+from gatepose.errors import MissingDependencyError
+from gatepose.gate import GateModel
+from gatepose.geometry import invert, se3
+from gatepose.synth.materials import Material
+
+__all__ = ["SceneGate", "Light", "Box", "Arena", "Sensor", "Scene", "RenderResult", "Renderer",
+           "encode_jpeg", "sensor_response", "MAX_LIGHTS"]
+
+MAX_LIGHTS = 8
+_MAX_LAYERS = 16  # textures per scene
+
+
+def _pose(T, name: str, owner: str) -> np.ndarray:
+    T = np.array(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"{owner}.{name} must be a finite (4, 4) transform, got shape {T.shape}")
+    T.setflags(write=False)
+    return T
+
+
+# --------------------------------------------------------------------------- scene
+@dataclass(frozen=True, eq=False)
+class SceneGate:
+    """A gate: pose ``T_w_g`` (4, 4) (gate frame -> world), its model and materials."""
+
+    T_w_g: np.ndarray
+    model: GateModel = GateModel()
+    frame: Material = Material((0.9, 0.25, 0.02))
+    stand: Material = Material((0.1, 0.1, 0.1))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "T_w_g", _pose(self.T_w_g, "T_w_g", "SceneGate"))
+
+
+@dataclass(frozen=True, eq=False)
+class Light:
+    """A point light at ``position_w`` (3,) (world, m).
+
+    Irradiance at distance d is ``intensity * color_rgb / d^2`` (linear units; an albedo
+    0.5 surface facing a 50-intensity light 5 m away reflects 1.0). ``on=False`` keeps
+    the light in the scene (and its pose in the NPZ) but dark.
+    """
+
+    position_w: np.ndarray
+    intensity: float = 50.0
+    color_rgb: tuple = (1.0, 1.0, 1.0)
+    on: bool = True
+
+    def __post_init__(self) -> None:
+        p = np.array(self.position_w, dtype=float).reshape(3)
+        p.setflags(write=False)
+        object.__setattr__(self, "position_w", p)
+        if not np.isfinite(self.intensity) or self.intensity < 0:
+            raise ValueError(f"Light.intensity must be >= 0, got {self.intensity}")
+
+    @property
+    def T_w_l(self) -> np.ndarray:
+        """The light's pose (4, 4): identity rotation at ``position_w``."""
+        return se3(np.eye(3), self.position_w)
+
+    @property
+    def radiance_rgb(self) -> np.ndarray:
+        """(3,) effective intensity per channel (0 when off)."""
+        return np.asarray(self.color_rgb, float) * (self.intensity if self.on else 0.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Box:
+    """A clutter solid: a box of ``size_xyz`` (3,) m centred at pose ``T_w_o`` (4, 4)."""
+
+    T_w_o: np.ndarray
+    size_xyz: tuple = (1.0, 1.0, 1.0)
+    material: Material = Material()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "T_w_o", _pose(self.T_w_o, "T_w_o", "Box"))
+        s = tuple(float(v) for v in np.asarray(self.size_xyz, float).reshape(3))
+        if min(s) <= 0:
+            raise ValueError(f"Box.size_xyz must be positive, got {s}")
+        object.__setattr__(self, "size_xyz", s)
+
+
+@dataclass(frozen=True, eq=False)
+class Arena:
+    """An indoor hall in the world frame: floor at z = 0, walls at x = +-sx/2, y = +-sy/2,
+    ceiling at z = sz (m), plus clutter boxes. Surfaces are seen from inside."""
+
+    size_xyz: tuple = (30.0, 15.0, 8.0)
+    floor: Material = Material((0.4, 0.4, 0.4))
+    walls: Material = Material((0.6, 0.6, 0.6))
+    ceiling: Material = Material((0.5, 0.5, 0.5))
+    clutter: tuple = ()
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """Exposure and noise of the camera (applied in linear light).
+
+    Attributes:
+        gain: fixed exposure gain (linear multiplier) or None for auto exposure, which
+            scales the mean luminance to ``auto_target`` (clamped to ``gain_range``).
+        read_noise: std of additive Gaussian noise (fraction of full scale).
+        shot_noise: photon-noise factor: variance ``shot_noise * signal``.
+        gamma: display gamma of the 8-bit output.
+        seed: seed of the noise (same seed, same noise).
+    """
+
+    gain: float | None = None
+    auto_target: float = 0.35
+    gain_range: tuple = (0.02, 50.0)
+    read_noise: float = 0.0
+    shot_noise: float = 0.0
+    gamma: float = 2.2
+    seed: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """Everything one frame shows.
+
+    Attributes:
+        T_w_c: camera pose (4, 4), camera frame OpenCV RDF (x right, y down, z forward).
+        gates: the gates; ``RenderResult.gate_mask`` holds indices into this tuple.
+        lights: up to :data:`MAX_LIGHTS` point lights.
+        arena: optional hall (floor, walls, ceiling, clutter).
+        background: optional texture key drawn, unlit, behind everything (like the
+            thesis' COCO backgrounds); ``background_gain`` scales it (linear).
+        ambient_rgb: (3,) ambient irradiance (linear).
+        blur_kernel: optional (k, k) float kernel (sum 1) convolved in linear light.
+        sensor: exposure and noise.
+    """
+
+    T_w_c: np.ndarray
+    gates: tuple = ()
+    lights: tuple = ()
+    arena: Arena | None = None
+    background: str | None = None
+    background_gain: float = 1.0
+    ambient_rgb: tuple = (0.05, 0.05, 0.05)
+    blur_kernel: np.ndarray | None = None
+    sensor: Sensor = field(default_factory=Sensor)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "T_w_c", _pose(self.T_w_c, "T_w_c", "Scene"))
+        object.__setattr__(self, "gates", tuple(self.gates))
+        object.__setattr__(self, "lights", tuple(self.lights))
+        if len(self.lights) > MAX_LIGHTS:
+            raise ValueError(f"Scene supports at most {MAX_LIGHTS} lights, got {len(self.lights)}")
+        if self.blur_kernel is not None:
+            k = np.array(self.blur_kernel, dtype=np.float32)
+            if k.ndim != 2 or not np.all(np.isfinite(k)):
+                raise ValueError("Scene.blur_kernel must be a finite 2-D array")
+            k.setflags(write=False)
+            object.__setattr__(self, "blur_kernel", k)
+
+    def with_camera(self, T_w_c: np.ndarray) -> "Scene":
+        """The same scene seen from another camera pose (4, 4)."""
+        from dataclasses import replace
+
+        return replace(self, T_w_c=T_w_c)
+
+
+@dataclass(frozen=True, eq=False)
+class RenderResult:
+    """One rendered frame through the distorted camera (all (H, W), H x W = camera size).
+
+    Attributes:
+        image_bgr: (H, W, 3) uint8, OpenCV channel order.
+        gate_mask: (H, W) int16, index into ``Scene.gates`` of the gate solid seen at
+            each pixel centre, -1 where no gate.
+        depth_m: (H, W) float32, camera-frame z (m) of the surface at each pixel centre,
+            inf where nothing (background).
+        part_mask: (H, W) int8, the gate part seen (``gatepose.gate.PART_FRAME`` /
+            ``PART_STAND`` / ``PART_BASE``), -1 elsewhere.
+        linear_rgb: (H, W, 3) float32 scene radiance before the sensor model, or None.
+    """
+
+    image_bgr: np.ndarray
+    gate_mask: np.ndarray
+    depth_m: np.ndarray
+    part_mask: np.ndarray
+    linear_rgb: np.ndarray | None = None
+
+
+# ------------------------------------------------------------------------- meshes
+# Unit cube: 12 triangles, outward counter-clockwise, each with its face's 4 corners.
+_CUBE_V = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float)
+_CUBE_F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                    [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+
+
+def _soup(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle soup (T*3, 3) and flat normals (T*3, 3) of a mesh."""
+    tri = verts[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return tri.reshape(-1, 3), np.repeat(n, 3, axis=0)
+
+
+@lru_cache(maxsize=64)
+def _gate_soup(model: GateModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    verts, faces, fpart = model.mesh()
+    pos, nrm = _soup(verts, faces)
+    return pos, nrm, np.repeat(fpart, 3)
+
+
+def _box_soup(size_xyz) -> tuple[np.ndarray, np.ndarray]:
+    s = np.asarray(size_xyz, float)
+    return _soup(_CUBE_V * s - s / 2, _CUBE_F)
+
+
+def _planar_uv(pos_local: np.ndarray, nrm_local: np.ndarray, scale: float) -> np.ndarray:
+    """Box-projection UVs (N, 2): the two coordinates across each face's dominant axis."""
+    ax = np.argmax(np.abs(nrm_local), axis=1)
+    u = np.where(ax == 0, pos_local[:, 1], pos_local[:, 0])
+    v = np.where(ax == 2, pos_local[:, 1], pos_local[:, 2])
+    return np.stack([u, v], axis=1) / scale
+
+
+# --------------------------------------------------------------------------- sensor
+def sensor_response(linear_rgb: np.ndarray, sensor: Sensor, blur_kernel: np.ndarray | None = None
+                    ) -> np.ndarray:
+    """8-bit BGR image (H, W, 3) from linear RGB radiance (H, W, 3) float32.
+
+    Order: blur kernel (in linear light, as optics/motion would), gain (auto: mean
+    luminance -> ``auto_target``), shot + read noise (seeded by ``sensor.seed``), clip,
+    gamma, round.
+    """
+    import cv2
+
+    img = np.ascontiguousarray(linear_rgb, dtype=np.float32)
+    if blur_kernel is not None:
+        img = cv2.filter2D(img, -1, np.asarray(blur_kernel, np.float32), borderType=cv2.BORDER_REFLECT)
+    if sensor.gain is None:
+        m = cv2.mean(img)
+        luma = 0.2126 * m[0] + 0.7152 * m[1] + 0.0722 * m[2]
+        gain = sensor.auto_target / max(luma, 1e-6)
+        gain = float(np.clip(gain, *sensor.gain_range))
+    else:
+        gain = float(sensor.gain)
+    img = img * np.float32(gain)
+    if sensor.read_noise > 0 or sensor.shot_noise > 0:
+        rng = np.random.default_rng(sensor.seed)
+        noise = rng.standard_normal(img.shape, dtype=np.float32)
+        var = np.float32(sensor.read_noise ** 2) + np.float32(sensor.shot_noise) * np.maximum(img, 0)
+        img += np.sqrt(var) * noise
+    np.clip(img, 0.0, 1.0, out=img)
+    lut = _gamma_lut(float(sensor.gamma))
+    idx = (img * np.float32(4095.0) + np.float32(0.5)).astype(np.uint16)
+    rgb = lut[idx]
+    return np.ascontiguousarray(rgb[..., ::-1])
+
+
+@lru_cache(maxsize=8)
+def _gamma_lut(gamma: float) -> np.ndarray:
+    x = np.arange(4096) / 4095.0
+    return np.round(255.0 * x ** (1.0 / gamma)).astype(np.uint8)
+
+
+def encode_jpeg(image_bgr: np.ndarray, quality: int = 90) -> bytes:
+    """JPEG bytes of an (H, W, 3) uint8 BGR image (OpenCV's encoder, deterministic)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(image_bgr), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+# ------------------------------------------------------------------------ shaders
+_VS = """
+#version 330
+uniform mat4 P;
+in vec3 in_pos;
+in vec3 in_nrm;
+in vec3 in_col;
+in vec2 in_uv;
+in vec4 in_misc;
+out vec3 v_pos;
+out vec3 v_nrm;
+out vec3 v_col;
+out vec2 v_uv;
+flat out vec4 v_misc;
+void main() {
+    v_pos = in_pos; v_nrm = in_nrm; v_col = in_col; v_uv = in_uv; v_misc = in_misc;
+    gl_Position = P * vec4(in_pos, 1.0);
+}
+"""
+
+# misc = (texture layer or -1, emissive flag, gate index + 1, part + 1)
+_FS_SHADE = """
+#version 330
+uniform sampler2DArray tex;
+uniform int n_lights;
+uniform vec3 light_pos[%d];
+uniform vec3 light_rgb[%d];
+uniform vec3 ambient;
+in vec3 v_pos;
+in vec3 v_nrm;
+in vec3 v_col;
+in vec2 v_uv;
+flat in vec4 v_misc;
+layout(location = 0) out vec4 f_col;
+%s
+void main() {
+    vec3 alb = v_col;
+    if (v_misc.x >= 0.0) alb *= pow(texture(tex, vec3(v_uv, v_misc.x)).rgb, vec3(2.2));
+    vec3 c;
+    if (v_misc.y > 0.5) {
+        c = alb;
+    } else {
+        vec3 n = normalize(v_nrm);
+        if (dot(n, v_pos) > 0.0) n = -n;  // two-sided: the side facing the camera
+        vec3 e = ambient;
+        for (int i = 0; i < n_lights; i++) {
+            vec3 L = light_pos[i] - v_pos;
+            float d2 = max(dot(L, L), 1e-4);
+            e += light_rgb[i] * max(dot(n, L) * inversesqrt(d2), 0.0) / d2;
+        }
+        c = alb * e;
+    }
+    f_col = vec4(c, 1.0);
+    %s
+}
+"""
+
+_FS_AUX = """
+#version 330
+in vec3 v_pos;
+flat in vec4 v_misc;
+layout(location = 0) out vec4 f_aux;
+void main() { f_aux = vec4(v_misc.z, v_misc.w, v_pos.z, 1.0); }
+"""
+
+_VS_QUAD = """
+#version 330
+in vec2 in_xy;
+void main() { gl_Position = vec4(in_xy, 0.0, 1.0); }
+"""
+
+_FS_DISTORT = """
+#version 330
+uniform sampler2D col_tex;
+uniform sampler2D aux_tex;
+uniform sampler2D map_tex;
+uniform float lod;
+uniform vec2 pin_size;
+uniform float ss;
+layout(location = 0) out vec4 o_col;
+layout(location = 1) out vec4 o_aux;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    vec2 m = texelFetch(map_tex, p, 0).xy;  // pinhole pixel (OpenCV centres)
+    o_col = textureLod(col_tex, (m + 0.5) / pin_size, lod);
+    ivec2 q = ivec2(floor((m + 0.5) * ss));
+    o_aux = texelFetch(aux_tex, clamp(q, ivec2(0), textureSize(aux_tex, 0) - 1), 0);
+}
+"""
+
+
+# ------------------------------------------------------------------------ renderer
+class Renderer:
+    """Renders :class:`Scene` s through ``camera`` (a :class:`gatepose.camera.Camera`).
+
+    Args:
+        camera: the real camera (size, ``K``, plumb-bob distortion).
+        supersample: pass-1 resolution factor per axis, 1, 2 or 4 (box-filtered).
+        msaa: 0 or 4 MSAA samples in pass 1 (combined with ``supersample``).
+        near_m, far_m: clip planes (m).
+
+    The GL context, programs and framebuffers are created on first use and reused; a
+    Renderer belongs to one thread (keep one per worker thread).
+    """
+
+    def __init__(self, camera: Camera, supersample: int = 2, msaa: int = 0,
+                 near_m: float = 0.05, far_m: float = 300.0) -> None:
+        if supersample not in (1, 2, 4):
+            raise ValueError(f"supersample must be 1, 2 or 4, got {supersample}")
+        if msaa not in (0, 4):
+            raise ValueError(f"msaa must be 0 or 4, got {msaa}")
+        self.camera = camera
+        self.supersample = int(supersample)
+        self.msaa = int(msaa)
+        self.near_m, self.far_m = float(near_m), float(far_m)
+        self._gl = None
+        self._build_maps()
+
+    # ----------------------------------------------------------- camera geometry
+    def _build_maps(self) -> None:
+        """Per output pixel: its ray as a pinhole pixel; and the pinhole canvas."""
+        cam = self.camera
+        W, H = cam.width, cam.height
+        u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+        pix = np.stack([u.ravel(), v.ravel()], axis=1)
+        xy = cam.undistort_points(pix)
+        r2 = np.sum(xy * xy, axis=1)
+        back, _ = cam.project(np.c_[xy, np.ones(len(xy))], require_in_image=False)
+        valid = (r2 < cam.r2_max) & np.all(np.abs(back - pix) < 1e-3, axis=1)
+        if not np.all(valid):
+            # Radial continuation beyond the monotonic radius (no ray in the model there).
+            K = cam.K
+            yd = (pix[:, 1] - K[1, 2]) / K[1, 1]
+            xd = (pix[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
+            rd = np.hypot(xd, yd)
+            k1, k2, _, _, k3 = cam.dist
+            rm2 = cam.r2_max if np.isfinite(cam.r2_max) else 4.0
+            rm = np.sqrt(rm2) * 0.999
+            rd_max = rm * (1 + k1 * rm ** 2 + k2 * rm ** 4 + k3 * rm ** 6)
+            scale = rm * np.maximum(rd / max(rd_max, 1e-6), 1.0) / np.maximum(rd, 1e-12)
+            cont = np.stack([xd, yd], axis=1) * scale[:, None]
+            xy = np.where(valid[:, None], xy, cont)
+        K = cam.K
+        up = K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1]
+        vp = K[1, 1] * xy[:, 1]
+        margin = 3.0
+        u0, v0 = np.floor(up.min()) - margin, np.floor(vp.min()) - margin
+        Wp = int(np.ceil(up.max() - u0 + margin)) + 1
+        Hp = int(np.ceil(vp.max() - v0 + margin)) + 1
+        Wp += Wp % 2  # even, so the 2x2 mip level is an exact box average
+        Hp += Hp % 2
+        self.K_pinhole = np.array([[K[0, 0], K[0, 1], -u0], [0, K[1, 1], -v0], [0, 0, 1]])
+        self.pinhole_size = (Wp, Hp)
+        self.map_px = np.stack([up - u0, vp - v0], axis=1).reshape(H, W, 2).astype(np.float32)
+        self.model_valid = valid.reshape(H, W)
+
+    def projection_matrix(self) -> np.ndarray:
+        """GL projection (4, 4) of camera-frame (OpenCV) points into the pinhole canvas.
+
+        Window x = s (u + 0.5), y = s (v + 0.5) for pinhole pixel (u, v) (OpenCV centres),
+        so OpenCV's integer pixel centre lands on GL's half-integer pixel centre.
+        """
+        Kp = self.K_pinhole
+        Wp, Hp = self.pinhole_size
+        n, f = self.near_m, self.far_m
+        P = np.zeros((4, 4))
+        P[0, 0] = 2 * Kp[0, 0] / Wp
+        P[0, 1] = 2 * Kp[0, 1] / Wp
+        P[0, 2] = 2 * (Kp[0, 2] + 0.5) / Wp - 1
+        P[1, 1] = 2 * Kp[1, 1] / Hp
+        P[1, 2] = 2 * (Kp[1, 2] + 0.5) / Hp - 1
+        P[2, 2] = (f + n) / (f - n)
+        P[2, 3] = -2 * f * n / (f - n)
+        P[3, 2] = 1.0
+        return P
+
+    # --------------------------------------------------------------------- GL state
+    def _ensure_gl(self):
+        if self._gl is not None:
+            return self._gl
+        try:
+            import moderngl
+        except ImportError as e:  # pragma: no cover - moderngl is a core dependency here
+            raise MissingDependencyError("rendering needs moderngl (pip install 'gatepose[synth]')") from e
+        ctx = moderngl.create_standalone_context(backend="egl")
+        Wp, Hp = self.pinhole_size
+        s = self.supersample
+        Ws, Hs = Wp * s, Hp * s
+        W, H = self.camera.width, self.camera.height
+        g = {"ctx": ctx, "thread": threading.get_ident()}
+        shade_both = _FS_SHADE % (MAX_LIGHTS, MAX_LIGHTS, "layout(location = 1) out vec4 f_aux;",
+                                  "f_aux = vec4(v_misc.z, v_misc.w, v_pos.z, 1.0);")
+        shade_only = _FS_SHADE % (MAX_LIGHTS, MAX_LIGHTS, "", "")
+        g["prog"] = ctx.program(vertex_shader=_VS, fragment_shader=shade_only if self.msaa else shade_both)
+        g["prog_aux"] = ctx.program(vertex_shader=_VS, fragment_shader=_FS_AUX) if self.msaa else None
+        g["prog_distort"] = ctx.program(vertex_shader=_VS_QUAD, fragment_shader=_FS_DISTORT)
+        # pass-1 targets
+        col = ctx.texture((Ws, Hs), 4, dtype="f2")
+        aux = ctx.texture((Ws, Hs), 4, dtype="f4")
+        aux.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        if s > 1:
+            col.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
+        else:
+            col.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        col.repeat_x = col.repeat_y = False
+        if self.msaa:
+            rb = ctx.renderbuffer((Ws, Hs), 4, samples=self.msaa, dtype="f2")
+            depth_ms = ctx.depth_renderbuffer((Ws, Hs), samples=self.msaa)
+            g["fbo_ms"] = ctx.framebuffer([rb], depth_ms)
+            g["fbo_col"] = ctx.framebuffer([col])
+            g["fbo_aux"] = ctx.framebuffer([aux], ctx.depth_renderbuffer((Ws, Hs)))
+        else:
+            g["fbo_main"] = ctx.framebuffer([col, aux], ctx.depth_renderbuffer((Ws, Hs)))
+        g["col"], g["aux"] = col, aux
+        # pass-2 target and the per-camera map
+        mp = ctx.texture((W, H), 2, data=self.map_px.tobytes(), dtype="f4")
+        mp.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        g["map"] = mp
+        g["out_col"] = ctx.texture((W, H), 4, dtype="f4")
+        g["out_aux"] = ctx.texture((W, H), 4, dtype="f4")
+        g["fbo_out"] = ctx.framebuffer([g["out_col"], g["out_aux"]])
+        quad = np.array([-1, -1, 3, -1, -1, 3], dtype="f4")
+        g["quad_vbo"] = ctx.buffer(quad.tobytes())
+        g["quad_vao"] = ctx.vertex_array(g["prog_distort"], [(g["quad_vbo"], "2f", "in_xy")])
+        pd = g["prog_distort"]
+        pd["col_tex"].value, pd["aux_tex"].value, pd["map_tex"].value = 0, 1, 2
+        pd["lod"].value = float(np.log2(s))
+        pd["pin_size"].value = (float(Wp), float(Hp))
+        pd["ss"].value = float(s)
+        # textures
+        from gatepose.synth.textures import TEXTURE_SIZE
+
+        ts = TEXTURE_SIZE
+        tex = ctx.texture_array((ts, ts, _MAX_LAYERS), 3, dtype="f1")
+        tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        tex.repeat_x = tex.repeat_y = True
+        g["tex"], g["tex_keys"] = tex, [None] * _MAX_LAYERS
+        P = self.projection_matrix().T.astype("f4").tobytes()  # column-major for GLSL
+        for prog in (g["prog"], g["prog_aux"]):
+            if prog is not None:
+                prog["P"].write(P)
+        g["prog"]["tex"].value = 3
+        g["vbo"] = None
+        g["vbo_cap"] = 0
+        g["buf_col"] = bytearray(W * H * 16)
+        g["buf_aux"] = bytearray(W * H * 16)
+        self._gl = g
+        return g
+
+    def _bind_textures(self, g, keys: list[str]) -> dict:
+        from gatepose.synth.textures import get_texture
+
+        if len(keys) > _MAX_LAYERS:
+            raise ValueError(f"a scene may use at most {_MAX_LAYERS} textures, got {len(keys)}")
+        slots = g["tex_keys"]
+        layer = {k: slots.index(k) for k in keys if k in slots}
+        free = [i for i in range(_MAX_LAYERS) if slots[i] not in keys]
+        changed = False
+        for k in keys:
+            if k in layer:
+                continue
+            i = free.pop(0)
+            img = get_texture(k)
+            g["tex"].write(img.tobytes(), viewport=(0, 0, i, img.shape[1], img.shape[0], 1))
+            slots[i] = k
+            layer[k] = i
+            changed = True
+        if changed:
+            g["tex"].build_mipmaps()
+        return layer
+
+    # ---------------------------------------------------------------- geometry
+    def _vertices(self, scene: Scene, g) -> np.ndarray:
+        """Interleaved vertex data (N, 15) float32 in the camera frame."""
+        T_c_w = invert(scene.T_w_c)
+        keys: list[str] = []
+
+        def key_of(mat: Material) -> str | None:
+            if mat.texture is not None and mat.texture not in keys:
+                keys.append(mat.texture)
+            return mat.texture
+
+        parts = []  # (pos_c, nrm_c, uv, material, gate_idx, part)
+
+        def add(T_c_x, pos_l, nrm_l, uv, mat, gid, part):
+            pos = pos_l @ T_c_x[:3, :3].T + T_c_x[:3, 3]
+            nrm = nrm_l @ T_c_x[:3, :3].T
+            parts.append((pos, nrm, uv, mat, key_of(mat), gid, part))
+
+        for i, gate in enumerate(scene.gates):
+            pos, nrm, fpart = _gate_soup(gate.model)
+            T_c_g = T_c_w @ gate.T_w_g
+            frame = fpart == 0
+            for sel, mat in ((frame, gate.frame), (~frame, gate.stand)):
+                if np.any(sel):
+                    uv = _planar_uv(pos[sel], nrm[sel], mat.texture_scale_m)
+                    add(T_c_g, pos[sel], nrm[sel], uv, mat, i, fpart[sel])
+        if scene.arena is not None:
+            a = scene.arena
+            sx, sy, sz = a.size_xyz
+            lo, hi = np.array([-sx / 2, -sy / 2, 0.0]), np.array([sx / 2, sy / 2, sz])
+            cube = _CUBE_V * (hi - lo) + lo
+            pos, nrm = _soup(cube, _CUBE_F)
+            nz = nrm[:, 2]
+            groups = ((nz < -0.5, a.floor), (nz > 0.5, a.ceiling), (np.abs(nz) <= 0.5, a.walls))
+            for sel, mat in groups:
+                uv = _planar_uv(pos[sel], nrm[sel], mat.texture_scale_m)
+                add(T_c_w, pos[sel], nrm[sel], uv, mat, -1, np.full(int(sel.sum()), -1))
+            for box in a.clutter:
+                pos, nrm = _box_soup(box.size_xyz)
+                uv = _planar_uv(pos, nrm, box.material.texture_scale_m)
+                add(T_c_w @ box.T_w_o, pos, nrm, uv, box.material, -1, np.full(len(pos), -1))
+        if scene.background is not None:
+            # A camera-facing quad just before the far plane spanning the pinhole canvas.
+            Wp, Hp = self.pinhole_size
+            Kinv = np.linalg.inv(self.K_pinhole)
+            z = self.far_m * 0.98
+            c = np.array([[-0.5, -0.5], [Wp - 0.5, -0.5], [Wp - 0.5, Hp - 0.5], [-0.5, Hp - 0.5]])
+            rays = np.c_[c, np.ones(4)] @ Kinv.T
+            quad = rays * z
+            uvq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+            tri = np.array([0, 1, 2, 0, 2, 3])
+            mat = Material((scene.background_gain,) * 3, scene.background, 1.0, emissive=True)
+            parts.append((quad[tri], np.tile([0, 0, -1.0], (6, 1)), uvq[tri], mat, key_of(mat), -1,
+                          np.full(6, -1)))
+        layer = self._bind_textures(g, keys)
+        rows = []
+        for pos, nrm, uv, mat, key, gid, part in parts:
+            n = len(pos)
+            v = np.empty((n, 15), np.float32)
+            v[:, 0:3] = pos
+            v[:, 3:6] = nrm
+            v[:, 6:9] = mat.albedo_rgb
+            v[:, 9:11] = uv
+            v[:, 11] = layer[key] if key is not None else -1
+            v[:, 12] = 1.0 if mat.emissive else 0.0
+            v[:, 13] = gid + 1
+            v[:, 14] = np.asarray(part) + 1
+            rows.append(v)
+        return np.concatenate(rows) if rows else np.zeros((0, 15), np.float32)
+
+    # ------------------------------------------------------------------ drawing
+    def _draw(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+        """Linear colour (H, W, 3) float32 and aux (H, W, 4) float32 of one scene."""
+        import moderngl
+
+        g = self._ensure_gl()
+        ctx = g["ctx"]
+        if g["thread"] != threading.get_ident():
+            raise RuntimeError("a Renderer must be used by the thread that created its GL context")
+        verts = self._vertices(scene, g)
+        data = verts.tobytes()
+        if g["vbo"] is None or g["vbo_cap"] < len(data):
+            if g["vbo"] is not None:
+                g["vbo"].release()
+                for key in ("vao", "vao_aux"):
+                    if g.get(key) is not None:
+                        g[key].release()
+            cap = max(len(data), 1 << 16) * 2
+            g["vbo"] = ctx.buffer(reserve=cap, dynamic=True)
+            g["vbo_cap"] = cap
+            fmt = "3f 3f 3f 2f 4f"
+            names = ("in_pos", "in_nrm", "in_col", "in_uv", "in_misc")
+            g["vao"] = ctx.vertex_array(g["prog"], [(g["vbo"], fmt, *names)])
+            g["vao_aux"] = (ctx.vertex_array(g["prog_aux"], [(g["vbo"], "3f 3x4 3x4 2x4 4f", "in_pos", "in_misc")])
+                            if g["prog_aux"] is not None else None)
+        g["vbo"].write(data)
+        nv = len(verts)
+        prog = g["prog"]
+        lights = scene.lights
+        T_c_w = invert(scene.T_w_c)
+        lp = np.zeros((MAX_LIGHTS, 3), "f4")
+        lr = np.zeros((MAX_LIGHTS, 3), "f4")
+        for i, li in enumerate(lights):
+            lp[i] = T_c_w[:3, :3] @ li.position_w + T_c_w[:3, 3]
+            lr[i] = li.radiance_rgb
+        prog["n_lights"].value = len(lights)
+        prog["light_pos"].write(lp.tobytes())
+        prog["light_rgb"].write(lr.tobytes())
+        prog["ambient"].value = tuple(float(x) for x in scene.ambient_rgb)
+        g["tex"].use(3)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+        if self.msaa:
+            g["fbo_ms"].use()
+            g["fbo_ms"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            if nv:
+                g["vao"].render(moderngl.TRIANGLES, vertices=nv)
+            ctx.copy_framebuffer(g["fbo_col"], g["fbo_ms"])
+            g["fbo_aux"].use()
+            g["fbo_aux"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            if nv:
+                g["vao_aux"].render(moderngl.TRIANGLES, vertices=nv)
+        else:
+            g["fbo_main"].use()
+            g["fbo_main"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            if nv:
+                g["vao"].render(moderngl.TRIANGLES, vertices=nv)
+        if self.supersample > 1:
+            g["col"].build_mipmaps(0, int(np.log2(self.supersample)))
+        ctx.disable(moderngl.DEPTH_TEST)
+        g["fbo_out"].use()
+        g["col"].use(0)
+        g["aux"].use(1)
+        g["map"].use(2)
+        g["quad_vao"].render(moderngl.TRIANGLES, vertices=3)
+        W, H = self.camera.width, self.camera.height
+        g["fbo_out"].read_into(g["buf_col"], components=4, attachment=0, dtype="f4")
+        g["fbo_out"].read_into(g["buf_aux"], components=4, attachment=1, dtype="f4")
+        col = np.frombuffer(g["buf_col"], np.float32).reshape(H, W, 4)[..., :3].copy()
+        aux = np.frombuffer(g["buf_aux"], np.float32).reshape(H, W, 4).copy()
+        return col, aux
+
+    @staticmethod
+    def _masks(aux: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        gate = (np.rint(aux[..., 0]) - 1).astype(np.int16)
+        part = (np.rint(aux[..., 1]) - 1).astype(np.int8)
+        depth = aux[..., 2].astype(np.float32)
+        depth[(aux[..., 3] == 0) | (depth <= 0)] = np.inf
+        return gate, part, depth
+
+    # ------------------------------------------------------------------- public
+    def render_linear(self, scene: Scene) -> RenderResult:
+        """Render without the sensor model: ``linear_rgb`` set, ``image_bgr`` from a fixed
+        unit gain (no noise, no blur kernel)."""
+        col, aux = self._draw(scene)
+        gate, part, depth = self._masks(aux)
+        img = sensor_response(col, Sensor(gain=1.0, gamma=scene.sensor.gamma))
+        return RenderResult(img, gate, depth, part, col)
+
+    def render(self, scene: Scene, keep_linear: bool = False) -> RenderResult:
+        """Render ``scene`` to a :class:`RenderResult` (image through the sensor model)."""
+        col, aux = self._draw(scene)
+        gate, part, depth = self._masks(aux)
+        img = sensor_response(col, scene.sensor, scene.blur_kernel)
+        return RenderResult(img, gate, depth, part, col if keep_linear else None)
+
+    def render_motion(self, scenes, weights=None, keep_linear: bool = False) -> RenderResult:
+        """Physically based motion blur: average sub-frames in linear light.
+
+        Args:
+            scenes: sequence of :class:`Scene` s, the same world seen from the camera
+                poses (and object poses) sampled over the exposure, in time order.
+            weights: optional (n,) non-negative weights (default uniform: a box shutter).
+
+        The sensor (gain, noise, gamma) and blur kernel of the middle scene are applied
+        once to the average; masks and depth are those of the middle sub-frame (the
+        instant the labels describe).
+        """
+        scenes = list(scenes)
+        if not scenes:
+            raise ValueError("render_motion needs at least one scene")
+        w = np.ones(len(scenes)) if weights is None else np.asarray(weights, float).reshape(-1)
+        if len(w) != len(scenes) or np.any(w < 0) or w.sum() <= 0:
+            raise ValueError("weights must be (n,) non-negative with a positive sum")
+        w = w / w.sum()
+        mid = len(scenes) // 2
+        acc = None
+        aux_mid = None
+        for i, sc in enumerate(scenes):
+            col, aux = self._draw(sc)
+            acc = col * np.float32(w[i]) if acc is None else acc + col * np.float32(w[i])
+            if i == mid:
+                aux_mid = aux
+        gate, part, depth = self._masks(aux_mid)
+        ref = scenes[mid]
+        img = sensor_response(acc, ref.sensor, ref.blur_kernel)
+        return RenderResult(img, gate, depth, part, acc if keep_linear else None)
+
+    def close(self) -> None:
+        """Release the GL context (the Renderer can be used again: it re-creates it)."""
+        if self._gl is not None:
+            try:
+                self._gl["ctx"].release()
+            finally:
+                self._gl = None
