@@ -1,0 +1,559 @@
+"""ROS 2 bags without ROS (rosbags): export a TII flight, replay a bag through gatepose.
+
+- :func:`export_bag`: a flight folder (TII format) -> a standard ROS 2 bag (MCAP or
+  sqlite3): images (``sensor_msgs/Image`` bgr8 or the JPEG files unchanged as
+  ``CompressedImage``), ``CameraInfo``, ``Imu`` from the CSV's accel/gyro columns,
+  ``PoseStamped`` for the drone and each gate, ``/tf`` (world -> base_link and
+  base_link -> camera) and ``/tf_static`` (base_link -> camera, world -> gate{i}).
+- :func:`process_bag`: a bag (directory, ``.mcap`` or ``.db3``) -> the same detector,
+  PnP and mapper as the direct pipeline (``logic.py``), written with the message
+  definitions embedded to an MCAP file (or bag directory) that Foxglove and
+  ``ros2 bag play`` open.
+- :func:`read_bag_messages`: deserialised messages of some topics (tests, tools).
+
+Output is atomic: everything is written under a temporary name next to the target
+and renamed at the end, so an interrupted run leaves no partial bag.
+
+Topics, types and frames: :data:`TOPICS`, :data:`FRAMES` and ``docs/ros2.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Sequence
+
+import numpy as np
+
+from gatepose.errors import ConfigError, InputError
+from gatepose.ros import msgs as M
+
+__all__ = ["TOPICS", "FRAMES", "STORAGE_FORMATS", "ExportBagResult", "ProcessBagResult",
+           "export_bag", "process_bag", "read_bag_messages", "bag_topics", "open_bag"]
+
+log = logging.getLogger(__name__)
+
+#: Default topic names (``{i}`` = the gate id of the CSV's ``gate{i}_*`` columns).
+TOPICS = {
+    "image": "/camera/image_raw",
+    "compressed_image": "/camera/image_raw/compressed",
+    "camera_info": "/camera/camera_info",
+    "imu": "/imu",
+    "drone_pose": "/drone/pose",
+    "gate_pose": "/gates/gate{i}/pose",
+    "tf": "/tf",
+    "tf_static": "/tf_static",
+    "detections": "/gatepose/detections",
+    "gate_poses": "/gatepose/gate_poses",
+    "map": "/gatepose/map",
+    "gate_map": "/gatepose/gate_map",
+    "markers": "/gatepose/map_markers",
+}
+#: Frame ids: world (MoCap), body (FLU at the IMU), camera (optical: x right, y down, z forward).
+FRAMES = {"world": "world", "body": "base_link", "camera": "camera", "gate": "gate{i}"}
+STORAGE_FORMATS = ("mcap", "sqlite3")
+_IMAGE_TYPES = (M.TYPES["image"], M.TYPES["compressed_image"])
+_POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped",
+               "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped")
+
+
+# --------------------------------------------------------------------------- helpers
+def _qos(transient_local: bool = False, best_effort: bool = False) -> list:
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                    QosTime)
+
+    zero = QosTime(0, 0)
+    return [Qos(QosHistory.KEEP_LAST, 1 if transient_local else 10,
+                QosReliability.BEST_EFFORT if best_effort else QosReliability.RELIABLE,
+                QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+                zero, zero, QosLiveliness.AUTOMATIC, zero, False)]
+
+
+@contextmanager
+def _atomic_bag(out: Path, storage: str, overwrite: bool) -> Iterator[Any]:
+    """A rosbags ``Writer`` on a temporary bag next to ``out``; renamed to ``out`` on success.
+
+    ``out`` ending in ``.mcap`` (MCAP) or ``.db3`` (sqlite3) becomes that single storage
+    file; any other name a bag directory with ``metadata.yaml``.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    out = Path(out)
+    single = out.suffix in (".mcap", ".db3")
+    if single:
+        storage = "mcap" if out.suffix == ".mcap" else "sqlite3"
+    if storage not in STORAGE_FORMATS:
+        raise ConfigError(f"bag format must be one of {list(STORAGE_FORMATS)}, got '{storage}'")
+    if out.exists() or out.is_symlink():
+        if not overwrite:
+            raise InputError(f"{out}: exists already (pass --overwrite to replace it)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    writer = Writer(tmp, version=9, storage_plugin=plugin)
+    ok = False
+    try:
+        writer.open()
+        yield writer
+        writer.close()
+        ok = True
+    finally:
+        if not ok:
+            try:
+                writer.close()
+            except Exception:
+                pass
+            shutil.rmtree(tmp, ignore_errors=True)
+    # replace the target only now that the new bag is complete
+    if out.is_dir() and not out.is_symlink():
+        shutil.rmtree(out)
+    elif out.exists() or out.is_symlink():
+        out.unlink()
+    if single:
+        ext = ".mcap" if storage == "mcap" else ".db3"
+        files = sorted(tmp.glob(f"*{ext}"))
+        os.replace(files[0], out)
+        shutil.rmtree(tmp, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+
+
+class _Out:
+    """Connections of an output bag by topic, serialising with one typestore."""
+
+    def __init__(self, writer: Any, typestore: Any):
+        self.writer, self.ts, self.conns, self.counts = writer, typestore, {}, {}
+
+    def add(self, topic: str, msgtype: str, qos: list | None = None) -> None:
+        self.conns[topic] = self.writer.add_connection(topic, msgtype, typestore=self.ts,
+                                                       offered_qos_profiles=qos or [])
+        self.counts[topic] = 0
+
+    def write(self, topic: str, ns: int, msg: Any) -> None:
+        conn = self.conns[topic]
+        self.writer.write(conn, int(ns), self.ts.serialize_cdr(msg, conn.msgtype))
+        self.counts[topic] += 1
+
+    def write_raw(self, topic: str, ns: int, raw: bytes | memoryview) -> None:
+        self.writer.write(self.conns[topic], int(ns), raw)
+        self.counts[topic] += 1
+
+
+def _tqdm(total: int, desc: str, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="img", disable=not enabled, leave=False)
+
+
+# --------------------------------------------------------------------------- export
+@dataclass
+class ExportBagResult:
+    """What :func:`export_bag` wrote: the bag, its storage format and messages per topic."""
+
+    flight: str
+    out: Path
+    storage: str
+    compressed: bool
+    n_rows: int
+    n_images: int
+    topics: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"flight": self.flight, "out": str(self.out), "storage": self.storage,
+                "compressed": self.compressed, "n_rows": self.n_rows, "n_images": self.n_images,
+                "topics": dict(self.topics), "seconds": round(self.seconds, 3)}
+
+    def summary(self) -> str:
+        lines = [f"{self.out}: {self.storage} bag of {self.flight}, {self.n_rows} rows, "
+                 f"{self.n_images} images ({'CompressedImage' if self.compressed else 'Image'}) "
+                 f"in {self.seconds:.1f} s"]
+        lines += [f"  {t:32s} {n:6d}" for t, n in sorted(self.topics.items())]
+        return "\n".join(lines)
+
+
+def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap",
+               compressed: bool = False, camera: Any = None, T_b_c: np.ndarray | None = None,
+               extrinsics: str | Path | None = None, extrinsics_key: str | None = None,
+               distro: str = "humble", overwrite: bool = False,
+               progress: bool = True) -> ExportBagResult:
+    """Write a TII flight folder as a ROS 2 bag.
+
+    Args:
+        flight_dir: the flight folder (``.../flight-01a-ellipse``).
+        out: bag path: a directory (``storage`` picks MCAP or sqlite3), or a single
+            ``.mcap`` / ``.db3`` file.
+        storage: ``"mcap"`` or ``"sqlite3"`` (ignored for a ``.mcap``/``.db3`` name).
+        compressed: images as ``CompressedImage`` (the JPEG bytes unchanged) instead of
+            decoded ``Image`` bgr8.
+        camera: a :class:`gatepose.camera.Camera` (default: the flight's preset).
+        T_b_c: (4, 4) camera in body; default from ``extrinsics`` /
+            ``extrinsics_key`` / the flight name (:func:`gatepose.dataset.tii.load_T_b_c`).
+        distro: ROS 2 distro whose standard message definitions are embedded.
+
+    Rows with a MoCap dropout (``Flight.valid`` False) get no drone pose and no
+    world -> base_link transform; rows without an image file get no image.
+    Stamps: the CSV's ``timestamp`` (µs) as header stamp and bag time (ns).
+    """
+    import cv2
+
+    from gatepose.dataset.tii import camera_for_flight, gate_poses, load_T_b_c, read_flight
+
+    t_start = time.perf_counter()
+    flight = read_flight(flight_dir, read_labels=False)
+    cam = camera if camera is not None else camera_for_flight(flight.name)
+    if T_b_c is None:
+        T_b_c = load_T_b_c(extrinsics, flight_name=flight.name, key=extrinsics_key)
+    T_b_c = np.asarray(T_b_c, float)
+    ts = M.build_typestore(distro)
+    f = M.RosbagsFactory(ts)
+    table = flight.table
+    imu_cols = [f"accel_{a}" for a in "xyz"] + [f"gyro_{a}" for a in "xyz"]
+    has_imu = table is not None and all(c in table.columns for c in imu_cols)
+    imu = table[imu_cols].to_numpy(float) if has_imu else None
+    try:
+        static_gates = gate_poses(flight, "rigid-body")
+    except Exception:  # no valid gate rows: no static gate frames
+        static_gates = np.zeros((0, 4, 4))
+    W, B, C = FRAMES["world"], FRAMES["body"], FRAMES["camera"]
+    img_topic = TOPICS["compressed_image"] if compressed else TOPICS["image"]
+    gate_topics = {int(g): TOPICS["gate_pose"].format(i=int(g)) for g in flight.gate_ids}
+    n_img = 0
+    with _atomic_bag(Path(out), storage, overwrite) as writer:
+        o = _Out(writer, ts)
+        o.add(img_topic, M.TYPES["compressed_image" if compressed else "image"])
+        o.add(TOPICS["camera_info"], M.TYPES["camera_info"])
+        if has_imu:
+            o.add(TOPICS["imu"], M.TYPES["imu"])
+        o.add(TOPICS["drone_pose"], M.TYPES["pose_stamped"])
+        for topic in gate_topics.values():
+            o.add(topic, M.TYPES["pose_stamped"])
+        o.add(TOPICS["tf"], M.TYPES["tf"])
+        o.add(TOPICS["tf_static"], M.TYPES["tf"], _qos(transient_local=True))
+        t0 = int(flight.timestamps_us[0]) * 1000 if len(flight) else 0
+        statics = [(B, C, T_b_c)] + [
+            (W, FRAMES["gate"].format(i=int(g)), static_gates[j])
+            for j, g in enumerate(flight.gate_ids) if j < len(static_gates)
+            and np.all(np.isfinite(static_gates[j]))]
+        o.write(TOPICS["tf_static"], t0, M.tf_msg(f, t0, statics))
+        bar = _tqdm(len(flight), f"export {flight.name}", progress)
+        try:
+            for k in range(len(flight)):
+                ns = int(flight.timestamps_us[k]) * 1000
+                path = flight.image_paths[k] if flight.image_paths else None
+                if path is not None and Path(path).is_file():
+                    if compressed:
+                        data = Path(path).read_bytes()
+                        fmt = "png" if Path(path).suffix.lower() == ".png" else "jpeg"
+                        o.write(img_topic, ns, M.compressed_image_msg(f, data, ns, C, fmt))
+                    else:
+                        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+                        if img is None:
+                            raise InputError(f"{path}: cannot read image")
+                        o.write(img_topic, ns, M.image_msg(f, img, ns, C))
+                    o.write(TOPICS["camera_info"], ns, M.camera_info_msg(f, cam, ns, C))
+                    n_img += 1
+                if has_imu and np.all(np.isfinite(imu[k])):
+                    o.write(TOPICS["imu"], ns, M.imu_msg(f, ns, B, imu[k, :3], imu[k, 3:]))
+                T_w_b = flight.T_w_b[k]
+                tfs = [(B, C, T_b_c)]
+                if flight.valid[k] and np.all(np.isfinite(T_w_b)):
+                    o.write(TOPICS["drone_pose"], ns, M.pose_stamped_msg(f, ns, W, T_w_b))
+                    tfs.insert(0, (W, B, T_w_b))
+                o.write(TOPICS["tf"], ns, M.tf_msg(f, ns, tfs))
+                for j, g in enumerate(flight.gate_ids):
+                    T_w_g = flight.T_w_g_rigid[k, j]
+                    if np.all(np.isfinite(T_w_g)):
+                        o.write(gate_topics[int(g)], ns, M.pose_stamped_msg(f, ns, W, T_w_g))
+                bar.update(1)
+        finally:
+            bar.close()
+        counts = dict(o.counts)
+    return ExportBagResult(flight.name, Path(out), "mcap" if Path(out).suffix == ".mcap" else
+                           "sqlite3" if Path(out).suffix == ".db3" else storage, compressed,
+                           len(flight), n_img, counts, time.perf_counter() - t_start)
+
+
+# --------------------------------------------------------------------------- reading
+@contextmanager
+def open_bag(bag: str | Path, msg_dirs: Iterable[str | Path] = (), distro: str = "humble"):
+    """Open a bag (directory, ``.mcap`` or ``.db3``) -> ``(reader, typestore)``.
+
+    The typestore knows the distro's types, gatepose's bundled definitions, the
+    ``.msg`` folders in ``msg_dirs`` and the bag's own embedded definitions.
+    """
+    M._rosbags()
+    from rosbags.rosbag2 import Reader
+
+    bag = Path(bag)
+    if not bag.exists():
+        raise InputError(f"{bag}: bag not found")
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except Exception as e:
+        raise InputError(f"{bag}: cannot open as a ROS 2 bag ({e})") from None
+    try:
+        yield reader, M.build_typestore(distro, msg_dirs, reader.connections)
+    finally:
+        reader.close()
+
+
+def bag_topics(reader: Any) -> dict[str, tuple[str, int]]:
+    """``{topic: (msgtype, message count)}`` of an open reader."""
+    return {t: (info.msgtype or "?", info.msgcount) for t, info in sorted(reader.topics.items())}
+
+
+def _listing(bag: Path, reader: Any) -> str:
+    items = [f"{t} ({typ}, {n} msgs)" for t, (typ, n) in bag_topics(reader).items()]
+    return ", ".join(items) if items else "no topics"
+
+
+def _pick_topic(bag: Path, reader: Any, wanted: str | None, default: str, types: Sequence[str],
+                what: str, option: str) -> str:
+    topics = bag_topics(reader)
+    if wanted:
+        if wanted not in topics:
+            raise InputError(f"{bag}: no topic '{wanted}' ({what}); the bag has: {_listing(bag, reader)}")
+        return wanted
+    if default in topics:
+        return default
+    cands = [t for t, (typ, _) in topics.items() if typ in types]
+    if len(cands) == 1:
+        return cands[0]
+    how = f"several ({', '.join(cands)})" if cands else "none"
+    raise InputError(f"{bag}: no {what} topic '{default}' and {how} of type "
+                     f"{'/'.join(types)}: pick one with {option}; the bag has: {_listing(bag, reader)}")
+
+
+def read_bag_messages(bag: str | Path, topics: Sequence[str] | None = None,
+                      msg_dirs: Iterable[str | Path] = (), distro: str = "humble") -> list[tuple]:
+    """``(topic, bag time ns, message)`` of ``topics`` (all when None), in bag order."""
+    with open_bag(bag, msg_dirs, distro) as (reader, ts):
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        if topics is not None:
+            missing = [t for t in topics if t not in {c.topic for c in conns}]
+            if missing:
+                raise InputError(f"{bag}: no topic '{missing[0]}'; the bag has: {_listing(Path(bag), reader)}")
+        return [(c.topic, t, ts.deserialize_cdr(raw, c.msgtype))
+                for c, t, raw in reader.messages(connections=conns)]
+
+
+# --------------------------------------------------------------------------- process
+@dataclass
+class ProcessBagResult:
+    """What :func:`process_bag` did: inputs, counts, output topics, the final map."""
+
+    bag: Path
+    out: Path
+    image_topic: str
+    pose_topic: str
+    n_images: int
+    n_detections: int
+    n_poses_ok: int
+    n_map_updates: int
+    n_unsynced: int
+    final_map: list = field(default_factory=list)
+    topics: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"bag": str(self.bag), "out": str(self.out), "image_topic": self.image_topic,
+                "pose_topic": self.pose_topic, "n_images": self.n_images,
+                "n_detections": self.n_detections, "n_poses_ok": self.n_poses_ok,
+                "n_map_updates": self.n_map_updates, "n_unsynced": self.n_unsynced,
+                "final_map": [{"T_w_g": g.T_w_g.tolist(), "hits": g.hits} for g in self.final_map],
+                "topics": dict(self.topics), "seconds": round(self.seconds, 3),
+                "images_per_s": round(self.n_images / self.seconds, 2) if self.seconds > 0 else None}
+
+    def summary(self) -> str:
+        fps = self.n_images / self.seconds if self.seconds > 0 else float("nan")
+        lines = [f"{self.out}: {self.n_images} images from {self.image_topic} "
+                 f"({fps:.1f} img/s), {self.n_detections} detections, {self.n_poses_ok} PnP poses, "
+                 f"{self.n_map_updates} map updates ({self.n_unsynced} images without a state "
+                 f"on {self.pose_topic}), {len(self.final_map)} map gates"]
+        for i, g in enumerate(self.final_map):
+            x, y, z = g.T_w_g[:3, 3]
+            lines.append(f"  gate {i}: ({x:+.2f}, {y:+.2f}, {z:+.2f}) m, {g.hits} hits")
+        return "\n".join(lines)
+
+
+def _camera_from_info(msg: Any):
+    from gatepose.camera import Camera
+
+    K = np.asarray(msg.k, float).reshape(3, 3)
+    d = np.asarray(msg.d, float).reshape(-1)
+    if d.size < 5:
+        d = np.concatenate([d, np.zeros(5 - d.size)])
+    return Camera(K, d[:5], int(msg.width), int(msg.height), name="camera_info")
+
+
+def _static_T_b_c(messages: Iterable[Any], body: str, camera_frame: str) -> np.ndarray | None:
+    for msg in messages:
+        for tr in msg.transforms:
+            if tr.header.frame_id == body and tr.child_frame_id == camera_frame:
+                return M.T_from_pose(tr.transform)
+    return None
+
+
+def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
+                image_topic: str | None = None, pose_topic: str | None = None,
+                mapper: str = "paper", mapper_kwargs: dict | None = None, refine: str = "none",
+                backend: str | None = None, imgsz: int | None = None, conf: float = 0.25,
+                iou: float = 0.7, threads: int = 2, camera: Any = None,
+                T_b_c: np.ndarray | None = None, extrinsics: str | Path | None = None,
+                extrinsics_key: str | None = None, gate_side_m: float | None = None,
+                sync: Any = None, msg_dirs: Iterable[str | Path] = (), distro: str = "humble",
+                copy_inputs: bool = False, overwrite: bool = False, max_images: int | None = None,
+                progress: bool = True, detector: Any = None) -> ProcessBagResult:
+    """Replay a bag through the detector, PnP and mapper; write the results to ``out``.
+
+    Args:
+        bag: input bag (directory, ``.mcap`` or ``.db3``).
+        model: detector model file (ONNX / OpenVINO) for ``GateDetector``.
+        out: output ``.mcap`` file (or a bag directory).
+        image_topic: ``sensor_msgs/Image`` or ``CompressedImage`` topic; default
+            ``/camera/image_raw``, ``.../compressed`` or the only image topic.
+        pose_topic: state estimate ``T_w_b`` (``PoseStamped``, ``Odometry``, ... or any
+            message with a ``pose``); default ``/drone/pose`` or the only pose topic.
+        mapper / mapper_kwargs: ``"paper"`` or ``"track"`` and its constructor options.
+        refine: ``"none"`` or ``"edge"``.
+        camera: calibration; default from the bag's ``/camera/camera_info``, else the
+            preset named by ``extrinsics_key`` / the bag's name.
+        T_b_c: (4, 4); default from ``extrinsics`` / ``extrinsics_key``, else the bag's
+            ``/tf_static`` body -> image frame transform, else the bag name's key.
+        sync: :class:`gatepose.ros.logic.SyncConfig` (image <-> state matching).
+        msg_dirs: ``.msg`` folders to register (e.g. the real ``drone_racing_msgs``).
+        copy_inputs: also copy the image and pose topics into ``out``.
+        detector: an object with ``detect(image) -> list[Detection]`` used instead of
+            loading ``model`` (tests).
+
+    Output topics (``TOPICS``): ``/gatepose/detections`` (Detection2DArray),
+    ``/gatepose/gate_poses`` (gatepose_msgs/GatePoseList), and after each image with a
+    state: ``/gatepose/map`` (PoseArray), ``/gatepose/gate_map`` (GateMap, with hits),
+    ``/gatepose/map_markers`` (MarkerArray).
+
+    Raises:
+        InputError: missing bag / topic (the message lists the bag's topics).
+    """
+    from gatepose.dataset.tii import camera_for_flight, extrinsics_key_for, load_T_b_c
+    from gatepose.ros.logic import DetectorLogic, MapperLogic, gate_model_from_side
+
+    t_start = time.perf_counter()
+    bag = Path(bag)
+    out = Path(out)
+    gate_model = gate_model_from_side(gate_side_m)
+    with open_bag(bag, msg_dirs, distro) as (reader, ts):
+        topics = bag_topics(reader)
+        img_t = _pick_topic(bag, reader, image_topic,
+                            TOPICS["image"] if TOPICS["image"] in topics else TOPICS["compressed_image"],
+                            _IMAGE_TYPES, "image", "--image-topic")
+        pose_t = _pick_topic(bag, reader, pose_topic, TOPICS["drone_pose"], _POSE_TYPES, "pose",
+                             "--pose-topic")
+        img_type = topics[img_t][0]
+        if img_type not in _IMAGE_TYPES:
+            raise InputError(f"{bag}: topic '{img_t}' is {img_type}, not an image "
+                             f"({' or '.join(_IMAGE_TYPES)})")
+        conns = {c.topic: c for c in reader.connections}
+        img_conns = [c for c in reader.connections if c.topic == img_t]
+        pose_conns = [c for c in reader.connections if c.topic == pose_t]
+
+        def first_msgs(topic: str, n: int = 1) -> list:
+            cs = [c for c in reader.connections if c.topic == topic]
+            got = []
+            for c, _, raw in reader.messages(connections=cs):
+                got.append(ts.deserialize_cdr(raw, c.msgtype))
+                if len(got) >= n:
+                    break
+            return got
+
+        name_hint = bag.stem.replace("ros2bag_", "")
+        # camera: explicit > CameraInfo in the bag > the flight name's preset
+        if camera is None:
+            info = first_msgs(TOPICS["camera_info"]) if TOPICS["camera_info"] in conns else []
+            if info:
+                camera = _camera_from_info(info[0])
+            else:
+                camera = camera_for_flight(name_hint)
+        first_img = first_msgs(img_t)
+        cam_frame = first_img[0].header.frame_id if first_img else FRAMES["camera"]
+        # T_b_c: explicit > extrinsics file/key > /tf_static body -> camera > the name's key
+        if T_b_c is None and (extrinsics is not None or extrinsics_key is not None):
+            T_b_c = load_T_b_c(extrinsics, flight_name=name_hint if extrinsics_key is None else None,
+                               key=extrinsics_key)
+        if T_b_c is None and TOPICS["tf_static"] in conns:
+            T_b_c = _static_T_b_c(first_msgs(TOPICS["tf_static"], 10), FRAMES["body"], cam_frame)
+        if T_b_c is None:
+            extrinsics_key_for(name_hint)  # ConfigError naming --extrinsics-key when unknown
+            T_b_c = load_T_b_c(None, flight_name=name_hint)
+        if detector is not None:
+            dlogic = DetectorLogic(detector, camera, gate_model, refine=refine)
+        else:
+            if not Path(model).exists():
+                raise InputError(f"{model}: model file not found")
+            dlogic = DetectorLogic.from_model(model, camera, backend=backend, imgsz=imgsz, conf=conf,
+                                              iou=iou, threads=threads, gate_model=gate_model,
+                                              refine=refine)
+        mlogic = MapperLogic.from_kind(mapper, T_b_c, sync, **(mapper_kwargs or {}))
+        n_total = topics[img_t][1] if max_images is None else min(topics[img_t][1], max_images)
+        corners_g = gate_model.inner_corners()
+        W = FRAMES["world"]
+        n_img = n_det = n_ok = 0
+        with _atomic_bag(out, "mcap", overwrite) as writer:
+            f = M.RosbagsFactory(ts)
+            o = _Out(writer, ts)
+            for key in ("detections", "gate_poses", "map", "gate_map", "markers"):
+                o.add(TOPICS[key], M.TYPES["pose_array" if key == "map" else key])
+            if copy_inputs:
+                for t in (img_t, pose_t):
+                    c = conns[t]
+                    o.conns[t] = writer.add_connection(t, c.msgtype, msgdef=c.msgdef.data or None,
+                                                       rihs01=c.digest or None, typestore=ts)
+                    o.counts[t] = 0
+
+            def emit(updates: list) -> None:
+                for u in updates:
+                    gates = list(u.gates)
+                    o.write(TOPICS["map"], u.stamp_ns, M.pose_array_msg(f, u.stamp_ns, W, gates))
+                    o.write(TOPICS["gate_map"], u.stamp_ns, M.gate_map_msg(f, u.stamp_ns, W, gates))
+                    o.write(TOPICS["markers"], u.stamp_ns,
+                            M.marker_array_msg(f, u.stamp_ns, W, gates, corners_g))
+
+            bar = _tqdm(n_total, f"process {bag.name}", progress)
+            try:
+                for c, t_ns, raw in reader.messages(connections=img_conns + pose_conns):
+                    if copy_inputs:
+                        o.write_raw(c.topic, t_ns, raw)
+                    msg = ts.deserialize_cdr(raw, c.msgtype)
+                    if c.topic == pose_t:
+                        stamp, T_w_b = M.state_from_msg(msg)
+                        emit(mlogic.add_state(stamp if stamp is not None else t_ns, T_w_b))
+                        continue
+                    if max_images is not None and n_img >= max_images:
+                        continue
+                    stamp = M.stamp_ns(msg.header.stamp) if hasattr(msg, "header") else t_ns
+                    frame = dlogic.process(M.image_from_msg(msg), stamp)
+                    fid = msg.header.frame_id or FRAMES["camera"]
+                    o.write(TOPICS["detections"], stamp,
+                            M.detection_array_msg(f, stamp, fid, frame.detections, frame.poses))
+                    o.write(TOPICS["gate_poses"], stamp,
+                            M.gate_pose_list_msg(f, stamp, fid, frame.detections, frame.poses,
+                                                 frame.image_size))
+                    n_img += 1
+                    n_det += len(frame)
+                    n_ok += sum(1 for p in frame.poses if p.ok)
+                    emit(mlogic.add_detections(frame))
+                    bar.update(1)
+                emit(mlogic.flush())
+            finally:
+                bar.close()
+            counts = dict(o.counts)
+    return ProcessBagResult(bag, out, img_t, pose_t, n_img, n_det, n_ok, mlogic.n_updates,
+                            mlogic.n_unsynced, mlogic.gates, counts, time.perf_counter() - t_start)
