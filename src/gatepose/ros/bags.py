@@ -407,7 +407,7 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
                 image_topic: str | None = None, pose_topic: str | None = None,
                 mapper: str = "paper", mapper_kwargs: dict | None = None, refine: str = "none",
                 backend: str | None = None, imgsz: int | None = None, conf: float = 0.25,
-                iou: float = 0.7, threads: int = 2, camera: Any = None,
+                iou: float = 0.7, threads: int = 2, kpt_conf: float = 0.5, camera: Any = None,
                 T_b_c: np.ndarray | None = None, extrinsics: str | Path | None = None,
                 extrinsics_key: str | None = None, gate_side_m: float | None = None,
                 sync: Any = None, msg_dirs: Iterable[str | Path] = (), distro: str = "humble",
@@ -424,7 +424,7 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
         pose_topic: state estimate ``T_w_b`` (``PoseStamped``, ``Odometry``, ... or any
             message with a ``pose``); default ``/drone/pose`` or the only pose topic.
         mapper / mapper_kwargs: ``"paper"`` or ``"track"`` and its constructor options.
-        refine: ``"none"`` or ``"edge"``.
+        refine: ``"none"`` or ``"edge"``; kpt_conf: corner confidence for PnP visibility.
         camera: calibration; default from the bag's ``/camera/camera_info``, else the
             preset named by ``extrinsics_key`` / the bag's name.
         T_b_c: (4, 4); default from ``extrinsics`` / ``extrinsics_key``, else the bag's
@@ -494,13 +494,13 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
             extrinsics_key_for(name_hint)  # ConfigError naming --extrinsics-key when unknown
             T_b_c = load_T_b_c(None, flight_name=name_hint)
         if detector is not None:
-            dlogic = DetectorLogic(detector, camera, gate_model, refine=refine)
+            dlogic = DetectorLogic(detector, camera, gate_model, refine=refine, kpt_conf=kpt_conf)
         else:
             if not Path(model).exists():
                 raise InputError(f"{model}: model file not found")
             dlogic = DetectorLogic.from_model(model, camera, backend=backend, imgsz=imgsz, conf=conf,
                                               iou=iou, threads=threads, gate_model=gate_model,
-                                              refine=refine)
+                                              refine=refine, kpt_conf=kpt_conf)
         mlogic = MapperLogic.from_kind(mapper, T_b_c, sync, **(mapper_kwargs or {}))
         n_total = topics[img_t][1] if max_images is None else min(topics[img_t][1], max_images)
         corners_g = gate_model.inner_corners()

@@ -27,11 +27,11 @@ from gatepose.camera import Camera
 from gatepose.containers import Detection, GatePose, MapGate
 from gatepose.errors import ConfigError, InputError
 from gatepose.gate import GateModel
+from gatepose.runtime.pipeline import REFINE_MODES
 
 __all__ = ["FrameDetections", "DetectorLogic", "SyncConfig", "MapUpdate", "MapperLogic",
            "REFINE_MODES", "SYNC_MODES"]
 
-REFINE_MODES = ("none", "edge")
 SYNC_MODES = ("interpolate", "nearest")
 
 
@@ -63,31 +63,39 @@ class FrameDetections:
 class DetectorLogic:
     """Image -> gate detections with PnP poses; the detector node without ROS.
 
+    The detection, refinement and PnP steps are :meth:`FramePipeline.estimate_poses
+    <gatepose.runtime.pipeline.FramePipeline.estimate_poses>` (no mapper), so results
+    equal the direct pipeline's for the same image.
+
     Args:
         detector: anything with ``detect(image_bgr) -> list[Detection]`` (a
             :class:`gatepose.runtime.detector.GateDetector`).
         camera: calibration of the images (their size must match).
         gate_model: gate geometry for PnP (default ``GateModel()``, thesis' 1.524 m).
         refine: ``"none"`` or ``"edge"`` (:func:`gatepose.runtime.refine.refine_detection`).
-        refine_config: optional ``RefineConfig``; pnp_config: optional ``PnPConfig``.
+        kpt_conf: a corner counts as visible for PnP when its confidence is >= this.
+        pnp_config: optional :class:`gatepose.pose.PnPConfig`.
     """
 
     def __init__(self, detector: Any, camera: Camera, gate_model: GateModel | None = None,
-                 refine: str = "none", refine_config: Any = None, pnp_config: Any = None):
+                 refine: str = "none", kpt_conf: float = 0.5, pnp_config: Any = None):
+        from gatepose.runtime.pipeline import FramePipeline
+
         if refine not in REFINE_MODES:
             raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got '{refine}'")
         self.detector = detector
         self.camera = camera
         self.gate_model = gate_model or GateModel()
         self.refine = refine
-        self.refine_config = refine_config
-        self.pnp_config = pnp_config
+        # T_b_c is unused without a mapper: the identity keeps FramePipeline's check happy
+        self._pipeline = FramePipeline(detector, camera, self.gate_model, np.eye(4), mapper=None,
+                                       refine=refine, kpt_conf=kpt_conf, pnp_config=pnp_config)
 
     @classmethod
     def from_model(cls, model: str | Path, camera: Camera, *, backend: str | None = None,
                    imgsz: int | None = None, conf: float = 0.25, iou: float = 0.7,
                    threads: int = 2, **kwargs) -> "DetectorLogic":
-        """Load a ``GateDetector`` (ONNX / OpenVINO model file) and wrap it."""
+        """Load a ``GateDetector`` (ONNX / OpenVINO model file) and wrap it (kwargs: see class)."""
         from gatepose.runtime.detector import GateDetector
 
         det = GateDetector(model, backend=backend, imgsz=imgsz, conf=conf, iou=iou, threads=threads)
@@ -95,17 +103,7 @@ class DetectorLogic:
 
     def estimate(self, image_bgr: np.ndarray) -> tuple[list[Detection], list[GatePose]]:
         """Detections of one (H, W, 3) BGR image and one PnP pose (camera frame) per detection."""
-        from gatepose.pose import estimate_gate_pose
-
-        dets = list(self.detector.detect(image_bgr))
-        if self.refine == "edge":
-            from gatepose.runtime.refine import refine_detection
-
-            dets = [refine_detection(image_bgr, d, self.camera, self.gate_model, self.refine_config)
-                    for d in dets]
-        poses = [estimate_gate_pose(d.corners_px, self.camera, self.gate_model, config=self.pnp_config)
-                 for d in dets]
-        return dets, poses
+        return self._pipeline.estimate_poses(self.detector.detect(image_bgr), image_bgr)
 
     def process(self, image_bgr: np.ndarray, stamp_ns: int) -> FrameDetections:
         """One image (H, W, 3) BGR uint8 stamped ``stamp_ns`` -> :class:`FrameDetections`.
@@ -273,7 +271,10 @@ class MapperLogic:
                 break
             self._pending.pop(0)
             if T_w_b is None:
+                # as the direct pipeline with a missing state: the mapper sees a NaN camera
+                # pose (its own bookkeeping only), and no update is published
                 self.n_unsynced += 1
+                self.mapper.update(np.full((4, 4), np.nan), list(frame.poses))
                 continue
             out.append(self._update(frame, T_w_b))
         self._trim()
