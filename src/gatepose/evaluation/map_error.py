@@ -1,0 +1,381 @@
+"""Map error of a flight: detections (or labels) -> PnP -> mapper -> error against the MoCap gates.
+
+Thesis 4.4/4.6, Tables 4.2-4.3 ("Mapping mean translation error (cm)") and Figure 4.5.
+
+Definitions used throughout:
+
+- **Camera pose**: ``T_w_c = T_w_b @ T_b_c`` from the flight's MoCap body pose of the
+  image's row (``*_cam_ts_sync.csv``) and ``drone_to_camera.json``. Rows whose MoCap is
+  invalid (dropout, frozen) are skipped entirely (no detection, no map update).
+- **Matching**: the map's gates and the MoCap gates (``gate_poses(flight)``, static,
+  robust over the valid rows) are matched one-to-one by the Hungarian algorithm
+  (``scipy.optimize.linear_sum_assignment``) on the distance between gate centres;
+  a pair farther apart than ``max_match_m`` (2.0 m, the thesis' threshold) is not a match.
+  MoCap gates left unmatched are **missed**, map gates left unmatched are **spurious**.
+- **mean +- std over the flight's updates**: after every image in which at least one
+  accepted gate pose was fed to the mapper (with a valid camera pose), the current map
+  (``mapper.gates``) is matched as above and every matched gate contributes one sample,
+  its translation error (centre distance). The flight's mean and (population) std are
+  over all samples of all gates pooled; per gate, over that gate's samples. This is our
+  reading of the thesis' "mean translation error" with its +-: the thesis does not say
+  over what the std runs.
+- **Final error**: the same matching on the map after the last image; per gate its
+  translation error (cm) and rotation error (deg) modulo the gate's 180 deg symmetry
+  (:func:`gatepose.geometry.gate_pose_distance`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gatepose.containers import MapGate
+from gatepose.errors import ConfigError, InputError
+from gatepose.gate import GateModel
+from gatepose.geometry import gate_pose_distance
+
+__all__ = ["match_map", "MapErrorTracker", "GateError", "MapResult", "map_flight", "map_flight_all"]
+
+
+def match_map(map_T_w_g: np.ndarray, true_T_w_g: np.ndarray, max_match_m: float = 2.0
+              ) -> list[tuple[int, int, float, float]]:
+    """Hungarian matching of map gates (M, 4, 4) to true gates (G, 4, 4) on centre distance.
+
+    Returns ``[(map_index, true_index, dt_m, dr_rad), ...]`` for pairs closer than
+    ``max_match_m``; ``dr`` is modulo the gate flip. True gates with NaN poses never match.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    A = np.asarray(map_T_w_g, float).reshape(-1, 4, 4)
+    B = np.asarray(true_T_w_g, float).reshape(-1, 4, 4)
+    if len(A) == 0 or len(B) == 0:
+        return []
+    D = np.linalg.norm(A[:, None, :3, 3] - B[None, :, :3, 3], axis=-1)
+    D = np.where(np.isfinite(D), D, 1e9)
+    rows, cols = linear_sum_assignment(D)
+    out = []
+    for i, j in zip(rows, cols):
+        if D[i, j] < max_match_m:
+            dt, dr = gate_pose_distance(A[i], B[j])
+            out.append((int(i), int(j), float(dt), float(dr)))
+    return out
+
+
+@dataclass
+class GateError:
+    """Error of one MoCap gate: samples over the updates and the final map's error."""
+
+    gate_id: int
+    matched: bool
+    hits: int
+    final_t_cm: float
+    final_r_deg: float
+    mean_t_cm: float
+    std_t_cm: float
+    n_samples: int
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class MapErrorTracker:
+    """Accumulates the per-update translation samples (module docstring) of one mapper.
+
+    Args:
+        T_w_g_true: (G, 4, 4) MoCap gates; ``gate_ids`` (G,) their ids.
+    """
+
+    def __init__(self, T_w_g_true: np.ndarray, gate_ids: Sequence[int] | None = None, max_match_m: float = 2.0):
+        self.T_true = np.asarray(T_w_g_true, float).reshape(-1, 4, 4)
+        self.gate_ids = list(range(len(self.T_true))) if gate_ids is None else [int(g) for g in gate_ids]
+        self.max_match_m = float(max_match_m)
+        self.samples: list[list[float]] = [[] for _ in self.T_true]
+
+    def record(self, map_gates: Sequence[MapGate]) -> None:
+        """Add one update's samples (call after an image that fed accepted poses)."""
+        if not map_gates:
+            return
+        A = np.stack([g.T_w_g for g in map_gates])
+        for _, j, dt, _ in match_map(A, self.T_true, self.max_match_m):
+            self.samples[j].append(dt)
+
+    def finalize(self, map_gates: Sequence[MapGate]) -> tuple[list[GateError], int, list[int]]:
+        """Per-gate errors of the final map: ``(gates, n_spurious, missed_gate_ids)``."""
+        A = np.stack([g.T_w_g for g in map_gates]) if map_gates else np.zeros((0, 4, 4))
+        pairs = {j: (i, dt, dr) for i, j, dt, dr in match_map(A, self.T_true, self.max_match_m)}
+        out = []
+        for j, gid in enumerate(self.gate_ids):
+            s = np.asarray(self.samples[j]) * 100
+            mean = float(s.mean()) if len(s) else float("nan")
+            std = float(s.std()) if len(s) else float("nan")
+            if j in pairs:
+                i, dt, dr = pairs[j]
+                out.append(GateError(gid, True, map_gates[i].hits, dt * 100, float(np.rad2deg(dr)), mean, std, len(s)))
+            else:
+                out.append(GateError(gid, False, 0, float("nan"), float("nan"), mean, std, len(s)))
+        missed = [g.gate_id for g in out if not g.matched]
+        return out, len(A) - len(pairs), missed
+
+    def pooled(self) -> tuple[float, float, int]:
+        """``(mean_cm, std_cm, n)`` over all samples of all gates."""
+        s = np.concatenate([np.asarray(x) for x in self.samples]) * 100 if self.samples else np.zeros(0)
+        if len(s) == 0:
+            return float("nan"), float("nan"), 0
+        return float(s.mean()), float(s.std()), int(len(s))
+
+
+def _fmt(v: float, nd: int = 2) -> str:
+    return "-" if v is None or not np.isfinite(v) else f"{v:.{nd}f}"
+
+
+@dataclass
+class MapResult:
+    """Map error of one flight with one mapper (see the module docstring for the definitions)."""
+
+    flight: str
+    mapper: str
+    source: str                 # "labels" or the model path
+    imgsz: int | None
+    refine: str
+    n_images: int               # rows processed (after stride / max_frames)
+    n_valid_images: int         # rows with a valid MoCap pose and an image (or labels)
+    n_detections: int
+    n_poses: int                # accepted PnP poses
+    rejections: dict
+    mean_t_cm: float            # over the flight's updates, all gates pooled
+    std_t_cm: float
+    n_samples: int
+    final_mean_t_cm: float      # final map, mean over matched gates
+    final_mean_r_deg: float
+    missed: list
+    spurious: int
+    gates: list                 # GateError per MoCap gate
+    map_T_w_g: list = field(default_factory=list, repr=False)    # final map (M, 4, 4) as lists
+    map_hits: list = field(default_factory=list)
+    mocap_T_w_g: list = field(default_factory=list, repr=False)
+    seconds: float = 0.0
+    files: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["gates"] = [g.to_dict() for g in self.gates]
+        return d
+
+    def to_markdown(self) -> str:
+        src = "labels" if self.source == "labels" else f"{Path(self.source).name}" + (
+            f" @ {self.imgsz}" if self.imgsz else "")
+        lines = [f"**{self.flight}** - mapper `{self.mapper}` - {src} - refine {self.refine}", "",
+                 "| gate | matched | hits | mean +- std over updates (cm) | final (cm) | rotation (deg) |",
+                 "| --- | --- | --- | --- | --- | --- |"]
+        for g in self.gates:
+            lines.append(f"| {g.gate_id} | {'yes' if g.matched else 'MISSED'} | {g.hits} | "
+                         f"{_fmt(g.mean_t_cm)} +- {_fmt(g.std_t_cm)} (n={g.n_samples}) | "
+                         f"{_fmt(g.final_t_cm)} | {_fmt(g.final_r_deg)} |")
+        lines.append(f"| **all** | {len(self.gates) - len(self.missed)}/{len(self.gates)} | "
+                     f"{sum(self.map_hits)} | **{_fmt(self.mean_t_cm)} +- {_fmt(self.std_t_cm)}** | "
+                     f"{_fmt(self.final_mean_t_cm)} | {_fmt(self.final_mean_r_deg)} |")
+        rej = ", ".join(f"{k}: {v}" for k, v in sorted(self.rejections.items())) or "none"
+        lines += ["", f"missed gates: {self.missed or 'none'}; spurious map gates: {self.spurious}; "
+                      f"images {self.n_images} ({self.n_valid_images} used), detections {self.n_detections}, "
+                      f"accepted poses {self.n_poses}; rejected: {rej}; {self.seconds:.1f} s"]
+        return "\n".join(lines)
+
+    def summary(self) -> str:
+        text = self.to_markdown()
+        if self.files:
+            text += "\n" + "\n".join(f"wrote {k}: {v}" for k, v in self.files.items())
+        return text
+
+
+# ------------------------------------------------------------------------ flights
+def _load_image(path) -> np.ndarray | None:
+    import cv2
+
+    if path is None:
+        return None
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    return img
+
+
+def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_labels: bool = False,
+                   mappers: Sequence[str] = ("paper", "track"), imgsz: int | None = None, refine: str = "none",
+                   *, out_dir: str | Path | None = None, max_frames: int | None = None, stride: int = 1,
+                   gate_source: str = "rigid-body", conf: float = 0.25, kpt_conf: float = 0.5,
+                   max_match_m: float = 2.0, gate_model: GateModel | None = None, camera=None,
+                   T_b_c: np.ndarray | None = None, strip_frames: int = 0, backend: str | None = None,
+                   progress: bool = False, detector=None) -> list[MapResult]:
+    """Run detection (or the flight's labels), PnP and each mapper over one flight.
+
+    Args:
+        flight_dir: a TII flight folder (``read_flight``).
+        model: an exported detector (``.onnx`` / OpenVINO ``.xml``) for
+            :class:`gatepose.runtime.detector.GateDetector`; or ``use_labels=True`` for the
+            flight's label TXTs (the thesis' "Label" baseline). Exactly one of the two
+            (``detector``, an object with ``detect``, may replace ``model``).
+        mappers: names for :func:`gatepose.mapping.make_mapper`; all see the same poses.
+        imgsz: detector input size (None: the model's own).
+        refine: ``"none"`` or ``"edge"`` corner refinement before PnP.
+        out_dir: if given, writes ``map_<mapper>.json`` / ``.md``, ``map.png`` (top-down
+            plot, all mappers) and, with ``strip_frames > 0``, ``detections.jpg``.
+        max_frames, stride: process rows ``0, stride, 2 stride, ...`` up to ``max_frames`` rows.
+        gate_source: MoCap gate poses from the ``"rigid-body"`` columns or the ``"markers"``.
+        camera, T_b_c, gate_model: override the flight's camera preset, extrinsics, gate.
+
+    Returns:
+        One :class:`MapResult` per mapper, in the order of ``mappers``.
+    """
+    from gatepose.dataset.tii import camera_for_flight, gate_poses, load_T_b_c, read_flight
+    from gatepose.mapping.base import make_mapper
+    from gatepose.runtime.pipeline import FramePipeline, labels_to_detections
+
+    if (model is None and detector is None) == (not use_labels):
+        raise ConfigError("give exactly one of --model M or --labels")
+    if stride < 1 or (max_frames is not None and max_frames < 1):
+        raise ConfigError("stride and max_frames must be >= 1")
+    t0 = time.perf_counter()
+    flight = read_flight(flight_dir, read_labels=use_labels)
+    if len(flight) == 0:
+        raise InputError(f"{flight_dir}: flight has no rows")
+    camera = camera or camera_for_flight(flight.name)
+    T_b_c = load_T_b_c(flight_name=flight.name) if T_b_c is None else np.asarray(T_b_c, float)
+    gm = gate_model or GateModel()
+    T_true = gate_poses(flight, source=gate_source)
+    if model is not None and detector is None:
+        from gatepose.runtime.detector import GateDetector
+
+        kw = {"imgsz": imgsz, "conf": conf}
+        if backend:
+            kw["backend"] = backend
+        detector = GateDetector(model, **kw)
+        if imgsz is None:
+            imgsz = (getattr(detector, "metadata", {}) or {}).get("imgsz")
+            if isinstance(imgsz, (list, tuple)):
+                imgsz = imgsz[0]
+    pipe = FramePipeline(detector if not use_labels else None, camera, gm, T_b_c, None, refine=refine,
+                         kpt_conf=kpt_conf)
+    maps = {name: make_mapper(name) for name in mappers}
+    trackers = {name: MapErrorTracker(T_true, flight.gate_ids, max_match_m) for name in mappers}
+    rows = list(range(0, len(flight), stride))
+    if max_frames is not None:
+        rows = rows[:max_frames]
+    strip_rows = set(np.linspace(0, len(rows) - 1, strip_frames).round().astype(int).tolist()) \
+        if strip_frames > 0 and rows else set()
+    need_image = not use_labels or refine != "none" or bool(strip_rows)
+    rejections: Counter = Counter()
+    n_det = n_pose = n_valid = 0
+    strip: list[np.ndarray] = []
+    if use_labels and flight.labels is None:
+        raise InputError(f"{flight_dir}: no labels read")
+    iterator = rows
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(rows, desc=f"map {flight.name}", unit="img")
+    for k, r in enumerate(iterator):
+        if not flight.valid[r]:
+            continue
+        img_path = flight.image_paths[r] if flight.image_paths else None
+        image = _load_image(img_path) if need_image else None
+        if use_labels:
+            labels = flight.labels[r]
+            if labels is None:
+                continue
+            dets = labels_to_detections(labels)
+        else:
+            if image is None:
+                continue
+            dets = detector.detect(image)
+        n_valid += 1
+        dets, poses = pipe.estimate_poses(dets, image)
+        T_w_c = pipe.camera_pose(flight.T_w_b[r])
+        n_det += len(dets)
+        accepted = [p for p in poses if p.ok]
+        n_pose += len(accepted)
+        rejections.update(p.reason for p in poses if not p.ok)
+        for name, m in maps.items():
+            m.update(T_w_c, poses)
+            if accepted:
+                trackers[name].record(m.gates)
+        if k in strip_rows and image is not None:
+            from gatepose.evaluation.plots import draw_detections
+
+            strip.append(draw_detections(image, dets, poses, text=f"{flight.name} #{r}"))
+    if n_valid == 0:
+        raise InputError(f"{flight_dir}: no usable rows (valid MoCap with an image"
+                         f"{' and labels' if use_labels else ''})")
+    seconds = time.perf_counter() - t0
+    results = []
+    for name, m in maps.items():
+        gates = m.gates
+        per_gate, spurious, missed = trackers[name].finalize(gates)
+        mean, std, n = trackers[name].pooled()
+        matched = [g for g in per_gate if g.matched]
+        results.append(MapResult(
+            flight=flight.name, mapper=name, source="labels" if use_labels else str(model or "detector"),
+            imgsz=None if use_labels else (int(imgsz) if imgsz else None), refine=refine,
+            n_images=len(rows), n_valid_images=n_valid, n_detections=n_det, n_poses=n_pose,
+            rejections=dict(rejections), mean_t_cm=mean, std_t_cm=std, n_samples=n,
+            final_mean_t_cm=float(np.mean([g.final_t_cm for g in matched])) if matched else float("nan"),
+            final_mean_r_deg=float(np.mean([g.final_r_deg for g in matched])) if matched else float("nan"),
+            missed=missed, spurious=spurious, gates=per_gate,
+            map_T_w_g=[g.T_w_g.tolist() for g in gates], map_hits=[g.hits for g in gates],
+            mocap_T_w_g=T_true.tolist(), seconds=seconds))
+    if out_dir is not None:
+        _write_outputs(Path(out_dir), results, flight, gm, strip)
+    return results
+
+
+def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, strip: list) -> None:
+    from gatepose.evaluation.plots import atomic_write_bytes, image_strip, plot_map_top_down
+
+    out.mkdir(parents=True, exist_ok=True)
+    traj = flight.T_w_b[flight.valid, :3, 3] if np.any(flight.valid) else None
+    png = out / "map.png"
+    plot_map_top_down(png, np.asarray(results[0].mocap_T_w_g), {f"{r.mapper} mapper": np.asarray(r.map_T_w_g)
+                                                                for r in results},
+                      traj, title=f"{flight.name}: MoCap (green) vs estimated", gate_side=gm.inner_side)
+    files = {"plot": str(png)}
+    if strip:
+        import cv2
+
+        ok, buf = cv2.imencode(".jpg", image_strip(strip, cols=4, scale=0.5), [cv2.IMWRITE_JPEG_QUALITY, 85])
+        if ok:
+            files["detections"] = str(atomic_write_bytes(out / "detections.jpg", buf.tobytes()))
+    for r in results:
+        r.files = dict(files)
+        r.files["json"] = str(out / f"map_{r.mapper}.json")
+        r.files["markdown"] = str(out / f"map_{r.mapper}.md")
+    for r in results:
+        atomic_write_bytes(r.files["json"], json.dumps(_jsonable(r.to_dict()), indent=2).encode())
+        atomic_write_bytes(r.files["markdown"], (r.to_markdown() + "\n").encode())
+
+
+def _jsonable(obj):
+    import math
+
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def map_flight(flight_dir: str | Path, model: str | Path | None = None, use_labels: bool = False,
+               mapper: str = "paper", imgsz: int | None = None, refine: str = "none", **kwargs) -> MapResult:
+    """:func:`map_flight_all` with one mapper (``"paper"`` or ``"track"``); same keyword options."""
+    return map_flight_all(flight_dir, model=model, use_labels=use_labels, mappers=(mapper,), imgsz=imgsz,
+                          refine=refine, **kwargs)[0]

@@ -1,0 +1,117 @@
+"""The per-frame pipeline: image -> detections -> (refined corners) -> PnP gate poses -> map update.
+
+No torch, no Ultralytics: the detector is anything with ``detect(image_bgr) ->
+list[Detection]`` (normally :class:`gatepose.runtime.detector.GateDetector`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gatepose.camera import Camera
+from gatepose.containers import Detection, GateLabel, GatePose
+from gatepose.errors import ConfigError
+from gatepose.gate import GateModel
+from gatepose.pose import PnPConfig, estimate_gate_pose
+
+__all__ = ["FramePipeline", "FrameResult", "labels_to_detections", "REFINE_MODES"]
+
+REFINE_MODES = ("none", "edge")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """One frame's output: ``detections``, one ``GatePose`` per detection (same order, rejected
+    ones included with their reason) and the camera pose ``T_w_c`` (4, 4) used (NaN when the
+    state estimate was missing)."""
+
+    detections: list = field(default_factory=list)
+    poses: list = field(default_factory=list)
+    T_w_c: np.ndarray = field(default_factory=lambda: np.full((4, 4), np.nan))
+
+    @property
+    def accepted(self) -> list[GatePose]:
+        return [p for p in self.poses if p.ok]
+
+
+def labels_to_detections(labels: Sequence[GateLabel], min_visibility: int = 1) -> list[Detection]:
+    """Ground-truth labels as detections (score 1; ``corner_conf`` 1 where visibility >= ``min_visibility``)."""
+    out = []
+    for lab in labels:
+        conf = (np.asarray(lab.visibility) >= min_visibility).astype(float)
+        out.append(Detection(lab.box_xyxy, 1.0, lab.corners_px, conf, class_id=lab.class_id))
+    return out
+
+
+class FramePipeline:
+    """Detection, optional corner refinement, PnP and mapping for one frame at a time.
+
+    Args:
+        detector: object with ``detect(image_bgr (H, W, 3) uint8) -> list[Detection]``
+            (may be None when only :meth:`process_detections` is used).
+        camera: the image's intrinsics/distortion.
+        gate_model: gate geometry (inner side for PnP).
+        T_b_c: (4, 4) camera pose in the body frame.
+        mapper: a :class:`gatepose.mapping.base.Mapper` or None (no mapping).
+        refine: ``"none"`` or ``"edge"`` (:func:`gatepose.runtime.refine.refine_detection`).
+        kpt_conf: a corner counts as visible when its confidence is >= this (Ultralytics'
+            keypoint-drawing default 0.5).
+        pnp_config: thresholds of :func:`gatepose.pose.estimate_gate_pose`.
+    """
+
+    def __init__(self, detector, camera: Camera, gate_model: GateModel, T_b_c: np.ndarray, mapper=None,
+                 refine: str = "none", kpt_conf: float = 0.5, pnp_config: PnPConfig | None = None):
+        if refine not in REFINE_MODES:
+            raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {refine!r}")
+        T_b_c = np.asarray(T_b_c, dtype=float)
+        if T_b_c.shape != (4, 4) or not np.all(np.isfinite(T_b_c)):
+            raise ConfigError("T_b_c must be a finite (4, 4) transform")
+        self.detector = detector
+        self.camera = camera
+        self.gate_model = gate_model
+        self.T_b_c = T_b_c
+        self.mapper = mapper
+        self.refine = refine
+        self.kpt_conf = float(kpt_conf)
+        self.pnp_config = pnp_config
+        self._refine_fn = None
+        if refine == "edge":
+            from gatepose.runtime.refine import refine_detection  # lazy: only when asked for
+
+            self._refine_fn = refine_detection
+
+    def process(self, image_bgr: np.ndarray, T_w_b: np.ndarray) -> FrameResult:
+        """Run the detector on ``image_bgr`` (H, W, 3) uint8, then :meth:`process_detections`."""
+        if self.detector is None:
+            raise ConfigError("FramePipeline.process needs a detector")
+        return self.process_detections(self.detector.detect(image_bgr), T_w_b, image_bgr)
+
+    def estimate_poses(self, detections: Sequence[Detection], image_bgr: np.ndarray | None = None
+                       ) -> tuple[list[Detection], list[GatePose]]:
+        """Refine (if enabled and an image is given) and PnP every detection."""
+        dets = list(detections)
+        if self._refine_fn is not None and image_bgr is not None:
+            dets = [self._refine_fn(image_bgr, d, self.camera, self.gate_model) for d in dets]
+        poses = [estimate_gate_pose(d.corners_px, self.camera, self.gate_model,
+                                    visibility=(d.corner_conf >= self.kpt_conf).astype(float),
+                                    config=self.pnp_config) for d in dets]
+        return dets, poses
+
+    def camera_pose(self, T_w_b: np.ndarray) -> np.ndarray:
+        """``T_w_c = T_w_b @ T_b_c`` (4, 4); NaN when ``T_w_b`` is missing or not finite."""
+        T_w_b = np.asarray(T_w_b, dtype=float) if T_w_b is not None else np.full((4, 4), np.nan)
+        if T_w_b.shape != (4, 4) or not np.all(np.isfinite(T_w_b)):
+            return np.full((4, 4), np.nan)
+        return T_w_b @ self.T_b_c
+
+    def process_detections(self, detections: Sequence[Detection], T_w_b: np.ndarray,
+                           image_bgr: np.ndarray | None = None) -> FrameResult:
+        """PnP the given detections (e.g. labels via :func:`labels_to_detections`) and update the map."""
+        dets, poses = self.estimate_poses(detections, image_bgr)
+        T_w_c = self.camera_pose(T_w_b)
+        if self.mapper is not None:
+            self.mapper.update(T_w_c, poses)  # NaN T_w_c: the mapper only runs its own bookkeeping
+        return FrameResult(dets, poses, T_w_c)
