@@ -100,3 +100,56 @@ def tiny_dataset(tiny_sources, tmp_path_factory):
     flights, scenes = tiny_sources
     out = tmp_path_factory.mktemp("tiny_dataset")
     return build_dataset([flights], [scenes], ["flight-06a-ellipse"], out)
+
+
+def _is_local(address) -> bool:
+    import ipaddress
+
+    if isinstance(address, (str, bytes)):  # AF_UNIX path
+        return True
+    host = address[0] if isinstance(address, tuple) and address else address
+    if host in ("localhost", "", None):
+        return True
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        return False  # a host name: would need DNS + a remote connect
+    return ip.is_loopback or ip.is_unspecified
+
+
+class NetworkAttempt(AssertionError):
+    pass
+
+
+@pytest.fixture
+def no_network(monkeypatch):
+    """Fail on any socket connection to a non-local address (and record it)."""
+    import socket
+
+    attempts: list = []
+    real_connect, real_connect_ex = socket.socket.connect, socket.socket.connect_ex
+    real_create = socket.create_connection
+
+    def connect(self, address, *a, **k):
+        if not _is_local(address):
+            attempts.append(address)
+            raise NetworkAttempt(f"network connection attempted: {address}")
+        return real_connect(self, address, *a, **k)
+
+    def connect_ex(self, address, *a, **k):
+        if not _is_local(address):
+            attempts.append(address)
+            raise NetworkAttempt(f"network connection attempted: {address}")
+        return real_connect_ex(self, address, *a, **k)
+
+    def create_connection(address, *a, **k):
+        if not _is_local(address):
+            attempts.append(address)
+            raise NetworkAttempt(f"network connection attempted: {address}")
+        return real_create(address, *a, **k)
+
+    monkeypatch.setattr(socket.socket, "connect", connect)
+    monkeypatch.setattr(socket.socket, "connect_ex", connect_ex)
+    monkeypatch.setattr(socket, "create_connection", create_connection)
+    yield attempts
+    assert not attempts, f"network connections attempted: {attempts}"
