@@ -1,0 +1,48 @@
+"""``gatepose map FLIGHT_DIR (--model M | --labels)``: map a flight and report the map error."""
+
+from __future__ import annotations
+
+import argparse
+
+from gatepose.cli._common import add_output_flags, emit
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "map", help="map a flight (detector or labels -> PnP -> mapper) and report the map error",
+        description="Run detection (--model) or take the flight's labels (--labels), PnP and the "
+                    "mapper over a TII flight, match the map to the MoCap gates and report the "
+                    "translation error (cm, mean +- std over the flight's updates, and the final "
+                    "map's), rotation error modulo the gate symmetry, missed and spurious gates.")
+    p.add_argument("flight_dir", metavar="FLIGHT_DIR", help="TII flight folder")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--model", metavar="M", help="exported detector (.onnx or OpenVINO .xml)")
+    src.add_argument("--labels", action="store_true", help="use the flight's label TXTs (Label baseline)")
+    p.add_argument("--mapper", choices=("paper", "track", "both"), default="paper",
+                   help="thesis Algorithms 1-2 (paper), SE(3) fusion (track), or both (default: paper)")
+    p.add_argument("--imgsz", type=int, default=None, help="detector input size (default: the model's)")
+    p.add_argument("--refine", choices=("none", "edge"), default="none", help="corner refinement before PnP")
+    p.add_argument("--backend", choices=("ort", "openvino"), default=None, help="detector backend")
+    p.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
+                   help="MoCap gate poses from the rigid-body columns or the markers")
+    p.add_argument("--max-frames", type=int, default=None, help="process at most N images")
+    p.add_argument("--stride", type=int, default=1, help="process every k-th image")
+    p.add_argument("--strip", type=int, default=0, metavar="N", help="write an image strip of N overlays")
+    p.add_argument("--out", default=None, metavar="DIR", help="write JSON, Markdown and the map plot here")
+    add_output_flags(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gatepose.evaluation.map_error import map_flight_all
+
+    mappers = ("paper", "track") if args.mapper == "both" else (args.mapper,)
+    results = map_flight_all(args.flight_dir, model=args.model, use_labels=args.labels, mappers=mappers,
+                             imgsz=args.imgsz, refine=args.refine, out_dir=args.out,
+                             max_frames=args.max_frames, stride=args.stride, gate_source=args.gate_source,
+                             strip_frames=args.strip, backend=args.backend, progress=not args.json)
+    if len(results) == 1:
+        emit(results[0], args)
+    else:
+        emit({"results": results}, args, text="\n\n".join(r.summary() for r in results))
+    return 0

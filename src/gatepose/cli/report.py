@@ -1,0 +1,34 @@
+"""``gatepose report --benchmark DIR``: thesis Tables 4.2/4.3 side by side (Markdown + JSON)."""
+
+from __future__ import annotations
+
+import argparse
+
+from gatepose.cli._common import add_output_flags, emit
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "report", help="thesis Tables 4.2/4.3: label vs prediction map error, paper vs track mapper",
+        description="Map the benchmark's test flights (06 and 09) with their labels and with every "
+                    "exported model in --models-dir, with both mappers, and print the mean +- std "
+                    "translation error (cm) next to the thesis' numbers.")
+    p.add_argument("--benchmark", required=True, metavar="DIR", help="benchmark folder (e.g. data/benchmark)")
+    p.add_argument("--models-dir", default="models", metavar="DIR", help="exported .onnx models (default: models/)")
+    p.add_argument("--flights", nargs="+", default=["06", "09"], help="flight numbers (default: 06 09)")
+    p.add_argument("--refine", choices=("none", "edge"), default="none")
+    p.add_argument("--max-frames", type=int, default=None, help="quick look: at most N images per flight")
+    p.add_argument("--stride", type=int, default=1)
+    p.add_argument("--out", default=None, metavar="DIR", help="write report.md, report.json and map plots here")
+    add_output_flags(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gatepose.evaluation.report import build_report
+
+    res = build_report(args.benchmark, models_dir=args.models_dir, out_dir=args.out, flights=args.flights,
+                       max_frames=args.max_frames, stride=args.stride, refine=args.refine,
+                       progress=not args.json)
+    emit(res, args)
+    return 0
