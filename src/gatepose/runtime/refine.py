@@ -1,0 +1,656 @@
+"""Sub-pixel refinement of a gate's 4 inner corners on the full-resolution image.
+
+The network places corners to about a pixel of its own input (3 px of the 640x480
+image at imgsz 192). The inner edges of the gate's frame are straight in 3D, hence
+straight after undistortion, and they are visible over their whole length: fitting a
+line to each side and intersecting neighbours recovers the corners to a fraction of a
+pixel. Steps (all vectorised over the four sides):
+
+1. Sample each side of the coarse quadrilateral *as a curve*: points interpolated on the
+   straight side in undistorted coordinates, distorted back, so the band follows the
+   lens' curvature. Along the local normal of each sample, a band of
+   ``clip(0.1 x side, 4, 16)`` px is read by bilinear interpolation (cv2.remap) of a
+   float crop of the image around the gate.
+2. Per side pick the colour channel and polarity with the strongest consistent edge;
+   per sample take the innermost strong gradient peak (the opening's silhouette lies
+   inside the frame's other edges), sub-pixel by a parabola.
+3. Undistort the edge points (exact Newton, :meth:`Camera.undistort`), fit each side's
+   line robustly (deterministic pair-RANSAC, then Huber IRLS).
+4. Fit the gate's pose to the edge points of all good sides (Gauss-Newton on the
+   point-to-projected-edge distances, starting from PnP on the coarse corners, a weak
+   prior on the coarse corners). The frame has a depth: the opening's visible boundary
+   is the back (or front) edge of each bar, not the mid-plane the labels use. The pose
+   says which edge each side sees and how far its intersection lies from the
+   mid-plane corner; that small correction is added. A side without enough evidence
+   borrows its line from the pose (three good sides rescue a fourth); a side whose line
+   disagrees with the pose is dropped.
+5. Intersect neighbouring lines, add the depth correction, distort back.
+
+A corner keeps its coarse position, with quality 0, when its evidence is weak: a
+missing line, no edge support near the corner on both of its sides (occluded, outside
+the image), or a move beyond ``max_shift`` px. Never raises for corners outside the
+image, NaN corners or a blank image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gatepose.camera import Camera
+from gatepose.containers import Detection
+from gatepose.gate import GateModel
+
+__all__ = ["RefineConfig", "RefineResult", "refine_corners", "refine_corners_full",
+           "refine_detection", "refine_detections"]
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Edge refinement settings (defaults: the issue-6 prototype, tuned on synthetic gates).
+
+    Attributes:
+        band_frac, band_min_px, band_max_px: half-width of the search band along each
+            side's normal: ``clip(band_frac x side length, min, max)`` px.
+        samples_min, samples_max, sample_spacing_px: samples per side
+            (``clip(side / spacing, min, max)``).
+        t_margin: skip this fraction of each side at both ends (the neighbouring side's
+            edges live there).
+        peak_ratio: a gradient peak counts when it reaches this fraction of the sample's
+            strongest peak; the innermost counting peak is taken.
+        min_contrast: weakest accepted edge (grey levels per pixel of the 0-255 image).
+        inlier_px: line inlier distance (undistorted px).
+        min_inlier_frac: a side is good when at least this fraction of its samples are
+            inliers of its line.
+        corner_support: fraction of inliers needed in the part of a side next to a
+            corner (``near_frac`` of the side) for that side to support the corner.
+        max_shift_px, max_shift_frac: a refined corner may move at most
+            ``min(max_shift_px, max(2, max_shift_frac x shortest side))`` px.
+        consistency_px: a side whose edge points lie (median) farther than this from the
+            pose's projected edge is dropped.
+        prior_sigma_px: weight of the coarse corners in the pose fit (their std, px).
+        use_pose: fit the pose (depth correction, rescue of a weak side).
+        corners_from: "lines" (intersect the per-side lines: tolerant of a gate that is
+            not a perfect square) or "pose" (project the fitted pose's corners).
+        blur_sigma: optional Gaussian pre-smoothing of the crop (px), 0 = none.
+    """
+
+    band_frac: float = 0.1
+    band_min_px: float = 4.0
+    band_max_px: float = 16.0
+    samples_min: int = 8
+    samples_max: int = 40
+    sample_spacing_px: float = 3.0
+    t_margin: float = 0.1
+    peak_ratio: float = 0.5
+    min_contrast: float = 6.0
+    inlier_px: float = 1.0
+    min_inlier_frac: float = 0.35
+    corner_support: float = 0.3
+    near_frac: float = 0.35
+    max_shift_px: float = 8.0
+    max_shift_frac: float = 0.15
+    consistency_px: float = 1.0
+    prior_sigma_px: float = 4.0
+    use_pose: bool = True
+    corners_from: str = "lines"
+    blur_sigma: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.corners_from not in ("lines", "pose"):
+            raise ValueError(f"RefineConfig.corners_from must be 'lines' or 'pose', got {self.corners_from!r}")
+        if not (0 < self.band_min_px <= self.band_max_px):
+            raise ValueError("RefineConfig: need 0 < band_min_px <= band_max_px")
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Everything :func:`refine_corners_full` found for one gate.
+
+    ``corners_px`` (4, 2) refined (or coarse) corners, ``quality`` (4,) in [0, 1] (0 =
+    coarse kept), ``refined`` (4,) bool, ``side_ok`` (4,) bool (sides tl-tr, tr-br,
+    br-bl, bl-tl with a good own line), ``side_quality`` (4,), ``T_c_g`` (4, 4) the fitted
+    pose in the *gate* frame convention (NaN when none), ``edge_points_px`` list of 4
+    (Ni, 2) distorted pixels that were inliers, ``reason`` per corner.
+    """
+
+    corners_px: np.ndarray
+    quality: np.ndarray
+    refined: np.ndarray
+    side_ok: np.ndarray
+    side_quality: np.ndarray
+    T_c_g: np.ndarray
+    edge_points_px: list
+    reasons: tuple
+
+
+# Local fitting frame of the gate: u right, v down (as in the image for a camera in
+# front), w along the gate normal away from the camera. u = -y, v = -z, w = x of the
+# gate frame (a proper rotation), so tl = (-a, -a, 0), tr = (a, -a, 0), ...
+_LOGPEAK = True
+_INTERP = 2  # cv2.INTER_CUBIC: less peak-locking than bilinear
+_R_G_L = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # gate <- local
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices."""
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(w))
+    S = _skew(w)
+    if th < 1e-12:
+        return np.eye(3) + S
+    return np.eye(3) + np.sin(th) / th * S + (1 - np.cos(th)) / th ** 2 * (S @ S)
+
+
+def _to_gray_or_bgr(image: np.ndarray) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 2:
+        return img[:, :, None]
+    if img.ndim == 3 and img.shape[2] in (1, 3, 4):
+        return img[:, :, :3]
+    raise ValueError(f"image must be (H, W), (H, W, 1) or (H, W, 3), got {img.shape}")
+
+
+class _Geometry:
+    """Undistorted-pixel helpers of one camera: ``u = K [x, y, 1]`` (ideal pinhole)."""
+
+    def __init__(self, camera: Camera):
+        self.cam = camera
+        self.K = camera.K
+        self.Kinv = np.linalg.inv(camera.K)
+
+    def undist(self, px: np.ndarray) -> np.ndarray:
+        return self.cam.undistort(px)
+
+    def dist(self, u: np.ndarray) -> np.ndarray:
+        u = np.asarray(u, float).reshape(-1, 2)
+        h = np.concatenate([u, np.ones((len(u), 1))], 1) @ self.Kinv.T
+        return self.cam.distort_normalized(h[:, :2] / h[:, 2:3])
+
+
+# ------------------------------------------------------------------------- sampling
+def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: RefineConfig):
+    """Edge points per side: list of 4 dicts (points_px (M, 2), t (M,), strength, n_samples)."""
+    import cv2
+
+    H, W = img.shape[:2]
+    a_u = coarse_u
+    b_u = np.roll(coarse_u, -1, axis=0)
+    # Side lengths in the distorted image (chord), for band and sample count.
+    c_px = geo.dist(coarse_u)
+    side_len = np.linalg.norm(np.roll(c_px, -1, 0) - c_px, axis=1)
+    band = np.clip(cfg.band_frac * side_len, cfg.band_min_px, cfg.band_max_px)
+    ns = np.clip(np.round(side_len / cfg.sample_spacing_px), cfg.samples_min, cfg.samples_max).astype(int)
+    n_max = int(ns.max())
+    # Sample parameters per side, padded to n_max (padding flagged invalid).
+    t = np.zeros((4, n_max))
+    t_valid = np.zeros((4, n_max), bool)
+    for s in range(4):
+        t[s, :ns[s]] = np.linspace(cfg.t_margin, 1 - cfg.t_margin, ns[s])
+        t_valid[s, :ns[s]] = True
+    eps = 1e-3
+    tt = np.stack([t - eps, t, t + eps], 0)  # (3, 4, n)
+    pts_u = a_u[None, :, None, :] + tt[..., None] * (b_u - a_u)[None, :, None, :]
+    pts_d = geo.dist(pts_u.reshape(-1, 2)).reshape(3, 4, n_max, 2)
+    centre = pts_d[1]
+    tang = pts_d[2] - pts_d[0]
+    tang /= np.maximum(np.linalg.norm(tang, axis=-1, keepdims=True), 1e-12)
+    normal = np.stack([tang[..., 1], -tang[..., 0]], -1)  # outward for clockwise tl,tr,br,bl
+    quad_c = np.mean(c_px, axis=0)
+    flip = np.sum(normal * (centre - quad_c), axis=-1).mean(axis=1) < 0
+    normal[flip] *= -1
+    # Offsets along the normal: 0.5 px steps; derivative over a 1 px baseline.
+    hmax = float(band.max())
+    n_off = int(np.ceil(hmax / 0.5)) + 1
+    offs = np.arange(-n_off, n_off + 1) * 0.5  # includes +-0.5 px beyond the band for the derivative
+    grid = centre[:, :, None, :] + offs[None, None, :, None] * normal[:, :, None, :]  # (4, n, O, 2)
+    finite = np.all(np.isfinite(grid), axis=(-1, -2))
+    inside = finite & np.all((grid[..., 0] >= 0) & (grid[..., 0] <= W - 1)
+                             & (grid[..., 1] >= 0) & (grid[..., 1] <= H - 1), axis=-1)
+    valid = t_valid & inside
+    out = []
+    if not valid.any():
+        return [dict(points=np.zeros((0, 2)), t=np.zeros(0), strength=np.zeros(0), n=int(ns[s]),
+                     band=float(band[s]), contrast=0.0) for s in range(4)], side_len
+    g = grid[valid]
+    x0 = max(int(np.floor(g[..., 0].min())) - 1, 0)
+    y0 = max(int(np.floor(g[..., 1].min())) - 1, 0)
+    x1 = min(int(np.ceil(g[..., 0].max())) + 2, W)
+    y1 = min(int(np.ceil(g[..., 1].max())) + 2, H)
+    crop = img[y0:y1, x0:x1].astype(np.float32)
+    if cfg.blur_sigma > 0:
+        crop = cv2.GaussianBlur(crop, (0, 0), cfg.blur_sigma)
+    if crop.ndim == 2:
+        crop = crop[:, :, None]
+    C = crop.shape[2]
+    mx = np.nan_to_num(grid[..., 0] - x0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
+    my = np.nan_to_num(grid[..., 1] - y0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
+    prof = cv2.remap(crop, mx, my, _INTERP, borderMode=cv2.BORDER_REPLICATE)
+    prof = prof.reshape(4, n_max, 2 * n_off + 1, C)
+    deriv = prof[:, :, 2:, :] - prof[:, :, :-2, :]  # (4, n, O-2, C) at offs[1:-1]
+    o_in = offs[1:-1]
+    in_band = np.abs(o_in)[None, :] <= band[:, None]  # (4, O-2)
+    for s in range(4):
+        vs = valid[s]
+        if vs.sum() < 3:
+            out.append(dict(points=np.zeros((0, 2)), t=np.zeros(0), strength=np.zeros(0),
+                            n=int(ns[s]), band=float(band[s]), contrast=0.0))
+            continue
+        d = deriv[s][vs][:, in_band[s], :]  # (m, B, C)
+        ob = o_in[in_band[s]]
+        # Channel and polarity: strongest median peak.
+        best = None
+        for sgn in (1.0, -1.0):
+            pk = np.median(np.max(sgn * d, axis=1), axis=0)  # (C,)
+            c = int(np.argmax(pk))
+            if best is None or pk[c] > best[0]:
+                best = (float(pk[c]), c, sgn)
+        contrast, c, sgn = best
+        G = sgn * d[:, :, c]  # (m, B)
+        gmax = G.max(axis=1)
+        Gp = np.pad(G, ((0, 0), (1, 1)), constant_values=-np.inf)
+        is_pk = (Gp[:, 1:-1] > Gp[:, :-2]) & (Gp[:, 1:-1] >= Gp[:, 2:])
+        ok_pk = is_pk & (G >= cfg.peak_ratio * gmax[:, None]) & (G >= cfg.min_contrast)
+        has = ok_pk.any(axis=1)
+        j = np.argmax(ok_pk, axis=1)  # innermost (lowest offset) qualifying peak
+        B = G.shape[1]
+        interior = (j > 0) & (j < B - 1)
+        keep = has & interior
+        jj = np.clip(j, 1, B - 2)
+        rows = np.arange(len(G))
+        gm, g0, gp = G[rows, jj - 1], G[rows, jj], G[rows, jj + 1]
+        if _LOGPEAK:  # Gaussian 3-point fit: unbiased for a Gaussian-shaped gradient peak
+            fl = max(1e-3, 1e-3 * float(np.max(g0)) if len(g0) else 1e-3)
+            gm, g0, gp = (np.log(np.maximum(v, fl)) for v in (gm, g0, gp))
+        den = gm - 2 * g0 + gp
+        delta = np.where(np.abs(den) > 1e-9, 0.5 * (gm - gp) / np.where(den == 0, 1, den), 0.0)
+        delta = np.clip(delta, -0.5, 0.5)
+        off = ob[jj] + delta * 0.5
+        cen = centre[s][vs]
+        nor = normal[s][vs]
+        p = cen + off[:, None] * nor
+        out.append(dict(points=p[keep], t=t[s][vs][keep], strength=g0[keep], n=int(ns[s]),
+                        band=float(band[s]), contrast=contrast))
+    return out, side_len
+
+
+# ----------------------------------------------------------------------- line fits
+def _fit_line(p: np.ndarray, cfg: RefineConfig):
+    """Robust line through undistorted points (M, 2): (l (3,) with |l[:2]| = 1, inlier mask)."""
+    m = len(p)
+    if m < 3:
+        return None, np.zeros(m, bool)
+    # Deterministic pair-RANSAC: pairs between the first and the last third.
+    k = max(m // 3, 1)
+    i_idx, j_idx = np.meshgrid(np.arange(k), np.arange(m - k, m), indexing="ij")
+    i_idx, j_idx = i_idx.ravel(), j_idx.ravel()
+    if len(i_idx) > 150:
+        sel = np.linspace(0, len(i_idx) - 1, 150).astype(int)
+        i_idx, j_idx = i_idx[sel], j_idx[sel]
+    a, b = p[i_idx], p[j_idx]
+    d = b - a
+    nrm = np.stack([-d[:, 1], d[:, 0]], 1)
+    ln = np.linalg.norm(nrm, axis=1)
+    good = ln > 1e-9
+    if not good.any():
+        return None, np.zeros(m, bool)
+    nrm = nrm[good] / ln[good, None]
+    c = -np.sum(nrm * a[good], axis=1)
+    dist = np.abs(p @ nrm.T + c[None, :])  # (m, pairs)
+    score = np.sum(np.minimum(dist, 2 * cfg.inlier_px) ** 2, axis=0)  # MSAC
+    best = int(np.argmin(score))
+    line = np.array([nrm[best, 0], nrm[best, 1], c[best]])
+    # Huber IRLS (weighted total least squares).
+    kh = cfg.inlier_px
+    for _ in range(5):
+        r = p @ line[:2] + line[2]
+        w = np.where(np.abs(r) <= kh, 1.0, kh / np.maximum(np.abs(r), 1e-12))
+        w = np.where(np.abs(r) > 4 * kh, 0.0, w)
+        if w.sum() < 2:
+            break
+        mu = (w[:, None] * p).sum(0) / w.sum()
+        q = p - mu
+        cov = (w[:, None] * q).T @ q
+        evals, evecs = np.linalg.eigh(cov)
+        nvec = evecs[:, 0]
+        line = np.array([nvec[0], nvec[1], -nvec @ mu])
+    r = p @ line[:2] + line[2]
+    return line, np.abs(r) <= cfg.inlier_px
+
+
+def _intersect(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
+    x = np.cross(l1, l2)
+    if abs(x[2]) < 1e-12:
+        return np.array([np.nan, np.nan])
+    return x[:2] / x[2]
+
+
+# ----------------------------------------------------------------------- pose fit
+class _PoseModel:
+    """The gate's inner silhouette edges in the local frame (u right, v down, w back)."""
+
+    def __init__(self, gate: GateModel):
+        a = gate.inner_side / 2
+        self.a = a
+        self.d = gate.depth / 2
+        self.mid = np.array([[-a, -a, 0], [a, -a, 0], [a, a, 0], [-a, a, 0]], float)
+
+    def side_lines_3d(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """(4, 2, 3) end points (local frame) of each side's visible silhouette edge.
+
+        A bar's inner face is seen when the camera is on the opening's side of it; the
+        opening's boundary is then the bar's back edge (w = +d), otherwise its front edge.
+        """
+        C = -R.T @ t  # camera centre in the local frame
+        a, d = self.a, self.d
+        vis = np.array([C[1] > -a, C[0] < a, C[1] < a, C[0] > -a])  # top, right, bottom, left
+        w = np.where(vis, d, -d)
+        m = self.mid
+        ends = np.stack([m, np.roll(m, -1, 0)], 1).copy()  # (4, 2, 3) side s: corner s -> s+1
+        ends[:, :, 2] = w[:, None]
+        return ends
+
+
+def _lines_from_pose(K, R, t, ends):
+    """Projected lines (4, 3) (undistorted px, |l[:2]| = 1) and their jacobians (4, 3, 6)."""
+    A = ends[:, 0] @ R.T + t  # (4, 3) camera frame
+    B = ends[:, 1] @ R.T + t
+    a, b = A @ K.T, B @ K.T
+    l = np.cross(a, b)
+    # dl = -[b]x K dA + [a]x K dB, dP = [-[P]x, I] delta
+    I3 = np.broadcast_to(np.eye(3), (4, 3, 3))
+    dA = np.concatenate([-_skew(A), I3], -1)
+    dB = np.concatenate([-_skew(B), I3], -1)
+    J = -_skew(b) @ (K @ dA) + _skew(a) @ (K @ dB)
+    return l, J
+
+
+def _fit_pose(geo: _Geometry, model: _PoseModel, R, t, pts_u, sides, prior_u, prior_w, cfg, iters=8):
+    """Gauss-Newton on edge-point-to-projected-line distances (+ corner prior). Returns R, t, per-side median residual."""
+    K = geo.K
+    P = np.concatenate([np.concatenate([p, np.ones((len(p), 1))], 1) for p in pts_u]) if pts_u else np.zeros((0, 3))
+    sid = np.concatenate([np.full(len(p), s) for p, s in zip(pts_u, sides)]).astype(int) if pts_u else np.zeros(0, int)
+    lam = 1e-10  # tiny ridge only: Marquardt damping would stall along the tilt valley
+    for _ in range(iters):
+        ends = model.side_lines_3d(R, t)
+        l, Jl = _lines_from_pose(K, R, t, ends)
+        n = np.linalg.norm(l[:, :2], axis=1)
+        ls, Js, ns = l[sid], Jl[sid], n[sid]
+        lp = np.sum(ls * P, axis=1)
+        r = lp / ns
+        drdl = P / ns[:, None] - (lp / ns ** 3)[:, None] * np.concatenate([ls[:, :2], np.zeros((len(ls), 1))], 1)
+        J = np.einsum("ni,nij->nj", drdl, Js)
+        # Huber weights; the threshold follows the residuals down while far from the
+        # optimum (plain IRLS-Huber converges only linearly from a 4 px start).
+        kh = max(cfg.inlier_px, 2.0 * float(np.median(np.abs(r)))) if len(r) else cfg.inlier_px
+        w = np.where(np.abs(r) <= kh, 1.0, kh / np.maximum(np.abs(r), 1e-12))
+        # Corner prior: projected mid-plane corners near the coarse ones.
+        Pc = model.mid @ R.T + t
+        z = Pc[:, 2:3]
+        q = (Pc @ K.T)[:, :2] / z
+        rq = (q - prior_u).ravel()
+        dq = np.zeros((4, 2, 3))
+        dq[:, 0, 0] = K[0, 0] / z[:, 0]
+        dq[:, 0, 1] = K[0, 1] / z[:, 0]
+        dq[:, 0, 2] = -(q[:, 0] - K[0, 2]) / z[:, 0]
+        dq[:, 1, 1] = K[1, 1] / z[:, 0]
+        dq[:, 1, 2] = -(q[:, 1] - K[1, 2]) / z[:, 0]
+        dP = np.concatenate([-_skew(Pc), np.broadcast_to(np.eye(3), (4, 3, 3))], -1)
+        Jq = (dq @ dP).reshape(8, 6)
+        wq = np.repeat(prior_w, 2) / cfg.prior_sigma_px ** 2
+        Hm = J.T @ (w[:, None] * J) + Jq.T @ (wq[:, None] * Jq)
+        g = J.T @ (w * r) + Jq.T @ (wq * rq)
+        Hm = Hm + lam * np.diag(np.diag(Hm) + 1e-9)
+        try:
+            delta = -np.linalg.solve(Hm, g)
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(delta)):
+            break
+        dR = _exp_so3(delta[:3])
+        R = dR @ R
+        t = dR @ t + delta[3:]
+        if np.abs(delta).max() < 1e-7:
+            break
+    ends = model.side_lines_3d(R, t)
+    l, _ = _lines_from_pose(K, R, t, ends)
+    l = l / np.linalg.norm(l[:, :2], axis=1, keepdims=True)
+    med = np.full(4, np.inf)
+    for s in range(4):
+        m = sid == s
+        if m.any():
+            med[s] = float(np.median(np.abs(P[m] @ l[s])))
+    return R, t, l, med
+
+
+def _init_pose(geo: _Geometry, model: _PoseModel, coarse_u: np.ndarray):
+    """PnP (IPPE, ideal pinhole) of the mid-plane corners; None when it fails or is behind."""
+    import cv2
+
+    try:
+        ok, rvec, tvec = cv2.solvePnP(model.mid, coarse_u.astype(np.float64), geo.K, None,
+                                      flags=cv2.SOLVEPNP_IPPE)
+    except cv2.error:
+        return None
+    if not ok:
+        return None
+    R, _ = cv2.Rodrigues(rvec)
+    t = tvec.reshape(3)
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))) or np.any((model.mid @ R.T + t)[:, 2] <= 0.05):
+        return None
+    return R, t
+
+
+def _project(K, R, t, P):
+    Pc = P @ R.T + t
+    q = Pc @ K.T
+    return q[:, :2] / q[:, 2:3]
+
+
+# ---------------------------------------------------------------------------- main
+def _fallback(coarse: np.ndarray, reason: str) -> RefineResult:
+    return RefineResult(coarse.copy(), np.zeros(4), np.zeros(4, bool), np.zeros(4, bool), np.zeros(4),
+                        np.full((4, 4), np.nan), [np.zeros((0, 2))] * 4, (reason,) * 4)
+
+
+def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel | None = None,
+                        config: RefineConfig | None = None) -> RefineResult:
+    """Refine one gate's corners and return the diagnostics (:class:`RefineResult`).
+
+    Args:
+        image: (H, W, 3) BGR uint8 (or any numeric dtype), or (H, W) grey, full resolution
+            in the camera's distorted pixels.
+        corners_px: (4, 2) coarse inner corners tl, tr, br, bl (distorted pixels).
+        camera: the image's camera model.
+        gate_model: gate geometry (depth of the frame); default :class:`GateModel`.
+        config: :class:`RefineConfig`.
+    """
+    cfg = config or RefineConfig()
+    gate_model = gate_model or GateModel()
+    coarse = np.array(corners_px, dtype=float).reshape(4, 2)
+    img = _to_gray_or_bgr(image)
+    if not np.all(np.isfinite(coarse)):
+        return _fallback(coarse, "non-finite corners")
+    c_d = np.roll(coarse, -1, 0) - coarse
+    side_px = np.linalg.norm(c_d, axis=1)
+    area = 0.5 * abs(np.sum(coarse[:, 0] * np.roll(coarse[:, 1], -1) - np.roll(coarse[:, 0], -1) * coarse[:, 1]))
+    if side_px.min() < 6 or area < 36:
+        return _fallback(coarse, "gate too small")
+    geo = _Geometry(camera)
+    # Corners must undistort inside the model's valid radius.
+    xy = camera.undistort_points(coarse)
+    if not np.all(np.isfinite(xy)) or np.any(np.sum(xy ** 2, 1) >= camera.r2_max) \
+            or np.abs(camera.distort_normalized(xy) - coarse).max() > 1e-3:
+        return _fallback(coarse, "corners outside the camera model")
+    coarse_u = geo.undist(coarse)
+    samples, side_len = _sample_sides(img, geo, coarse_u, cfg)
+    model = _PoseModel(gate_model)
+
+    lines, inl, pts_u_all, side_q = [None] * 4, [None] * 4, [None] * 4, np.zeros(4)
+    side_ok = np.zeros(4, bool)
+    for s, smp in enumerate(samples):
+        if len(smp["points"]) < max(3, int(np.ceil(cfg.min_inlier_frac * smp["n"]))):
+            pts_u_all[s] = np.zeros((0, 2))
+            inl[s] = np.zeros(0, bool)
+            continue
+        pu = geo.undist(smp["points"])
+        pts_u_all[s] = pu
+        line, mask = _fit_line(pu, cfg)
+        inl[s] = mask
+        if line is None:
+            continue
+        frac = mask.sum() / smp["n"]
+        if frac >= cfg.min_inlier_frac and mask.sum() >= 3:
+            lines[s] = line
+            side_ok[s] = True
+            side_q[s] = min(1.0, frac / 0.8) * min(1.0, smp["contrast"] / (3 * cfg.min_contrast))
+
+    # PnP start from the line intersections where both lines exist (close to the optimum:
+    # the planar-pose cost has a curved, flat valley that Gauss-Newton walks slowly).
+    start_u = coarse_u.copy()
+    for k in range(4):
+        l1, l2 = lines[(k - 1) % 4], lines[k]
+        if l1 is not None and l2 is not None:
+            x = _intersect(l1, l2)
+            if np.all(np.isfinite(x)) and np.linalg.norm(x - coarse_u[k]) < 3 * cfg.max_shift_px:
+                start_u[k] = x
+    pose = None
+    if cfg.use_pose:
+        pose = _init_pose(geo, model, start_u) or _init_pose(geo, model, coarse_u)
+    pose_lines = None
+    if pose is not None and side_ok.sum() >= 3:
+        R, t = pose
+        for _ in range(2):  # fit, drop the most inconsistent side, refit
+            use = [s for s in range(4) if side_ok[s]]
+            pts = [pts_u_all[s][inl[s]] for s in use]
+            prior_w = np.ones(4)
+            R1, t1, pl, med = _fit_pose(geo, model, R, t, pts, use, coarse_u, prior_w, cfg)
+            bad = [s for s in use if med[s] > cfg.consistency_px]
+            if not bad:
+                pose, pose_lines = (R1, t1), pl
+                break
+            worst = max(bad, key=lambda s: med[s])
+            side_ok[worst] = False
+            lines[worst] = None
+            side_q[worst] = 0.0
+            if side_ok.sum() < 3:
+                break
+    if pose is not None and pose_lines is None:
+        R, t = pose
+        l, _ = _lines_from_pose(geo.K, R, t, model.side_lines_3d(R, t))
+        pose_lines_init = l / np.linalg.norm(l[:, :2], axis=1, keepdims=True)
+    else:
+        pose_lines_init = pose_lines
+
+    # Per side: own line if good, else the fitted pose's line (rescue), else none.
+    final_lines, line_q = [None] * 4, np.zeros(4)
+    for s in range(4):
+        if side_ok[s]:
+            final_lines[s], line_q[s] = lines[s], side_q[s]
+        elif pose_lines is not None:
+            final_lines[s], line_q[s] = pose_lines[s], 0.5 * float(np.mean(side_q[side_ok]))
+
+    # Depth correction: mid-plane corner minus the silhouette lines' intersection, by the pose.
+    delta = np.zeros((4, 2))
+    if pose is not None and pose_lines_init is not None:
+        R, t = pose
+        mid_u = _project(geo.K, R, t, model.mid)
+        for k in range(4):
+            x = _intersect(pose_lines_init[(k - 1) % 4], pose_lines_init[k])
+            if np.all(np.isfinite(x)):
+                delta[k] = mid_u[k] - x
+
+    # Support of each side near each of its corners (corner k: end of side k-1, start of side k).
+    def support(s: int, at_start: bool) -> float:
+        smp = samples[s]
+        if not side_ok[s] or len(smp["t"]) == 0:
+            return 0.0
+        tt = smp["t"]
+        near = tt <= cfg.near_frac if at_start else tt >= 1 - cfg.near_frac
+        n_near = max(1, int(round(smp["n"] * (cfg.near_frac - cfg.t_margin) / (1 - 2 * cfg.t_margin))))
+        return float(np.sum(inl[s][near])) / n_near
+
+    bound = min(cfg.max_shift_px, max(2.0, cfg.max_shift_frac * float(side_px.min())))
+    out = coarse.copy()
+    quality = np.zeros(4)
+    refined = np.zeros(4, bool)
+    reasons = []
+    if cfg.corners_from == "pose" and pose_lines is not None:
+        R, t = pose
+        cand_u = _project(geo.K, R, t, model.mid)
+    else:
+        cand_u = None
+    for k in range(4):
+        s_in, s_out = (k - 1) % 4, k
+        l1, l2 = final_lines[s_in], final_lines[s_out]
+        if l1 is None or l2 is None:
+            reasons.append("weak edge evidence")
+            continue
+        sup = max(support(s_in, False), support(s_out, True))
+        if sup < cfg.corner_support:
+            reasons.append("no edge support near the corner")
+            continue
+        if cand_u is not None:
+            xu = cand_u[k]
+        else:
+            xu = _intersect(l1, l2)
+            if not np.all(np.isfinite(xu)):
+                reasons.append("parallel sides")
+                continue
+            xu = xu + delta[k]
+        xp = geo.dist(xu)[0]
+        if not np.all(np.isfinite(xp)) or np.linalg.norm(xp - coarse[k]) > bound:
+            reasons.append("moved beyond the bound")
+            continue
+        out[k] = xp
+        refined[k] = True
+        quality[k] = float(np.clip(min(line_q[s_in], line_q[s_out]) * min(1.0, sup / 0.8), 0.0, 1.0))
+        reasons.append("")
+    T_c_g = np.full((4, 4), np.nan)
+    if pose is not None:
+        R, t = pose
+        T_c_g = np.eye(4)
+        T_c_g[:3, :3] = R @ _R_G_L.T
+        T_c_g[:3, 3] = t
+    edge_px = [samples[s]["points"][inl[s]] if inl[s] is not None and len(inl[s]) else np.zeros((0, 2))
+               for s in range(4)]
+    return RefineResult(out, quality, refined, side_ok.copy(), side_q, T_c_g, edge_px, tuple(reasons))
+
+
+def refine_corners(image, corners_px, camera: Camera, gate_model: GateModel | None = None,
+                   config: RefineConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Refined inner corners of one gate.
+
+    Args:
+        image: (H, W, 3) BGR or (H, W) grey full-resolution image (distorted pixels).
+        corners_px: (4, 2) coarse corners tl, tr, br, bl in pixels (e.g. the network's).
+        camera: :class:`Camera` of the image.
+        gate_model: :class:`GateModel` (frame depth); default ``GateModel()``.
+        config: :class:`RefineConfig`; default ``RefineConfig()``.
+
+    Returns:
+        ``(corners_px (4, 2), quality (4,))``: quality in [0, 1]; 0 means the coarse corner
+        was kept (weak evidence, occluded, outside the image, moved beyond the bound).
+    """
+    r = refine_corners_full(image, corners_px, camera, gate_model, config)
+    return r.corners_px, r.quality
+
+
+def refine_detection(image, detection: Detection, camera: Camera, gate_model: GateModel | None = None,
+                     config: RefineConfig | None = None) -> Detection:
+    """``detection`` with refined corners and ``corner_quality`` (:meth:`Detection.with_corners`)."""
+    corners, quality = refine_corners(image, detection.corners_px, camera, gate_model, config)
+    return detection.with_corners(corners, quality)
+
+
+def refine_detections(image, detections, camera: Camera, gate_model: GateModel | None = None,
+                      config: RefineConfig | None = None) -> list:
+    """:func:`refine_detection` for each detection of one image (list in, list out)."""
+    return [refine_detection(image, d, camera, gate_model, config) for d in detections]
