@@ -72,7 +72,8 @@ def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray,
     ok = flight.valid.copy()
     if time_offset_s == 0.0 or len(flight) == 0:
         return np.array(flight.T_w_b), ok
-    t = flight.timestamps_us.astype(float) / 1e6
+    # relative to the first row: epoch µs as float seconds would lose sub-µs precision
+    t = (flight.timestamps_us - flight.timestamps_us[0]).astype(float) / 1e6
     keep = flight.valid.copy()
     # interpolation needs strictly increasing sample times: drop repeated stamps
     idx = np.flatnonzero(keep)
@@ -84,7 +85,10 @@ def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray,
         idx = idx[inc]
         ts = t[idx]
         inc = np.concatenate([[True], np.diff(ts) > 0])
-    T, in_range = geo.interpolate_poses(t + time_offset_s, ts, flight.T_w_b[idx])
+    q = t + time_offset_s
+    for edge in (ts[0], ts[-1]):  # within 1 µs of the first/last row counts as on it (float rounding)
+        q = np.where(np.abs(q - edge) < 1e-6, edge, q)
+    T, in_range = geo.interpolate_poses(q, ts, flight.T_w_b[idx])
     return T, ok & in_range
 
 

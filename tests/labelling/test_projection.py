@@ -1,0 +1,207 @@
+"""Projection labels: hand-built occlusion, gates seen from behind, grazing self-occlusion,
+the distortion fold-back guard, cv2.projectPoints as the reference, time offset, dropouts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gatepose import geometry as geo
+from gatepose.camera import Camera
+from gatepose.containers import Flight
+from gatepose.dataset.tii import load_T_b_c, camera_for_flight
+from gatepose.gate import GateModel
+from gatepose.labelling.projection import project_flight, project_labels
+
+H = 1.524 / 2
+# Camera (OpenCV RDF) on a body (FLU) without tilt: camera z = body x, camera x = body -y, camera y = body -z.
+T_B_C = geo.se3(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), np.zeros(3))
+PINHOLE = Camera(np.array([[300.0, 0, 320], [0, 300.0, 240], [0, 0, 1]]), np.zeros(5), 640, 480, name="pinhole")
+
+
+def one_frame(T_w_b, gates_T_w_g):
+    g = len(gates_T_w_g)
+    return Flight(name="flight-01a-ellipse", timestamps_us=[0], T_w_b=[T_w_b], valid=[True],
+                  gate_ids=np.arange(1, g + 1), T_w_g_rigid=np.asarray(gates_T_w_g)[None],
+                  gate_markers=np.full((1, g, 4, 3), np.nan))
+
+
+def gate_at(x, y, z, yaw=0.0):
+    return geo.se3(geo.rpy_to_matrix([0.0, 0.0, yaw]), [x, y, z])
+
+
+def body_looking_from(p, target):
+    d = np.asarray(target, float) - p
+    return geo.se3(geo.rpy_to_matrix([0.0, 0.0, np.arctan2(d[1], d[0])]), p)
+
+
+def pinhole_px(p_w):
+    """Hand projection for a camera at the origin looking along world +x (T_w_b = I)."""
+    x, y, z = p_w
+    return np.array([320 + 300 * (-y / x), 240 + 300 * (-z / x)])
+
+
+def test_far_gate_corner_behind_near_frame_is_occluded():
+    # Near gate at x = 5 (opening |y|, |z| < 0.762; left bar y in [0.762, 1.35]).
+    # Far gate at x = 10 shifted 1.2 m left: the rays to its left corners (y = 1.962) cross
+    # x = 5 at y = 0.981, inside the near gate's left bar -> 1; the rays to its right
+    # corners (y = 0.438) cross at y = 0.219, inside the near opening -> 2.
+    near, far = gate_at(5, 0, 0), gate_at(10, 1.2, 0)
+    p = project_flight(one_frame(np.eye(4), [near, far]), PINHOLE, T_B_C, GateModel())
+    assert p.kept[0].tolist() == [True, True]
+    assert p.visibility[0, 1].tolist() == [1, 2, 2, 1]  # tl tr br bl of the far gate
+    assert p.visibility[0, 0].tolist() == [2, 2, 2, 2]
+    np.testing.assert_allclose(p.corners_px[0, 1, 0], pinhole_px([10, 1.2 + H, H]), atol=1e-9)
+    # control: without the near gate all far corners are visible
+    alone = project_flight(one_frame(np.eye(4), [far]), PINHOLE, T_B_C, GateModel())
+    assert alone.visibility[0, 0].tolist() == [2, 2, 2, 2]
+
+
+def test_stand_of_a_near_gate_occludes():
+    # The near gate's stand post (|x|, |y| < 0.04 m, below z = -1.35) hides a far gate's corner
+    # on the same line of sight: far gate at x = 10 with its tl corner on the ray through (5, 0, -1.6).
+    near = gate_at(5, 0, 0)
+    far = gate_at(10, -H, -3.2 - H)  # tl corner (0, +h, +h) -> world (10, 0, -3.2)
+    p = project_flight(one_frame(np.eye(4), [near, far]), PINHOLE, T_B_C, GateModel(),
+                       min_corners_in_image=1)
+    assert p.visibility[0, 1, 0] == 1
+    alone = project_flight(one_frame(np.eye(4), [far]), PINHOLE, T_B_C, GateModel())
+    assert alone.visibility[0, 0, 0] == 2
+
+
+def test_gate_seen_from_behind_swaps_left_and_right():
+    front = project_flight(one_frame(np.eye(4), [gate_at(5, 0, 0)]), PINHOLE, T_B_C, GateModel())
+    back = project_flight(one_frame(np.eye(4), [gate_at(5, 0, 0, yaw=np.pi)]), PINHOLE, T_B_C, GateModel())
+    assert not front.behind[0, 0] and back.behind[0, 0]
+    for p in (front, back):
+        c = p.corners_px[0, 0]
+        tl, tr, br, bl = c
+        # image order: tl left of tr, bl left of br, top above bottom
+        assert tl[0] < tr[0] and bl[0] < br[0] and tl[1] < bl[1] and tr[1] < br[1]
+        np.testing.assert_allclose(tl, pinhole_px([5, H, H]), atol=1e-9)
+    # seen from behind, the image's tl is the gate's (0, -s/2, +s/2)
+    T = gate_at(5, 0, 0, yaw=np.pi)
+    gate_tr = geo.transform_points(T, GateModel().inner_corners()[1:2])[0]
+    np.testing.assert_allclose(back.corners_px[0, 0, 0], pinhole_px(gate_tr), atol=1e-9)
+
+
+@pytest.mark.parametrize("theta_deg, expected", [(30, [2, 2, 2, 2]), (70, [1, 2, 2, 1])])
+def test_grazing_view_self_occlusion(theta_deg, expected):
+    # Camera 6 m from a gate at the origin, theta off its normal towards the gate's +y (left)
+    # side. At 70 deg the rays to the near-side corners (tl, bl) run through the left bar's
+    # front half for 0.05 / cos(~66 deg) = 0.13 m > the frame depth (0.10 m) -> 1; at 30 deg
+    # for 0.055 m -> 2. The far-side corners are seen through the opening -> 2.
+    th = np.deg2rad(theta_deg)
+    cam = np.array([-6 * np.cos(th), 6 * np.sin(th), 0.0])
+    p = project_flight(one_frame(body_looking_from(cam, [0, 0, 0]), [np.eye(4)]), PINHOLE, T_B_C, GateModel())
+    assert p.visibility[0, 0].tolist() == expected
+
+
+def test_distortion_fold_back_guard():
+    cv2 = pytest.importorskip("cv2")
+    cam = Camera.preset("tii-ellipse-lemniscate")
+    # Gate at x = 2.54, y = -3.81: its right corners sit at normalised x = 1.8, y = -+0.3
+    # (r^2 = 3.33, beyond the monotonic r^2 = 2.26), its left ones at x = 1.2 (r^2 = 1.53).
+    T = gate_at(2.54, -3.81, 0.0)
+    corners_w = geo.transform_points(T, GateModel().inner_corners())
+    pc = corners_w @ T_B_C[:3, :3]  # T_c_w = inv(T_B_C) for T_w_b = I
+    px_cv, _ = cv2.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cam.K, cam.dist)
+    px_cv = px_cv.reshape(-1, 2)
+    r2 = np.sum((pc[:, :2] / pc[:, 2:]) ** 2, axis=1)
+    assert np.all(r2[[1, 2]] > cam.r2_max) and np.all(r2[[0, 3]] < cam.r2_max)
+    # OpenCV folds the right corners back INTO the image: the wrapped pixels the guard rejects
+    assert np.all((px_cv[[1, 2], 0] >= 0) & (px_cv[[1, 2], 0] < 640) & (px_cv[[1, 2], 1] >= 0)
+                  & (px_cv[[1, 2], 1] < 480))
+    p = project_flight(one_frame(np.eye(4), [T]), cam, T_B_C, GateModel())
+    assert p.visibility[0, 0].tolist() == [2, 0, 0, 2]
+    np.testing.assert_allclose(p.corners_px[0, 0, [1, 2]], 0.0)
+    np.testing.assert_allclose(p.corners_px[0, 0, [0, 3]], px_cv[[0, 3]], atol=1e-6)
+
+
+def test_labels_match_cv2_projectPoints_on_a_flight():
+    cv2 = pytest.importorskip("cv2")
+    from tests.factories import make_flight
+
+    f = make_flight(120)
+    cam = camera_for_flight(f.name)
+    T_b_c = load_T_b_c(flight_name=f.name)
+    p = project_flight(f, cam, T_b_c, GateModel())
+    assert p.kept.sum() > 50 and np.sum(p.visibility == 2) > 100
+    inner = GateModel().inner_corners()
+    checked = 0
+    for n in range(0, 120, 7):
+        T_c_w = np.linalg.inv(f.T_w_b[n] @ T_b_c)
+        rvec, _ = cv2.Rodrigues(T_c_w[:3, :3])
+        for g in range(f.n_gates):
+            if not p.kept[n, g]:
+                continue
+            pw = geo.transform_points(f.T_w_g_rigid[n, g], inner)
+            ref, _ = cv2.projectPoints(pw.reshape(-1, 1, 3), rvec, T_c_w[:3, 3], cam.K, cam.dist)
+            ref = ref.reshape(4, 2)
+            order = [1, 0, 3, 2] if p.behind[n, g] else [0, 1, 2, 3]
+            vis = p.visibility[n, g] > 0
+            np.testing.assert_allclose(p.corners_px[n, g][vis], ref[order][vis], atol=1e-6)
+            x1, y1, x2, y2 = p.box_xyxy[n, g]
+            c = p.corners_px[n, g][vis]
+            assert np.all((c[:, 0] >= x1) & (c[:, 0] <= x2) & (c[:, 1] >= y1) & (c[:, 1] <= y2))
+            assert 0 <= x1 <= x2 <= 640 and 0 <= y1 <= y2 <= 480
+            checked += 1
+    assert checked > 5
+
+
+def test_box_covers_the_outer_frame():
+    p = project_flight(one_frame(np.eye(4), [gate_at(6, 0.3, 0.2)]), PINHOLE, T_B_C, GateModel())
+    x1, y1, x2, y2 = p.box_xyxy[0, 0]
+    outer = geo.transform_points(gate_at(6, 0.3, 0.2), GateModel().outer_corners())
+    d = GateModel().depth / 2
+    # the nearest face (x = 6 - d) gives the extreme pixels for a centred pinhole view
+    px = np.array([pinhole_px(q - [d, 0, 0]) for q in outer])
+    np.testing.assert_allclose([x1, y1, x2, y2], [px[:, 0].min(), px[:, 1].min(), px[:, 0].max(),
+                                                  px[:, 1].max()], atol=1e-6)
+
+
+def test_gate_behind_the_camera_is_dropped_and_min_corners():
+    # gate 2 at 3 m, 2.5 m up: top corners at z = 3.262 -> v = 240 - 300 * 3.262 / 3 < 0 (out),
+    # bottom corners at z = 1.738 -> v = 66 (in)
+    f = one_frame(np.eye(4), [gate_at(-5, 0, 0), gate_at(3, 0, 2.5)])
+    p = project_flight(f, PINHOLE, T_B_C, GateModel())
+    assert not p.kept[0, 0] and p.visibility[0, 0].tolist() == [0, 0, 0, 0]
+    assert p.visibility[0, 1].tolist() == [0, 0, 2, 2] and p.kept[0, 1]
+    np.testing.assert_allclose(p.corners_px[0, 1, :2], 0.0)
+    assert p.box_xyxy[0, 1, 1] == 0.0  # box clipped at the image's top edge
+    p3 = project_flight(f, PINHOLE, T_B_C, GateModel(), min_corners_in_image=3)
+    assert not p3.kept[0].any()
+    labels = project_labels(f, PINHOLE, T_B_C, GateModel())
+    assert len(labels) == 1 and [lb.gate_id for lb in labels[0]] == [2]
+
+
+def test_time_offset_interpolates_mocap():
+    from tests.factories import make_flight
+
+    f = make_flight(60, fps=125.0)  # 8000 us: an exact period, so t_n + dt is the next row
+    cam = camera_for_flight(f.name)
+    T_b_c = load_T_b_c(flight_name=f.name)
+    base = project_flight(f, cam, T_b_c)
+    dt = (f.timestamps_us[1] - f.timestamps_us[0]) / 1e6
+    shifted = project_flight(f, cam, T_b_c, time_offset_s=dt)
+    # frame n with the pose at t_n + one period == frame n + 1 without offset
+    np.testing.assert_allclose(shifted.corners_px[:-1], base.corners_px[1:], atol=1e-6)
+    np.testing.assert_array_equal(shifted.visibility[:-1], base.visibility[1:])
+    assert not shifted.frame_ok[-1] and shifted.frame_ok[:-1].all()  # beyond the last MoCap row
+    half = project_flight(f, cam, T_b_c, time_offset_s=dt / 2)
+    m = (half.visibility[:-1] == 2) & (base.visibility[:-1] == 2) & (base.visibility[1:] == 2)
+    mid = 0.5 * (base.corners_px[:-1] + base.corners_px[1:])
+    assert np.median(np.abs(half.corners_px[:-1] - mid)[m]) < 0.5  # between the two frames
+
+
+def test_markers_source_and_dropouts():
+    from tests.factories import make_flight
+
+    f = make_flight(60, nan_rows=[4], frozen_rows=[9])
+    cam = camera_for_flight(f.name)
+    T_b_c = load_T_b_c(flight_name=f.name)
+    a = project_flight(f, cam, T_b_c, gate_source="rigid-body")
+    b = project_flight(f, cam, T_b_c, gate_source="markers")
+    np.testing.assert_allclose(a.corners_px, b.corners_px, atol=1e-6)
+    assert a.frame_ok.tolist() == [k not in (4, 9) for k in range(60)]
+    assert a.labels[4] == [] and a.labels[9] == [] and not a.kept[[4, 9]].any()
