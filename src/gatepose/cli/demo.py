@@ -1,0 +1,38 @@
+"""``gatepose demo``: simulate a short flight, detect, PnP, map with both mappers, report."""
+
+from __future__ import annotations
+
+import argparse
+
+from gatepose.cli._common import add_output_flags, emit
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo", help="end-to-end demo: short simulated flight -> detector -> PnP -> both mappers -> report",
+        description="With no arguments: simulate a short test flight, run the shipped default model "
+                    "(models/*.onnx; without one, the flight's labels), PnP and both mappers, print "
+                    "the error table and write runs/demo/ (map plot, detection strip, JSON).")
+    p.add_argument("--flight", default=None, metavar="DIR", help="use this TII flight instead of simulating one")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--model", default=None, metavar="M", help="detector (.onnx / .xml); default: models/*.onnx")
+    src.add_argument("--labels", action="store_true", help="use the flight's labels instead of a detector")
+    p.add_argument("--duration", type=float, default=6.0, metavar="S", help="simulated flight length (s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-frames", type=int, default=None, help="process at most N images")
+    p.add_argument("--stride", type=int, default=1, help="process every k-th image")
+    p.add_argument("--imgsz", type=int, default=None, help="detector input size (default: the model's)")
+    p.add_argument("--strip", type=int, default=8, metavar="N", help="overlay images in the strip")
+    p.add_argument("--out", default="runs/demo", metavar="DIR", help="report folder (default: runs/demo)")
+    add_output_flags(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gatepose.evaluation.report import run_demo
+
+    res = run_demo(out_dir=args.out, flight_dir=args.flight, model=args.model, use_labels=args.labels,
+                   duration_s=args.duration, seed=args.seed, max_frames=args.max_frames, stride=args.stride,
+                   imgsz=args.imgsz, strip_frames=args.strip, progress=not args.json)
+    emit(res, args)
+    return 0
