@@ -21,7 +21,7 @@ def _project(args) -> int:
     if args.inner_side is not None or args.outer_side is not None:
         base = GateModel()
         inner = args.inner_side if args.inner_side is not None else base.inner_side
-        outer = args.outer_side if args.outer_side is not None else max(base.outer_side, inner + 0.1)
+        outer = args.outer_side if args.outer_side is not None else base.outer_side
         try:
             gm = GateModel(inner_side=inner, outer_side=outer)
         except ValueError as e:
