@@ -1,0 +1,258 @@
+"""Bags without ROS: export a simulated flight, replay it, compare with the direct pipeline."""
+
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gatepose.containers import Detection
+from gatepose.errors import InputError
+from gatepose.ros import bags
+from gatepose.ros import msgs as M
+
+from .conftest import TINY_ONNX
+
+F32 = dict(rtol=1e-6, atol=1e-4)  # float32 round-trip of pixel / metre values
+
+
+class HashDetector:
+    """Deterministic fake detector: 0-2 quads drawn from a seed = CRC32 of the image bytes.
+
+    Any change of the decoded pixels changes its output, so it checks that bag images
+    decode exactly like the flight's JPEG files."""
+
+    def detect(self, image_bgr):
+        rng = np.random.default_rng(zlib.crc32(np.ascontiguousarray(image_bgr).tobytes()))
+        out = []
+        for _ in range(int(rng.integers(0, 3))):
+            c = rng.uniform([220, 160], [300, 220])
+            s = rng.uniform(40, 90)
+            corners = c + np.array([[-s, -s], [s, -s], [s, s], [-s, s]]) + rng.normal(0, 3, (4, 2))
+            out.append(Detection([*corners.min(0), *corners.max(0)], rng.uniform(0.3, 1),
+                                 corners, rng.uniform(0.6, 1, 4)))
+        return out
+
+
+def _direct(flight_dir: Path, detector, mapper="paper"):
+    """The direct pipeline on the flight folder: FramePipeline over cv2.imread images."""
+    import cv2
+
+    from gatepose.dataset.tii import camera_for_flight, load_T_b_c, read_flight
+    from gatepose.gate import GateModel
+    from gatepose.mapping.base import make_mapper
+    from gatepose.runtime.pipeline import FramePipeline
+
+    flight = read_flight(flight_dir, read_labels=False)
+    pipe = FramePipeline(detector, camera_for_flight(flight.name), GateModel(),
+                         load_T_b_c(flight_name=flight.name), make_mapper(mapper))
+    results = [pipe.process(cv2.imread(str(p)), flight.T_w_b[k]) for k, p in enumerate(flight.image_paths)]
+    return flight, results, pipe.mapper.gates
+
+
+def _compare(out: Path, flight, results, final_map):
+    msgs = bags.read_bag_messages(out)
+    by_topic: dict = {}
+    for topic, t, m in msgs:
+        by_topic.setdefault(topic, []).append((t, m))
+    dets = by_topic[bags.TOPICS["detections"]]
+    lists = by_topic[bags.TOPICS["gate_poses"]]
+    assert len(dets) == len(lists) == len(results) == len(flight)
+    n_checked = 0
+    for k, ((t, dmsg), (_, lmsg), res) in enumerate(zip(dets, lists, results)):
+        ns = int(flight.timestamps_us[k]) * 1000
+        assert t == ns and M.stamp_ns(dmsg.header.stamp) == ns and dmsg.header.frame_id == "camera"
+        assert lmsg.timestamp == flight.timestamps_us[k] and (lmsg.image_width, lmsg.image_height) == (640, 480)
+        got_d, got_p = M.detections_from_msg(dmsg)
+        items = M.gate_pose_list_from_msg(lmsg)
+        assert len(got_d) == len(items) == len(res.detections)
+        for gd, gp, it, d, p in zip(got_d, got_p, items, res.detections, res.poses):
+            np.testing.assert_allclose(gd.box_xyxy, d.box_xyxy, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(gd.corners_px, d.corners_px, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(gd.corner_conf, d.corner_conf, rtol=0, atol=1e-9)
+            assert gd.score == pytest.approx(d.score, abs=1e-12)
+            np.testing.assert_allclose(it["corners_px"], d.corners_px.astype(np.float32), **F32)
+            np.testing.assert_array_equal(it["corners_px_int"], np.rint(d.corners_px).astype(int))
+            np.testing.assert_allclose(it["corner_conf"], d.corner_conf.astype(np.float32), **F32)
+            assert gp.ok == p.ok == it["pose_valid"]
+            if p.ok:
+                np.testing.assert_allclose(gp.T_c_g, p.T_c_g, atol=1e-9)
+                np.testing.assert_allclose(it["translation"], p.T_c_g[:3, 3].astype(np.float32), **F32)
+                from gatepose.geometry import matrix_to_axis_angle
+
+                np.testing.assert_allclose(it["rotation"], matrix_to_axis_angle(p.T_c_g[:3, :3]), atol=1e-6)
+                assert it["reprojection_error_px"] == pytest.approx(p.reprojection_error_px, rel=1e-6)
+            n_checked += 1
+    # the map after the last image equals the direct pipeline's final map
+    (_, last_pa), (_, last_gm), (_, last_mk) = (by_topic[bags.TOPICS[k]][-1] for k in ("map", "gate_map", "markers"))
+    got = M.map_from_msgs(last_gm)
+    assert len(got) == len(final_map) == len(last_pa.poses)
+    for g, ref, pose in zip(got, final_map, last_pa.poses):
+        np.testing.assert_allclose(g.T_w_g, ref.T_w_g, atol=1e-9)
+        np.testing.assert_allclose(M.T_from_pose(pose), ref.T_w_g, atol=1e-9)
+        assert g.hits == ref.hits
+    assert len(last_mk.markers) == len(final_map) + 1 and last_mk.markers[0].action == 3
+    assert len(by_topic[bags.TOPICS["map"]]) == len(flight)  # one map per image with a state
+    return n_checked
+
+
+@pytest.mark.parametrize("compressed,storage", [(False, "mcap"), (True, "sqlite3")])
+def test_export_then_process_equals_direct_pipeline_fake_detector(gate_flight, tmp_path, compressed, storage):
+    bag = tmp_path / "flight_bag"
+    res = bags.export_bag(gate_flight, bag, storage=storage, compressed=compressed, progress=False)
+    assert (bag / "metadata.yaml").exists()
+    assert res.n_images == 40 and res.topics[bags.TOPICS["drone_pose"]] == 40
+    out = tmp_path / "out.mcap"
+    pr = bags.process_bag(bag, None, out, detector=HashDetector(), progress=False)
+    assert out.is_file() and pr.n_images == 40 and pr.n_unsynced == 0
+    flight, results, final_map = _direct(gate_flight, HashDetector())
+    assert _compare(out, flight, results, final_map) == pr.n_detections > 10
+    assert pr.n_poses_ok == sum(len(r.accepted) for r in results)
+
+
+def test_export_then_process_equals_direct_pipeline_tiny_model(gate_flight, tmp_path):
+    det_mod = pytest.importorskip("gatepose.runtime.detector", reason="GateDetector (H6) not built yet")
+    if not TINY_ONNX.exists():
+        pytest.skip(f"{TINY_ONNX} missing")
+    bag = tmp_path / "flight.mcap"
+    bags.export_bag(gate_flight, bag, progress=False)
+    out = tmp_path / "processed.mcap"
+    pr = bags.process_bag(bag, TINY_ONNX, out, conf=0.1, progress=False)
+    detector = det_mod.GateDetector(TINY_ONNX, conf=0.1)
+    flight, results, final_map = _direct(gate_flight, detector)
+    n = _compare(out, flight, results, final_map)
+    assert n == pr.n_detections and n > 0, "the tiny model found no gate: nothing was compared"
+    assert pr.n_poses_ok > 0 and len(final_map) > 0
+
+
+def test_exported_bag_content(gate_flight, tmp_path):
+    from gatepose.dataset.tii import load_T_b_c, read_flight
+
+    bag = tmp_path / "b.mcap"
+    bags.export_bag(gate_flight, bag, compressed=True, progress=False)
+    flight = read_flight(gate_flight, read_labels=False)
+    msgs = bags.read_bag_messages(bag, [bags.TOPICS["compressed_image"], bags.TOPICS["drone_pose"],
+                                        bags.TOPICS["imu"], bags.TOPICS["tf"], bags.TOPICS["tf_static"],
+                                        bags.TOPICS["camera_info"], "/gates/gate2/pose"])
+    imgs = [m for t, _, m in msgs if t == bags.TOPICS["compressed_image"]]
+    assert bytes(imgs[3].data) == Path(flight.image_paths[3]).read_bytes() and imgs[3].format == "jpeg"
+    poses = [m for t, _, m in msgs if t == bags.TOPICS["drone_pose"]]
+    for k in (0, 17, 39):
+        np.testing.assert_allclose(M.T_from_pose(poses[k].pose), flight.T_w_b[k], atol=1e-12)
+        assert poses[k].header.frame_id == "world"
+    imu = [m for t, _, m in msgs if t == bags.TOPICS["imu"]]
+    row = flight.table.iloc[5]
+    assert imu[5].linear_acceleration.x == row["accel_x"] and imu[5].angular_velocity.z == row["gyro_z"]
+    tf = [m for t, _, m in msgs if t == bags.TOPICS["tf"]][7]
+    (wb, bc) = tf.transforms
+    assert (wb.header.frame_id, wb.child_frame_id, bc.header.frame_id, bc.child_frame_id) == (
+        "world", "base_link", "base_link", "camera")
+    np.testing.assert_allclose(M.T_from_pose(bc.transform), load_T_b_c(flight_name=flight.name), atol=1e-12)
+    np.testing.assert_allclose(M.T_from_pose(wb.transform), flight.T_w_b[7], atol=1e-12)
+    (static,) = [m for t, _, m in msgs if t == bags.TOPICS["tf_static"]]
+    assert [tr.child_frame_id for tr in static.transforms] == ["camera", "gate1", "gate2", "gate3", "gate4"]
+    g2 = [m for t, _, m in msgs if t == "/gates/gate2/pose"][0]
+    np.testing.assert_allclose(M.T_from_pose(g2.pose), flight.T_w_g_rigid[0, 1], atol=1e-12)
+    info = [m for t, _, m in msgs if t == bags.TOPICS["camera_info"]][0]
+    from gatepose.dataset.tii import camera_for_flight
+
+    cam = camera_for_flight(flight.name)
+    np.testing.assert_allclose(np.asarray(info.k).reshape(3, 3), cam.K)
+    np.testing.assert_allclose(info.d, cam.dist)
+
+
+def test_dropout_rows_have_no_drone_pose(tmp_path):
+    from tests.factories import make_flight_dir
+
+    fd = make_flight_dir(tmp_path, n_frames=8, with_images=True, nan_rows=[3])
+    bag = tmp_path / "d.mcap"
+    res = bags.export_bag(fd, bag, progress=False)
+    assert res.topics[bags.TOPICS["drone_pose"]] == 7 and res.topics[bags.TOPICS["image"]] == 8
+    tf = [m for _, _, m in bags.read_bag_messages(bag, [bags.TOPICS["tf"]])]
+    assert [len(m.transforms) for m in tf] == [2, 2, 2, 1, 2, 2, 2, 2]
+    out = tmp_path / "o.mcap"
+    pr = bags.process_bag(bag, None, out, detector=HashDetector(), progress=False,
+                          sync=__import__("gatepose.ros.logic", fromlist=["SyncConfig"]).SyncConfig(
+                              mode="nearest", tolerance_s=0.001))
+    assert pr.n_images == 8 and pr.n_unsynced == 1 and pr.n_map_updates == 7
+
+
+def test_missing_topic_lists_the_bags_topics(gate_flight, tmp_path):
+    bag = tmp_path / "b.mcap"
+    bags.export_bag(gate_flight, bag, progress=False)
+    out = tmp_path / "o.mcap"
+    with pytest.raises(InputError) as e:
+        bags.process_bag(bag, None, out, image_topic="/cam0/image", detector=HashDetector(), progress=False)
+    msg = str(e.value)
+    assert "no topic '/cam0/image'" in msg
+    for t in ("/camera/image_raw (sensor_msgs/msg/Image, 40 msgs)", "/drone/pose", "/tf_static", "/imu"):
+        assert t in msg
+    with pytest.raises(InputError, match="no topic '/vicon/drone'.*the bag has: .*/gates/gate1/pose"):
+        bags.process_bag(bag, None, out, pose_topic="/vicon/drone", detector=HashDetector(), progress=False)
+    with pytest.raises(InputError, match="not an image"):
+        bags.process_bag(bag, None, out, image_topic="/imu", detector=HashDetector(), progress=False)
+    assert not out.exists() and list(tmp_path.glob(".o.mcap*")) == []
+
+
+def test_interrupted_processing_leaves_no_output(gate_flight, tmp_path):
+    bag = tmp_path / "b.mcap"
+    bags.export_bag(gate_flight, bag, progress=False)
+
+    class Interrupting(HashDetector):
+        n = 0
+
+        def detect(self, image_bgr):
+            Interrupting.n += 1
+            if Interrupting.n == 5:
+                raise KeyboardInterrupt
+            return super().detect(image_bgr)
+
+    out = tmp_path / "o.mcap"
+    with pytest.raises(KeyboardInterrupt):
+        bags.process_bag(bag, None, out, detector=Interrupting(), progress=False)
+    assert list(tmp_path.iterdir()) == [bag]
+    # an existing output survives a failed run untouched
+    out.write_bytes(b"old")
+    Interrupting.n = 0
+    with pytest.raises(KeyboardInterrupt):
+        bags.process_bag(bag, None, out, detector=Interrupting(), progress=False, overwrite=True)
+    assert out.read_bytes() == b"old"
+    with pytest.raises(InputError, match="exists already"):
+        bags.process_bag(bag, None, out, detector=HashDetector(), progress=False)
+
+
+def test_dataset_style_bag_with_custom_messages(tmp_path):
+    """A bag like the dataset's: drone_racing_msgs types, no definitions embedded; the
+    reader registers them from .msg text (bundled, or a user's --msg-dir)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+    # a user's "real" package: a DroneState with an extra field our reconstruction lacks
+    pkg = tmp_path / "drone_racing_msgs" / "msg"
+    pkg.mkdir(parents=True)
+    (pkg / "DroneState.msg").write_text("std_msgs/Header header\ngeometry_msgs/Pose pose\n"
+                                        "geometry_msgs/Twist twist\nfloat32 battery\n")
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    store.register(get_types_from_msg((pkg / "DroneState.msg").read_text(), "drone_racing_msgs/msg/DroneState"))
+    f = M.RosbagsFactory(store)
+    T = np.eye(4)
+    T[:3, 3] = [1.0, 2.0, 3.0]
+    path = tmp_path / "ros2bag_flight-01a-ellipse"
+    w = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
+    w.open()
+    # no definition in the bag, as in Humble-era sqlite3 bags
+    conn = w.add_connection("/drone/state", "drone_racing_msgs/msg/DroneState", msgdef="", rihs01="x")
+    msg = f.new("drone_racing_msgs/msg/DroneState", header=M.header_msg(f, 5_000, "world"),
+                pose=M.pose_msg(f, T), battery=15.5)
+    w.write(conn, 5_000, store.serialize_cdr(msg, "drone_racing_msgs/msg/DroneState"))
+    w.close()
+    # with the user's definitions the state reads back exactly
+    ((_, _, got),) = bags.read_bag_messages(path, ["/drone/state"], msg_dirs=[tmp_path / "drone_racing_msgs"])
+    assert got.battery == pytest.approx(15.5)
+    stamp, T_w_b = M.state_from_msg(got)
+    assert stamp == 5_000
+    np.testing.assert_allclose(T_w_b, T)
+    with pytest.raises(InputError, match="message folder not found"):
+        bags.read_bag_messages(path, ["/drone/state"], msg_dirs=[tmp_path / "nope"])
