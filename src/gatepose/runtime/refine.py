@@ -135,10 +135,23 @@ _R_G_L = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # gate
 
 def _skew(v: np.ndarray) -> np.ndarray:
     """(..., 3) -> (..., 3, 3) cross-product matrices."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (..., 3) arrays (np.cross is slow for small arrays)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+_I3x4 = np.broadcast_to(np.eye(3), (4, 3, 3))
 
 
 def _exp_so3(w: np.ndarray) -> np.ndarray:
@@ -167,7 +180,11 @@ class _Geometry:
         self.Kinv = np.linalg.inv(camera.K)
 
     def undist(self, px: np.ndarray) -> np.ndarray:
-        return self.cam.undistort(px)
+        # Newton from the distorted point converges in a few steps on this lens; 8 are
+        # ~1e-12 accurate inside the image (Camera.undistort uses up to 20).
+        xy = self.cam.undistort_points(px, iterations=8)
+        K = self.K
+        return np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], 1)
 
     def dist(self, u: np.ndarray) -> np.ndarray:
         u = np.asarray(u, float).reshape(-1, 2)
@@ -236,48 +253,48 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     prof = prof.reshape(4, n_max, 2 * n_off + 1, C)
     deriv = prof[:, :, 2:, :] - prof[:, :, :-2, :]  # (4, n, O-2, C) at offs[1:-1]
     o_in = offs[1:-1]
-    in_band = np.abs(o_in)[None, :] <= band[:, None]  # (4, O-2)
-    for s in range(4):
-        vs = valid[s]
-        if vs.sum() < 3:
-            out.append(dict(points=np.zeros((0, 2)), t=np.zeros(0), strength=np.zeros(0),
-                            n=int(ns[s]), band=float(band[s]), contrast=0.0))
-            continue
-        d = deriv[s][vs][:, in_band[s], :]  # (m, B, C)
-        ob = o_in[in_band[s]]
-        # Channel and polarity: strongest median peak.
-        best = None
-        for sgn in (1.0, -1.0):
-            pk = np.median(np.max(sgn * d, axis=1), axis=0)  # (C,)
-            c = int(np.argmax(pk))
-            if best is None or pk[c] > best[0]:
-                best = (float(pk[c]), c, sgn)
-        contrast, c, sgn = best
-        G = sgn * d[:, :, c]  # (m, B)
-        gmax = G.max(axis=1)
-        Gp = np.pad(G, ((0, 0), (1, 1)), constant_values=-np.inf)
-        is_pk = (Gp[:, 1:-1] > Gp[:, :-2]) & (Gp[:, 1:-1] >= Gp[:, 2:])
-        ok_pk = is_pk & (G >= cfg.peak_ratio * gmax[:, None]) & (G >= cfg.min_contrast)
-        has = ok_pk.any(axis=1)
-        j = np.argmax(ok_pk, axis=1)  # innermost (lowest offset) qualifying peak
-        B = G.shape[1]
-        interior = (j > 0) & (j < B - 1)
-        keep = has & interior
-        jj = np.clip(j, 1, B - 2)
-        rows = np.arange(len(G))
-        gm, g0, gp = G[rows, jj - 1], G[rows, jj], G[rows, jj + 1]
-        if _LOGPEAK:  # Gaussian 3-point fit: unbiased for a Gaussian-shaped gradient peak
-            fl = max(1e-3, 1e-3 * float(np.max(g0)) if len(g0) else 1e-3)
-            gm, g0, gp = (np.log(np.maximum(v, fl)) for v in (gm, g0, gp))
+    in_band = np.abs(o_in)[None, :] <= band[:, None]  # (4, B)
+    # Channel and polarity per side: the strongest mean peak over the valid samples.
+    band_mask = (valid[:, :, None] & in_band[:, None, :])[..., None]  # (4, n, B, 1)
+    dmax = np.where(band_mask, deriv, -np.inf).max(axis=2)  # (4, n, C)
+    dmin = np.where(band_mask, deriv, np.inf).min(axis=2)
+    nv = np.maximum(valid.sum(axis=1), 1)[:, None]
+    pk = np.stack([np.where(valid[..., None], dmax, 0).sum(1) / nv,
+                   np.where(valid[..., None], -dmin, 0).sum(1) / nv], 1)  # (4, 2, C) mean peak
+    flat = pk.reshape(4, -1)
+    best = np.argmax(flat, axis=1)
+    contrast = flat[np.arange(4), best]
+    sgn = np.where(best // C == 0, 1.0, -1.0)
+    ch = best % C
+    G = sgn[:, None, None] * deriv[np.arange(4), :, :, ch]  # (4, n, B)
+    G = np.where(in_band[:, None, :], G, -np.inf)
+    gmax = G.max(axis=2, keepdims=True)
+    Gp = np.pad(G, ((0, 0), (0, 0), (1, 1)), constant_values=-np.inf)
+    is_pk = (Gp[..., 1:-1] > Gp[..., :-2]) & (Gp[..., 1:-1] >= Gp[..., 2:])
+    ok_pk = is_pk & (G >= cfg.peak_ratio * gmax) & (G >= cfg.min_contrast)
+    j = np.argmax(ok_pk, axis=2)  # innermost (lowest offset) qualifying peak
+    Bn = G.shape[2]
+    jj = np.clip(j, 1, Bn - 2)
+    gm = np.take_along_axis(G, (jj - 1)[..., None], 2)[..., 0]
+    g0 = np.take_along_axis(G, jj[..., None], 2)[..., 0]
+    gp = np.take_along_axis(G, (jj + 1)[..., None], 2)[..., 0]
+    keep = valid & ok_pk.any(axis=2) & (j > 0) & (j < Bn - 1) & np.isfinite(gm) & np.isfinite(gp)
+    strength = g0
+    if _LOGPEAK:  # Gaussian 3-point fit: unbiased for a Gaussian-shaped gradient peak
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gm, g0, gp = (np.log(np.maximum(v, 1e-3)) for v in (gm, g0, gp))
+    with np.errstate(invalid="ignore", divide="ignore"):
         den = gm - 2 * g0 + gp
-        delta = np.where(np.abs(den) > 1e-9, 0.5 * (gm - gp) / np.where(den == 0, 1, den), 0.0)
-        delta = np.clip(delta, -0.5, 0.5)
-        off = ob[jj] + delta * 0.5
-        cen = centre[s][vs]
-        nor = normal[s][vs]
-        p = cen + off[:, None] * nor
-        out.append(dict(points=p[keep], t=t[s][vs][keep], strength=g0[keep], n=int(ns[s]),
-                        band=float(band[s]), contrast=contrast))
+        delta = np.where(np.abs(den) > 1e-12, 0.5 * (gm - gp) / np.where(den == 0, 1, den), 0.0)
+    delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
+    off = o_in[jj] + delta * 0.5
+    p = centre + off[..., None] * normal  # (4, n, 2)
+    for s in range(4):
+        k = keep[s]
+        if valid[s].sum() < 3:
+            k = np.zeros_like(k)
+        out.append(dict(points=p[s][k], t=t[s][k], strength=strength[s][k], n=int(ns[s]),
+                        band=float(band[s]), contrast=float(contrast[s]) if valid[s].sum() >= 3 else 0.0))
     return out, side_len
 
 
@@ -309,24 +326,28 @@ def _fit_line(p: np.ndarray, cfg: RefineConfig):
     line = np.array([nrm[best, 0], nrm[best, 1], c[best]])
     # Huber IRLS (weighted total least squares).
     kh = cfg.inlier_px
-    for _ in range(5):
+    for _ in range(3):
         r = p @ line[:2] + line[2]
-        w = np.where(np.abs(r) <= kh, 1.0, kh / np.maximum(np.abs(r), 1e-12))
-        w = np.where(np.abs(r) > 4 * kh, 0.0, w)
-        if w.sum() < 2:
+        ar = np.abs(r)
+        w = np.where(ar <= kh, 1.0, kh / np.maximum(ar, 1e-12))
+        w[ar > 4 * kh] = 0.0
+        sw = w.sum()
+        if sw < 2:
             break
-        mu = (w[:, None] * p).sum(0) / w.sum()
+        mu = w @ p / sw
         q = p - mu
-        cov = (w[:, None] * q).T @ q
-        evals, evecs = np.linalg.eigh(cov)
-        nvec = evecs[:, 0]
+        wq = w[:, None] * q
+        sxx, syy, sxy = wq[:, 0] @ q[:, 0], wq[:, 1] @ q[:, 1], wq[:, 0] @ q[:, 1]
+        # Direction of the largest spread of the 2x2 covariance; the normal is its perpendicular.
+        th = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+        nvec = np.array([-np.sin(th), np.cos(th)])
         line = np.array([nvec[0], nvec[1], -nvec @ mu])
     r = p @ line[:2] + line[2]
     return line, np.abs(r) <= cfg.inlier_px
 
 
 def _intersect(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
-    x = np.cross(l1, l2)
+    x = _cross(l1, l2)
     if abs(x[2]) < 1e-12:
         return np.array([np.nan, np.nan])
     return x[:2] / x[2]
@@ -363,16 +384,15 @@ def _lines_from_pose(K, R, t, ends):
     A = ends[:, 0] @ R.T + t  # (4, 3) camera frame
     B = ends[:, 1] @ R.T + t
     a, b = A @ K.T, B @ K.T
-    l = np.cross(a, b)
+    l = _cross(a, b)
     # dl = -[b]x K dA + [a]x K dB, dP = [-[P]x, I] delta
-    I3 = np.broadcast_to(np.eye(3), (4, 3, 3))
-    dA = np.concatenate([-_skew(A), I3], -1)
-    dB = np.concatenate([-_skew(B), I3], -1)
+    dA = np.concatenate([-_skew(A), _I3x4], -1)
+    dB = np.concatenate([-_skew(B), _I3x4], -1)
     J = -_skew(b) @ (K @ dA) + _skew(a) @ (K @ dB)
     return l, J
 
 
-def _fit_pose(geo: _Geometry, model: _PoseModel, R, t, pts_u, sides, prior_u, prior_w, cfg, iters=8):
+def _fit_pose(geo: _Geometry, model: _PoseModel, R, t, pts_u, sides, prior_u, prior_w, cfg, iters=5):
     """Gauss-Newton on edge-point-to-projected-line distances (+ corner prior). Returns R, t, per-side median residual."""
     K = geo.K
     P = np.concatenate([np.concatenate([p, np.ones((len(p), 1))], 1) for p in pts_u]) if pts_u else np.zeros((0, 3))
@@ -402,7 +422,7 @@ def _fit_pose(geo: _Geometry, model: _PoseModel, R, t, pts_u, sides, prior_u, pr
         dq[:, 0, 2] = -(q[:, 0] - K[0, 2]) / z[:, 0]
         dq[:, 1, 1] = K[1, 1] / z[:, 0]
         dq[:, 1, 2] = -(q[:, 1] - K[1, 2]) / z[:, 0]
-        dP = np.concatenate([-_skew(Pc), np.broadcast_to(np.eye(3), (4, 3, 3))], -1)
+        dP = np.concatenate([-_skew(Pc), _I3x4], -1)
         Jq = (dq @ dP).reshape(8, 6)
         wq = np.repeat(prior_w, 2) / cfg.prior_sigma_px ** 2
         Hm = J.T @ (w[:, None] * J) + Jq.T @ (wq[:, None] * Jq)
@@ -417,7 +437,7 @@ def _fit_pose(geo: _Geometry, model: _PoseModel, R, t, pts_u, sides, prior_u, pr
         dR = _exp_so3(delta[:3])
         R = dR @ R
         t = dR @ t + delta[3:]
-        if np.abs(delta).max() < 1e-7:
+        if np.abs(delta).max() < 1e-5:  # rad / m: far below a tenth of a pixel's worth
             break
     ends = model.side_lines_3d(R, t)
     l, _ = _lines_from_pose(K, R, t, ends)
@@ -489,18 +509,22 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
     if not np.all(np.isfinite(xy)) or np.any(np.sum(xy ** 2, 1) >= camera.r2_max) \
             or np.abs(camera.distort_normalized(xy) - coarse).max() > 1e-3:
         return _fallback(coarse, "corners outside the camera model")
-    coarse_u = geo.undist(coarse)
+    K = camera.K
+    coarse_u = np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], 1)
     samples, side_len = _sample_sides(img, geo, coarse_u, cfg)
     model = _PoseModel(gate_model)
 
     lines, inl, pts_u_all, side_q = [None] * 4, [None] * 4, [None] * 4, np.zeros(4)
     side_ok = np.zeros(4, bool)
+    counts = [len(smp["points"]) for smp in samples]
+    all_u = geo.undist(np.concatenate([smp["points"] for smp in samples])) if sum(counts) else np.zeros((0, 2))
+    splits = np.split(all_u, np.cumsum(counts)[:-1])
     for s, smp in enumerate(samples):
         if len(smp["points"]) < max(3, int(np.ceil(cfg.min_inlier_frac * smp["n"]))):
             pts_u_all[s] = np.zeros((0, 2))
             inl[s] = np.zeros(0, bool)
             continue
-        pu = geo.undist(smp["points"])
+        pu = splits[s]
         pts_u_all[s] = pu
         line, mask = _fit_line(pu, cfg)
         inl[s] = mask
