@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
+import threading
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -40,12 +40,19 @@ N_FIELDS = len(FIELD_NAMES)  # 17
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
+    """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``).
+
+    The temp name carries the process and thread id, so parallel writers never share one.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp"
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+        try:
+            f = open(tmp, "w", encoding="utf-8", newline="\n")
+        except FileNotFoundError:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            f = open(tmp, "w", encoding="utf-8", newline="\n")
+        with f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:

@@ -358,14 +358,17 @@ def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = 
     labels = None
     if is_cam:
         names = table["img_filename"].tolist()
-        image_paths = [None if (not isinstance(f, str) or not f.strip()) else layout.camera_dir / f.strip()
+        cam_dir = layout.camera_dir
+        image_paths = [None if (not isinstance(f, str) or not f.strip()) else cam_dir / f.strip()
                        for f in names]
         if read_labels and layout.labels_dir.is_dir():
             from gatepose.dataset.labels import read_labels as _read_labels
             labels = []
+            lab_dir = layout.labels_dir
+            present = {q.name for q in lab_dir.iterdir()}
             for p in image_paths:
-                lp = None if p is None else layout.label_path(p.name)
-                labels.append(_read_labels(lp, width, height) if lp is not None and lp.exists() else None)
+                txt = None if p is None else Path(p.name).stem + ".txt"
+                labels.append(_read_labels(lab_dir / txt, width, height) if txt in present else None)
     counts = int(np.sum(~valid))
     if counts:
         log.info("%s: %d MoCap dropout rows marked invalid", csv_path, counts)

@@ -336,10 +336,11 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
     has_img = np.array([p is not None for p in flight.image_paths] if flight.image_paths else [False] * len(flight))
     write = proj.frame_ok & has_img
     images, per_image = [], []
+    cam_dir_name = layout.camera_dir.name
     for i in tqdm(np.flatnonzero(write), desc=f"label {flight.name}", unit="frame", disable=None, leave=False):
         name = flight.image_paths[i].name
-        write_labels(out / (Path(name).stem + ".txt"), proj.labels[i], cam.width, cam.height)
-        images.append({"id": int(i) + 1, "file_name": f"{layout.camera_dir.name}/{name}"})
+        write_labels(out / (name.rsplit(".", 1)[0] + ".txt"), proj.labels[i], cam.width, cam.height)
+        images.append({"id": int(i) + 1, "file_name": f"{cam_dir_name}/{name}"})
         per_image.append(proj.labels[i])
     cpath = None
     if write_coco:

@@ -1,0 +1,95 @@
+"""Benchmark: projection labels for a 3,000-frame, 4-gate flight (issue 2: must take < 2 s).
+
+Measures, on the synthetic flight of ``tests/factories.make_flight`` (one lap of an
+ellipse through 4 gates, the real ellipse calibration and extrinsics):
+
+- ``project_labels``: the vectorised projection + 3D occlusion + boxes + GateLabel objects
+  (the figure the issue's 2 s limit applies to);
+- ``label_flight``: the whole job from disk: read the CSV, project, write 3,000 TXT files
+  and the COCO JSON.
+
+Usage: ``.venv/bin/python bench/bench_label.py [--frames 3000] [--gates 4] [--repeat 5]``.
+Prints a table and writes ``runs/bench/label.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=3000)
+    ap.add_argument("--gates", type=int, default=4)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "label.json"))
+    args = ap.parse_args(argv)
+
+    import numpy as np
+
+    from gatepose.dataset.tii import camera_for_flight, load_T_b_c
+    from gatepose.gate import GateModel
+    from gatepose.labelling.projection import label_flight, project_labels
+    from tests.factories import make_flight, make_flight_dir
+
+    flight = make_flight(args.frames, n_gates=args.gates)
+    cam = camera_for_flight(flight.name)
+    T_b_c = load_T_b_c(flight_name=flight.name)
+    gm = GateModel()
+    project_labels(flight, cam, T_b_c, gm)  # warm-up (imports, caches)
+    proj_s = []
+    for _ in range(args.repeat):
+        t = time.perf_counter()
+        labels = project_labels(flight, cam, T_b_c, gm)
+        proj_s.append(time.perf_counter() - t)
+    n_labels = sum(len(x) for x in labels)
+    vis = np.concatenate([lb.visibility for x in labels for lb in x]) if n_labels else np.zeros(0, int)
+
+    job_s = []
+    with tempfile.TemporaryDirectory() as tmp:
+        d = make_flight_dir(tmp, n_frames=args.frames, n_gates=args.gates)
+        for _ in range(max(1, args.repeat // 2)):
+            t = time.perf_counter()
+            res = label_flight(d)
+            job_s.append(time.perf_counter() - t)
+
+    rows = [
+        ("project_labels (in memory)", statistics.median(proj_s), min(proj_s)),
+        ("label_flight (CSV -> TXT + COCO)", statistics.median(job_s), min(job_s)),
+    ]
+    print(f"labelling {args.frames} frames x {args.gates} gates: {n_labels} gate labels, corners "
+          f"v2={int(np.sum(vis == 2))} v1={int(np.sum(vis == 1))} v0={int(np.sum(vis == 0))}")
+    print(f"{'step':36s} {'median s':>9s} {'min s':>9s} {'frames/s':>10s}")
+    for name, med, mn in rows:
+        print(f"{name:36s} {med:9.3f} {mn:9.3f} {args.frames / med:10.0f}")
+    limit_ok = statistics.median(proj_s) < 2.0
+    print(f"issue 2 limit (< 2 s for project_labels): {'PASS' if limit_ok else 'FAIL'}")
+    out = {
+        "frames": args.frames, "gates": args.gates, "repeat": args.repeat, "gate_labels": n_labels,
+        "corners": {"v2": int(np.sum(vis == 2)), "v1": int(np.sum(vis == 1)), "v0": int(np.sum(vis == 0))},
+        "project_labels_s": {"median": statistics.median(proj_s), "min": min(proj_s), "all": proj_s},
+        "label_flight_s": {"median": statistics.median(job_s), "min": min(job_s), "all": job_s,
+                           "projection_s": res.projection_seconds},
+        "limit_s": 2.0, "pass": limit_ok,
+        "machine": "2-core Sapphire Rapids CPU, shared/contended", "python": platform.python_version(),
+        "command": "python bench/bench_label.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+    }
+    p = Path(args.out)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(out, indent=2))
+    print(f"wrote {p}")
+    return 0 if limit_ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
