@@ -256,3 +256,34 @@ def test_dataset_style_bag_with_custom_messages(tmp_path):
     np.testing.assert_allclose(T_w_b, T)
     with pytest.raises(InputError, match="message folder not found"):
         bags.read_bag_messages(path, ["/drone/state"], msg_dirs=[tmp_path / "nope"])
+
+
+def test_bundled_drone_racing_like_definitions_decode_a_definitionless_bag(tmp_path):
+    """The onboard gate-pose list (bundled reconstruction) written without definitions in the
+    bag, as a Humble recorder would, decodes through the bundled .msg text."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from gatepose.containers import GatePose
+    from gatepose.geometry import axis_angle_to_matrix, se3
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    store.register(M.types_from_msg_dir(M.MSG_DIR / "drone_racing_msgs"))
+    f = M.RosbagsFactory(store)
+    typ = "drone_racing_msgs/msg/GatePoseList"
+    T = se3(axis_angle_to_matrix([0.1, -0.2, 0.3]), [0.5, -0.25, 7.0])
+    det = Detection([100, 50, 300, 260], 0.8, [[110.4, 60.6], [290, 55], [295, 250], [105, 255.5]], np.ones(4))
+    msg = M.gate_pose_list_msg(f, 1_234_567_000, "camera", [det], [GatePose(T)], (640, 480), typename=typ)
+    path = tmp_path / "dataset_like.db3"
+    w = Writer(tmp_path / "bagdir", version=9, storage_plugin=StoragePlugin.SQLITE3)
+    w.open()
+    conn = w.add_connection("/yolo/gates", typ, msgdef="", rihs01="x")
+    w.write(conn, 1_234_567_000, store.serialize_cdr(msg, typ))
+    w.close()
+    (tmp_path / "bagdir" / "bagdir.db3").rename(path)
+    ((_, t, got),) = bags.read_bag_messages(path, ["/yolo/gates"])
+    assert t == 1_234_567_000 and got.timestamp == 1_234_567 and got.image_width == 640
+    (g,) = M.gate_pose_list_from_msg(got)
+    np.testing.assert_array_equal(g["corners_px_int"], [[110, 61], [290, 55], [295, 250], [105, 256]])
+    np.testing.assert_allclose(g["T_c_g"], T, atol=1e-6)
+    np.testing.assert_allclose(g["box_cxcywh"], [200, 155, 200, 210])
