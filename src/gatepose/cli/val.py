@@ -1,0 +1,35 @@
+"""``gatepose val``: OKS mAP50-95 / mAP50, box mAP, corner errors, per-flight breakdown."""
+
+from __future__ import annotations
+
+from gatepose.cli._common import add_output_flags, emit
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "val", help="evaluate a gate model: OKS mAP, corner errors, per-flight",
+        description="OKS mAP50-95 and mAP50 (Ultralytics' definition, box area * 0.53), box mAP, "
+                    "median/p90 corner error in pixels and a per-flight breakdown. .pt models use "
+                    "Ultralytics' validator for the headline; .onnx/.xml use GateDetector.")
+    p.add_argument("--model", required=True, help=".pt, .onnx or .xml (OpenVINO) model")
+    p.add_argument("--data", required=True, help="dataset YAML (gatepose dataset build)")
+    p.add_argument("--sigmas", type=float, nargs="+", default=None,
+                   help="OKS sigma(s): one or 4 (default: the YAML's kpt_oks_sigmas, else 0.025)")
+    p.add_argument("--imgsz", type=int, default=None, help="input size (default: the model's)")
+    p.add_argument("--split", default="val", help="dataset split (default val)")
+    p.add_argument("--refine", choices=("none", "edge"), default="none",
+                   help="sub-pixel corner refinement before scoring")
+    p.add_argument("--device", default=None, help="Ultralytics device for .pt models")
+    p.add_argument("--out", default=None, help="folder for Ultralytics' validator output")
+    add_output_flags(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from gatepose.evaluation.keypoint_val import validate
+
+    sigmas = None if args.sigmas is None else (args.sigmas[0] if len(args.sigmas) == 1 else args.sigmas)
+    result = validate(args.model, args.data, sigmas=sigmas, imgsz=args.imgsz, refine=args.refine,
+                      split=args.split, device=args.device, out_dir=args.out)
+    emit(result, args)
+    return 0

@@ -1,0 +1,291 @@
+"""``gatepose val``: OKS mAP, box mAP, corner errors and a per-flight breakdown.
+
+- ``.pt`` models: the headline box/pose mAP comes from Ultralytics' own PoseValidator
+  (``gatepose.train.ultralytics_val``; the one place this module reaches Ultralytics, lazily);
+  the per-flight breakdown and corner errors from our ``oks.py`` on the model's
+  predictions (Ultralytics' predictor, conf 0.001 as its validator).
+- ``.onnx`` / ``.xml`` models: ``gatepose.runtime.detector.GateDetector`` predictions,
+  optionally refined (``refine="edge"``: ``gatepose.runtime.refine.refine_detection``
+  with the flight's camera), all scored by ``oks.py``.
+
+``oks.py`` reproduces Ultralytics' computation exactly on the same predictions (tested),
+so both headline sources use the same definition of mAP.
+Flights come from the image names of ``gatepose dataset build`` (``<flight>__<stem>``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from gatepose.errors import ConfigError, InputError, MissingDependencyError
+from gatepose.evaluation.oks import corner_errors, evaluate_boxes, evaluate_keypoints
+
+__all__ = ["ValResult", "validate", "dataset_images", "source_of"]
+
+_IMG_EXT = (".jpg", ".jpeg", ".png", ".bmp")
+_SEP = "__"
+DEFAULT_SIGMA = 0.025  # thesis: every gate corner at 0.025
+
+
+def source_of(image_path: str | Path) -> str:
+    """Flight / scene-set name from a dataset image name ``<source>__<stem>`` ('' if none)."""
+    stem = Path(image_path).stem
+    return stem.split(_SEP, 1)[0] if _SEP in stem else ""
+
+
+def _read_yaml(path: Path) -> dict:
+    import yaml
+
+    if not path.is_file():
+        raise InputError(f"{path}: dataset YAML not found")
+    try:
+        d = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise InputError(f"{path}: invalid YAML: {e}") from None
+    if not isinstance(d, dict):
+        raise InputError(f"{path}: not a dataset YAML mapping")
+    return d
+
+
+def dataset_images(data_yaml: str | Path, split: str = "val") -> tuple[list[Path], dict]:
+    """(image paths of ``split``, the YAML mapping) of an Ultralytics dataset YAML.
+
+    ``split`` entries may be folders, image-list TXT files or lists of them, relative to
+    the YAML's ``path``. Sorted, like Ultralytics.
+    """
+    data_yaml = Path(data_yaml)
+    d = _read_yaml(data_yaml)
+    if d.get(split) in (None, ""):
+        raise InputError(f"{data_yaml}: field '{split}' missing")
+    root = Path(d.get("path") or data_yaml.parent)
+    if not root.is_absolute():
+        root = data_yaml.parent / root
+    entries = d[split] if isinstance(d[split], list) else [d[split]]
+    imgs: list[Path] = []
+    for e in entries:
+        p = Path(e) if Path(e).is_absolute() else root / e
+        if p.is_dir():
+            imgs += [q for q in p.rglob("*") if q.suffix.lower() in _IMG_EXT]
+        elif p.is_file() and p.suffix == ".txt":
+            for line in p.read_text().splitlines():
+                line = line.strip()
+                if line:
+                    q = Path(line.replace("./", str(p.parent) + "/", 1) if line.startswith("./") else line)
+                    imgs.append(q if q.is_absolute() else root / q)
+        elif p.is_file():
+            imgs.append(p)
+        else:
+            raise InputError(f"{data_yaml}: {split} entry {e!r} not found ({p})")
+    if not imgs:
+        raise InputError(f"{data_yaml}: no images in split '{split}'")
+    return sorted(imgs, key=str), d
+
+
+def _label_path(img: Path) -> Path:
+    s = str(img)
+    a, b = "/images/", "/labels/"
+    if a in s:
+        head, tail = s.rsplit(a, 1)
+        s = head + b + tail
+    return Path(s).with_suffix(".txt")
+
+
+def _image_size(path: Path) -> tuple[int, int]:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{path}: cannot read image")
+    return img.shape[1], img.shape[0]
+
+
+@dataclass
+class ValResult:
+    """Validation metrics (mAP as fractions in [0, 1]; errors in original-image pixels)."""
+
+    model: str
+    data: str
+    split: str
+    sigmas: list
+    imgsz: int | None
+    refine: str
+    n_images: int
+    n_gt: int
+    pose_map50_95: float
+    pose_map50: float
+    box_map50_95: float
+    box_map50: float
+    headline_source: str  # 'ultralytics' (PoseValidator) or 'gatepose.oks'
+    gatepose_oks: dict = field(default_factory=dict)  # our oks.py on all images (any model)
+    corner_median_px: float = float("nan")
+    corner_p90_px: float = float("nan")
+    corner_mean_px: float = float("nan")
+    n_matched: int = 0  # GT gates matched by a detection (conf >= 0.25, IoU >= 0.5)
+    per_flight: dict = field(default_factory=dict)
+    ultralytics: dict | None = None
+    time_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+    def summary(self) -> str:
+        lines = [f"{self.model} on {self.data} [{self.split}], sigma {self.sigmas[0]:g}, "
+                 f"imgsz {self.imgsz}, refine {self.refine}  ({self.headline_source})",
+                 f"  pose mAP50-95 {100 * self.pose_map50_95:.2f}  mAP50 {100 * self.pose_map50:.2f}"
+                 f"  | box mAP50-95 {100 * self.box_map50_95:.2f}  mAP50 {100 * self.box_map50:.2f}",
+                 f"  corner error median {self.corner_median_px:.2f} px, p90 {self.corner_p90_px:.2f} px"
+                 f"  ({self.n_matched}/{self.n_gt} gates matched, {self.n_images} images)"]
+        if self.per_flight:
+            lines.append(f"  {'flight':<28} {'images':>6} {'pose mAP':>9} {'mAP50':>7} "
+                         f"{'box mAP':>8} {'median px':>9}")
+            for name, m in self.per_flight.items():
+                lines.append(f"  {name or '(none)':<28} {m['n_images']:>6d} "
+                             f"{100 * m['pose_map50_95']:>9.2f} {100 * m['pose_map50']:>7.2f} "
+                             f"{100 * m['box_map50_95']:>8.2f} {m['corner_median_px']:>9.2f}")
+        return "\n".join(lines)
+
+
+def _camera_for(source: str):
+    from gatepose.camera import Camera
+
+    if source.startswith("flight-"):
+        try:
+            from gatepose.dataset.tii import camera_for_flight
+
+            return camera_for_flight(source)
+        except (ImportError, ConfigError):
+            pass
+    return Camera.preset("tii-ellipse-lemniscate")
+
+
+def _refine_all(images: Sequence[Path], preds: list[list]) -> list[list]:
+    import cv2
+
+    try:
+        from gatepose.runtime.refine import refine_detection
+    except ImportError as e:
+        raise MissingDependencyError(
+            f"--refine edge needs gatepose.runtime.refine (not available: {e})") from e
+    from gatepose.gate import GateModel
+
+    gate = GateModel()
+    cams: dict = {}
+    out = []
+    for path, dets in zip(images, preds):
+        if not dets:
+            out.append(dets)
+            continue
+        img = cv2.imread(str(path))
+        src = source_of(path)
+        cam = cams.setdefault(src, _camera_for(src))
+        out.append([refine_detection(img, d, cam, gate) for d in dets])
+    return out
+
+
+def _detector_predictions(model: Path, images: Sequence[Path], imgsz, conf, iou, threads) -> list[list]:
+    import cv2
+
+    try:
+        from gatepose.runtime.detector import GateDetector
+    except ImportError as e:
+        raise MissingDependencyError(
+            f"{model.suffix} models need gatepose.runtime.detector.GateDetector ({e})") from e
+    det = GateDetector(str(model), imgsz=imgsz, conf=conf, iou=iou, threads=threads)
+    out = []
+    for p in images:
+        img = cv2.imread(str(p))
+        if img is None:
+            raise InputError(f"{p}: cannot read image")
+        out.append(list(det.detect(img)))
+    return out
+
+
+def _metrics(preds, gts, sigmas) -> dict:
+    k = evaluate_keypoints(preds, gts, sigmas)
+    b = evaluate_boxes(preds, gts)
+    ce = corner_errors(preds, gts)
+    return {"pose_map50_95": k.map50_95, "pose_map50": k.map50, "box_map50_95": b.map50_95,
+            "box_map50": b.map50, "n_images": len(gts), "n_gt": k.n_gt, "n_pred": k.n_pred,
+            "n_matched": ce["n_matched"], "corner_median_px": ce["median_px"],
+            "corner_p90_px": ce["p90_px"], "corner_mean_px": ce["mean_px"]}
+
+
+def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None = None,
+             refine: str = "none", *, split: str = "val", conf: float = 0.001, iou: float = 0.7,
+             device=None, threads: int = 2, out_dir: str | Path | None = None) -> ValResult:
+    """Evaluate a model on a dataset YAML's split (see module docstring).
+
+    Args:
+        model: ``.pt`` (Ultralytics), ``.onnx`` or ``.xml`` (OpenVINO) file.
+        data: Ultralytics dataset YAML (from ``gatepose dataset build``).
+        sigmas: OKS sigma(s); None -> the YAML's ``kpt_oks_sigmas``, else 0.025.
+        imgsz: network input size (None: the model's own).
+        refine: ``"none"`` or ``"edge"`` (sub-pixel corner refinement before scoring).
+        split: dataset split (``val``, ``test``, ``train``).
+        conf, iou: detection score threshold and NMS IoU (0.001 / 0.7 as Ultralytics' val).
+    """
+    from gatepose.dataset.labels import read_labels
+
+    t0 = time.time()
+    model, data = Path(model), Path(data)
+    if not model.is_file():
+        raise InputError(f"{model}: model file not found")
+    if refine not in ("none", "edge"):
+        raise ConfigError(f"--refine must be 'none' or 'edge', got {refine!r}")
+    images, d = dataset_images(data, split)
+    if sigmas is None:
+        sigmas = d.get("kpt_oks_sigmas") or DEFAULT_SIGMA
+    s = np.asarray(sigmas, float).ravel()
+    s = np.repeat(s, 4) if s.size == 1 else s
+    if s.size != 4 or not np.all(s > 0):
+        raise ConfigError(f"sigmas must be one or 4 positive values, got {sigmas}")
+    gts = []
+    for p in images:
+        lab = _label_path(p)
+        if lab.is_file():
+            w, h = _image_size(p)
+            gts.append(read_labels(lab, w, h))
+        else:
+            gts.append([])
+
+    suffix = model.suffix.lower()
+    ultra = None
+    if suffix == ".pt":
+        from gatepose.train.ultralytics_val import model_imgsz, predict_pt, ultralytics_validate
+
+        imgsz = imgsz or model_imgsz(model)
+        ultra = ultralytics_validate(model, data, sigmas=s.tolist(), imgsz=imgsz, split=split,
+                                     device=device, threads=threads, out_dir=out_dir)
+        preds = predict_pt(model, images, imgsz=imgsz, conf=conf, iou=iou, device=device,
+                           threads=threads)
+    elif suffix in (".onnx", ".xml"):
+        preds = _detector_predictions(model, images, imgsz, conf, iou, threads)
+    else:
+        raise ConfigError(f"{model}: unsupported model type {suffix!r} (use .pt, .onnx or .xml)")
+    if refine == "edge":
+        preds = _refine_all(images, preds)
+
+    overall = _metrics(preds, gts, s)
+    per_flight: dict = {}
+    srcs = [source_of(p) for p in images]
+    for name in sorted(set(srcs)):
+        idx = [i for i, x in enumerate(srcs) if x == name]
+        per_flight[name] = _metrics([preds[i] for i in idx], [gts[i] for i in idx], s)
+    if ultra is not None and refine == "none":
+        head = {k: ultra[k] for k in ("pose_map50_95", "pose_map50", "box_map50_95", "box_map50")}
+        source = "ultralytics"
+    else:
+        head = {k: overall[k] for k in ("pose_map50_95", "pose_map50", "box_map50_95", "box_map50")}
+        source = "gatepose.oks"
+    return ValResult(model=str(model), data=str(data), split=split, sigmas=s.tolist(),
+                     imgsz=imgsz, refine=refine, n_images=len(images), n_gt=overall["n_gt"],
+                     headline_source=source, gatepose_oks=overall,
+                     corner_median_px=overall["corner_median_px"],
+                     corner_p90_px=overall["corner_p90_px"],
+                     corner_mean_px=overall["corner_mean_px"], n_matched=overall["n_matched"],
+                     per_flight=per_flight, ultralytics=ultra, time_s=time.time() - t0, **head)
