@@ -90,3 +90,134 @@ def test_live_mapper_node_publishes_map():  # pragma: no cover - needs ROS 2
         assert got and len(got[-1].poses) == 1
     finally:
         rclpy.shutdown()
+
+
+# --------------------------------------------------------------------------- wiring, no ROS
+class _Param:
+    def __init__(self, value):
+        self.value = value
+
+
+class _Logger:
+    def __init__(self):
+        self.lines = []
+
+    def info(self, msg, **kw):
+        self.lines.append(("info", msg))
+
+    def warning(self, msg, **kw):
+        self.lines.append(("warning", msg))
+
+    def error(self, msg, **kw):
+        self.lines.append(("error", msg))
+
+
+class FakeNode:
+    """The slice of rclpy.node.Node the gatepose nodes use; records pubs and subs."""
+
+    def __init__(self, overrides):
+        self.overrides, self.params, self.pubs, self.subs = dict(overrides), {}, {}, {}
+        self.logger = _Logger()
+
+    def declare_parameter(self, name, value):
+        self.params[name] = self.overrides.get(name, value)
+
+    def get_parameter(self, name):
+        return _Param(self.params[name])
+
+    def create_publisher(self, cls, topic, qos):
+        sent = []
+        self.pubs[topic] = (cls, qos, sent)
+        return type("Pub", (), {"publish": lambda self_, m: sent.append(m)})()
+
+    def create_subscription(self, cls, topic, cb, qos):
+        self.subs[topic] = (cls, cb, qos)
+
+    def get_logger(self):
+        return self.logger
+
+
+@pytest.fixture
+def fake_ros(monkeypatch):
+    """Message modules backed by rosbags classes, and a minimal rclpy.qos, in sys.modules."""
+    import types
+
+    if HAVE_RCLPY:
+        pytest.skip("real rclpy present: the live tests cover the nodes")
+    store = M.build_typestore()
+    f = M.RosbagsFactory(store)
+    pkgs: dict = {}
+    for typename in store.types:
+        pkg, _, name = typename.split("/")
+        if pkg == "gatepose_msgs" and name == "GateMap":
+            continue  # as if only partly built: the node must skip that publisher
+        mod = pkgs.setdefault(pkg, types.ModuleType(f"{pkg}.msg"))
+        setattr(mod, name, type(name, (), {"__new__": staticmethod(
+            lambda cls, _t=typename, **kw: f.new(_t, **kw)), "typename": typename}))
+    for pkg, mod in pkgs.items():
+        monkeypatch.setitem(sys.modules, f"{pkg}.msg", mod)
+        monkeypatch.setitem(sys.modules, pkg, types.ModuleType(pkg))
+    qos = types.ModuleType("rclpy.qos")
+    enum = lambda *names: types.SimpleNamespace(**{n: n for n in names})  # noqa: E731
+    qos.HistoryPolicy = enum("KEEP_LAST")
+    qos.ReliabilityPolicy = enum("BEST_EFFORT", "RELIABLE")
+    qos.DurabilityPolicy = enum("VOLATILE", "TRANSIENT_LOCAL")
+    qos.QoSProfile = lambda **kw: dict(kw)
+    monkeypatch.setitem(sys.modules, "rclpy", types.ModuleType("rclpy"))
+    monkeypatch.setitem(sys.modules, "rclpy.qos", qos)
+    return f
+
+
+def test_nodes_wiring_with_fake_ros(fake_ros, monkeypatch):
+    """Detector node -> mapper node through their callbacks equals the logic classes."""
+    from gatepose import geometry as geo
+    from gatepose.camera import Camera
+    from gatepose.containers import Detection
+    from gatepose.dataset.tii import load_T_b_c
+    from gatepose.gate import GateModel
+    from gatepose.mapping.paper import PaperMapper
+    from gatepose.ros.logic import DetectorLogic
+
+    cam = Camera.preset("tii-ellipse-lemniscate")
+    R_c_g0 = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    T_c_g = geo.se3(R_c_g0, [0.2, -0.1, 6.0])
+
+    class Proj:
+        def detect(self, image):
+            px, ok = cam.project(geo.transform_points(T_c_g, GateModel().inner_corners()))
+            return [Detection([*px.min(0), *px.max(0)], 0.7, px, np.full(4, 0.9))]
+
+    monkeypatch.setattr(DetectorLogic, "from_model",
+                        classmethod(lambda cls, model, camera, **kw: cls(Proj(), camera, **{
+                            k: v for k, v in kw.items() if k in ("gate_model", "refine", "kpt_conf")})))
+    dnode = FakeNode({"model": "any.onnx"})
+    det = nodes.DetectorNode(dnode)
+    assert dnode.subs["/camera/image_raw"][2]["depth"] == 1
+    assert dnode.subs["/camera/image_raw"][2]["reliability"] == "BEST_EFFORT"
+    assert "/camera/image_raw/compressed" in dnode.subs and "/gatepose/gate_poses" in dnode.pubs
+    f = fake_ros
+    img = M.image_msg(f, np.zeros((480, 640, 3), np.uint8), 2_000_000_000, "camera")
+    det.on_image(img)
+    (dmsg,) = dnode.pubs["/gatepose/detections"][2]
+    (lmsg,) = dnode.pubs["/gatepose/gate_poses"][2]
+    dets, poses = M.detections_from_msg(dmsg)
+    assert poses[0].ok and geo.gate_pose_distance(poses[0].T_c_g, T_c_g)[0] < 1e-6
+    assert lmsg.timestamp == 2_000_000 and len(lmsg.gates) == 1
+    det.on_image(M.image_msg(f, np.zeros((240, 320, 3), np.uint8), 1, "camera"))  # wrong size
+    assert dnode.logger.lines[-1][0] == "error" and len(dnode.pubs["/gatepose/detections"][2]) == 1
+
+    mnode = FakeNode({"extrinsics_key": "lemniscate"})
+    mp = nodes.MapperNode(mnode)
+    assert "/gatepose/gate_map" not in mnode.pubs  # GateMap "not built": skipped
+    assert mnode.pubs["/gatepose/map"][1]["durability"] == "TRANSIENT_LOCAL"
+    T_w_b = geo.se3(geo.rpy_to_matrix([0, 0.3, 1.0]), [1.0, 2.0, 1.5])
+    mp.on_detections(dmsg)  # before its state: waits
+    assert mnode.pubs["/gatepose/map"][2] == []
+    mp.on_state(M.pose_stamped_msg(f, 2_000_000_000, "world", T_w_b))
+    (pa,) = mnode.pubs["/gatepose/map"][2]
+    (mk,) = mnode.pubs["/gatepose/map_markers"][2]
+    ref = PaperMapper()
+    ref.update(T_w_b @ load_T_b_c(key="lemniscate"), poses)
+    (g,) = ref.gates
+    np.testing.assert_allclose(M.T_from_pose(pa.poses[0]), g.T_w_g, atol=1e-9)
+    assert pa.header.frame_id == "world" and len(mk.markers) == 2 and len(mk.markers[1].points) == 5

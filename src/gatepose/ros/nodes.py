@@ -146,9 +146,13 @@ def _params(node: Any, defaults: dict) -> dict:
 
 
 def _load_camera(spec: str):
-    from gatepose.camera import PRESETS, Camera
+    from gatepose.camera import PRESETS, Camera, CameraError
+    from gatepose.errors import ConfigError
 
-    return Camera.preset(spec) if spec in PRESETS else Camera.from_file(spec)
+    try:
+        return Camera.preset(spec) if spec in PRESETS else Camera.from_file(spec)
+    except CameraError as e:
+        raise ConfigError(f"parameter 'camera': {e}") from None
 
 
 class DetectorNode:
