@@ -11,8 +11,7 @@ How a frame is made (why: sub-pixel honesty, see ``docs/synthesis.md``):
 
 1. Pass 1 rasterises the scene into an *undistorted pinhole* image with the camera's
    own ``K`` (principal point shifted) that is wider than 640x480, so that it holds
-   every ray of the distorted image, at ``supersample`` x its resolution (optionally
-   with 4x MSAA). The projection matrix puts a camera-frame point that
+   every ray of the distorted image, at ``supersample`` x its resolution. The projection matrix puts a camera-frame point that
    :meth:`Camera.project` (no distortion) sends to pinhole pixel ``(u, v)`` (OpenCV:
    pixel centres at integers) at GL window position ``s * (u + 0.5, v + 0.5)``, the
    centre of that pixel's ``s x s`` block (GL: centres at +0.5). Rows are not flipped:
@@ -45,9 +44,9 @@ from gatepose.geometry import invert, se3
 from gatepose.synth.materials import Material
 
 __all__ = ["SceneGate", "Light", "Box", "Arena", "Sensor", "Scene", "RenderResult", "Renderer",
-           "encode_jpeg", "sensor_response", "MAX_LIGHTS"]
+           "encode_jpeg", "sensor_response", "look_at", "MAX_LIGHTS"]
 
-MAX_LIGHTS = 8
+MAX_LIGHTS = 4  # the thesis scenes have four lights
 _MAX_LAYERS = 16  # textures per scene
 
 
@@ -57,6 +56,27 @@ def _pose(T, name: str, owner: str) -> np.ndarray:
         raise ValueError(f"{owner}.{name} must be a finite (4, 4) transform, got shape {T.shape}")
     T.setflags(write=False)
     return T
+
+
+def look_at(eye_w, target_w, up_w=(0.0, 0.0, 1.0), roll_rad: float = 0.0) -> np.ndarray:
+    """Camera pose ``T_w_c`` (4, 4) at ``eye_w`` (3,) looking at ``target_w`` (3,).
+
+    Camera frame OpenCV RDF: z towards the target, x to the right of ``up_w``, y down;
+    then rolled by ``roll_rad`` about z (positive turns the image clockwise).
+    """
+    eye, tgt, up = (np.asarray(v, float).reshape(3) for v in (eye_w, target_w, up_w))
+    z = tgt - eye
+    if np.linalg.norm(z) < 1e-9:
+        raise ValueError("look_at: eye and target coincide")
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:  # looking straight along up: pick any right
+        x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    c, s = np.cos(roll_rad), np.sin(roll_rad)
+    R = np.stack([c * x + s * y, -s * x + c * y, z], axis=1)
+    return se3(R, eye)
 
 
 # --------------------------------------------------------------------------- scene
@@ -238,16 +258,56 @@ def _soup(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return tri.reshape(-1, 3), np.repeat(n, 3, axis=0)
 
 
+def _tess_box(lo, hi, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle soup (N, 3) and normals (N, 3) of a box whose faces are cut into a grid of
+    cells no larger than ``cell`` (m), so per-vertex lighting follows point lights."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    pos, nrm = [], []
+    for ax in range(3):
+        b, c = [i for i in range(3) if i != ax]
+        nb = max(1, int(np.ceil((hi[b] - lo[b]) / cell)))
+        nc = max(1, int(np.ceil((hi[c] - lo[c]) / cell)))
+        gb = np.linspace(lo[b], hi[b], nb + 1)
+        gc = np.linspace(lo[c], hi[c], nc + 1)
+        B0, C0 = np.meshgrid(gb[:-1], gc[:-1], indexing="ij")
+        B1, C1 = np.meshgrid(gb[1:], gc[1:], indexing="ij")
+        quad_bc = np.stack([np.stack([B0, C0], -1), np.stack([B1, C0], -1),
+                            np.stack([B1, C1], -1), np.stack([B0, C1], -1)], axis=2).reshape(-1, 4, 2)
+        tri_bc = quad_bc[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 2)
+        for side, val in ((-1.0, lo[ax]), (1.0, hi[ax])):
+            p = np.empty((len(tri_bc), 3))
+            p[:, ax], p[:, b], p[:, c] = val, tri_bc[:, 0], tri_bc[:, 1]
+            n = np.zeros((len(tri_bc), 3))
+            n[:, ax] = side
+            pos.append(p)
+            nrm.append(n)
+    return np.concatenate(pos), np.concatenate(nrm)
+
+
 @lru_cache(maxsize=64)
-def _gate_soup(model: GateModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    verts, faces, fpart = model.mesh()
-    pos, nrm = _soup(verts, faces)
-    return pos, nrm, np.repeat(fpart, 3)
+def _gate_soup(model: GateModel, cell: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The solids of :meth:`GateModel.boxes` (the boxes :meth:`GateModel.mesh` is made
+    of), tessellated: positions (N, 3), normals (N, 3) in the gate frame, part (N,)."""
+    boxes, part = model.boxes()
+    pos, nrm, prt = [], [], []
+    for (lo, hi), k in zip(boxes, part):
+        p, n = _tess_box(lo, hi, cell)
+        pos.append(p)
+        nrm.append(n)
+        prt.append(np.full(len(p), k))
+    return np.concatenate(pos), np.concatenate(nrm), np.concatenate(prt)
 
 
-def _box_soup(size_xyz) -> tuple[np.ndarray, np.ndarray]:
+@lru_cache(maxsize=256)
+def _box_soup(size_xyz: tuple, cell: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     s = np.asarray(size_xyz, float)
-    return _soup(_CUBE_V * s - s / 2, _CUBE_F)
+    return _tess_box(-s / 2, s / 2, cell)
+
+
+@lru_cache(maxsize=16)
+def _arena_soup(size_xyz: tuple, cell: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    sx, sy, sz = size_xyz
+    return _tess_box((-sx / 2, -sy / 2, 0.0), (sx / 2, sy / 2, sz), cell)
 
 
 def _planar_uv(pos_local: np.ndarray, nrm_local: np.ndarray, scale: float) -> np.ndarray:
@@ -309,68 +369,52 @@ def encode_jpeg(image_bgr: np.ndarray, quality: int = 90) -> bytes:
 
 
 # ------------------------------------------------------------------------ shaders
+# Lighting is per vertex (Gouraud) on tessellated surfaces: llvmpipe's per-fragment cost
+# dominates the frame time, and a 4-light Lambert per pixel cost more than the rest of a
+# frame together. misc = (texture layer, emissive flag, gate index + 1, part + 1).
 _VS = """
 #version 330
 uniform mat4 P;
+uniform vec3 light_pos[%d];
+uniform vec3 light_rgb[%d];
+uniform vec3 ambient;
 in vec3 in_pos;
 in vec3 in_nrm;
 in vec3 in_col;
 in vec2 in_uv;
 in vec4 in_misc;
-out vec3 v_pos;
-out vec3 v_nrm;
-out vec3 v_col;
+out vec3 v_e;
 out vec2 v_uv;
+flat out vec3 v_col;
 flat out vec4 v_misc;
 void main() {
-    v_pos = in_pos; v_nrm = in_nrm; v_col = in_col; v_uv = in_uv; v_misc = in_misc;
+    vec3 n = in_nrm;
+    if (dot(n, in_pos) > 0.0) n = -n;  // two-sided: the side facing the camera
+    vec3 e = ambient;
+    for (int i = 0; i < %d; i++) {
+        vec3 L = light_pos[i] - in_pos;
+        float d2 = max(dot(L, L), 1e-4);
+        e += light_rgb[i] * max(dot(n, L) * inversesqrt(d2), 0.0) / d2;
+    }
+    v_e = in_misc.y > 0.5 ? vec3(1.0) : e;
+    v_uv = in_uv; v_col = in_col; v_misc = in_misc;
     gl_Position = P * vec4(in_pos, 1.0);
 }
 """
 
-# misc = (texture layer or -1, emissive flag, gate index + 1, part + 1)
 _FS_SHADE = """
 #version 330
 uniform sampler2DArray tex;
-uniform int n_lights;
-uniform vec3 light_pos[%d];
-uniform vec3 light_rgb[%d];
-uniform vec3 ambient;
-in vec3 v_pos;
-in vec3 v_nrm;
-in vec3 v_col;
+in vec3 v_e;
 in vec2 v_uv;
+flat in vec3 v_col;
 flat in vec4 v_misc;
 layout(location = 0) out vec4 f_col;
-%s
 void main() {
-    vec3 alb = v_col;
-    if (v_misc.x >= 0.0) alb *= pow(texture(tex, vec3(v_uv, v_misc.x)).rgb, vec3(2.2));
-    vec3 c;
-    if (v_misc.y > 0.5) {
-        c = alb;
-    } else {
-        vec3 n = normalize(v_nrm);
-        if (dot(n, v_pos) > 0.0) n = -n;  // two-sided: the side facing the camera
-        vec3 e = ambient;
-        for (int i = 0; i < n_lights; i++) {
-            vec3 L = light_pos[i] - v_pos;
-            float d2 = max(dot(L, L), 1e-4);
-            e += light_rgb[i] * max(dot(n, L) * inversesqrt(d2), 0.0) / d2;
-        }
-        c = alb * e;
-    }
-    f_col = vec4(c, 1.0);
-    %s
+    vec3 t = texture(tex, vec3(v_uv, v_misc.x)).rgb;  // layer 0 is plain white
+    // alpha: packed gate index and part (small integers, exact in half float)
+    f_col = vec4(v_col * (t * t) * v_e, v_misc.z * 4.0 + v_misc.w);
 }
-"""
-
-_FS_AUX = """
-#version 330
-in vec3 v_pos;
-flat in vec4 v_misc;
-layout(location = 0) out vec4 f_aux;
-void main() { f_aux = vec4(v_misc.z, v_misc.w, v_pos.z, 1.0); }
 """
 
 _VS_QUAD = """
@@ -382,19 +426,24 @@ void main() { gl_Position = vec4(in_xy, 0.0, 1.0); }
 _FS_DISTORT = """
 #version 330
 uniform sampler2D col_tex;
-uniform sampler2D aux_tex;
+uniform sampler2D depth_tex;
 uniform sampler2D map_tex;
 uniform float lod;
 uniform vec2 pin_size;
 uniform float ss;
+uniform vec2 near_far;
 layout(location = 0) out vec4 o_col;
-layout(location = 1) out vec4 o_aux;
+layout(location = 1) out float o_depth;
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy);
     vec2 m = texelFetch(map_tex, p, 0).xy;  // pinhole pixel (OpenCV centres)
-    o_col = textureLod(col_tex, (m + 0.5) / pin_size, lod);
-    ivec2 q = ivec2(floor((m + 0.5) * ss));
-    o_aux = texelFetch(aux_tex, clamp(q, ivec2(0), textureSize(aux_tex, 0) - 1), 0);
+    vec3 c = textureLod(col_tex, (m + 0.5) / pin_size, lod).rgb;
+    ivec2 q = clamp(ivec2(floor((m + 0.5) * ss)), ivec2(0), textureSize(col_tex, 0) - 1);
+    float id = texelFetch(col_tex, q, 0).a;  // nearest super-sample: never a blend of objects
+    float d = texelFetch(depth_tex, q, 0).r * 2.0 - 1.0;
+    float n = near_far.x, f = near_far.y;
+    o_col = vec4(c, id);
+    o_depth = 2.0 * f * n / ((f + n) - d * (f - n));
 }
 """
 
@@ -406,22 +455,18 @@ class Renderer:
     Args:
         camera: the real camera (size, ``K``, plumb-bob distortion).
         supersample: pass-1 resolution factor per axis, 1, 2 or 4 (box-filtered).
-        msaa: 0 or 4 MSAA samples in pass 1 (combined with ``supersample``).
         near_m, far_m: clip planes (m).
 
     The GL context, programs and framebuffers are created on first use and reused; a
     Renderer belongs to one thread (keep one per worker thread).
     """
 
-    def __init__(self, camera: Camera, supersample: int = 2, msaa: int = 0,
+    def __init__(self, camera: Camera, supersample: int = 2,
                  near_m: float = 0.05, far_m: float = 300.0) -> None:
         if supersample not in (1, 2, 4):
             raise ValueError(f"supersample must be 1, 2 or 4, got {supersample}")
-        if msaa not in (0, 4):
-            raise ValueError(f"msaa must be 0 or 4, got {msaa}")
         self.camera = camera
         self.supersample = int(supersample)
-        self.msaa = int(msaa)
         self.near_m, self.far_m = float(near_m), float(far_m)
         self._gl = None
         self._build_maps()
@@ -492,79 +537,75 @@ class Renderer:
             import moderngl
         except ImportError as e:  # pragma: no cover - moderngl is a core dependency here
             raise MissingDependencyError("rendering needs moderngl (pip install 'gatepose[synth]')") from e
+        from gatepose.synth.textures import TEXTURE_SIZE
+
         ctx = moderngl.create_standalone_context(backend="egl")
+        ctx.__enter__()  # current while building (several Renderers may share a thread)
+        try:
+            return self._build_gl(ctx, moderngl, TEXTURE_SIZE)
+        finally:
+            ctx.__exit__(None, None, None)
+
+    def _build_gl(self, ctx, moderngl, TEXTURE_SIZE):
         Wp, Hp = self.pinhole_size
         s = self.supersample
         Ws, Hs = Wp * s, Hp * s
         W, H = self.camera.width, self.camera.height
         g = {"ctx": ctx, "thread": threading.get_ident()}
-        shade_both = _FS_SHADE % (MAX_LIGHTS, MAX_LIGHTS, "layout(location = 1) out vec4 f_aux;",
-                                  "f_aux = vec4(v_misc.z, v_misc.w, v_pos.z, 1.0);")
-        shade_only = _FS_SHADE % (MAX_LIGHTS, MAX_LIGHTS, "", "")
-        g["prog"] = ctx.program(vertex_shader=_VS, fragment_shader=shade_only if self.msaa else shade_both)
-        g["prog_aux"] = ctx.program(vertex_shader=_VS, fragment_shader=_FS_AUX) if self.msaa else None
+        g["prog"] = ctx.program(vertex_shader=_VS % (MAX_LIGHTS, MAX_LIGHTS, MAX_LIGHTS),
+                                fragment_shader=_FS_SHADE)
         g["prog_distort"] = ctx.program(vertex_shader=_VS_QUAD, fragment_shader=_FS_DISTORT)
-        # pass-1 targets
+        # Pass 1: linear RGB (half float, HDR) with the packed gate/part id in alpha, and a
+        # depth texture that pass 2 reads back as metric z.
         col = ctx.texture((Ws, Hs), 4, dtype="f2")
-        aux = ctx.texture((Ws, Hs), 4, dtype="f4")
-        aux.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        if s > 1:
-            col.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
-        else:
-            col.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        col.filter = ((moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR) if s > 1
+                      else (moderngl.LINEAR, moderngl.LINEAR))
         col.repeat_x = col.repeat_y = False
-        if self.msaa:
-            rb = ctx.renderbuffer((Ws, Hs), 4, samples=self.msaa, dtype="f2")
-            depth_ms = ctx.depth_renderbuffer((Ws, Hs), samples=self.msaa)
-            g["fbo_ms"] = ctx.framebuffer([rb], depth_ms)
-            g["fbo_col"] = ctx.framebuffer([col])
-            g["fbo_aux"] = ctx.framebuffer([aux], ctx.depth_renderbuffer((Ws, Hs)))
-        else:
-            g["fbo_main"] = ctx.framebuffer([col, aux], ctx.depth_renderbuffer((Ws, Hs)))
-        g["col"], g["aux"] = col, aux
-        # pass-2 target and the per-camera map
+        depth = ctx.depth_texture((Ws, Hs))
+        depth.compare_func = ""
+        depth.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        g["fbo_main"] = ctx.framebuffer([col], depth)
+        g["col"], g["depth"] = col, depth
+        # Pass 2: the per-camera distortion map, output colour+id and depth.
         mp = ctx.texture((W, H), 2, data=self.map_px.tobytes(), dtype="f4")
         mp.filter = (moderngl.NEAREST, moderngl.NEAREST)
         g["map"] = mp
         g["out_col"] = ctx.texture((W, H), 4, dtype="f4")
-        g["out_aux"] = ctx.texture((W, H), 4, dtype="f4")
-        g["fbo_out"] = ctx.framebuffer([g["out_col"], g["out_aux"]])
+        g["out_depth"] = ctx.texture((W, H), 1, dtype="f4")
+        g["fbo_out"] = ctx.framebuffer([g["out_col"], g["out_depth"]])
         quad = np.array([-1, -1, 3, -1, -1, 3], dtype="f4")
         g["quad_vbo"] = ctx.buffer(quad.tobytes())
         g["quad_vao"] = ctx.vertex_array(g["prog_distort"], [(g["quad_vbo"], "2f", "in_xy")])
         pd = g["prog_distort"]
-        pd["col_tex"].value, pd["aux_tex"].value, pd["map_tex"].value = 0, 1, 2
+        pd["col_tex"].value, pd["depth_tex"].value, pd["map_tex"].value = 0, 1, 2
         pd["lod"].value = float(np.log2(s))
         pd["pin_size"].value = (float(Wp), float(Hp))
         pd["ss"].value = float(s)
-        # textures
-        from gatepose.synth.textures import TEXTURE_SIZE
-
+        pd["near_far"].value = (self.near_m, self.far_m)
         ts = TEXTURE_SIZE
         tex = ctx.texture_array((ts, ts, _MAX_LAYERS), 3, dtype="f1")
-        tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        tex.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
         tex.repeat_x = tex.repeat_y = True
-        g["tex"], g["tex_keys"] = tex, [None] * _MAX_LAYERS
-        P = self.projection_matrix().T.astype("f4").tobytes()  # column-major for GLSL
-        for prog in (g["prog"], g["prog_aux"]):
-            if prog is not None:
-                prog["P"].write(P)
+        white = np.full((ts, ts, 3), 255, np.uint8)  # layer 0: untextured surfaces
+        tex.write(white.tobytes(), viewport=(0, 0, 0, ts, ts, 1))
+        tex.build_mipmaps()
+        g["tex"], g["tex_keys"] = tex, ["<white>"] + [None] * (_MAX_LAYERS - 1)
+        g["prog"]["P"].write(self.projection_matrix().T.astype("f4").tobytes())  # column-major
         g["prog"]["tex"].value = 3
-        g["vbo"] = None
-        g["vbo_cap"] = 0
+        g["vbo"], g["vao"], g["vbo_cap"] = None, None, 0
         g["buf_col"] = bytearray(W * H * 16)
-        g["buf_aux"] = bytearray(W * H * 16)
+        g["buf_depth"] = bytearray(W * H * 4)
         self._gl = g
         return g
 
     def _bind_textures(self, g, keys: list[str]) -> dict:
         from gatepose.synth.textures import get_texture
 
-        if len(keys) > _MAX_LAYERS:
-            raise ValueError(f"a scene may use at most {_MAX_LAYERS} textures, got {len(keys)}")
+        if len(keys) > _MAX_LAYERS - 1:
+            raise ValueError(f"a scene may use at most {_MAX_LAYERS - 1} textures, got {len(keys)}")
         slots = g["tex_keys"]
         layer = {k: slots.index(k) for k in keys if k in slots}
-        free = [i for i in range(_MAX_LAYERS) if slots[i] not in keys]
+        free = [i for i in range(1, _MAX_LAYERS) if slots[i] not in keys]
         changed = False
         for k in keys:
             if k in layer:
@@ -608,9 +649,7 @@ class Renderer:
         if scene.arena is not None:
             a = scene.arena
             sx, sy, sz = a.size_xyz
-            lo, hi = np.array([-sx / 2, -sy / 2, 0.0]), np.array([sx / 2, sy / 2, sz])
-            cube = _CUBE_V * (hi - lo) + lo
-            pos, nrm = _soup(cube, _CUBE_F)
+            pos, nrm = _arena_soup((float(sx), float(sy), float(sz)))
             nz = nrm[:, 2]
             groups = ((nz < -0.5, a.floor), (nz > 0.5, a.ceiling), (np.abs(nz) <= 0.5, a.walls))
             for sel, mat in groups:
@@ -642,7 +681,7 @@ class Renderer:
             v[:, 3:6] = nrm
             v[:, 6:9] = mat.albedo_rgb
             v[:, 9:11] = uv
-            v[:, 11] = layer[key] if key is not None else -1
+            v[:, 11] = layer[key] if key is not None else 0
             v[:, 12] = 1.0 if mat.emissive else 0.0
             v[:, 13] = gid + 1
             v[:, 14] = np.asarray(part) + 1
@@ -651,82 +690,68 @@ class Renderer:
 
     # ------------------------------------------------------------------ drawing
     def _draw(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-        """Linear colour (H, W, 3) float32 and aux (H, W, 4) float32 of one scene."""
-        import moderngl
-
+        """Linear colour (H, W, 3) float32 and aux (H, W, 2) float32 (packed id, depth)."""
         g = self._ensure_gl()
-        ctx = g["ctx"]
         if g["thread"] != threading.get_ident():
             raise RuntimeError("a Renderer must be used by the thread that created its GL context")
+        with g["ctx"]:  # make this Renderer's context current
+            return self._draw_current(scene, g)
+
+    def _draw_current(self, scene: Scene, g) -> tuple[np.ndarray, np.ndarray]:
+        import moderngl
+
+        ctx = g["ctx"]
         verts = self._vertices(scene, g)
         data = verts.tobytes()
         if g["vbo"] is None or g["vbo_cap"] < len(data):
             if g["vbo"] is not None:
+                g["vao"].release()
                 g["vbo"].release()
-                for key in ("vao", "vao_aux"):
-                    if g.get(key) is not None:
-                        g[key].release()
             cap = max(len(data), 1 << 16) * 2
             g["vbo"] = ctx.buffer(reserve=cap, dynamic=True)
             g["vbo_cap"] = cap
-            fmt = "3f 3f 3f 2f 4f"
-            names = ("in_pos", "in_nrm", "in_col", "in_uv", "in_misc")
-            g["vao"] = ctx.vertex_array(g["prog"], [(g["vbo"], fmt, *names)])
-            g["vao_aux"] = (ctx.vertex_array(g["prog_aux"], [(g["vbo"], "3f 3x4 3x4 2x4 4f", "in_pos", "in_misc")])
-                            if g["prog_aux"] is not None else None)
+            g["vao"] = ctx.vertex_array(g["prog"], [(g["vbo"], "3f 3f 3f 2f 4f", "in_pos", "in_nrm",
+                                                     "in_col", "in_uv", "in_misc")])
         g["vbo"].write(data)
         nv = len(verts)
         prog = g["prog"]
-        lights = scene.lights
         T_c_w = invert(scene.T_w_c)
         lp = np.zeros((MAX_LIGHTS, 3), "f4")
         lr = np.zeros((MAX_LIGHTS, 3), "f4")
-        for i, li in enumerate(lights):
+        for i, li in enumerate(scene.lights):
             lp[i] = T_c_w[:3, :3] @ li.position_w + T_c_w[:3, 3]
             lr[i] = li.radiance_rgb
-        prog["n_lights"].value = len(lights)
         prog["light_pos"].write(lp.tobytes())
         prog["light_rgb"].write(lr.tobytes())
         prog["ambient"].value = tuple(float(x) for x in scene.ambient_rgb)
         g["tex"].use(3)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
-        if self.msaa:
-            g["fbo_ms"].use()
-            g["fbo_ms"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-            if nv:
-                g["vao"].render(moderngl.TRIANGLES, vertices=nv)
-            ctx.copy_framebuffer(g["fbo_col"], g["fbo_ms"])
-            g["fbo_aux"].use()
-            g["fbo_aux"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-            if nv:
-                g["vao_aux"].render(moderngl.TRIANGLES, vertices=nv)
-        else:
-            g["fbo_main"].use()
-            g["fbo_main"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-            if nv:
-                g["vao"].render(moderngl.TRIANGLES, vertices=nv)
+        g["fbo_main"].use()
+        g["fbo_main"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        if nv:
+            g["vao"].render(moderngl.TRIANGLES, vertices=nv)
         if self.supersample > 1:
             g["col"].build_mipmaps(0, int(np.log2(self.supersample)))
         ctx.disable(moderngl.DEPTH_TEST)
         g["fbo_out"].use()
         g["col"].use(0)
-        g["aux"].use(1)
+        g["depth"].use(1)
         g["map"].use(2)
         g["quad_vao"].render(moderngl.TRIANGLES, vertices=3)
         W, H = self.camera.width, self.camera.height
         g["fbo_out"].read_into(g["buf_col"], components=4, attachment=0, dtype="f4")
-        g["fbo_out"].read_into(g["buf_aux"], components=4, attachment=1, dtype="f4")
-        col = np.frombuffer(g["buf_col"], np.float32).reshape(H, W, 4)[..., :3].copy()
-        aux = np.frombuffer(g["buf_aux"], np.float32).reshape(H, W, 4).copy()
-        return col, aux
+        g["fbo_out"].read_into(g["buf_depth"], components=1, attachment=1, dtype="f4")
+        out = np.frombuffer(g["buf_col"], np.float32).reshape(H, W, 4)
+        depth = np.frombuffer(g["buf_depth"], np.float32).reshape(H, W)
+        return out[..., :3].copy(), np.stack([out[..., 3], depth], axis=-1)
 
-    @staticmethod
-    def _masks(aux: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        gate = (np.rint(aux[..., 0]) - 1).astype(np.int16)
-        part = (np.rint(aux[..., 1]) - 1).astype(np.int8)
-        depth = aux[..., 2].astype(np.float32)
-        depth[(aux[..., 3] == 0) | (depth <= 0)] = np.inf
+    def _masks(self, aux: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        packed = np.rint(aux[..., 0]).astype(np.int32)
+        gate = (packed // 4 - 1).astype(np.int16)
+        part = (packed % 4 - 1).astype(np.int8)
+        depth = aux[..., 1].astype(np.float32, copy=True)
+        depth[depth > self.far_m * 0.9] = np.inf  # nothing drawn, or the background quad
         return gate, part, depth
 
     # ------------------------------------------------------------------- public

@@ -1,0 +1,150 @@
+"""Renderer: sub-pixel agreement of rendered edges and corners with Camera.project, masks,
+depth, determinism. References: Camera.project / undistort (the label geometry), and a
+hand-computed ray-plane depth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gatepose.camera import Camera
+from gatepose.gate import PART_FRAME, GateModel
+from gatepose.geometry import invert, rpy_to_matrix, se3, transform_points
+from gatepose.synth.materials import Material
+from gatepose.synth.render import Renderer, Scene, SceneGate, Sensor, look_at
+
+CAM = Camera.preset("tii-ellipse-lemniscate")
+WHITE = Material((1.0, 1.0, 1.0), emissive=True)
+
+
+@pytest.fixture(scope="module")
+def renderers():
+    rs = {s: Renderer(CAM, supersample=s) for s in (1, 2)}
+    yield rs
+    for r in rs.values():
+        r.close()
+
+
+def _big_gate_scene(model: GateModel) -> Scene:
+    # A generic pose: tilted, yawed and off-centre, so edges are slanted and curved by the lens.
+    T_w_g = se3(rpy_to_matrix([0.25, -0.1, 0.35]), [0.0, 0.0, 2.0])
+    eye = T_w_g[:3, 3] + T_w_g[:3, :3] @ np.array([-2.6, 0.25, 0.15])
+    T_w_c = look_at(eye, T_w_g[:3, 3] + np.array([0.0, 0.1, 0.1]), roll_rad=0.1)
+    gate = SceneGate(T_w_g, model, frame=WHITE, stand=WHITE)
+    return Scene(T_w_c, (gate,), (), None, sensor=Sensor(gain=1.0))
+
+
+def _edge_crossings(img: np.ndarray, T_c_g: np.ndarray, model: GateModel, n: int = 60):
+    """Per inner edge: (signed offsets (n,) px along the outward image normal of the
+    rendered 50 % crossing from the projected edge, crossing pixels (n, 2))."""
+    import cv2
+
+    C = model.inner_corners()
+    out = []
+    for i in range(4):
+        a, b = C[i], C[(i + 1) % 4]
+        ts = np.linspace(0.12, 0.88, n)
+        P = a + ts[:, None] * (b - a)
+        mid = (a + b) / 2
+        outward = mid / np.linalg.norm(mid)  # from the opening into the frame bar
+        uv, ok = CAM.project(transform_points(T_c_g, P))
+        assert ok.all()
+        uv_t, _ = CAM.project(transform_points(T_c_g, P + 1e-3 * (b - a)))
+        uv_o, _ = CAM.project(transform_points(T_c_g, P + 1e-3 * outward))
+        t = (uv_t - uv) / np.linalg.norm(uv_t - uv, axis=1, keepdims=True)
+        nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
+        nrm *= np.sign(np.sum(nrm * (uv_o - uv), axis=1))[:, None]
+        s = np.arange(-4.0, 4.0001, 0.05)
+        pts = uv[:, None, :] + s[None, :, None] * nrm[:, None, :]
+        prof = cv2.remap(img, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
+                         cv2.INTER_LINEAR)
+        offs = np.empty(n)
+        for k in range(n):
+            p = prof[k]
+            j = int(np.argmax(p >= 0.5))
+            assert p[0] < 0.1 and p[-1] > 0.9 and j > 0
+            offs[k] = s[j - 1] + (0.5 - p[j - 1]) / (p[j] - p[j - 1]) * (s[j] - s[j - 1])
+        out.append((offs, uv + offs[:, None] * nrm))
+    return out
+
+
+@pytest.mark.parametrize("ss, tol_rms", [(2, 0.3), (1, 0.45)])
+def test_inner_edges_agree_with_projection_to_a_tenth_of_a_pixel(renderers, ss, tol_rms):
+    model = GateModel(depth=0.002)  # thin: front and back edges coincide with the label plane
+    scene = _big_gate_scene(model)
+    res = renderers[ss].render_linear(scene)
+    img = res.linear_rgb[..., 1].copy()
+    T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
+    for offs, _ in _edge_crossings(img, T_c_g, model):
+        assert abs(offs.mean()) < 0.1, offs.mean()  # no bias (LINE_AA-style growth would fail)
+        assert np.sqrt(np.mean(offs ** 2)) < tol_rms
+
+
+def test_rendered_corners_within_half_pixel_of_camera_project(renderers):
+    model = GateModel(depth=0.002)
+    scene = _big_gate_scene(model)
+    res = renderers[2].render_linear(scene)
+    T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
+    edges = _edge_crossings(res.linear_rgb[..., 1].copy(), T_c_g, model)
+    lines = []
+    for _, pts in edges:  # straight in the pinhole image: fit there (total least squares)
+        q = CAM.undistort(pts)
+        c = q.mean(axis=0)
+        _, _, vt = np.linalg.svd(q - c)
+        lines.append((c, vt[0]))
+    want, ok = CAM.project(transform_points(T_c_g, model.inner_corners()))
+    assert ok.all()
+    Kinv = np.linalg.inv(CAM.K)
+    for i in range(4):  # corner i joins edge i-1 (from corner i-1) and edge i (to corner i+1)
+        (c0, d0), (c1, d1) = lines[i - 1], lines[i]
+        st = np.linalg.solve(np.stack([d0, -d1], axis=1), c1 - c0)
+        x = c0 + st[0] * d0
+        xn = Kinv @ np.array([x[0], x[1], 1.0])
+        got, _ = CAM.project(xn[None], require_in_image=False)
+        assert np.linalg.norm(got[0] - want[i]) < 0.5, (i, got[0], want[i])
+
+
+def test_mask_pixels_around_corners_belong_to_the_gate_frame(renderers):
+    model = GateModel()
+    scene = _big_gate_scene(model)
+    res = renderers[2].render(scene)
+    T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
+    C = model.inner_corners()
+    for c in C:
+        diag = c / np.linalg.norm(c)
+        for d in (0.06, 0.15, 0.3):  # into the frame (outside the opening)
+            uv, ok = CAM.project(transform_points(T_c_g, (c + d * diag)[None]))
+            u, v = np.rint(uv[0]).astype(int)
+            assert ok[0] and res.gate_mask[v, u] == 0 and res.part_mask[v, u] == PART_FRAME
+        uv, _ = CAM.project(transform_points(T_c_g, (c - 0.15 * diag)[None]))  # in the opening
+        u, v = np.rint(uv[0]).astype(int)
+        assert res.gate_mask[v, u] == -1 and np.isinf(res.depth_m[v, u])
+
+
+def test_depth_is_camera_z_of_the_front_face(renderers):
+    model = GateModel()
+    scene = _big_gate_scene(model)
+    res = renderers[1].render(scene)
+    T_g_c = invert(scene.gates[0].T_w_g) @ scene.T_w_c
+    vs, us = np.nonzero(res.gate_mask == 0)
+    rays_c = CAM.rays(np.stack([us, vs], axis=1).astype(float))
+    o = T_g_c[:3, 3]
+    d = rays_c @ T_g_c[:3, :3].T
+    t = (-model.depth / 2 - o[0]) / d[:, 0]  # the front face x = -depth/2 (camera on -x side)
+    hit = o + t[:, None] * d
+    a, b = model.inner_side / 2 + 0.02, model.outer_side / 2 - 0.02
+    ay, az = np.abs(hit[:, 1]), np.abs(hit[:, 2])
+    on_face = (ay < b) & (az < b) & ((ay > a) | (az > a))
+    assert on_face.sum() > 1000
+    z_want = (t[:, None] * rays_c)[:, 2]
+    assert np.max(np.abs(res.depth_m[vs, us][on_face] - z_want[on_face])) < 0.01
+
+
+def test_same_scene_same_bytes_and_motion_of_identical_frames(renderers):
+    scene = _big_gate_scene(GateModel())
+    scene = Scene(scene.T_w_c, scene.gates, (), None, sensor=Sensor(read_noise=0.02, shot_noise=0.01, seed=7))
+    r = renderers[2]
+    a, b = r.render(scene), r.render(scene)
+    assert np.array_equal(a.image_bgr, b.image_bgr) and np.array_equal(a.gate_mask, b.gate_mask)
+    m = r.render_motion([scene] * 3)
+    assert np.array_equal(m.image_bgr, a.image_bgr)
