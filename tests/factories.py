@@ -89,15 +89,26 @@ def make_flight(n_frames: int = 120, n_gates: int = 4, seed: int = 0, *, name: s
 
 
 def make_flight_dir(tmp_path, name: str = "flight-01a-ellipse", n_frames: int = 120,
-                    with_images: bool = False, write_500hz: bool = False, **kwargs) -> Path:
+                    with_images: bool = False, write_500hz: bool = False, with_labels: bool = False,
+                    **kwargs) -> Path:
     """Write ``make_flight(n_frames, name=name, **kwargs)`` under ``tmp_path`` with ``write_flight``.
 
     Returns the flight folder ``tmp_path/name``. ``with_images`` writes a plain gray
-    640x480 JPEG per frame (same name as ``img_filename``) so image paths exist.
+    640x480 JPEG per frame (same name as ``img_filename``) so image paths exist;
+    ``with_labels`` writes the projection labels (real ellipse calibration and extrinsics
+    chosen from ``name``) into ``labels_<name>/`` (none for dropout rows).
     """
     from gatepose.dataset.tii import write_flight
 
     flight = make_flight(n_frames, name=name, **kwargs)
+    if with_labels:
+        import dataclasses
+
+        from gatepose.dataset.tii import camera_for_flight, load_T_b_c
+        from gatepose.labelling.projection import project_flight
+
+        p = project_flight(flight, camera_for_flight(name), load_T_b_c(flight_name=name), kwargs.get("gate_model"))
+        flight = dataclasses.replace(flight, labels=[lb if ok else None for lb, ok in zip(p.labels, p.frame_ok)])
     layout = write_flight(flight, Path(tmp_path), write_500hz=write_500hz)
     if with_images:
         import cv2

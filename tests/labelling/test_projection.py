@@ -205,3 +205,20 @@ def test_markers_source_and_dropouts():
     np.testing.assert_allclose(a.corners_px, b.corners_px, atol=1e-6)
     assert a.frame_ok.tolist() == [k not in (4, 9) for k in range(60)]
     assert a.labels[4] == [] and a.labels[9] == [] and not a.kept[[4, 9]].any()
+
+
+def test_labels_survive_the_txt_round_trip(tmp_path):
+    from gatepose.dataset.tii import read_flight
+    from tests.factories import make_flight, make_flight_dir
+
+    d = make_flight_dir(tmp_path, n_frames=40, with_labels=True, nan_rows=[5])
+    back = read_flight(d)
+    f = make_flight(40, nan_rows=[5])
+    ref = project_labels(f, camera_for_flight(f.name), load_T_b_c(flight_name=f.name))
+    assert back.labels[5] is None  # dropout: no TXT
+    for got, want in zip(back.labels[:5] + back.labels[6:], ref[:5] + ref[6:]):
+        assert len(got) == len(want)
+        for a, b in zip(sorted(got, key=lambda x: x.box_xywh[0]), sorted(want, key=lambda x: x.box_xywh[0])):
+            np.testing.assert_allclose(a.corners_px, b.corners_px, atol=1e-3)
+            np.testing.assert_allclose(a.box_xywh, b.box_xywh, atol=1e-3)
+            np.testing.assert_array_equal(a.visibility, b.visibility)
