@@ -61,7 +61,7 @@ def test_rotation_is_quaternion_average_of_canonical_observations():
         if np.trace(T_W_G[:3, :3].T @ R) < np.trace(T_W_G[:3, :3].T @ R @ GATE_FLIP[:3, :3]):
             R = R @ GATE_FLIP[:3, :3]
         R_obs.append(R)
-        w.append(1 / cfg.sigma_m(pose.distance_m, pose.reprojection_error_px) ** 2)
+        w.append(cfg.sigma_m(pose.distance_m, pose.reprojection_error_px) ** -cfg.weight_power)
     np.testing.assert_allclose(m.gates[0].T_w_g[:3, :3], average_rotations(np.array(R_obs), np.array(w)),
                                atol=1e-9)
 
@@ -102,8 +102,8 @@ def test_merge_close_tracks():
     m.update(T, [GatePose(se3(np.eye(3), [0.0, 0, 5.0]), 0.5)])
     m.update(T, [GatePose(se3(np.eye(3), [0.5, 0, 5.0]), 0.5)])  # new track (0.5 > 0.3), then merged
     assert len(m.gates) == 1 and m.hits == [2]
-    w = [1 / m.config.sigma_m(d, 0.5) ** 2 for d in (5.0, np.hypot(0.5, 5.0))]
-    x = w[1] * 0.5 / (w[0] + w[1])  # inverse-variance weighted mean of the two centres
+    w = [m.config.weight(m.config.sigma_m(d, 0.5)) for d in (5.0, np.hypot(0.5, 5.0))]
+    x = w[1] * 0.5 / (w[0] + w[1])  # weighted mean of the two centres
     np.testing.assert_allclose(m.gates[0].T_w_g[:3, 3], [x, 0, 5.0], atol=1e-12)
 
 

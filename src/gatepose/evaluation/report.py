@@ -214,7 +214,7 @@ def default_model(models_dir: str | Path | None = None) -> Path | None:
     return None
 
 
-def simulate_demo_flight(out_root: Path, duration_s: float, seed: int) -> Path:
+def simulate_demo_flight(out_root: Path, duration_s: float, seed: int, progress: bool = False) -> Path:
     """A short simulated test flight (H3's ``simulate_flight``) under ``out_root``; its folder."""
     import dataclasses as dc
 
@@ -223,7 +223,10 @@ def simulate_demo_flight(out_root: Path, duration_s: float, seed: int) -> Path:
     except ImportError as e:
         raise InputError(f"the flight simulator is not available ({e}); pass --flight DIR") from None
     names = {f.name for f in dc.fields(FlightSimConfig)}
-    wanted = {"duration_s": duration_s, "seed": seed, "name": "flight-06a-ellipse"}
+    # Flight 06's conditions (ellipse, low light, normal blur); the fast depth-warp blur.
+    wanted = {"duration_s": duration_s, "seed": seed, "name": "flight-demo-ellipse", "trajectory": "ellipse",
+              "lighting": "low", "blur": "normal", "blur_method": "warp", "write_500hz": False,
+              "progress": progress}
     cfg = FlightSimConfig(**{k: v for k, v in wanted.items() if k in names})
     res = simulate_flight(out_root, cfg)
     for attr in ("flight_dir", "dir", "path"):
@@ -257,7 +260,7 @@ def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = 
     out = Path(out_dir)
     notes = []
     if flight_dir is None:
-        flight_dir = simulate_demo_flight(out / "flight", duration_s, seed)
+        flight_dir = simulate_demo_flight(out / "flight", duration_s, seed, progress)
     flight_dir = Path(flight_dir)
     if not use_labels and model is None:
         model = default_model()

@@ -18,7 +18,11 @@ What it does differently from the thesis' :class:`~gatepose.mapping.paper.PaperM
   ``d^2 sigma_px / (f s)`` (depth), plus a term linear in ``d`` for state-estimate /
   synchronisation errors of the camera's orientation, plus a floor. The observation's
   ``sigma_px`` is its RMS reprojection error (at least ``sigma_px_floor``);
-  ``weight = 1 / sigma^2``.
+  ``weight = sigma ** -weight_power``. The default power is 4, not the 2 of
+  inverse-variance weighting: the dominant errors on real and simulated flights
+  (calibration, camera mount, time offset) are systematic, grow with distance and do
+  not average out over many far observations (a hover in front of a gate gives
+  hundreds of identically biased ones), so the closest views must dominate.
 - **Outlier rejection.** The first ``init_hits`` observations of a gate are buffered;
   then the gate is initialised from the inliers around their median (robust start).
   After that an observation farther than ``max(outlier_floor_m, outlier_k *
@@ -72,6 +76,7 @@ class TrackMapperConfig:
     gate_side_m: float = 1.524
     max_range_m: float = 25.0
     max_reprojection_px: float = 8.0
+    weight_power: float = 4.0        # fusion weight = sigma ** -weight_power (2 = inverse variance)
 
     def __post_init__(self) -> None:
         for name in ("assoc_threshold_m", "merge_threshold_m", "outlier_k", "outlier_floor_m",
@@ -81,6 +86,10 @@ class TrackMapperConfig:
                 raise ConfigError(f"TrackMapperConfig.{name} must be positive, got {getattr(self, name)}")
         if self.min_hits < 1 or self.init_hits < 1:
             raise ConfigError("TrackMapperConfig.min_hits and init_hits must be >= 1")
+
+    def weight(self, sigma_m: float) -> float:
+        """Fusion weight of an observation with expected error ``sigma_m``."""
+        return float(sigma_m) ** -self.weight_power
 
     def sigma_m(self, distance_m: float, reprojection_px: float) -> float:
         """Expected translation error (m) of one PnP observation at ``distance_m``."""
@@ -98,6 +107,7 @@ class _Track:
     rejected: int = 0
     # running sums (valid once initialised)
     w_sum: float = 0.0
+    inv_var_sum: float = 0.0                   # sum of 1 / sigma^2 (for the outlier gate)
     wt_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))
     M: np.ndarray = field(default_factory=lambda: np.zeros((4, 4)))
     t_est: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -113,6 +123,7 @@ class _Track:
         t = np.asarray(self.t)
         q = np.asarray(self.q)
         self.w_sum = float(w.sum())
+        self.inv_var_sum = float(np.sum(1.0 / np.asarray(self.sigma) ** 2))
         self.wt_sum = (w[:, None] * t).sum(axis=0)
         self.M = (q * w[:, None]).T @ q
         self._estimate()
@@ -123,6 +134,7 @@ class _Track:
         self.w.append(w)
         self.sigma.append(sigma)
         self.w_sum += w
+        self.inv_var_sum += 1.0 / sigma**2
         self.wt_sum = self.wt_sum + w * t
         self.M = self.M + w * np.outer(q, q)
         self._estimate()
@@ -134,7 +146,7 @@ class _Track:
 
     @property
     def sigma_est(self) -> float:
-        return float(1.0 / np.sqrt(self.w_sum)) if self.w_sum > 0 else float("inf")
+        return float(1.0 / np.sqrt(self.inv_var_sum)) if self.inv_var_sum > 0 else float("inf")
 
 
 def _canonical_to(R_ref: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -196,7 +208,7 @@ class TrackMapper(Mapper):
                 track = self._tracks[k]
         if track is None:
             track = _Track()
-            track.add(t, matrix_to_quat_wxyz(R), 1.0 / sigma**2, sigma)
+            track.add(t, matrix_to_quat_wxyz(R), cfg.weight(sigma), sigma)
             self._tracks.append(track)
             if cfg.init_hits <= 1:
                 track.initialised = True
@@ -210,7 +222,7 @@ class TrackMapper(Mapper):
                 track.rejected += 1
                 self.n_rejected += 1
                 return
-        track.add(t, matrix_to_quat_wxyz(Rc), 1.0 / sigma**2, sigma)
+        track.add(t, matrix_to_quat_wxyz(Rc), cfg.weight(sigma), sigma)
         if not track.initialised and track.hits >= cfg.init_hits:
             self._initialise(track)
 
