@@ -36,7 +36,7 @@ class HashDetector:
         return out
 
 
-def _direct(flight_dir: Path, detector, mapper="paper"):
+def _direct(flight_dir: Path, detector, mapper="paper", refine="none"):
     """The direct pipeline on the flight folder: FramePipeline over cv2.imread images."""
     import cv2
 
@@ -47,7 +47,7 @@ def _direct(flight_dir: Path, detector, mapper="paper"):
 
     flight = read_flight(flight_dir, read_labels=False)
     pipe = FramePipeline(detector, camera_for_flight(flight.name), GateModel(),
-                         load_T_b_c(flight_name=flight.name), make_mapper(mapper))
+                         load_T_b_c(flight_name=flight.name), make_mapper(mapper), refine=refine)
     results = [pipe.process(cv2.imread(str(p)), flight.T_w_b[k]) for k, p in enumerate(flight.image_paths)]
     return flight, results, pipe.mapper.gates
 
@@ -98,16 +98,19 @@ def _compare(out: Path, flight, results, final_map):
     return n_checked
 
 
-@pytest.mark.parametrize("compressed,storage", [(False, "mcap"), (True, "sqlite3")])
-def test_export_then_process_equals_direct_pipeline_fake_detector(gate_flight, tmp_path, compressed, storage):
+@pytest.mark.parametrize("compressed,storage,mapper,refine", [(False, "mcap", "paper", "none"),
+                                                              (True, "sqlite3", "track", "edge")])
+def test_export_then_process_equals_direct_pipeline_fake_detector(gate_flight, tmp_path, compressed, storage,
+                                                                  mapper, refine):
     bag = tmp_path / "flight_bag"
     res = bags.export_bag(gate_flight, bag, storage=storage, compressed=compressed, progress=False)
     assert (bag / "metadata.yaml").exists()
     assert res.n_images == 40 and res.topics[bags.TOPICS["drone_pose"]] == 40
     out = tmp_path / "out.mcap"
-    pr = bags.process_bag(bag, None, out, detector=HashDetector(), progress=False)
+    pr = bags.process_bag(bag, None, out, detector=HashDetector(), mapper=mapper, refine=refine,
+                          progress=False)
     assert out.is_file() and pr.n_images == 40 and pr.n_unsynced == 0
-    flight, results, final_map = _direct(gate_flight, HashDetector())
+    flight, results, final_map = _direct(gate_flight, HashDetector(), mapper, refine)
     assert _compare(out, flight, results, final_map) == pr.n_detections > 10
     assert pr.n_poses_ok == sum(len(r.accepted) for r in results)
 
