@@ -131,7 +131,8 @@ def measure(
     """Simulate the MoCap and interpolate it at output times.
 
     Args:
-        t_out: (N,) output times (s) on the camera's clock, increasing.
+        t_out: (N,) output times (s) on the camera's clock (any order, e.g. camera and
+            500 Hz times concatenated: both then see the same MoCap samples).
         body_pose_at: callable ``times (M,) -> T_w_b (M, 4, 4)``, the true body pose.
         T_w_g_true: (G, 4, 4) true (static) rigid gate poses.
         markers_w_true: (G, 4, 3) true marker positions in the world.
@@ -147,8 +148,8 @@ def measure(
     dt = 1.0 / config.rate_hz
     tq = t_out + time_offset_s
     # MoCap clock: a random phase, samples covering the queried range
-    t0 = tq[0] - dt * (1 + rng.random())
-    n = int(np.ceil((tq[-1] - t0) / dt)) + 2
+    t0 = tq.min() - dt * (1 + rng.random())
+    n = int(np.ceil((tq.max() - t0) / dt)) + 2
     ts = t0 + dt * np.arange(n)
     T_true = body_pose_at(ts)
     # drone
