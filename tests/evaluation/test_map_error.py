@@ -126,3 +126,19 @@ def test_bad_arguments(flight_dir, tmp_path):
         map_flight(flight_dir, model="m.onnx", use_labels=True)
     with pytest.raises(InputError):
         map_flight(tmp_path / "nope", use_labels=True)
+
+
+def test_model_path_runs_detector(tmp_path):
+    # The tiny test model (random-ish weights) on gray images: the detector path runs end to end.
+    from pathlib import Path
+
+    from tests.factories import make_flight_dir
+
+    model = Path(__file__).resolve().parents[1] / "data" / "tiny-pose.onnx"
+    if not model.exists():
+        pytest.skip("tests/data/tiny-pose.onnx not built")
+    fdir = make_flight_dir(tmp_path, name="flight-06a-ellipse", n_frames=6, with_images=True)
+    paper, track = map_flight_all(fdir, model=model, max_frames=4, strip_frames=2, out_dir=tmp_path / "o")
+    assert paper.n_images == 4 and paper.n_valid_images == 4
+    assert paper.source == str(model) and paper.imgsz is not None
+    assert (tmp_path / "o" / "detections.jpg").exists()

@@ -17,7 +17,7 @@ def register(subparsers) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--model", default=None, metavar="M", help="detector (.onnx / .xml); default: models/*.onnx")
     src.add_argument("--labels", action="store_true", help="use the flight's labels instead of a detector")
-    p.add_argument("--duration", type=float, default=6.0, metavar="S", help="simulated flight length (s)")
+    p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated flight length (s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-frames", type=int, default=None, help="process at most N images")
     p.add_argument("--stride", type=int, default=1, help="process every k-th image")

@@ -240,7 +240,7 @@ def simulate_demo_flight(out_root: Path, duration_s: float, seed: int, progress:
 
 
 def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = None,
-             model: str | Path | None = None, use_labels: bool = False, duration_s: float = 6.0,
+             model: str | Path | None = None, use_labels: bool = False, duration_s: float = 5.0,
              seed: int = 0, max_frames: int | None = None, stride: int = 1, imgsz: int | None = None,
              strip_frames: int = 8, progress: bool = False) -> DemoResult:
     """The README's first command: flight -> detector -> PnP -> both mappers -> error table + files.
