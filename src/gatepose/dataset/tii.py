@@ -352,19 +352,19 @@ def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = 
         mc = _gate_marker_cols(i)
         if mc[0] in cols:
             markers[:, k] = num(mc).reshape(n, 4, 3)
-    layout = FlightLayout(csv_path.parent.parent, csv_path.parent.name) if csv_path.parent.name == name \
-        else FlightLayout(csv_path.parent.parent, name)
+    # images and labels sit next to the CSV, named after the flight (the released layout)
+    flight_dir = csv_path.parent
     image_paths: list = []
     labels = None
     if is_cam:
         names = table["img_filename"].tolist()
-        cam_dir = layout.camera_dir
+        cam_dir = flight_dir / f"camera_{name}"
         image_paths = [None if (not isinstance(f, str) or not f.strip()) else cam_dir / f.strip()
                        for f in names]
-        if read_labels and layout.labels_dir.is_dir():
+        lab_dir = flight_dir / f"labels_{name}"
+        if read_labels and lab_dir.is_dir():
             from gatepose.dataset.labels import read_labels as _read_labels
             labels = []
-            lab_dir = layout.labels_dir
             present = {q.name for q in lab_dir.iterdir()}
             for p in image_paths:
                 txt = None if p is None else Path(p.name).stem + ".txt"
@@ -374,7 +374,7 @@ def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = 
         log.info("%s: %d MoCap dropout rows marked invalid", csv_path, counts)
     return Flight(name=name, timestamps_us=ts, T_w_b=T_w_b, valid=valid, gate_ids=np.asarray(gate_ids, int),
                   T_w_g_rigid=T_w_g, gate_markers=markers, image_paths=image_paths, labels=labels,
-                  table=table, root=layout.dir)
+                  table=table, root=flight_dir)
 
 
 # ------------------------------------------------------------------- static gates
