@@ -222,3 +222,16 @@ def test_labels_survive_the_txt_round_trip(tmp_path):
             np.testing.assert_allclose(a.corners_px, b.corners_px, atol=1e-3)
             np.testing.assert_allclose(a.box_xywh, b.box_xywh, atol=1e-3)
             np.testing.assert_array_equal(a.visibility, b.visibility)
+
+
+def test_chunked_projection_is_identical(monkeypatch):
+    from gatepose.labelling import projection
+    from tests.factories import make_flight
+
+    f = make_flight(50, nan_rows=[7])
+    cam, T_b_c = camera_for_flight(f.name), load_T_b_c(flight_name=f.name)
+    whole = project_flight(f, cam, T_b_c)
+    monkeypatch.setattr(projection, "_CHUNK", 8)
+    parts = project_flight(f, cam, T_b_c)
+    for name in ("corners_px", "visibility", "kept", "behind", "box_xyxy"):
+        np.testing.assert_array_equal(getattr(parts, name), getattr(whole, name))

@@ -135,7 +135,6 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
     g_all = len(gates)
     gate_ok = np.all(np.isfinite(gates.reshape(g_all, -1)), axis=1)
     T_w_b, frame_ok = frame_poses(flight, time_offset_s)
-    W, H = camera.width, camera.height
     corners_px = np.zeros((n, g_all, 4, 2))
     vis = np.zeros((n, g_all, 4), dtype=int)
     kept = np.zeros((n, g_all), dtype=bool)
@@ -146,51 +145,20 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
     F, G = len(fi), len(gi)
     if F and G:
         Tg = gates[gi]
-        T_w_c = T_w_b[fi] @ T_b_c
-        T_c_w = geo.invert(T_w_c)
-        cam_w = T_w_c[:, :3, 3]  # (F, 3)
         inner_g = gm.inner_corners()  # (4, 3)
         corners_w = np.einsum("gij,kj->gki", Tg[:, :3, :3], inner_g) + Tg[:, None, :3, 3]  # (G, 4, 3)
-        pc = np.einsum("fij,gkj->fgki", T_c_w[:, :3, :3], corners_w) + T_c_w[:, None, None, :3, 3]
-        pix, valid = camera.project(pc.reshape(-1, 3))
-        pix = pix.reshape(F, G, 4, 2)
-        valid = valid.reshape(F, G, 4)
-        # camera centre in each gate frame: x > 0 means seen from behind
         T_g_w = geo.invert(Tg)
-        cam_g_x = np.einsum("gj,fj->fg", T_g_w[:, 0, :3], cam_w) + T_g_w[None, :, 0, 3]
-        beh = cam_g_x > 0
-        # 3D occlusion for corners in the image
-        ff, gg, kk = np.nonzero(valid)
-        occ = corners_occluded(cam_w[ff], corners_w[gg, kk], gg, Tg, gm, self_occlusion_m)
-        v = np.zeros((F, G, 4), dtype=int)
-        v[ff, gg, kk] = np.where(occ, 1, 2)
-        pix = np.where(valid[..., None], pix, 0.0)
-        # image order: seen from behind, swap left and right
-        pix = np.where(beh[..., None, None], pix[:, :, BEHIND_PERM], pix)
-        v = np.where(beh[..., None], v[:, :, BEHIND_PERM], v)
-        keep = np.sum(v > 0, axis=2) >= min_corners_in_image
-        # box: outer frame edges, projected where modelled, clipped to the image (kept gates only)
-        bx = np.full((F, G, 4), np.nan)
-        kf, kg = np.nonzero(keep)
-        if len(kf):
-            samples = _outer_samples(gm, box_samples_per_edge)  # (S, 3)
-            samp_w = np.einsum("gij,sj->gsi", Tg[:, :3, :3], samples) + Tg[:, None, :3, 3]  # (G, S, 3)
-            R, t = T_c_w[kf, :3, :3], T_c_w[kf, :3, 3]
-            sc = np.einsum("kij,ksj->ksi", R, samp_w[kg]) + t[:, None, :]
-            spix, _ = camera.project(sc.reshape(-1, 3), require_in_image=False)
-            spix = spix.reshape(len(kf), -1, 2)
-            cpix = np.where(v[kf, kg][..., None] > 0, pix[kf, kg], np.nan)
-            allpix = np.concatenate([spix, cpix], axis=1)
-            allpix[..., 0] = np.clip(allpix[..., 0], 0.0, W)
-            allpix[..., 1] = np.clip(allpix[..., 1], 0.0, H)
-            with np.errstate(all="ignore"), _quiet_nan():
-                bx[kf, kg] = np.concatenate([np.nanmin(allpix, axis=1), np.nanmax(allpix, axis=1)], axis=1)
-        keep &= np.all(np.isfinite(bx), axis=2)
-        corners_px[np.ix_(fi, gi)] = pix
-        vis[np.ix_(fi, gi)] = v
-        kept[np.ix_(fi, gi)] = keep
-        behind[np.ix_(fi, gi)] = beh
-        boxes[np.ix_(fi, gi)] = np.nan_to_num(bx)
+        samples = _outer_samples(gm, box_samples_per_edge)  # (S, 3)
+        samp_w = np.einsum("gij,sj->gsi", Tg[:, :3, :3], samples) + Tg[:, None, :3, 3]  # (G, S, 3)
+        for c0 in range(0, F, _CHUNK):  # bounded memory on long flights
+            fb = fi[c0:c0 + _CHUNK]
+            pix, v, keep, beh, bx = _project_block(T_w_b[fb], T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w,
+                                                   min_corners_in_image, self_occlusion_m)
+            corners_px[np.ix_(fb, gi)] = pix
+            vis[np.ix_(fb, gi)] = v
+            kept[np.ix_(fb, gi)] = keep
+            behind[np.ix_(fb, gi)] = beh
+            boxes[np.ix_(fb, gi)] = np.nan_to_num(bx)
     labels: list[list[GateLabel]] = [[] for _ in range(n)]
     gate_ids = np.asarray(flight.gate_ids, dtype=int)
     for f, g in zip(*np.nonzero(kept)):
@@ -200,6 +168,54 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
                                    gate_id=int(gate_ids[g]) if g < len(gate_ids) else int(g)))
     return ProjectedFlight(labels=labels, frame_ok=frame_ok, corners_px=corners_px, visibility=vis, kept=kept,
                            behind=behind, box_xyxy=boxes, gate_ids=gate_ids)
+
+
+_CHUNK = 4096  # frames per block
+
+
+def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_corners_in_image, self_occlusion_m):
+    """Projection of all gates ``Tg`` (G, 4, 4) in frames ``T_w_b`` (F, 4, 4): see :func:`project_flight`.
+
+    Returns ``pix (F, G, 4, 2), v (F, G, 4), keep (F, G), behind (F, G), box_xyxy (F, G, 4)`` (image order).
+    """
+    W, H = camera.width, camera.height
+    F, G = len(T_w_b), len(Tg)
+    T_w_c = T_w_b @ T_b_c
+    T_c_w = geo.invert(T_w_c)
+    cam_w = T_w_c[:, :3, 3]  # (F, 3)
+    pc = np.einsum("fij,gkj->fgki", T_c_w[:, :3, :3], corners_w) + T_c_w[:, None, None, :3, 3]
+    pix, valid = camera.project(pc.reshape(-1, 3))
+    pix = pix.reshape(F, G, 4, 2)
+    valid = valid.reshape(F, G, 4)
+    # camera centre in each gate frame: x > 0 means seen from behind
+    cam_g_x = np.einsum("gj,fj->fg", T_g_w[:, 0, :3], cam_w) + T_g_w[None, :, 0, 3]
+    beh = cam_g_x > 0
+    # 3D occlusion for corners in the image
+    ff, gg, kk = np.nonzero(valid)
+    occ = corners_occluded(cam_w[ff], corners_w[gg, kk], gg, Tg, gm, self_occlusion_m)
+    v = np.zeros((F, G, 4), dtype=int)
+    v[ff, gg, kk] = np.where(occ, 1, 2)
+    pix = np.where(valid[..., None], pix, 0.0)
+    # image order: seen from behind, swap left and right
+    pix = np.where(beh[..., None, None], pix[:, :, BEHIND_PERM], pix)
+    v = np.where(beh[..., None], v[:, :, BEHIND_PERM], v)
+    keep = np.sum(v > 0, axis=2) >= min_corners_in_image
+    # box: outer frame edges, projected where modelled, clipped to the image (kept gates only)
+    bx = np.full((F, G, 4), np.nan)
+    kf, kg = np.nonzero(keep)
+    if len(kf):
+        R, t = T_c_w[kf, :3, :3], T_c_w[kf, :3, 3]
+        sc = np.einsum("kij,ksj->ksi", R, samp_w[kg]) + t[:, None, :]
+        spix, _ = camera.project(sc.reshape(-1, 3), require_in_image=False)
+        spix = spix.reshape(len(kf), -1, 2)
+        cpix = np.where(v[kf, kg][..., None] > 0, pix[kf, kg], np.nan)
+        allpix = np.concatenate([spix, cpix], axis=1)
+        allpix[..., 0] = np.clip(allpix[..., 0], 0.0, W)
+        allpix[..., 1] = np.clip(allpix[..., 1], 0.0, H)
+        with np.errstate(all="ignore"), _quiet_nan():
+            bx[kf, kg] = np.concatenate([np.nanmin(allpix, axis=1), np.nanmax(allpix, axis=1)], axis=1)
+    keep &= np.all(np.isfinite(bx), axis=2)
+    return pix, v, keep, beh, bx
 
 
 class _quiet_nan:
