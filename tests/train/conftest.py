@@ -117,13 +117,26 @@ def _is_local(address) -> bool:
     return ip.is_loopback or ip.is_unspecified
 
 
+def _is_ip(host: str) -> bool:
+    import ipaddress
+
+    try:
+        ipaddress.ip_address(host)
+        return True
+    except ValueError:
+        return False
+
+
 class NetworkAttempt(AssertionError):
     pass
 
 
 @pytest.fixture
 def no_network(monkeypatch):
-    """Fail on any socket connection to a non-local address (and record it)."""
+    """Fail on any socket connection to a non-local address or remote name lookup.
+
+    Yields the list of attempts; the test fails at teardown if it is not empty.
+    """
     import socket
 
     attempts: list = []
@@ -148,6 +161,16 @@ def no_network(monkeypatch):
             raise NetworkAttempt(f"network connection attempted: {address}")
         return real_create(address, *a, **k)
 
+    real_getaddrinfo = socket.getaddrinfo
+
+    def getaddrinfo(host, *a, **k):  # name lookups of remote hosts count too
+        h = host.decode() if isinstance(host, bytes) else host
+        if h not in (None, "", "localhost") and not _is_local((h,)) and not _is_ip(h):
+            attempts.append((h, "dns"))
+            raise NetworkAttempt(f"name lookup attempted: {h}")
+        return real_getaddrinfo(host, *a, **k)
+
+    monkeypatch.setattr(socket, "getaddrinfo", getaddrinfo)
     monkeypatch.setattr(socket.socket, "connect", connect)
     monkeypatch.setattr(socket.socket, "connect_ex", connect_ex)
     monkeypatch.setattr(socket, "create_connection", create_connection)
