@@ -266,7 +266,7 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
         rows = rows[:max_frames]
     strip_rows = set(np.linspace(0, len(rows) - 1, strip_frames).round().astype(int).tolist()) \
         if strip_frames > 0 and rows else set()
-    need_image = not use_labels or refine != "none" or bool(strip_rows)
+    need_image = not use_labels or refine != "none"  # labels alone need no pixels
     rejections: Counter = Counter()
     n_det = n_pose = n_valid = 0
     strip: list[np.ndarray] = []
@@ -281,7 +281,7 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
         if not flight.valid[r]:
             continue
         img_path = flight.image_paths[r] if flight.image_paths else None
-        image = _load_image(img_path) if need_image else None
+        image = _load_image(img_path) if (need_image or k in strip_rows) else None
         if use_labels:
             labels = flight.labels[r]
             if labels is None:

@@ -106,10 +106,13 @@ def draw_detections(image_bgr: np.ndarray, detections: Sequence, poses: Sequence
     for k, d in enumerate(detections):
         x1, y1, x2, y2 = (int(round(v)) for v in d.box_xyxy)
         cv2.rectangle(img, (x1, y1), (x2, y2), (255, 255, 255), 1)
-        pts = np.round(d.corners_px).astype(int)
-        cv2.polylines(img, [pts.reshape(-1, 1, 2)], True, (200, 200, 200), 1)
+        pts = np.round(np.nan_to_num(d.corners_px)).astype(int)
+        vis = np.asarray(d.corner_conf) >= 0.5  # corners not visible carry no position (labels: 0, 0)
+        if vis.all():
+            cv2.polylines(img, [pts.reshape(-1, 1, 2)], True, (200, 200, 200), 1)
         for j in range(4):
-            cv2.circle(img, tuple(int(v) for v in pts[j]), 3, colors[j], -1)
+            if vis[j]:
+                cv2.circle(img, tuple(int(v) for v in pts[j]), 3, colors[j], -1)
         if poses is not None and k < len(poses):
             p = poses[k]
             label = f"{p.distance_m:.1f} m" if p.ok else p.reason
