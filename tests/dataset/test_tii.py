@@ -210,3 +210,49 @@ def test_T_b_c_key_override_and_errors(tmp_path):
         tii.load_T_b_c(bad)
     with pytest.raises(InputError, match="not found"):
         tii.load_T_b_c(tmp_path / "missing.json")
+
+
+def _drop(*names):
+    return lambda df: df.drop(columns=list(names))
+
+
+def _add_marker_only_gate(df):
+    extra = pd.DataFrame({f"gate9_marker{j}_{a}": 0.0 for j in range(1, 5) for a in "xyz"}, index=df.index)
+    return pd.concat([df, extra], axis=1)
+
+
+def _set(col, row, value):
+    def f(df):
+        df[col] = df[col].astype(object)
+        df.loc[row, col] = value
+        return df
+    return f
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (_drop("timestamp"), ["missing columns: timestamp"]),
+    (_drop("img_filename"), ["missing columns: img_filename"]),
+    (_drop("drone_x", "drone_rot[8]"), ["drone_x", "drone_rot[8]"]),
+    (_drop("gate2_int_x"), ["missing columns: gate2_int_x"]),
+    (_drop("gate4_int_rot[0]", "gate1_marker4_y"), ["gate4_int_rot[0]", "gate1_marker4_y"]),
+    (_add_marker_only_gate, ["gate9_int_x", "gate9_int_rot[8]"]),
+    (_set("gate3_int_rot[2]", 1, "x1"), [":3: field gate3_int_rot[2]: not a number"]),
+    (_set("timestamp", 2, np.nan), [":4: field timestamp"]),
+])
+def test_csv_errors(tmp_path, edit, expected):
+    d = make_flight_dir(tmp_path, n_frames=5)
+    csv = tii.FlightLayout.from_dir(d).csv_cam
+    edit(pd.read_csv(csv)).to_csv(csv, index=False)
+    with pytest.raises(InputError) as e:
+        tii.read_flight(d)
+    msg = str(e.value)
+    assert msg.startswith(str(csv))
+    for part in expected:
+        assert part in msg
+
+
+def test_empty_csv_is_an_input_error(tmp_path):
+    d = make_flight_dir(tmp_path, n_frames=5)
+    tii.FlightLayout.from_dir(d).csv_cam.write_text("")
+    with pytest.raises(InputError, match="cannot parse CSV"):
+        tii.read_flight(d)

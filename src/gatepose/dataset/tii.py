@@ -299,24 +299,18 @@ def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = 
         raise InputError(f"{csv_path}: cannot parse CSV ({str(e).splitlines()[0]})") from None
     table.columns = [str(c).strip() for c in table.columns]
     cols = set(table.columns)
-    gate_ids = [i for i in detect_gate_ids(table.columns) if f"gate{i}_int_x" in cols
-                or any(c.startswith(f"gate{i}_int_") for c in cols)]
-    marker_only = [i for i in detect_gate_ids(table.columns) if i not in gate_ids]
+    gate_ids = detect_gate_ids(table.columns)  # every gate{i}_* needs its rigid-body columns
     required = ["timestamp"] + [f"drone_{a}" for a in "xyz"] + [f"drone_rot[{k}]" for k in range(9)]
     if is_cam:
         required.append("img_filename")
     for i in gate_ids:
         required += [f"gate{i}_int_{a}" for a in "xyz"] + [f"gate{i}_int_rot[{k}]" for k in range(9)]
-    for i in gate_ids + marker_only:
         mc = _gate_marker_cols(i)
-        if any(c in cols for c in mc) or i in marker_only:
+        if any(c in cols for c in mc):  # markers are all-or-nothing
             required += mc
     missing = [c for c in required if c not in cols]
     if missing:
         raise InputError(f"{csv_path}: missing columns: {', '.join(missing)}")
-    if marker_only:
-        raise InputError(f"{csv_path}: gates {marker_only} have markers but no rigid-body columns "
-                         f"(missing columns: {', '.join(f'gate{i}_int_x' for i in marker_only)})")
 
     def num(names: list[str]) -> np.ndarray:
         try:
