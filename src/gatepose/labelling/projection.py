@@ -127,6 +127,8 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
     gm = gate_model or GateModel()
     if min_corners_in_image < 1 or min_corners_in_image > 4:
         raise ConfigError(f"min_corners_in_image must be 1..4, got {min_corners_in_image}")
+    if not np.isfinite(time_offset_s):
+        raise ConfigError(f"time offset must be finite, got {time_offset_s}")
     T_b_c = np.asarray(T_b_c, dtype=float)
     if T_b_c.shape != (4, 4) or not np.all(np.isfinite(T_b_c)):
         raise ConfigError(f"T_b_c must be a finite 4x4 transform, got shape {T_b_c.shape}")
