@@ -1,0 +1,119 @@
+"""gatepose val plumbing: images/labels of a split, per-flight breakdown, headline choice."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gatepose.containers import Detection
+from gatepose.evaluation import keypoint_val as kv
+from gatepose.evaluation.oks import evaluate_keypoints
+from tests.train.conftest import make_tii_flight
+
+
+@pytest.fixture(scope="module")
+def two_flight_dataset(tmp_path_factory):
+    from gatepose.train.dataset_yaml import build_dataset
+
+    root = tmp_path_factory.mktemp("kv")
+    fl = root / "flights"
+    make_tii_flight(fl, "flight-01a-ellipse", 3, seed=1)
+    make_tii_flight(fl, "flight-06a-ellipse", 4, seed=6)
+    make_tii_flight(fl, "flight-09a-lemniscate", 5, seed=9)
+    return build_dataset([fl], [], ["flight-06a-ellipse", "flight-09a-lemniscate"], root / "ds")
+
+
+def _gt_detections(images, jitter_px, seed=0, drop_flight=None):
+    """Detections = GT corners + Gaussian jitter; none for images of ``drop_flight``."""
+    from gatepose.dataset.labels import read_labels
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for p in images:
+        if drop_flight and kv.source_of(p) == drop_flight:
+            out.append([])
+            continue
+        labs = read_labels(kv._label_path(p), 128, 96)
+        out.append([Detection(l.box_xyxy, 0.9 - 0.01 * i, l.corners_px + rng.normal(0, jitter_px, (4, 2)),
+                              np.ones(4)) for i, l in enumerate(labs)])
+    return out
+
+
+def test_dataset_images_and_labels(two_flight_dataset):
+    imgs, d = kv.dataset_images(two_flight_dataset.yaml_path, "val")
+    assert len(imgs) == 9 and d["kpt_oks_sigmas"] == [0.025] * 4
+    assert {kv.source_of(p) for p in imgs} == {"flight-06a-ellipse", "flight-09a-lemniscate"}
+    assert all(kv._label_path(p).is_file() for p in imgs)
+    assert kv._label_path(Path("/a/images/b/images/val/x.jpg")) == Path("/a/images/b/labels/val/x.txt")
+    lst = two_flight_dataset.root / "val.txt"
+    lst.write_text("\n".join(str(p) for p in imgs[:3]) + "\n")
+    d2 = dict(d, val=str(lst))
+    y = two_flight_dataset.root / "list.yaml"
+    y.write_text(json.dumps(d2))  # JSON is YAML
+    assert kv.dataset_images(y, "val")[0] == imgs[:3]
+
+
+def test_onnx_path_scores_detector_output(two_flight_dataset, tmp_path, monkeypatch):
+    """Perfect detections on flight 06, none on 09: per-flight 0.995 / 0; overall = oks.py."""
+    imgs, _ = kv.dataset_images(two_flight_dataset.yaml_path, "val")
+    preds = _gt_detections(imgs, 0.0, drop_flight="flight-09a-lemniscate")
+    monkeypatch.setattr(kv, "_detector_predictions", lambda *a, **k: preds)
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"")
+    r = kv.validate(model, two_flight_dataset.yaml_path)
+    assert r.headline_source == "gatepose.oks" and r.sigmas == [0.025] * 4
+    assert r.per_flight["flight-06a-ellipse"]["pose_map50_95"] == pytest.approx(0.995)
+    assert r.per_flight["flight-09a-lemniscate"]["pose_map50_95"] == 0.0
+    assert r.per_flight["flight-09a-lemniscate"]["n_images"] == 5
+    assert r.corner_median_px == pytest.approx(0.0, abs=1e-6)
+    n06 = r.per_flight["flight-06a-ellipse"]["n_gt"]
+    assert r.n_matched == n06 and r.n_gt > n06
+    from gatepose.dataset.labels import read_labels
+
+    gts = [read_labels(kv._label_path(p), 128, 96) for p in imgs]
+    ref = evaluate_keypoints(preds, gts, 0.025)
+    assert r.pose_map50_95 == pytest.approx(ref.map50_95, abs=1e-12)
+    assert "flight-06a-ellipse" in r.summary()
+
+
+def test_sigmas_change_the_score(two_flight_dataset, tmp_path, monkeypatch):
+    imgs, _ = kv.dataset_images(two_flight_dataset.yaml_path, "val")
+    preds = _gt_detections(imgs, 1.0, seed=3)
+    monkeypatch.setattr(kv, "_detector_predictions", lambda *a, **k: preds)
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"")
+    tight = kv.validate(model, two_flight_dataset.yaml_path, sigmas=0.025)
+    loose = kv.validate(model, two_flight_dataset.yaml_path, sigmas=0.25)
+    assert loose.pose_map50_95 > tight.pose_map50_95
+    assert 0.3 < tight.corner_median_px < 3.0  # 1 px jitter per axis -> ~1.2 px
+
+
+@pytest.mark.parametrize("kw,err", [({"refine": "bogus"}, "ConfigError"),
+                                    ({"sigmas": [0.1, 0.2]}, "ConfigError")])
+def test_bad_options(two_flight_dataset, tmp_path, kw, err):
+    import gatepose.errors as ge
+
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"")
+    with pytest.raises(getattr(ge, err)):
+        kv.validate(model, two_flight_dataset.yaml_path, **kw)
+    with pytest.raises(ge.InputError):
+        kv.validate(tmp_path / "missing.pt", two_flight_dataset.yaml_path)
+    with pytest.raises(ge.ConfigError):
+        kv.validate(two_flight_dataset.yaml_path, two_flight_dataset.yaml_path)  # .yaml model
+
+
+def test_onnx_model_end_to_end(two_flight_dataset):
+    """The real GateDetector on the tiny test ONNX model: runs, JSON-ready result."""
+    model = Path("tests/data/tiny-pose.onnx")
+    if not model.is_file():
+        pytest.skip("tests/data/tiny-pose.onnx not built")
+    pytest.importorskip("gatepose.runtime.detector")
+    from gatepose.cli._common import to_jsonable
+
+    r = kv.validate(model, two_flight_dataset.yaml_path)
+    assert r.n_images == 9 and set(r.per_flight) == {"flight-06a-ellipse", "flight-09a-lemniscate"}
+    json.dumps(to_jsonable(r))
