@@ -7,7 +7,7 @@ imgsz: 224                 # default input size (--imgsz); a stage may set its o
 batch: 32
 seed: 0
 threads: 2                 # torch CPU threads (Ultralytics would use cpu_count - 1)
-workers: 2                 # dataloader workers (Ultralytics forces 0 on CPU)
+workers: 8                 # dataloader workers on GPU (Ultralytics forces 0 on CPU)
 
 # Shared Ultralytics train arguments: AdamW + linear LR, thesis augmentations.
 common:

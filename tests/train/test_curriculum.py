@@ -67,6 +67,23 @@ def test_config_file_is_thesis_default():
     b = stage_args(cfg, cfg.stages[1], data_yaml="d.yaml", out_dir="o", imgsz=224,
                    epochs_scale=0.1)
     assert b["epochs"] == 5 and b["mosaic"] == 0.0 and b["lr0"] == 0.001
+    # On a GPU: bf16 autocast, which skips Ultralytics' AMP check (it downloads weights).
+    g = stage_args(cfg, cfg.stages[2], data_yaml="d.yaml", out_dir="o", imgsz=224, device="0,1")
+    assert g["amp"] == "bf16" and g["device"] == "0,1" and g["warmup_bias_lr"] == 0.0
+    t = stage_args(cfg, StageConfig("t", 0.1, 5, 0.001, imgsz=320, time_h=0.5), data_yaml="d.yaml",
+                   out_dir="o", imgsz=224, device="cpu")
+    assert t["imgsz"] == 320 and t["time"] == 0.5
+
+
+def test_cli_errors(tmp_path, capsys):
+    from gatepose.cli.main import main
+
+    assert main(["train", "--data", str(tmp_path / "missing.yaml")]) == 2
+    bad = tmp_path / "c.yaml"
+    bad.write_text("stages: []\n")
+    assert main(["train", "--config", str(bad), "--data", str(bad)]) == 3
+    err = capsys.readouterr().err
+    assert "missing.yaml" in err and "c.yaml" in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("field,value", [("sigma", 0.0), ("epochs", 0), ("lr0", -1.0),

@@ -103,7 +103,7 @@ class CurriculumConfig:
     batch: int = 32
     seed: int = 0
     threads: int = 2
-    workers: int = 2
+    workers: int = 8
     common: dict = field(default_factory=lambda: {**THESIS_AUGMENT, "patience": 100})
     source: str | None = None  # file it was loaded from
 

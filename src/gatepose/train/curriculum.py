@@ -122,6 +122,10 @@ def stage_args(cfg: CurriculumConfig, stage: StageConfig, *, data_yaml: Path, ou
     )
     if cpu:
         args["amp"] = False  # AMP is a GPU feature; its check would build a model for nothing
+    else:
+        # amp=True runs Ultralytics' AMP check, which downloads yolo26n.pt; bf16 autocast
+        # (Ampere and later) skips that check and needs no GradScaler. Config may override.
+        args.setdefault("amp", "bf16")
     if device is not None:
         args["device"] = device
     if stage.time_h:
