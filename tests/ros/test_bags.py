@@ -290,3 +290,33 @@ def test_bundled_drone_racing_like_definitions_decode_a_definitionless_bag(tmp_p
     np.testing.assert_array_equal(g["corners_px_int"], [[110, 61], [290, 55], [295, 250], [105, 256]])
     np.testing.assert_allclose(g["T_c_g"], T, atol=1e-6)
     np.testing.assert_allclose(g["box_cxcywh"], [200, 155, 200, 210])
+
+
+def test_500hz_state_stream_is_interpolated_to_the_images(tmp_path):
+    """States from the 500 Hz CSV (as a recorder sees MoCap): every image finds its state by
+    interpolation and the map matches the camera-row pipeline to within 1 mm."""
+    from tests.factories import make_flight_dir
+
+    from .conftest import draw_flight_gates
+
+    fd = make_flight_dir(tmp_path, n_frames=40, with_images=True, write_500hz=True, laps=0.1)
+    draw_flight_gates(fd)
+    bag = tmp_path / "hz.mcap"
+    res = bags.export_bag(fd, bag, state_rate="500hz", progress=False)
+    assert res.topics[bags.TOPICS["drone_pose"]] > 4 * res.topics[bags.TOPICS["image"]] == 160
+    stamps = [t for _, t, _ in bags.read_bag_messages(bag)]
+    assert stamps == sorted(stamps)
+    out = tmp_path / "o.mcap"
+    pr = bags.process_bag(bag, None, out, detector=HashDetector(), progress=False)
+    assert pr.n_map_updates == 40 and pr.n_unsynced == 0
+    _, results, final_map = _direct(fd, HashDetector())
+    assert pr.n_detections == sum(len(r.detections) for r in results) > 10
+    assert len(pr.final_map) == len(final_map) > 0
+    for g, h in zip(pr.final_map, final_map):
+        assert g.hits == h.hits
+        np.testing.assert_allclose(g.T_w_g[:3, 3], h.T_w_g[:3, 3], atol=1e-3)
+        np.testing.assert_allclose(g.T_w_g[:3, :3], h.T_w_g[:3, :3], atol=1e-3)
+    from gatepose.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="state_rate"):
+        bags.export_bag(fd, tmp_path / "x.mcap", state_rate="1khz", progress=False)

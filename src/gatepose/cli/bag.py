@@ -28,6 +28,7 @@ def _export(args) -> int:
     from gatepose.ros.bags import export_bag
 
     result = export_bag(args.flight_dir, args.out, storage=args.format, compressed=args.compressed,
+                        state_rate=args.state_rate,
                         camera=_camera(args.camera), extrinsics=args.extrinsics,
                         extrinsics_key=args.extrinsics_key, distro=args.distro,
                         overwrite=args.overwrite, progress=not args.json)
@@ -90,6 +91,8 @@ def register(subparsers) -> None:
                    help="storage of a bag directory (default mcap)")
     e.add_argument("--compressed", action="store_true",
                    help="images as sensor_msgs/CompressedImage (the JPEG files as they are)")
+    e.add_argument("--state-rate", choices=("cam", "500hz"), default="cam",
+                   help="IMU, poses and /tf from the camera-rate CSV (default) or the 500 Hz CSV")
     e.add_argument("--camera", metavar="FILE|PRESET", default=None,
                    help="calibration for CameraInfo (default: the flight's built-in one)")
     e.add_argument("--extrinsics", metavar="FILE", default=None, help="drone_to_camera.json")

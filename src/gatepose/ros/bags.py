@@ -180,9 +180,9 @@ class ExportBagResult:
 
 
 def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap",
-               compressed: bool = False, camera: Any = None, T_b_c: np.ndarray | None = None,
-               extrinsics: str | Path | None = None, extrinsics_key: str | None = None,
-               distro: str = "humble", overwrite: bool = False,
+               compressed: bool = False, state_rate: str = "cam", camera: Any = None,
+               T_b_c: np.ndarray | None = None, extrinsics: str | Path | None = None,
+               extrinsics_key: str | None = None, distro: str = "humble", overwrite: bool = False,
                progress: bool = True) -> ExportBagResult:
     """Write a TII flight folder as a ROS 2 bag.
 
@@ -193,28 +193,35 @@ def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap"
         storage: ``"mcap"`` or ``"sqlite3"`` (ignored for a ``.mcap``/``.db3`` name).
         compressed: images as ``CompressedImage`` (the JPEG bytes unchanged) instead of
             decoded ``Image`` bgr8.
+        state_rate: ``"cam"``: IMU, drone/gate poses and ``/tf`` at the camera rows
+            (``*_cam_ts_sync.csv``); ``"500hz"``: from ``*_500hz_freq_sync.csv``, as a
+            recorder would see the state stream (images stay at camera rate).
         camera: a :class:`gatepose.camera.Camera` (default: the flight's preset).
         T_b_c: (4, 4) camera in body; default from ``extrinsics`` /
             ``extrinsics_key`` / the flight name (:func:`gatepose.dataset.tii.load_T_b_c`).
         distro: ROS 2 distro whose standard message definitions are embedded.
 
     Rows with a MoCap dropout (``Flight.valid`` False) get no drone pose and no
-    world -> base_link transform; rows without an image file get no image.
-    Stamps: the CSV's ``timestamp`` (µs) as header stamp and bag time (ns).
+    world -> base_link transform; rows without an image file get no image. Stamps: the
+    CSV's ``timestamp`` (µs) as header stamp and bag time (ns); messages are written in
+    time order.
     """
     import cv2
 
     from gatepose.dataset.tii import camera_for_flight, gate_poses, load_T_b_c, read_flight
 
     t_start = time.perf_counter()
+    if state_rate not in ("cam", "500hz"):
+        raise ConfigError(f"state_rate must be 'cam' or '500hz', got '{state_rate}'")
     flight = read_flight(flight_dir, read_labels=False)
+    state = flight if state_rate == "cam" else read_flight(flight_dir, csv="500hz", read_labels=False)
     cam = camera if camera is not None else camera_for_flight(flight.name)
     if T_b_c is None:
         T_b_c = load_T_b_c(extrinsics, flight_name=flight.name, key=extrinsics_key)
     T_b_c = np.asarray(T_b_c, float)
     ts = M.build_typestore(distro)
     f = M.RosbagsFactory(ts)
-    table = flight.table
+    table = state.table
     imu_cols = [f"accel_{a}" for a in "xyz"] + [f"gyro_{a}" for a in "xyz"]
     has_imu = table is not None and all(c in table.columns for c in imu_cols)
     imu = table[imu_cols].to_numpy(float) if has_imu else None
@@ -224,7 +231,10 @@ def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap"
         static_gates = np.zeros((0, 4, 4))
     W, B, C = FRAMES["world"], FRAMES["body"], FRAMES["camera"]
     img_topic = TOPICS["compressed_image"] if compressed else TOPICS["image"]
-    gate_topics = {int(g): TOPICS["gate_pose"].format(i=int(g)) for g in flight.gate_ids}
+    gate_topics = {int(g): TOPICS["gate_pose"].format(i=int(g)) for g in state.gate_ids}
+    # one time-ordered stream of (ns, 0 = state row / 1 = image row, row)
+    events = sorted([(int(t) * 1000, 0, k) for k, t in enumerate(state.timestamps_us)]
+                    + [(int(t) * 1000, 1, k) for k, t in enumerate(flight.timestamps_us)])
     n_img = 0
     with _atomic_bag(Path(out), storage, overwrite) as writer:
         o = _Out(writer, ts)
@@ -237,7 +247,7 @@ def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap"
             o.add(topic, M.TYPES["pose_stamped"])
         o.add(TOPICS["tf"], M.TYPES["tf"])
         o.add(TOPICS["tf_static"], M.TYPES["tf"], _qos(transient_local=True))
-        t0 = int(flight.timestamps_us[0]) * 1000 if len(flight) else 0
+        t0 = events[0][0] if events else 0
         statics = [(B, C, T_b_c)] + [
             (W, FRAMES["gate"].format(i=int(g)), static_gates[j])
             for j, g in enumerate(flight.gate_ids) if j < len(static_gates)
@@ -245,34 +255,35 @@ def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap"
         o.write(TOPICS["tf_static"], t0, M.tf_msg(f, t0, statics))
         bar = _tqdm(len(flight), f"export {flight.name}", progress)
         try:
-            for k in range(len(flight)):
-                ns = int(flight.timestamps_us[k]) * 1000
-                path = flight.image_paths[k] if flight.image_paths else None
-                if path is not None and Path(path).is_file():
-                    if compressed:
-                        data = Path(path).read_bytes()
-                        fmt = "png" if Path(path).suffix.lower() == ".png" else "jpeg"
-                        o.write(img_topic, ns, M.compressed_image_msg(f, data, ns, C, fmt))
-                    else:
-                        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-                        if img is None:
-                            raise InputError(f"{path}: cannot read image")
-                        o.write(img_topic, ns, M.image_msg(f, img, ns, C))
-                    o.write(TOPICS["camera_info"], ns, M.camera_info_msg(f, cam, ns, C))
-                    n_img += 1
+            for ns, kind, k in events:
+                if kind == 1:  # image row
+                    path = flight.image_paths[k] if flight.image_paths else None
+                    if path is not None and Path(path).is_file():
+                        if compressed:
+                            data = Path(path).read_bytes()
+                            fmt = "png" if Path(path).suffix.lower() == ".png" else "jpeg"
+                            o.write(img_topic, ns, M.compressed_image_msg(f, data, ns, C, fmt))
+                        else:
+                            img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+                            if img is None:
+                                raise InputError(f"{path}: cannot read image")
+                            o.write(img_topic, ns, M.image_msg(f, img, ns, C))
+                        o.write(TOPICS["camera_info"], ns, M.camera_info_msg(f, cam, ns, C))
+                        n_img += 1
+                    bar.update(1)
+                    continue
                 if has_imu and np.all(np.isfinite(imu[k])):
                     o.write(TOPICS["imu"], ns, M.imu_msg(f, ns, B, imu[k, :3], imu[k, 3:]))
-                T_w_b = flight.T_w_b[k]
+                T_w_b = state.T_w_b[k]
                 tfs = [(B, C, T_b_c)]
-                if flight.valid[k] and np.all(np.isfinite(T_w_b)):
+                if state.valid[k] and np.all(np.isfinite(T_w_b)):
                     o.write(TOPICS["drone_pose"], ns, M.pose_stamped_msg(f, ns, W, T_w_b))
                     tfs.insert(0, (W, B, T_w_b))
                 o.write(TOPICS["tf"], ns, M.tf_msg(f, ns, tfs))
-                for j, g in enumerate(flight.gate_ids):
-                    T_w_g = flight.T_w_g_rigid[k, j]
+                for j, g in enumerate(state.gate_ids):
+                    T_w_g = state.T_w_g_rigid[k, j]
                     if np.all(np.isfinite(T_w_g)):
                         o.write(gate_topics[int(g)], ns, M.pose_stamped_msg(f, ns, W, T_w_g))
-                bar.update(1)
         finally:
             bar.close()
         counts = dict(o.counts)
