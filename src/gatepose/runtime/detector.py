@@ -26,7 +26,8 @@ from gatepose.containers import Detection
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.backends import open_backend, resolve_backend, resolve_model_file
 from gatepose.runtime.export import read_metadata
-from gatepose.runtime.letterbox import LetterboxParams, letterbox, letterbox_params
+from gatepose.runtime.letterbox import (LetterboxParams, boxes_to_original, letterbox,
+                                        letterbox_params, points_to_original, to_input_tensor)
 
 __all__ = ["GateDetector", "decode_pose_output", "nms_xyxy"]
 
@@ -168,11 +169,7 @@ class GateDetector:
         if image_bgr.dtype != np.uint8:
             raise InputError(f"image must be uint8, got {image_bgr.dtype}")
         lb, params = letterbox(image_bgr, self.input_hw, out=self._buf)
-        x = lb[None, :, :, ::-1].transpose(0, 3, 1, 2).astype(np.float32)  # RGB, NCHW
-        x *= np.float32(1.0 / 255.0)
-        if self.backend.input_dtype is np.float16:
-            x = x.astype(np.float16)
-        return x, params
+        return to_input_tensor(lb, self.backend.input_dtype), params
 
     def infer(self, x: np.ndarray) -> np.ndarray:
         """(B, 3, H, W) -> raw head output (B, 4 + nc + 3K, N) float32."""
@@ -189,8 +186,6 @@ class GateDetector:
                                self.max_det)
         if d["score"].size == 0:
             return []
-        from gatepose.runtime.letterbox import boxes_to_original, points_to_original
-
         boxes = boxes_to_original(d["box_xyxy"], params)
         pts = points_to_original(d["kpts"][..., :2], params, clip=self.clip_corners)
         vis = d["kpts"][..., 2] if self.kdim == 3 else np.ones(pts.shape[:2])

@@ -100,9 +100,9 @@ def to_input_tensor(images_bgr: list[np.ndarray] | np.ndarray, dtype=np.float32)
     batch = np.asarray(images_bgr) if not isinstance(images_bgr, np.ndarray) else images_bgr
     if batch.ndim == 3:
         batch = batch[None]
-    x = np.ascontiguousarray(batch[..., ::-1].transpose(0, 3, 1, 2)).astype(dtype)
-    x *= dtype(1.0 / 255.0) if dtype is not np.float16 else np.float16(1 / 255)
-    return x
+    x = batch[..., ::-1].transpose(0, 3, 1, 2).astype(np.float32)
+    x *= np.float32(1.0 / 255.0)
+    return x if dtype is np.float32 else x.astype(dtype)
 
 
 def boxes_to_original(boxes_xyxy: np.ndarray, p: LetterboxParams, clip: bool = True) -> np.ndarray:
