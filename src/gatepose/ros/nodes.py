@@ -11,6 +11,7 @@ The nodes only convert messages (``msgs.py``) and call the ROS-free logic
   results, see :func:`gatepose.ros.msgs.detection_array_msg`) and, when the
   ``gatepose_msgs`` package is built, ``gatepose_msgs/GatePoseList``.
 - mapper: subscribes the detections and a ``geometry_msgs/PoseStamped`` state estimate
+  (``state_type``: any type :func:`gatepose.ros.msgs.state_from_msg` reads)
   ``T_w_b`` (time-synchronised, :class:`gatepose.ros.logic.SyncConfig`); publishes
   ``geometry_msgs/PoseArray``, ``visualization_msgs/MarkerArray`` and (when built)
   ``gatepose_msgs/GateMap``, in the world frame.
@@ -66,6 +67,7 @@ MAPPER_PARAMS = {
     "gate_side": 1.524,
     "detections_topic": "/gatepose/detections",
     "state_topic": "/drone/pose",
+    "state_type": "geometry_msgs/msg/PoseStamped",  # or Odometry, PoseWithCovarianceStamped, ...
     "world_frame": "world",
     "map_topic": "/gatepose/map",
     "gate_map_topic": "/gatepose/gate_map",
@@ -239,13 +241,15 @@ class MapperNode:
         # the state stream is small and every sample helps interpolation: keep a few
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        node.create_subscription(self.f.cls(M.TYPES["pose_stamped"]), p["state_topic"], self.on_state,
+        node.create_subscription(self.f.cls(p["state_type"]), p["state_topic"], self.on_state,
                                  QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT))
         node.get_logger().info(f"gatepose mapper ({p['mapper']}): {p['detections_topic']} + "
                                f"{p['state_topic']} -> {p['map_topic']}")
 
     def on_state(self, msg: Any) -> None:
         stamp, T_w_b = self.M.state_from_msg(msg)
+        if stamp is None:  # a state type without header: receive time
+            stamp = self.node.get_clock().now().nanoseconds
         self.publish(self.logic.add_state(stamp, T_w_b))
 
     def on_detections(self, msg: Any) -> None:
