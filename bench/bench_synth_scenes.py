@@ -1,0 +1,130 @@
+"""Benchmark the random-scene generator: rendered + labelled 640x480 frames per second.
+
+Runs :func:`gatepose.synth.scenes.generate_scenes` into a temporary folder for each
+setting (workers, supersample, physical blur off/on), prints a table and writes
+``runs/bench/synth_scenes.json``. ``--grid PATH`` also draws a grid of sample scenes
+with their labels (corners coloured by visibility, box) for the docs.
+
+    .venv/bin/python bench/bench_synth_scenes.py --n 60 --workers 1 2 --grid docs/images/scenes_grid.jpg
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from gatepose.dataset.labels import read_labels  # noqa: E402
+from gatepose.synth.scenes import ScenesConfig, generate_scenes, item_paths  # noqa: E402
+
+COLOURS = {0: (128, 128, 128), 1: (0, 165, 255), 2: (0, 255, 0)}  # BGR per visibility
+
+
+def draw_labels(image_bgr: np.ndarray, labels) -> np.ndarray:
+    """Copy of the image with each label's box (blue) and corners (green visible, orange
+    occluded; tl marked by a ring) drawn."""
+    import cv2
+
+    img = image_bgr.copy()
+    for lb in labels:
+        x1, y1, x2, y2 = lb.box_xyxy
+        cv2.rectangle(img, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), (255, 80, 0), 1)
+        pts = [(int(round(x)), int(round(y))) for x, y in lb.corners_px]
+        for k, ((x, y), v) in enumerate(zip(pts, lb.visibility)):
+            if v == 0:
+                continue
+            cv2.circle(img, (x, y), 3, COLOURS[int(v)], -1, cv2.LINE_AA)
+            if k == 0:
+                cv2.circle(img, (x, y), 7, COLOURS[int(v)], 1, cv2.LINE_AA)
+        for k in range(4):
+            if lb.visibility[k] and lb.visibility[(k + 1) % 4]:
+                cv2.line(img, pts[k], pts[(k + 1) % 4], (0, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def make_grid(out_dir: Path, n: int, path: Path, cols: int = 4, tile_w: int = 320, quality: int = 80) -> None:
+    import cv2
+
+    tiles = []
+    for i in range(n):
+        p = item_paths(out_dir, i)
+        img = cv2.imread(str(p["image"]))
+        tiles.append(cv2.resize(draw_labels(img, read_labels(p["label"])), (tile_w, tile_w * 3 // 4),
+                                interpolation=cv2.INTER_AREA))
+    while len(tiles) % cols:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.concatenate(tiles[r:r + cols], axis=1) for r in range(0, len(tiles), cols)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.concatenate(rows, axis=0), [cv2.IMWRITE_JPEG_QUALITY, quality])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=60, help="frames per setting")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--supersample", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--physical", action="store_true", help="also measure with physical blur on every frame")
+    ap.add_argument("--grid", type=Path, default=None, help="write a sample grid (12 scenes) here")
+    ap.add_argument("--json", type=Path, default=ROOT / "runs" / "bench" / "synth_scenes.json")
+    args = ap.parse_args(argv)
+
+    rows = []
+    settings = [(w, s, 0.0) for s in args.supersample for w in args.workers]
+    if args.physical:
+        settings += [(w, s, 1.0) for s in args.supersample for w in args.workers]
+    for workers, ss, phys in settings:
+        cfg = replace(ScenesConfig(), supersample=ss, physical_blur_prob=phys)
+        tmp = Path(tempfile.mkdtemp(prefix="bench_scenes_"))
+        try:
+            # warm-up (imports, GL context, pool start) is excluded: 2 frames first
+            generate_scenes(tmp / "warm", 2 * workers, seed=args.seed + 1, workers=workers, config=cfg)
+            t0 = time.perf_counter()
+            cpu0 = os.times()
+            res = generate_scenes(tmp / "run", args.n, seed=args.seed, workers=workers, config=cfg)
+            dt = time.perf_counter() - t0
+            cpu1 = os.times()
+            cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) + \
+                  (cpu1.children_user - cpu0.children_user) + (cpu1.children_system - cpu0.children_system)
+            rows.append({"workers": workers, "supersample": ss, "physical_blur": bool(phys), "frames": args.n,
+                         "seconds": round(dt, 3), "frames_per_s": round(args.n / dt, 2),
+                         "labels": res.n_labels, "load_avg_1min": round(os.getloadavg()[0], 2),
+                         "cpu_s_per_frame_main": round(cpu / args.n, 4)})
+            print(rows[-1], flush=True)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    print()
+    print(f"{'workers':>7} {'ss':>3} {'phys blur':>9} {'frames':>6} {'s':>7} {'frames/s':>9} {'load':>5}")
+    for r in rows:
+        print(f"{r['workers']:>7} {r['supersample']:>3} {str(r['physical_blur']):>9} {r['frames']:>6} "
+              f"{r['seconds']:>7.2f} {r['frames_per_s']:>9.2f} {r['load_avg_1min']:>5.1f}")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"machine": "2-core Sapphire Rapids CPU, shared/contended", "cpu_count": os.cpu_count(),
+            "python": platform.python_version(), "command": " ".join(sys.argv)}
+    args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    print(f"wrote {args.json}")
+    if args.grid is not None:
+        tmp = Path(tempfile.mkdtemp(prefix="grid_scenes_"))
+        try:
+            generate_scenes(tmp, 12, seed=args.seed, config=ScenesConfig())
+            make_grid(tmp, 12, args.grid)
+            print(f"wrote {args.grid} ({args.grid.stat().st_size // 1024} KB)")
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
