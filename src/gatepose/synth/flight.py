@@ -75,11 +75,14 @@ class FlightErrors:
 
     Attributes:
         time_offset_s: camera-MoCap clock offset (s): the CSV row of a frame holds the
-            MoCap state ``time_offset_s`` later than the exposure. 6 ms: USB/driver
-            latency of a 120 Hz camera stamped on arrival (one frame is 8.3 ms).
-        extrinsic_rot_deg: rotation error (deg) of the true camera mount against
-            ``drone_to_camera.json`` (the thesis assumed the axes aligned but for the
-            tilt): 0.75 deg about a random axis, fixed per trajectory (one mount each).
+            MoCap state ``time_offset_s`` later than the exposure: USB/driver
+            latency of a 120 Hz camera stamped on arrival (5 ms; one frame is 8.3 ms).
+        extrinsic_rot_deg_ellipse, extrinsic_rot_deg_lemniscate: rotation error (deg)
+            of the true camera mount against ``drone_to_camera.json`` about a random
+            axis, fixed per trajectory (one mount each; the thesis measured only the
+            translation and *assumed* the axes aligned but for the tilt): 0.75 deg for
+            the 50 deg ellipse mount, 2.5 deg for the re-mounted 40 deg lemniscate camera
+            (the thesis' label baseline is twice as large on the lemniscate).
         focal_error: relative error of the true fx, fy against the calibration (1 %,
             a typical wide-angle calibration; random sign per axis, same camera always).
         principal_point_px: principal-point error (px, random direction).
@@ -90,8 +93,9 @@ class FlightErrors:
             which are the same across flights (not the flight's seed).
     """
 
-    time_offset_s: float = 0.006
-    extrinsic_rot_deg: float = 0.75
+    time_offset_s: float = 0.005
+    extrinsic_rot_deg_ellipse: float = 0.75
+    extrinsic_rot_deg_lemniscate: float = 2.5
     focal_error: float = 0.01
     principal_point_px: float = 2.0
     gate_nonsquare_m: float = 0.005
@@ -101,8 +105,12 @@ class FlightErrors:
     @classmethod
     def none(cls) -> "FlightErrors":
         """Every error source off: labels == project_labels of the CSV."""
-        return cls(time_offset_s=0.0, extrinsic_rot_deg=0.0, focal_error=0.0, principal_point_px=0.0,
-                   gate_nonsquare_m=0.0, mocap=MocapConfig.perfect())
+        return cls(time_offset_s=0.0, extrinsic_rot_deg_ellipse=0.0, extrinsic_rot_deg_lemniscate=0.0,
+                   focal_error=0.0, principal_point_px=0.0, gate_nonsquare_m=0.0, mocap=MocapConfig.perfect())
+
+    def extrinsic_rot_deg(self, trajectory: str) -> float:
+        """The mount's rotation error (deg) for a trajectory kind."""
+        return float(getattr(self, f"extrinsic_rot_deg_{trajectory}"))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -117,7 +125,8 @@ class FlightSimConfig:
         lighting: ``high``, ``medium`` or ``low``; blur: ``high`` or ``normal``.
         seed: flight seed (MoCap noise, dropouts, sensor noise).
         duration_s: flight length (s); None = the trajectory's own (two laps plus
-            1 s hovers). Longer: the hovers before/after grow; shorter: it is cut.
+            ``hover_s`` hovers). Longer: the hovers before/after grow; shorter: it is cut.
+        hover_s: hover before and after the two laps when ``duration_s`` is None.
         speed_scale: multiplies every speed of the trajectory.
         start_s: skip the trajectory's first ``start_s`` seconds (short test flights
             that start in motion, with gates in view).
@@ -130,6 +139,8 @@ class FlightSimConfig:
         max_subframes: cap on sub-frames per frame.
         chunk: frames per parallel task.
         write_500hz: also write the 500 Hz CSV.
+        render: False writes the CSVs and the labels only (visibility from the 3D
+            occlusion test instead of the render; no JPEGs): a cheap label-baseline study.
         progress: show a tqdm bar.
     """
 
@@ -138,6 +149,7 @@ class FlightSimConfig:
     blur: str = "normal"
     seed: int = 0
     duration_s: float | None = None
+    hover_s: float = 1.0
     speed_scale: float = 1.0
     start_s: float = 0.0
     name: str | None = None
@@ -150,6 +162,7 @@ class FlightSimConfig:
     max_subframes: int = 8
     chunk: int = 16
     write_500hz: bool = True
+    render: bool = True
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -285,7 +298,7 @@ def _calibration_errors(errors: FlightErrors, kind: str, camera, n_gates: int, g
     cam_true = camera.with_intrinsics(K=K)
     axis = rng_mount.normal(size=3)
     axis /= np.linalg.norm(axis)
-    R_err = geo.axis_angle_to_matrix(axis * np.radians(errors.extrinsic_rot_deg))
+    R_err = geo.axis_angle_to_matrix(axis * np.radians(errors.extrinsic_rot_deg(kind)))
     D = gate_deformations(rng_gate, n_gates, errors.gate_nonsquare_m, gate_side)
     return cam_true, R_err, D
 
@@ -294,7 +307,7 @@ def _trajectory_for(config: FlightSimConfig) -> Trajectory:
     base = TrajectoryConfig(kind=config.trajectory, speed_scale=config.speed_scale, hover_s=0.0)
     tr = Trajectory(base)
     if config.duration_s is None:
-        return Trajectory(replace(base, hover_s=1.0))
+        return Trajectory(replace(base, hover_s=float(config.hover_s)))
     D = float(config.duration_s)
     hover = max((D - tr.motion_s) / 2, min(1.0, D / 4))
     return Trajectory(replace(base, hover_s=hover))
@@ -617,6 +630,17 @@ def simulate_flight(out_root: str | Path, config: FlightSimConfig = FlightSimCon
     layout.camera_dir.mkdir(parents=True, exist_ok=True)
     layout.labels_dir.mkdir(parents=True, exist_ok=True)
     proj, zc = _true_labels(plan)
+    if not cfg.render:
+        from gatepose.dataset.labels import write_labels
+
+        for k, name in enumerate(plan.img_filenames):
+            write_labels(layout.label_path(name), proj.labels[k], plan.camera_true.width, plan.camera_true.height)
+        return FlightSimResult(
+            name=cfg.flight_name, flight_dir=layout.dir, frames=len(plan.t_s), rendered=0, skipped=len(plan.t_s),
+            duration_s=float(len(plan.t_s) / FRAME_RATE_HZ),
+            top_speed_m_s=float(np.max(np.linalg.norm(plan.trajectory.sample(plan.t_traj_s).velocity, axis=1))),
+            labels=int(sum(len(x) for x in proj.labels)), dropout_rows=int(np.sum(~plan.valid)),
+            mean_subframes=0.0, seconds=time.perf_counter() - t_start, fps=0.0, config=_config_dict(cfg))
     subs_t = _subframe_times(plan)
     names = plan.img_filenames
     frames = []

@@ -1,0 +1,18 @@
+# The default benchmark set (gatepose synth benchmark): 12 autonomous flights as in
+# thesis Table 3.2. Keys are the fields of gatepose.synth.benchmark.BenchmarkConfig.
+seed: 0
+# Per-flight length in seconds; null = the trajectory's own two laps plus hover_s before
+# and after (ellipse ~9.2 s, lemniscate ~11.3 s: 14,760 frames for the 12 flights);
+# "full" = the real flight's frame count (Table 3.2, 36,985 frames: hours on 2 cores).
+duration_s: null
+hover_s: 0.5
+speed_scale: 1.0
+# Generation order: the test flights (06 ellipse low light, 09 lemniscate high blur) first.
+flights: [6, 9, 1, 2, 3, 4, 5, 7, 8, 10, 11, 12]
+# Rendering: no supersampling, physical motion blur with one sub-frame per 2 px of image
+# motion during the exposure (2 ms normal, 6 ms high blur), at most 8 sub-frames.
+supersample: 1
+max_subframes: 8
+px_per_subframe: 2.0
+jpeg_quality: 90
+chunk: 16
