@@ -121,7 +121,7 @@ def register(subparsers) -> None:
                         "a 'pose' (default: /drone/pose or the only pose topic)")
     q.add_argument("--mapper", choices=("paper", "track"), default="paper", help="mapper (default paper)")
     q.add_argument("--refine", choices=("none", "edge"), default="none", help="corner refinement")
-    q.add_argument("--backend", default=None, help="onnxruntime or openvino (default: by the model file)")
+    q.add_argument("--backend", default=None, help="ort (ONNX Runtime) or openvino (default: by the model file)")
     q.add_argument("--imgsz", type=int, default=None, help="network input size (default: the model's)")
     q.add_argument("--conf", type=float, default=0.25, help="box score threshold (default 0.25)")
     q.add_argument("--iou", type=float, default=0.7, help="NMS IoU threshold (default 0.7)")

@@ -40,7 +40,7 @@ __all__ = ["RclpyFactory", "DetectorNode", "MapperNode", "write_msgs_package", "
 #: Detector node parameters and defaults (``--ros-args -p name:=value``).
 DETECTOR_PARAMS = {
     "model": "",                       # ONNX / OpenVINO model file (required)
-    "backend": "",                     # "" = by the model file, or onnxruntime / openvino
+    "backend": "",                     # "" = by the model file, or ort / openvino
     "imgsz": 0,                        # 0 = the model's input size
     "conf": 0.25,                      # box score threshold
     "iou": 0.7,                        # NMS IoU
