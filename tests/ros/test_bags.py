@@ -320,3 +320,21 @@ def test_500hz_state_stream_is_interpolated_to_the_images(tmp_path):
 
     with pytest.raises(ConfigError, match="state_rate"):
         bags.export_bag(fd, tmp_path / "x.mcap", state_rate="1khz", progress=False)
+
+
+def test_copy_inputs_makes_a_complete_scene(gate_flight, tmp_path):
+    bag = tmp_path / "b"
+    bags.export_bag(gate_flight, bag, compressed=True, progress=False)
+    out = tmp_path / "o.mcap"
+    bags.process_bag(bag, None, out, detector=HashDetector(), copy_inputs=True, max_images=5, progress=False)
+    with bags.open_bag(out) as (reader, _):
+        topics = bags.bag_topics(reader)
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+    src = dict(bags.read_bag_messages(bag, [bags.TOPICS["tf_static"]])[0][2].__dict__)
+    assert topics[bags.TOPICS["compressed_image"]] == ("sensor_msgs/msg/CompressedImage", 40)
+    assert topics[bags.TOPICS["detections"]][1] == 5  # max_images: 5 processed, all copied
+    for t in ("drone_pose", "tf", "tf_static", "camera_info"):
+        assert bags.TOPICS[t] in topics
+    assert qos[bags.TOPICS["tf_static"]][0].durability.name == "TRANSIENT_LOCAL"
+    (got,) = [m for _, _, m in bags.read_bag_messages(out, [bags.TOPICS["tf_static"]])]
+    assert [t.child_frame_id for t in got.transforms] == [t.child_frame_id for t in src["transforms"]]

@@ -141,7 +141,7 @@ def register(subparsers) -> None:
     q.add_argument("--msg-dir", action="append", metavar="DIR",
                    help="folder of .msg files to register (e.g. drone_racing_msgs/msg); repeatable")
     q.add_argument("--copy-inputs", action="store_true",
-                   help="also copy the image and pose topics into the output")
+                   help="also copy the image, pose, /tf, /tf_static and camera_info topics into the output")
     q.add_argument("--max-images", type=int, default=None, metavar="N", help="stop after N images")
     _common(q)
     add_output_flags(q)

@@ -442,7 +442,9 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
             ``/tf_static`` body -> image frame transform, else the bag name's key.
         sync: :class:`gatepose.ros.logic.SyncConfig` (image <-> state matching).
         msg_dirs: ``.msg`` folders to register (e.g. the real ``drone_racing_msgs``).
-        copy_inputs: also copy the image and pose topics into ``out``.
+        copy_inputs: also copy the image and pose topics, and ``/tf``, ``/tf_static``,
+            ``/camera/camera_info`` when the bag has them, into ``out`` (a complete scene
+            for Foxglove).
         detector: an object with ``detect(image) -> list[Detection]`` used instead of
             loading ``model`` (tests).
 
@@ -522,12 +524,15 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
             o = _Out(writer, ts)
             for key in ("detections", "gate_poses", "map", "gate_map", "markers"):
                 o.add(TOPICS[key], M.TYPES["pose_array" if key == "map" else key])
-            if copy_inputs:
-                for t in (img_t, pose_t):
-                    c = conns[t]
-                    o.conns[t] = writer.add_connection(t, c.msgtype, msgdef=c.msgdef.data or None,
-                                                       rihs01=c.digest or None, typestore=ts)
-                    o.counts[t] = 0
+            copy_topics = ([img_t, pose_t] + [TOPICS[k] for k in ("tf", "tf_static", "camera_info")
+                                              if TOPICS[k] in conns]) if copy_inputs else []
+            for t in copy_topics:
+                c = conns[t]
+                o.conns[t] = writer.add_connection(
+                    t, c.msgtype, msgdef=c.msgdef.data or None, rihs01=c.digest or None, typestore=ts,
+                    offered_qos_profiles=list(getattr(c.ext, "offered_qos_profiles", []) or []))
+                o.counts[t] = 0
+            extra_conns = [c for c in reader.connections if c.topic in copy_topics[2:]]
 
             def emit(updates: list) -> None:
                 for u in updates:
@@ -539,9 +544,11 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
 
             bar = _tqdm(n_total, f"process {bag.name}", progress)
             try:
-                for c, t_ns, raw in reader.messages(connections=img_conns + pose_conns):
+                for c, t_ns, raw in reader.messages(connections=img_conns + pose_conns + extra_conns):
                     if copy_inputs:
                         o.write_raw(c.topic, t_ns, raw)
+                        if c.topic not in (img_t, pose_t):
+                            continue
                     msg = ts.deserialize_cdr(raw, c.msgtype)
                     if c.topic == pose_t:
                         stamp, T_w_b = M.state_from_msg(msg)
