@@ -338,3 +338,19 @@ def test_copy_inputs_makes_a_complete_scene(gate_flight, tmp_path):
     assert qos[bags.TOPICS["tf_static"]][0].durability.name == "TRANSIENT_LOCAL"
     (got,) = [m for _, _, m in bags.read_bag_messages(out, [bags.TOPICS["tf_static"]])]
     assert [t.child_frame_id for t in got.transforms] == [t.child_frame_id for t in src["transforms"]]
+
+
+def test_pose_from_tf_equals_pose_topic_and_wrong_pose_type_fails_early(gate_flight, tmp_path):
+    bag = tmp_path / "b.mcap"
+    bags.export_bag(gate_flight, bag, progress=False)
+    a = bags.process_bag(bag, None, tmp_path / "a.mcap", detector=HashDetector(), progress=False)
+    b = bags.process_bag(bag, None, tmp_path / "b_tf.mcap", pose_topic="/tf", detector=HashDetector(),
+                         progress=False)
+    assert b.pose_topic == "/tf" and b.n_map_updates == a.n_map_updates == 40
+    assert [g.hits for g in a.final_map] == [g.hits for g in b.final_map]
+    for g, h in zip(a.final_map, b.final_map):
+        np.testing.assert_allclose(g.T_w_g, h.T_w_g, atol=1e-12)
+    with pytest.raises(InputError, match="carries no geometry_msgs/Pose"):
+        bags.process_bag(bag, None, tmp_path / "c.mcap", pose_topic="/imu", detector=HashDetector(),
+                         progress=False)
+    assert not (tmp_path / "c.mcap").exists()

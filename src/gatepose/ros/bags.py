@@ -433,7 +433,8 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
         image_topic: ``sensor_msgs/Image`` or ``CompressedImage`` topic; default
             ``/camera/image_raw``, ``.../compressed`` or the only image topic.
         pose_topic: state estimate ``T_w_b`` (``PoseStamped``, ``Odometry``, ... or any
-            message with a ``pose``); default ``/drone/pose`` or the only pose topic.
+            message with a ``pose``; or ``/tf``: its ``world -> base_link`` transforms);
+            default ``/drone/pose`` or the only pose topic.
         mapper / mapper_kwargs: ``"paper"`` or ``"track"`` and its constructor options.
         refine: ``"none"`` or ``"edge"``; kpt_conf: corner confidence for PnP visibility.
         camera: calibration; default from the bag's ``/camera/camera_info``, else the
@@ -487,6 +488,9 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
                     break
             return got
 
+        first_pose = first_msgs(pose_t)
+        if first_pose:  # a wrong pose topic fails here, before any output is written
+            M.states_from_msg(first_pose[0], FRAMES["body"])
         name_hint = bag.stem.replace("ros2bag_", "")
         # camera: explicit > CameraInfo in the bag > the flight name's preset
         if camera is None:
@@ -551,8 +555,8 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
                             continue
                     msg = ts.deserialize_cdr(raw, c.msgtype)
                     if c.topic == pose_t:
-                        stamp, T_w_b = M.state_from_msg(msg)
-                        emit(mlogic.add_state(stamp if stamp is not None else t_ns, T_w_b))
+                        for stamp, T_w_b in M.states_from_msg(msg, FRAMES["body"]):
+                            emit(mlogic.add_state(stamp if stamp is not None else t_ns, T_w_b))
                         continue
                     if max_images is not None and n_img >= max_images:
                         continue

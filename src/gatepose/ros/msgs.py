@@ -39,7 +39,7 @@ __all__ = [
     "image_msg", "compressed_image_msg", "image_from_msg", "camera_info_msg", "imu_msg",
     "detection_array_msg", "gate_pose_list_msg", "pose_array_msg", "gate_map_msg",
     "marker_array_msg", "detections_from_msg", "gate_pose_list_from_msg", "map_from_msgs",
-    "state_from_msg", "pose_stamped_msg", "tf_msg",
+    "state_from_msg", "states_from_msg", "pose_stamped_msg", "tf_msg",
 ]
 
 #: Folder of the bundled ``.msg`` files, one sub-folder per ROS package.
@@ -560,3 +560,12 @@ def state_from_msg(msg: Any) -> tuple[int | None, np.ndarray]:
             break
     raise InputError(f"message type {getattr(msg, '__msgtype__', type(msg).__name__)} carries no "
                      "geometry_msgs/Pose (need PoseStamped, Odometry, TransformStamped or a 'pose' field)")
+
+
+def states_from_msg(msg: Any, child_frame: str = "base_link") -> list[tuple[int | None, np.ndarray]]:
+    """Like :func:`state_from_msg`, also for ``tf2_msgs/TFMessage``: every transform whose
+    ``child_frame_id`` is ``child_frame`` (the body), each with its own stamp."""
+    if hasattr(msg, "transforms"):
+        return [(stamp_ns(tr.header.stamp), T_from_pose(tr.transform)) for tr in msg.transforms
+                if tr.child_frame_id == child_frame]
+    return [state_from_msg(msg)]
