@@ -1,0 +1,64 @@
+"""``gatepose bench``: measured benchmarks. ``gatepose bench speed``: per-stage pipeline latency.
+
+``gatepose bench speed --model-dir models/ --imgsz 192 224 448 640 --backend ort openvino
+[--frames N] [--out DIR] [--json]``
+"""
+
+from __future__ import annotations
+
+from gatepose.cli._common import add_output_flags, emit
+
+
+def _speed(args) -> int:
+    from gatepose.evaluation.speed import SpeedConfig, run_speed_benchmark
+
+    config = SpeedConfig(frames=args.frames, warmup=args.warmup, threads=args.threads,
+                         precision=args.precision, mapper=args.mapper, refine=args.refine,
+                         overlap=not args.no_overlap, conf=args.conf)
+    result = run_speed_benchmark(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend,
+                                 config=config, models=args.model, images=args.images,
+                                 out_dir=args.out, progress=not args.json,
+                                 export_from=args.export_from)
+    emit(result, args)
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``bench`` and its sub-commands."""
+    p = subparsers.add_parser("bench", help="benchmarks (speed of the per-frame pipeline)",
+                              description="Measured benchmarks; each prints a table and writes JSON.")
+    sub = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+    s = sub.add_parser(
+        "speed", help="per-stage latency and frames/s of decode -> detector -> PnP -> map",
+        description="Time JPEG decode, preprocess, inference, postprocess, (refinement,) PnP and "
+                    "map update per frame after a warm-up: median/p99 latency, frames/s "
+                    "sequential and with decode overlapped on a background thread. Models per "
+                    "size come from --model-dir by their metadata input size "
+                    "(gatepose export names them <stem>_<imgsz>.onnx).")
+    s.add_argument("--model-dir", default="models", metavar="DIR",
+                   help="folder of exported models (default models/)")
+    s.add_argument("--model", action="append", default=None, metavar="M",
+                   help="explicit model file(s) instead of --model-dir (repeatable)")
+    s.add_argument("--imgsz", type=int, nargs="+", default=[192, 224, 448, 640], metavar="N",
+                   help="input sizes (default 192 224 448 640)")
+    s.add_argument("--backend", nargs="+", default=["ort", "openvino"], metavar="B",
+                   help="ort and/or openvino (default both)")
+    s.add_argument("--frames", type=int, default=300, help="timed frames per model (default 300)")
+    s.add_argument("--warmup", type=int, default=30, help="untimed warm-up frames (default 30)")
+    s.add_argument("--threads", type=int, default=2, help="inference threads (default 2)")
+    s.add_argument("--precision", default=None, metavar="P",
+                   help="OpenVINO precision hint f32|bf16|f16 (default: device default, bf16 on AMX)")
+    s.add_argument("--mapper", choices=("paper", "track"), default="paper", help="mapper (default paper)")
+    s.add_argument("--refine", action="store_true", help="also time corner refinement")
+    s.add_argument("--no-overlap", action="store_true", help="skip the overlapped-decode run")
+    s.add_argument("--conf", type=float, default=0.25, help="detection threshold (default 0.25)")
+    s.add_argument("--images", nargs="+", default=None, metavar="JPG",
+                   help="JPEG frames to use instead of the synthetic ones")
+    s.add_argument("--export-from", default=None, metavar="M.pt",
+                   help="export sizes missing from --model-dir from this .pt (speed only)")
+    s.add_argument("--out", default="runs/bench", metavar="DIR",
+                   help="where speed.json and speed.png go (default runs/bench)")
+    add_output_flags(s)
+    s.set_defaults(func=_speed)

@@ -1,0 +1,136 @@
+"""Overlap JPEG decoding (and preprocessing) with inference: a small ordered prefetcher.
+
+On a 2-core machine the per-frame work splits into a decode/letterbox part (OpenCV,
+releases the GIL) and an inference part (ONNX Runtime / OpenVINO, release the GIL).
+Running the first for frame i+1 in a background thread while the second runs for frame
+i raises throughput; :class:`Prefetcher` does that with a bounded queue of futures, so
+results come back in input order and memory stays bounded (``depth`` frames ahead).
+
+    for path, image in ImageStream(paths):            # decode in the background
+        dets = detector.detect(image)
+
+    stream = ImageStream(paths, transform=detector.preprocess)   # decode + letterbox
+    for path, (x, params) in stream:
+        dets = detector.postprocess(detector.infer(x)[0], params)
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, TypeVar
+
+import numpy as np
+
+from gatepose.errors import ConfigError, InputError
+
+__all__ = ["decode_jpeg", "read_image", "Prefetcher", "ImageStream"]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def decode_jpeg(data: bytes | np.ndarray) -> np.ndarray:
+    """Encoded image bytes (JPEG/PNG) -> (H, W, 3) uint8 BGR."""
+    import cv2
+
+    buf = np.frombuffer(data, np.uint8) if isinstance(data, (bytes, bytearray, memoryview)) else data
+    img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError("cannot decode image bytes (not a JPEG/PNG?)")
+    return img
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Image file -> (H, W, 3) uint8 BGR; InputError naming the file if unreadable."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError(f"{path}: cannot read image")
+    return img
+
+
+class Prefetcher(Iterator[tuple[T, R]]):
+    """Apply ``fn`` to ``items`` in ``workers`` background threads, ``depth`` ahead, in order.
+
+    Yields ``(item, fn(item))``. An exception in ``fn`` is raised when its item is
+    reached. Use as a context manager (or call :meth:`close`) to stop early.
+    """
+
+    def __init__(self, fn: Callable[[T], R], items: Iterable[T], depth: int = 2, workers: int = 1):
+        if depth < 1 or workers < 1:
+            raise ConfigError(f"depth and workers must be >= 1, got {depth}, {workers}")
+        self._fn = fn
+        self._items = iter(items)
+        self._depth = int(depth)
+        self._pool = ThreadPoolExecutor(max_workers=int(workers), thread_name_prefix="gatepose-prefetch")
+        self._queue: deque[tuple[T, Future]] = deque()
+        self._closed = False
+        self._fill()
+
+    def _fill(self) -> None:
+        while not self._closed and len(self._queue) < self._depth:
+            try:
+                item = next(self._items)
+            except StopIteration:
+                return
+            self._queue.append((item, self._pool.submit(self._fn, item)))
+
+    def __iter__(self) -> "Prefetcher[T, R]":
+        return self
+
+    def __next__(self) -> tuple[T, R]:
+        if not self._queue:
+            self.close()
+            raise StopIteration
+        item, fut = self._queue.popleft()
+        self._fill()  # keep the worker busy while the caller uses this result
+        try:
+            return item, fut.result()
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for _, fut in self._queue:
+            fut.cancel()
+        self._queue.clear()
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> "Prefetcher[T, R]":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+class ImageStream(Prefetcher):
+    """Decode image files (or encoded bytes) in a background thread, optionally transform.
+
+    Args:
+        sources: image paths, or encoded image bytes.
+        transform: optional ``fn(image_bgr) -> anything`` run in the same background thread
+            (e.g. ``detector.preprocess``), so the main thread only runs the network.
+        depth: frames decoded ahead (2 is enough to hide decode behind inference).
+
+    Yields ``(source, image_bgr)`` or ``(source, transform(image_bgr))``.
+    """
+
+    def __init__(self, sources: Iterable[str | Path | bytes], transform: Callable | None = None,
+                 depth: int = 2):
+        def work(src):
+            img = decode_jpeg(src) if isinstance(src, (bytes, bytearray, memoryview)) else read_image(src)
+            return transform(img) if transform is not None else img
+
+        super().__init__(work, sources, depth=depth, workers=1)
