@@ -235,3 +235,39 @@ def test_chunked_projection_is_identical(monkeypatch):
     parts = project_flight(f, cam, T_b_c)
     for name in ("corners_px", "visibility", "kept", "behind", "box_xyxy"):
         np.testing.assert_array_equal(getattr(parts, name), getattr(whole, name))
+
+
+def _raster_box(T_w_g, cam_K, W=640, H=480, pad=3000):
+    """Reference box: rasterise the outer outline (front and back faces, pinhole) with OpenCV."""
+    cv2 = pytest.importorskip("cv2")
+    gm = GateModel()
+    mask = np.zeros((H + 2 * pad, W + 2 * pad), np.uint8)
+    for dx in (-gm.depth / 2, gm.depth / 2):
+        q = geo.transform_points(T_w_g, gm.outer_corners() + [dx, 0, 0])
+        c = q @ T_B_C[:3, :3]  # camera frame for T_w_b = I
+        uv = (c[:, :2] / c[:, 2:]) * [cam_K[0, 0], cam_K[1, 1]] + [cam_K[0, 2], cam_K[1, 2]]
+        cv2.fillPoly(mask, [np.round((uv + pad) * 16).astype(np.int32)], 255, shift=4)
+    m = mask[pad:pad + H, pad:pad + W]
+    ys, xs = np.nonzero(m)
+    return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)
+
+
+@pytest.mark.parametrize("T_w_g", [
+    geo.se3(geo.rpy_to_matrix([0.5, 0.2, 0.3]), [5.0, 4.6, 0.3]),  # rolled, crossing the left border
+    gate_at(1.6, 0.0, 0.0),                                        # outline beyond top and bottom
+    gate_at(1.6, 0.5, 0.5),                                        # covers the image's top-left corner
+])
+def test_box_matches_a_rasterised_outline(T_w_g):
+    p = project_flight(one_frame(np.eye(4), [T_w_g]), PINHOLE, T_B_C, GateModel())
+    assert p.kept[0, 0]
+    np.testing.assert_allclose(p.box_xyxy[0, 0], _raster_box(T_w_g, PINHOLE.K), atol=1.5)
+
+
+def test_box_of_a_frame_surrounding_the_view():
+    # A narrow camera (fx 5000) looking straight at the inner tl corner: the outer outline lies
+    # outside the image on every side, so the gate covers the whole image.
+    narrow = Camera(np.array([[5000.0, 0, 320], [0, 5000.0, 240], [0, 0, 1]]), np.zeros(5), 640, 480)
+    p = project_flight(one_frame(np.eye(4), [gate_at(4.0, -H, -H)]), narrow, T_B_C, GateModel())
+    assert p.kept[0, 0] and p.visibility[0, 0, 0] == 2
+    np.testing.assert_allclose(p.corners_px[0, 0, 0], [320, 240], atol=1e-9)
+    np.testing.assert_allclose(p.box_xyxy[0, 0], [0, 0, 640, 480])

@@ -208,16 +208,107 @@ def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_c
     if len(kf):
         R, t = T_c_w[kf, :3, :3], T_c_w[kf, :3, 3]
         sc = np.einsum("kij,ksj->ksi", R, samp_w[kg]) + t[:, None, :]
-        spix, _ = camera.project(sc.reshape(-1, 3), require_in_image=False)
-        spix = spix.reshape(len(kf), -1, 2)
+        rings_c = sc.reshape(len(kf), 2, -1, 3)  # front and back face outlines, camera frame
         cpix = np.where(v[kf, kg][..., None] > 0, pix[kf, kg], np.nan)
-        allpix = np.concatenate([spix, cpix], axis=1)
-        allpix[..., 0] = np.clip(allpix[..., 0], 0.0, W)
-        allpix[..., 1] = np.clip(allpix[..., 1], 0.0, H)
-        with np.errstate(all="ignore"), _quiet_nan():
-            bx[kf, kg] = np.concatenate([np.nanmin(allpix, axis=1), np.nanmax(allpix, axis=1)], axis=1)
+        bx[kf, kg] = _visible_extent(camera, rings_c, cpix)
     keep &= np.all(np.isfinite(bx), axis=2)
     return pix, v, keep, beh, bx
+
+
+_Z_NEAR = 1e-3  # m: outline edges are cut at this depth before projecting
+
+
+def _visible_extent(camera: Camera, rings_c: np.ndarray, extra_px: np.ndarray) -> np.ndarray:
+    """Box (K, 4) x1 y1 x2 y2 of the closed outlines ``rings_c`` (K, R, M, 3) (camera frame) in the image.
+
+    Each outline edge is cut at the near plane (the part behind the camera is dropped),
+    its ends are projected (:func:`_box_pixels`) and the 2D segment is clipped to
+    ``[0, W] x [0, H]`` (Liang-Barsky). Image corners inside an outline (crossing
+    number, the cut outline closed along the near plane) count too, so a frame that
+    surrounds the view gives the whole image. ``extra_px`` (K, E, 2): more points in
+    the image (NaN = none), e.g. the visible inner corners.
+    """
+    W, H = camera.width, camera.height
+    K, R, M, _ = rings_c.shape
+    P0 = rings_c
+    P1 = np.roll(rings_c, -1, axis=2)
+    z0, z1 = P0[..., 2], P1[..., 2]
+    in0, in1 = z0 > _Z_NEAR, z1 > _Z_NEAR
+    edge_ok = in0 | in1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(in0 == in1, 0.0, (_Z_NEAR - z0) / (z1 - z0))
+    cut = P0 + t[..., None] * (P1 - P0)
+    A3 = np.where(in0[..., None], P0, cut)
+    B3 = np.where(in1[..., None], P1, cut)
+    A = _box_pixels(camera, A3.reshape(-1, 3)).reshape(K, R, M, 2)
+    B = _box_pixels(camera, B3.reshape(-1, 3)).reshape(K, R, M, 2)
+    edge_ok &= np.all(np.isfinite(A), axis=-1) & np.all(np.isfinite(B), axis=-1)
+    # 2D clip of each segment A -> B to the image (Liang-Barsky)
+    d = B - A
+    t0 = np.zeros((K, R, M))
+    t1 = np.ones((K, R, M))
+    ok = edge_ok.copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for p, q in ((-d[..., 0], A[..., 0]), (d[..., 0], W - A[..., 0]),
+                     (-d[..., 1], A[..., 1]), (d[..., 1], H - A[..., 1])):
+            r = q / p
+            ok &= ~((p == 0) & (q < 0))
+            t0 = np.where(p < 0, np.maximum(t0, r), t0)
+            t1 = np.where(p > 0, np.minimum(t1, r), t1)
+    ok &= t0 <= t1
+    CA = np.where(ok[..., None], A + t0[..., None] * d, np.nan)
+    CB = np.where(ok[..., None], A + t1[..., None] * d, np.nan)
+    # closed 2D outline: the edges A -> B plus, after each kept edge, a link to the next kept edge
+    idx = np.arange(2 * M)
+    valid2 = np.concatenate([edge_ok, edge_ok], axis=-1)
+    nxt = np.where(valid2, idx, 4 * M)
+    nxt = np.minimum.accumulate(nxt[..., ::-1], axis=-1)[..., ::-1]  # next kept index at or after j
+    nxt_of = nxt[..., 1:M + 1] % (2 * M) % M  # next kept edge strictly after k (cyclic)
+    A_next = np.take_along_axis(A, nxt_of[..., None], axis=2)
+    LA = np.where(edge_ok[..., None], B, np.nan)
+    LB = np.where(edge_ok[..., None], A_next, np.nan)
+    ex0 = np.concatenate([A, LA], axis=2)
+    ex1 = np.concatenate([B, LB], axis=2)
+    e_ok = np.concatenate([edge_ok, edge_ok], axis=2)
+    x0, y0, x1, y1 = ex0[..., 0], ex0[..., 1], ex1[..., 0], ex1[..., 1]
+    corners = np.array([[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]])
+    inside = []
+    for cx, cy in corners:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cross = e_ok & ((y0 > cy) != (y1 > cy)) & (cx < x0 + (cy - y0) * (x1 - x0) / (y1 - y0))
+        inside.append(np.any(np.sum(cross, axis=-1) % 2 == 1, axis=1))  # (K,)
+    inside = np.stack(inside, axis=-1)  # (K, 4)
+    cin = np.where(inside[..., None], corners[None], np.nan)
+    pts = np.concatenate([CA.reshape(K, -1, 2), CB.reshape(K, -1, 2), cin, extra_px.reshape(K, -1, 2)], axis=1)
+    with np.errstate(all="ignore"), _quiet_nan():
+        box = np.concatenate([np.nanmin(pts, axis=1), np.nanmax(pts, axis=1)], axis=1)
+    box[:, [0, 2]] = np.clip(box[:, [0, 2]], 0.0, W)
+    box[:, [1, 3]] = np.clip(box[:, [1, 3]], 0.0, H)
+    return box
+
+
+def _box_pixels(camera: Camera, points_c: np.ndarray) -> np.ndarray:
+    """Pixels (N, 2) of outer-frame samples (N, 3) in the camera frame, for the box only.
+
+    Inside the lens model: ``Camera.project``. In front of the camera but beyond the
+    monotonic radius, the lens still sees the point, further out than the model's
+    largest radius ``rd_max``: it is placed on the linear radial continuation
+    ``rd = rd_max * r / r_max`` (the same continuation the renderer draws with), which
+    then is clipped to the image. Behind the camera: NaN.
+    """
+    pix, _ = camera.project(points_c, require_in_image=False)
+    if not np.isfinite(camera.r2_max):
+        return pix
+    P = np.asarray(points_c, dtype=float)
+    beyond = np.isnan(pix[:, 0]) & (P[:, 2] > 1e-6) & np.all(np.isfinite(P), axis=1)
+    if np.any(beyond):
+        k1, k2, _, _, k3 = camera.dist
+        rm = np.sqrt(camera.r2_max) * 0.999
+        rd_max = rm * (1 + k1 * rm ** 2 + k2 * rm ** 4 + k3 * rm ** 6)
+        xy = P[beyond, :2] / P[beyond, 2:3] * (rd_max / rm)
+        K = camera.K
+        pix[beyond] = np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], 1)
+    return pix
 
 
 class _quiet_nan:
