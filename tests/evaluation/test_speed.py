@@ -1,0 +1,175 @@
+"""Speed benchmark plumbing (frames, model discovery, stage timing, outputs) and the prefetch stream."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gatepose.errors import ConfigError, InputError
+from gatepose.evaluation.speed import (STAGES, SpeedConfig, StageStats, find_models,
+                                       run_speed_benchmark, synthetic_frames,
+                                       time_detector_pipeline)
+from gatepose.runtime.stream import ImageStream, Prefetcher, decode_jpeg
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+TINY_ONNX = DATA / "tiny-pose.onnx"
+
+
+def test_synthetic_frames_are_geometrically_consistent():
+    """The drawn gate's corners are where the returned poses project them: PnP recovers T_c_g."""
+    import cv2
+
+    from gatepose.camera import Camera
+    from gatepose.gate import GateModel
+    from gatepose.pose import estimate_gate_pose
+
+    cam, gate = Camera.preset("tii-ellipse-lemniscate"), GateModel()
+    jpegs, T_w_b, T_b_c = synthetic_frames(4, cam, gate, seed=0)
+    assert len(jpegs) == 4 and T_w_b.shape == (4, 4, 4) and np.allclose(T_b_c, np.eye(4))
+    for b, T in zip(jpegs, T_w_b):
+        img = decode_jpeg(b)
+        assert img.shape == (cam.height, cam.width, 3)
+        T_c_g = np.linalg.inv(T @ T_b_c)  # gate frame = world frame
+        pc = (T_c_g[:3, :3] @ gate.inner_corners().T).T + T_c_g[:3, 3]
+        px, ok = cam.project(pc)
+        assert ok.all()
+        pose = estimate_gate_pose(px, cam, gate)
+        assert pose.ok and np.allclose(pose.T_c_g, T_c_g, atol=1e-6)
+        # the opening is background, the frame just outside a corner is the orange gate colour
+        c = px.mean(axis=0).round().astype(int)
+        tl = px[0] + (px[0] - px.mean(axis=0)) * 0.15
+        assert img[c[1], c[0], 2] < 200 and img[int(tl[1]), int(tl[0]), 2] > 180
+    assert cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), 1) is not None
+
+
+def test_stage_stats_hand_case():
+    s = StageStats.of(np.arange(1, 101, dtype=float))
+    assert s.median_ms == 50.5 and s.mean_ms == 50.5
+    assert s.p99_ms == pytest.approx(99.01)
+
+
+def _model_dir(tmp_path: Path) -> Path:
+    d = tmp_path / "models"
+    d.mkdir()
+    for name in ("gate_128.onnx", "zz-other.onnx"):
+        shutil.copy(TINY_ONNX, d / name)
+        shutil.copy(TINY_ONNX.with_name(TINY_ONNX.name + ".json"), d / (name + ".json"))
+    return d
+
+
+def test_find_models_by_metadata_size(tmp_path):
+    d = _model_dir(tmp_path)
+    found, missing = find_models(d, [128, 224], ["ort", "openvino"])
+    # both files are 128 models; the one named by the convention wins; openvino falls back to .onnx
+    assert found[(128, "ort")].name == "gate_128.onnx" == found[(128, "openvino")].name
+    assert sorted(missing) == ["224/openvino", "224/ort"]
+    with pytest.raises(InputError):
+        find_models(tmp_path / "nope", [128], ["ort"])
+    with pytest.raises(ConfigError):
+        find_models(d, [128], ["tensorflow"])
+
+
+def test_stage_timing_adds_up(tiny_detector_speed):
+    from gatepose.camera import Camera
+    from gatepose.gate import GateModel
+
+    cam, gate = Camera.preset("tii-ellipse-lemniscate"), GateModel()
+    jpegs, T_w_b, T_b_c = synthetic_frames(6, cam, gate)
+    cfg = SpeedConfig(frames=12, warmup=2, overlap=True)
+    row = time_detector_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate, cfg)
+    assert set(row.stages) == set(STAGES) - {"refine"}
+    assert all(v.median_ms >= 0 for v in row.stages.values())
+    mean_sum = sum(v.mean_ms for v in row.stages.values())
+    assert mean_sum <= row.frame.mean_ms * 1.001 and mean_sum >= 0.9 * row.frame.mean_ms
+    assert row.stages["inference"].median_ms > 0 and row.frame.median_ms >= row.stages["inference"].median_ms
+    assert row.fps_sequential == pytest.approx(1e3 / row.frame.median_ms)
+    assert row.fps_overlapped is not None and row.fps_overlapped > 0
+    assert 0 <= row.outside_network_share < 1 and row.imgsz == 128
+
+
+@pytest.fixture(scope="module")
+def tiny_detector_speed():
+    from gatepose.runtime.detector import GateDetector
+
+    return GateDetector(TINY_ONNX, threads=1)
+
+
+def test_run_writes_json_and_plot(tmp_path):
+    d = _model_dir(tmp_path)
+    out = tmp_path / "bench"
+    res = run_speed_benchmark(d, imgsz=[128, 640], backends=["ort"],
+                              config=SpeedConfig(frames=5, warmup=1, threads=1, overlap=False),
+                              out_dir=out, progress=False)
+    assert len(res.rows) == 1 and res.rows[0].fps_overlapped is None
+    assert any("640/ort" in s for s in res.skipped)
+    data = json.loads((out / "speed.json").read_text())
+    assert data["rows"][0]["imgsz"] == 128 and data["rows"][0]["frames"] == 5
+    assert (out / "speed.png").stat().st_size > 1000
+    assert "| 128 | ort |" in res.table()
+
+
+def test_cli_bench_speed_json(tmp_path, capsys):
+    from gatepose.cli.main import main
+
+    rc = main(["bench", "speed", "--model", str(TINY_ONNX), "--backend", "ort", "--frames", "3",
+               "--warmup", "1", "--threads", "1", "--no-overlap", "--out", str(tmp_path), "--json"])
+    assert rc == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["rows"][0]["backend"] == "ort" and (tmp_path / "speed.json").exists()
+    assert main(["bench", "speed", "--model-dir", str(tmp_path / "none")]) == InputError.exit_code
+
+
+# ------------------------------------------------------------------ stream
+
+def test_prefetcher_keeps_order_and_overlaps():
+    def slow_square(v):
+        time.sleep(0.02)
+        return v * v
+
+    t0 = time.perf_counter()
+    out = []
+    with Prefetcher(slow_square, range(10), depth=2) as pf:
+        for item, res in pf:
+            time.sleep(0.02)  # the "inference" of the main thread
+            out.append((item, res))
+    elapsed = time.perf_counter() - t0
+    assert out == [(i, i * i) for i in range(10)]
+    assert elapsed < 0.36  # sequential would take 0.40 s; overlapped about 0.22 s
+
+
+def test_prefetcher_propagates_errors_and_stops_threads():
+    def boom(v):
+        if v == 3:
+            raise ValueError("bad item")
+        return v
+
+    before = threading.active_count()
+    seen = []
+    with pytest.raises(ValueError, match="bad item"):
+        for item, _ in Prefetcher(boom, range(10), depth=2):
+            seen.append(item)
+    assert seen == [0, 1, 2]
+    time.sleep(0.05)
+    assert threading.active_count() <= before
+
+
+def test_image_stream_decodes_files_and_bytes(tmp_path):
+    import cv2
+
+    img = np.zeros((20, 30, 3), np.uint8)
+    img[:, :15] = 255
+    p = tmp_path / "a.png"
+    cv2.imwrite(str(p), img)
+    raw = cv2.imencode(".png", img)[1].tobytes()
+    got = list(ImageStream([p, raw], transform=lambda im: im.shape))
+    assert got[0] == (p, (20, 30, 3)) and got[1][1] == (20, 30, 3)
+    with pytest.raises(InputError):
+        list(ImageStream([tmp_path / "missing.jpg"]))
+    with pytest.raises(ConfigError):
+        Prefetcher(lambda v: v, [], depth=0)
