@@ -230,18 +230,42 @@ def _visible_extent(camera: Camera, rings_c: np.ndarray, extra_px: np.ndarray) -
     """
     W, H = camera.width, camera.height
     K, R, M, _ = rings_c.shape
+    z0 = rings_c[..., 2]
+    in0 = z0 > _Z_NEAR
+    V = np.where(in0[..., None], _box_pixels(camera, rings_c.reshape(-1, 3)).reshape(K, R, M, 2), np.nan)
+    extra = extra_px.reshape(K, -1, 2)
+    # fast path: the whole outline in front of the camera and inside the image
+    inside_img = (V[..., 0] >= 0) & (V[..., 0] <= W) & (V[..., 1] >= 0) & (V[..., 1] <= H)
+    simple = np.all(inside_img, axis=(1, 2))
+    box = np.full((K, 4), np.nan)
+    if np.any(simple):
+        pts = np.concatenate([V[simple].reshape(int(simple.sum()), -1, 2), extra[simple]], axis=1)
+        with np.errstate(all="ignore"), _quiet_nan():
+            box[simple] = np.concatenate([np.nanmin(pts, axis=1), np.nanmax(pts, axis=1)], axis=1)
+    if np.all(simple):
+        return box
+    hard = ~simple
+    box[hard] = _clipped_extent(camera, rings_c[hard], V[hard], extra[hard])
+    return box
+
+
+def _clipped_extent(camera: Camera, rings_c: np.ndarray, V: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    """:func:`_visible_extent` for outlines that leave the image or cross the near plane."""
+    W, H = camera.width, camera.height
+    K, R, M, _ = rings_c.shape
     P0 = rings_c
     P1 = np.roll(rings_c, -1, axis=2)
     z0, z1 = P0[..., 2], P1[..., 2]
     in0, in1 = z0 > _Z_NEAR, z1 > _Z_NEAR
     edge_ok = in0 | in1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(in0 == in1, 0.0, (_Z_NEAR - z0) / (z1 - z0))
-    cut = P0 + t[..., None] * (P1 - P0)
-    A3 = np.where(in0[..., None], P0, cut)
-    B3 = np.where(in1[..., None], P1, cut)
-    A = _box_pixels(camera, A3.reshape(-1, 3)).reshape(K, R, M, 2)
-    B = _box_pixels(camera, B3.reshape(-1, 3)).reshape(K, R, M, 2)
+    A = V.copy()
+    B = np.roll(V, -1, axis=2)
+    cut = in0 != in1
+    if np.any(cut):
+        t = (_Z_NEAR - z0[cut]) / (z1[cut] - z0[cut])
+        cp = _box_pixels(camera, P0[cut] + t[:, None] * (P1[cut] - P0[cut]))
+        A[cut & ~in0] = cp[~in0[cut]]
+        B[cut & ~in1] = cp[~in1[cut]]
     edge_ok &= np.all(np.isfinite(A), axis=-1) & np.all(np.isfinite(B), axis=-1)
     # 2D clip of each segment A -> B to the image (Liang-Barsky)
     d = B - A
@@ -279,7 +303,7 @@ def _visible_extent(camera: Camera, rings_c: np.ndarray, extra_px: np.ndarray) -
         inside.append(np.any(np.sum(cross, axis=-1) % 2 == 1, axis=1))  # (K,)
     inside = np.stack(inside, axis=-1)  # (K, 4)
     cin = np.where(inside[..., None], corners[None], np.nan)
-    pts = np.concatenate([CA.reshape(K, -1, 2), CB.reshape(K, -1, 2), cin, extra_px.reshape(K, -1, 2)], axis=1)
+    pts = np.concatenate([CA.reshape(K, -1, 2), CB.reshape(K, -1, 2), cin, extra], axis=1)
     with np.errstate(all="ignore"), _quiet_nan():
         box = np.concatenate([np.nanmin(pts, axis=1), np.nanmax(pts, axis=1)], axis=1)
     box[:, [0, 2]] = np.clip(box[:, [0, 2]], 0.0, W)
