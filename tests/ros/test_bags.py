@@ -169,7 +169,10 @@ def test_exported_bag_content(gate_flight, tmp_path):
 def test_dropout_rows_have_no_drone_pose(tmp_path):
     from tests.factories import make_flight_dir
 
+    from .conftest import draw_flight_gates
+
     fd = make_flight_dir(tmp_path, n_frames=8, with_images=True, nan_rows=[3])
+    draw_flight_gates(fd)
     bag = tmp_path / "d.mcap"
     res = bags.export_bag(fd, bag, progress=False)
     assert res.topics[bags.TOPICS["drone_pose"]] == 7 and res.topics[bags.TOPICS["image"]] == 8
@@ -180,6 +183,23 @@ def test_dropout_rows_have_no_drone_pose(tmp_path):
                           sync=__import__("gatepose.ros.logic", fromlist=["SyncConfig"]).SyncConfig(
                               mode="nearest", tolerance_s=0.001))
     assert pr.n_images == 8 and pr.n_unsynced == 1 and pr.n_map_updates == 7
+    # reference: the direct pipeline leaving out the dropout row, as `gatepose map` does
+    import cv2
+
+    from gatepose.dataset.tii import camera_for_flight, load_T_b_c, read_flight
+    from gatepose.gate import GateModel
+    from gatepose.mapping.paper import PaperMapper
+    from gatepose.runtime.pipeline import FramePipeline
+
+    flight = read_flight(fd, read_labels=False)
+    pipe = FramePipeline(HashDetector(), camera_for_flight(flight.name), GateModel(),
+                         load_T_b_c(flight_name=flight.name), PaperMapper())
+    for k, p in enumerate(flight.image_paths):
+        if flight.valid[k]:
+            pipe.process(cv2.imread(str(p)), flight.T_w_b[k])
+    assert [g.hits for g in pr.final_map] == [g.hits for g in pipe.mapper.gates] and len(pr.final_map) > 0
+    for g, h in zip(pr.final_map, pipe.mapper.gates):
+        np.testing.assert_allclose(g.T_w_g, h.T_w_g, atol=1e-9)
 
 
 def test_missing_topic_lists_the_bags_topics(gate_flight, tmp_path):

@@ -271,10 +271,9 @@ class MapperLogic:
                 break
             self._pending.pop(0)
             if T_w_b is None:
-                # as the direct pipeline with a missing state: the mapper sees a NaN camera
-                # pose (its own bookkeeping only), and no update is published
+                # as `gatepose map` (map_flight) does for a row without a valid state:
+                # the image is left out of the map entirely
                 self.n_unsynced += 1
-                self.mapper.update(np.full((4, 4), np.nan), list(frame.poses))
                 continue
             out.append(self._update(frame, T_w_b))
         self._trim()
