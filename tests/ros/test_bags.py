@@ -116,14 +116,13 @@ def test_export_then_process_equals_direct_pipeline_fake_detector(gate_flight, t
 
 
 def test_export_then_process_equals_direct_pipeline_tiny_model(gate_flight, tmp_path):
-    det_mod = pytest.importorskip("gatepose.runtime.detector", reason="GateDetector (H6) not built yet")
-    if not TINY_ONNX.exists():
-        pytest.skip(f"{TINY_ONNX} missing")
+    from gatepose.runtime.detector import GateDetector
+
     bag = tmp_path / "flight.mcap"
     bags.export_bag(gate_flight, bag, progress=False)
     out = tmp_path / "processed.mcap"
     pr = bags.process_bag(bag, TINY_ONNX, out, conf=0.1, progress=False)
-    detector = det_mod.GateDetector(TINY_ONNX, conf=0.1)
+    detector = GateDetector(TINY_ONNX, conf=0.1)
     flight, results, final_map = _direct(gate_flight, detector)
     n = _compare(out, flight, results, final_map)
     assert n == pr.n_detections and n > 0, "the tiny model found no gate: nothing was compared"

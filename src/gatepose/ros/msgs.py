@@ -80,6 +80,7 @@ def types_from_msg_dir(path: str | Path, package: str | None = None) -> dict:
     Returns:
         ``{"pkg/msg/Name": parsetree}`` for ``Typestore.register``.
     """
+    _rosbags()
     from rosbags.typesys import get_types_from_msg
 
     path = Path(path)
