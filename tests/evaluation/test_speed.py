@@ -173,3 +173,19 @@ def test_image_stream_decodes_files_and_bytes(tmp_path):
         list(ImageStream([tmp_path / "missing.jpg"]))
     with pytest.raises(ConfigError):
         Prefetcher(lambda v: v, [], depth=0)
+
+
+def test_precision_check_on_tiny_dataset(tmp_path):
+    pytest.importorskip("openvino")
+    from tests.data.make_tiny_model import write_dataset
+
+    from gatepose.evaluation.speed import precision_check
+
+    data = write_dataset(tmp_path / "ds", seed=5)
+    res = precision_check(TINY_ONNX, data, sigmas=0.25, max_images=8, threads=1, out_dir=tmp_path)
+    ref, ov32, dflt = res.rows
+    assert ref.backend == "ort" and ref.delta_map_points == 0.0
+    assert ov32.precision == "f32" and abs(ov32.delta_map_points) < 0.5  # same fp32 maths
+    assert ov32.corner_shift_max_px < 0.05
+    assert 0 <= ref.pose_map50_95 <= 1 and ref.n_images == 8
+    assert json.loads((tmp_path / "precision.json").read_text())["rows"][0]["backend"] == "ort"

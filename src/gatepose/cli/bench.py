@@ -23,6 +23,15 @@ def _speed(args) -> int:
     return 0
 
 
+def _precision(args) -> int:
+    from gatepose.evaluation.speed import precision_check
+
+    result = precision_check(args.model, args.data, sigmas=args.sigmas, max_images=args.max_images,
+                             threads=args.threads, out_dir=args.out)
+    emit(result, args)
+    return 0
+
+
 def register(subparsers) -> None:
     """Add ``bench`` and its sub-commands."""
     p = subparsers.add_parser("bench", help="benchmarks (speed of the per-frame pipeline)",
@@ -62,3 +71,18 @@ def register(subparsers) -> None:
                    help="where speed.json and speed.png go (default runs/bench)")
     add_output_flags(s)
     s.set_defaults(func=_speed)
+
+    q = sub.add_parser(
+        "precision", help="pose mAP of ORT fp32 vs OpenVINO f32 vs OpenVINO default (bf16)",
+        description="Accuracy cost of the faster precisions: pose OKS mAP50-95 on the val split "
+                    "of a dataset YAML for ONNX Runtime fp32 (reference), OpenVINO f32 and "
+                    "OpenVINO's device default (bf16 on AMX CPUs), and how far corners move.")
+    q.add_argument("--model", required=True, metavar="M", help=".onnx model")
+    q.add_argument("--data", required=True, metavar="D", help="dataset YAML (its val split)")
+    q.add_argument("--sigmas", type=float, nargs="+", default=None,
+                   help="OKS sigma(s) (default: the YAML's kpt_oks_sigmas, else 0.025)")
+    q.add_argument("--max-images", type=int, default=300, help="first N val images (default 300)")
+    q.add_argument("--threads", type=int, default=2)
+    q.add_argument("--out", default="runs/bench", metavar="DIR", help="precision.json goes here")
+    add_output_flags(q)
+    q.set_defaults(func=_precision)

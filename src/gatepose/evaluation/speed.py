@@ -39,7 +39,7 @@ from gatepose.errors import ConfigError, InputError
 
 __all__ = ["SpeedConfig", "StageStats", "SpeedRow", "SpeedResult", "synthetic_frames",
            "find_models", "time_detector_pipeline", "run_speed_benchmark", "plot_speed",
-           "STAGES"]
+           "truth_corners", "STAGES"]
 
 STAGES = ("decode", "preprocess", "inference", "postprocess", "refine", "pnp", "map")
 DEFAULT_SIZES = (192, 224, 448, 640)
@@ -103,6 +103,8 @@ class SpeedRow:
     detections_per_frame: float
     poses_ok_per_frame: float
     frames: int
+    pose_from_truth_share: float = 0.0
+    untrained: bool = False
 
     def to_dict(self) -> dict:
         return {"imgsz": self.imgsz, "backend": self.backend, "model": self.model,
@@ -112,7 +114,9 @@ class SpeedRow:
                 "fps_overlapped": None if self.fps_overlapped is None else round(self.fps_overlapped, 2),
                 "outside_network_share": round(self.outside_network_share, 4),
                 "detections_per_frame": round(self.detections_per_frame, 3),
-                "poses_ok_per_frame": round(self.poses_ok_per_frame, 3), "frames": self.frames}
+                "poses_ok_per_frame": round(self.poses_ok_per_frame, 3), "frames": self.frames,
+                "pose_from_truth_share": round(self.pose_from_truth_share, 3),
+                "untrained": self.untrained}
 
 
 @dataclass
@@ -215,6 +219,16 @@ def synthetic_frames(n: int, camera=None, gate_model=None, seed: int = 0, jpeg_q
     return jpegs, np.array(T_w_b), np.eye(4)
 
 
+def truth_corners(T_w_b: np.ndarray, T_b_c: np.ndarray, camera, gate_model) -> np.ndarray:
+    """(n, 4, 2) pixels of the gate's inner corners in :func:`synthetic_frames` (gate = world)."""
+    out = []
+    for T in T_w_b:
+        T_c_g = np.linalg.inv(T @ T_b_c)
+        pc = (T_c_g[:3, :3] @ gate_model.inner_corners().T).T + T_c_g[:3, 3]
+        out.append(camera.project(pc, require_in_image=False)[0])
+    return np.array(out)
+
+
 def _image_size_of(meta: dict) -> int | None:
     sz = meta.get("imgsz")
     if not sz:
@@ -297,9 +311,16 @@ def machine_info() -> dict:
 # ---------------------------------------------------------------- timing
 
 def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, T_b_c: np.ndarray,
-                           camera, gate_model, config: SpeedConfig = SpeedConfig()
-                           ) -> SpeedRow:
-    """Time every stage for ``config.frames`` frames (cycling ``jpegs``) after a warm-up."""
+                           camera, gate_model, config: SpeedConfig = SpeedConfig(),
+                           truth_corners_px: np.ndarray | None = None) -> SpeedRow:
+    """Time every stage for ``config.frames`` frames (cycling ``jpegs``) after a warm-up.
+
+    ``truth_corners_px`` (n, 4, 2): when given, a frame where the detector finds no gate
+    runs PnP and the map update on the true corners instead, so those stages are timed
+    with one gate per frame even for an untrained (speed-only) model; the share of such
+    frames is reported as ``pose_from_truth_share``.
+    """
+    from gatepose.containers import Detection
     from gatepose.mapping.base import make_mapper
     from gatepose.pose import estimate_gate_pose
     from gatepose.runtime.stream import ImageStream, decode_jpeg
@@ -327,6 +348,11 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
         if refine_fn is not None:
             dets = [refine_fn(img, d, camera, gate_model) for d in dets]
         t5 = pc()
+        if not dets and truth_corners_px is not None:
+            c = truth_corners_px[i % n_src]
+            dets = [Detection(np.r_[c.min(0), c.max(0)], 1.0, c, np.ones(4))]
+            if record is not None:
+                record["truth"].append(1)
         poses = [estimate_gate_pose(d.corners_px, camera, gate_model,
                                     visibility=(d.corner_conf >= kpt_conf).astype(float))
                  for d in dets]
@@ -346,7 +372,7 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
     for i in range(config.warmup):
         one_frame(i, mapper, None)
     mapper = make_mapper(config.mapper)  # the timed run maps from scratch
-    rec: dict[str, list] = {k: [] for k in (*STAGES, "frame", "dets", "ok")}
+    rec: dict[str, list] = {k: [] for k in (*STAGES, "frame", "dets", "ok", "truth")}
     for i in range(config.frames):
         one_frame(i, mapper, rec)
 
@@ -359,6 +385,9 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
             for i, (_, (x, params)) in enumerate(stream):
                 raw = detector.infer(x)
                 dets = detector.postprocess(raw[0], params)
+                if not dets and truth_corners_px is not None:
+                    c = truth_corners_px[i % n_src]
+                    dets = [Detection(np.r_[c.min(0), c.max(0)], 1.0, c, np.ones(4))]
                 poses = [estimate_gate_pose(d.corners_px, camera, gate_model,
                                             visibility=(d.corner_conf >= kpt_conf).astype(float))
                          for d in dets]
@@ -376,7 +405,9 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
                     stages=stages, frame=frame, fps_sequential=1e3 / frame.median_ms,
                     fps_overlapped=fps_overlap, outside_network_share=outside,
                     detections_per_frame=float(np.mean(rec["dets"])),
-                    poses_ok_per_frame=float(np.mean(rec["ok"])), frames=config.frames)
+                    poses_ok_per_frame=float(np.mean(rec["ok"])), frames=config.frames,
+                    pose_from_truth_share=len(rec["truth"]) / config.frames,
+                    untrained=bool(detector.metadata.get("untrained", False)))
 
 
 def plot_speed(result: SpeedResult, path: str | Path) -> Path:
@@ -457,9 +488,10 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
             cache = Path(out_dir if out_dir is not None else model_dir) / "models"
             cache.mkdir(parents=True, exist_ok=True)
             for s in sorted({int(m.split("/")[0]) for m in missing}):
-                dest = default_export_path(cache / Path(export_from).name, s)
-                if not dest.exists():
-                    export_model(export_from, imgsz=s, format="onnx", out=dest)
+                for fmt in ("onnx", "openvino") if "openvino" in backends else ("onnx",):
+                    dest = default_export_path(cache / Path(export_from).name, s, fmt)
+                    if not dest.exists():
+                        export_model(export_from, imgsz=s, format=fmt, out=dest)
             extra, missing = find_models(cache, list(imgsz), backends)
             found = {**extra, **found}
             missing = [m for m in missing if tuple((int(m.split("/")[0]), m.split("/")[1])) not in found]
@@ -467,6 +499,7 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
         jobs = [(s, b, found[(s, b)]) for s in imgsz for b in backends if (s, b) in found]
     camera = Camera.preset("tii-ellipse-lemniscate")
     gate_model = GateModel()
+    truth = None
     if images:
         jpegs = [Path(p).read_bytes() for p in images]
         T_w_b = np.repeat(np.eye(4)[None], len(jpegs), axis=0)
@@ -474,6 +507,7 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
     else:
         jpegs, T_w_b, T_b_c = synthetic_frames(min(config.frames, 120), camera, gate_model,
                                                seed=config.seed, jpeg_quality=config.jpeg_quality)
+        truth = truth_corners(T_w_b, T_b_c, camera, gate_model)
     rows: list[SpeedRow] = []
     try:
         from tqdm import tqdm
@@ -489,7 +523,8 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
             skipped.append(f"{path}/{backend}: {e}")
             continue
         det.warmup(3)
-        rows.append(time_detector_pipeline(det, jpegs, T_w_b, T_b_c, camera, gate_model, config))
+        rows.append(time_detector_pipeline(det, jpegs, T_w_b, T_b_c, camera, gate_model, config,
+                                           truth_corners_px=truth))
     result = SpeedResult(rows=rows, config=config, machine=machine_info(), skipped=skipped)
     if out_dir is not None and rows:
         out = Path(out_dir)
@@ -502,3 +537,103 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
         tmp.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
         os.replace(tmp, result.json_path)
     return result
+
+
+# ---------------------------------------------------------------- precision vs fp32
+
+@dataclass
+class PrecisionRow:
+    """Accuracy of one backend/precision on a validation split, against ORT fp32."""
+
+    backend: str
+    precision: str
+    pose_map50_95: float
+    pose_map50: float
+    delta_map_points: float  # (this - fp32) * 100
+    corner_shift_median_px: float  # vs fp32, on detections matched by best score
+    corner_shift_max_px: float
+    n_images: int
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 5) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
+
+
+@dataclass
+class PrecisionResult:
+    model: str
+    data: str
+    sigmas: list
+    rows: list[PrecisionRow]
+    json_path: Path | None = None
+
+    def to_dict(self) -> dict:
+        return {"model": self.model, "data": self.data, "sigmas": self.sigmas,
+                "rows": [r.to_dict() for r in self.rows],
+                "json_path": str(self.json_path) if self.json_path else None}
+
+    def summary(self) -> str:
+        lines = [f"{self.model} on {self.data} (sigmas {self.sigmas})",
+                 "| backend | precision | pose mAP50-95 | mAP50 | delta vs fp32 (points) | corner shift median / max (px) |",
+                 "|---|---|---|---|---|---|"]
+        for r in self.rows:
+            lines.append(f"| {r.backend} | {r.precision} | {100 * r.pose_map50_95:.2f} | "
+                         f"{100 * r.pose_map50:.2f} | {r.delta_map_points:+.2f} | "
+                         f"{r.corner_shift_median_px:.3f} / {r.corner_shift_max_px:.3f} |")
+        if self.json_path:
+            lines.append(f"json -> {self.json_path}")
+        return "\n".join(lines)
+
+
+def precision_check(model: str | Path, data: str | Path,
+                    variants: Sequence[tuple[str, str | None]] = (("ort", None), ("openvino", "f32"),
+                                                                   ("openvino", None)),
+                    sigmas=None, max_images: int | None = 300, threads: int = 2,
+                    conf: float = 0.001, out_dir: str | Path | None = None) -> PrecisionResult:
+    """Pose mAP of each (backend, OpenVINO precision hint) on a dataset's val split vs ORT fp32.
+
+    The first variant is the reference (ORT fp32). ``None`` as hint is OpenVINO's device
+    default (bf16 on AMX CPUs). Corner shifts compare each variant's best detection per
+    image with the reference's (pixels, original image).
+    """
+    from gatepose.dataset.labels import read_labels
+    from gatepose.evaluation.keypoint_val import dataset_images
+    from gatepose.evaluation.oks import evaluate_keypoints
+    from gatepose.runtime.detector import GateDetector
+    from gatepose.runtime.stream import read_image
+
+    images, d = dataset_images(data, "val")
+    if max_images is not None:
+        images = images[:max_images]
+    s = sigmas if sigmas is not None else (d.get("kpt_oks_sigmas") or 0.025)
+    imgs = [read_image(p) for p in images]
+    gts = []
+    for p, im in zip(images, imgs):
+        lab = Path(str(p).replace("/images/", "/labels/")).with_suffix(".txt")
+        gts.append(read_labels(lab, im.shape[1], im.shape[0]) if lab.is_file() else [])
+    preds_by = []
+    for backend, hint in variants:
+        det = GateDetector(model, backend=backend, threads=threads, conf=conf,
+                           precision=hint if backend == "openvino" else None)
+        preds_by.append((backend, det.describe()["precision"], [det.detect(im) for im in imgs]))
+    rows = []
+    ref_map = None
+    ref_preds = preds_by[0][2]
+    for backend, prec, preds in preds_by:
+        k = evaluate_keypoints(preds, gts, s)
+        if ref_map is None:
+            ref_map = k.map50_95
+        shifts = [np.abs(a[0].corners_px - b[0].corners_px).max()
+                  for a, b in zip(preds, ref_preds) if a and b]
+        rows.append(PrecisionRow(backend, prec, float(k.map50_95), float(k.map50),
+                                 100 * (float(k.map50_95) - ref_map),
+                                 float(np.median(shifts)) if shifts else float("nan"),
+                                 float(np.max(shifts)) if shifts else float("nan"), len(imgs)))
+    res = PrecisionResult(str(model), str(data), np.atleast_1d(np.asarray(s, float)).tolist(), rows)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        res.json_path = out / "precision.json"
+        tmp = res.json_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(res.to_dict(), indent=2) + "\n")
+        os.replace(tmp, res.json_path)
+    return res

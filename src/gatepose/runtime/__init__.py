@@ -1,1 +1,12 @@
-"""gatepose.runtime"""
+"""gatepose.runtime: the part that flies.
+
+- :mod:`~gatepose.runtime.export`: ``.pt`` -> ONNX / OpenVINO / TensorRT + metadata sidecar
+  (the only torch/Ultralytics use in this package, inside functions).
+- :mod:`~gatepose.runtime.detector`: ``GateDetector`` (torch-free; ONNX Runtime or OpenVINO).
+- :mod:`~gatepose.runtime.backends`, :mod:`~gatepose.runtime.letterbox`: its pieces.
+- :mod:`~gatepose.runtime.stream`: decode frames in a background thread during inference.
+- :mod:`~gatepose.runtime.refine`, :mod:`~gatepose.runtime.pipeline`: corner refinement and
+  the per-frame pipeline (detector -> PnP -> map).
+
+Nothing is imported here: ``from gatepose.runtime.detector import GateDetector``.
+"""

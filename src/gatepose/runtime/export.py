@@ -32,7 +32,8 @@ from typing import Any
 from gatepose.errors import ConfigError, InputError, MissingDependencyError
 
 __all__ = ["ExportResult", "export_model", "metadata_path_for", "read_metadata",
-           "write_metadata", "default_export_path", "FORMATS", "METADATA_SCHEMA"]
+           "write_metadata", "default_export_path", "build_untrained_pose_pt", "FORMATS",
+           "METADATA_SCHEMA", "prepare_ultralytics_offline"]
 
 FORMATS = ("onnx", "openvino", "engine")
 METADATA_SCHEMA = "gatepose.model-metadata/1"
@@ -352,6 +353,7 @@ def export_model(model_pt: str | Path, imgsz: int | tuple[int, int] = 224, forma
             "source_sha256": _sha256(pt),
             "train_imgsz": train_args.get("imgsz"),
             "train_data": str(train_args["data"]) if train_args.get("data") else None,
+            "untrained": bool((getattr(yolo, "ckpt", None) or {}).get("untrained", False)),
             "exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "exporter": f"ultralytics {ultralytics.__version__}",
         }
@@ -372,3 +374,27 @@ def export_model(model_pt: str | Path, imgsz: int | tuple[int, int] = 224, forma
     return ExportResult(model_path=model_path, metadata_path=metadata_path_for(model_path),
                         format=format, imgsz=size, precision=precision,
                         seconds=time.perf_counter() - t0, metadata=meta)
+
+
+def build_untrained_pose_pt(out: str | Path, model_yaml: str = "yolov8n-pose.yaml",
+                            kpt_shape: tuple[int, int] = (4, 3), seed: int = 0) -> Path:
+    """Write a randomly initialised 4-corner pose ``.pt`` (same network, no training).
+
+    For speed measurements only: latency does not depend on the weights, so every input
+    size can be timed before a trained model exists. Its detections are meaningless.
+    """
+    prepare_ultralytics_offline()
+    import torch
+    from ultralytics.nn.tasks import PoseModel
+
+    torch.manual_seed(seed)
+    model = PoseModel(cfg=model_yaml, nc=1, data_kpt_shape=tuple(kpt_shape), verbose=False)
+    model.names = {0: "gate"}
+    args = {"task": "pose", "imgsz": 640, "model": model_yaml, "data": None}
+    model.args = args
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    torch.save({"model": model.half(), "train_args": args, "untrained": True}, tmp)
+    os.replace(tmp, out)
+    return out
