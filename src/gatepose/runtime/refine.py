@@ -36,6 +36,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import warnings
+
 import numpy as np
 
 from gatepose.camera import Camera
@@ -59,6 +61,9 @@ class RefineConfig:
             edges live there).
         peak_ratio: a gradient peak counts when it reaches this fraction of the sample's
             strongest peak; the innermost counting peak is taken.
+        inner_edge_ratio: a (channel, polarity) whose mean edge strength reaches this
+            fraction of the side's strongest competes; the innermost one wins (the
+            silhouette, not the edge between a shaded inner face and the front face).
         min_contrast: weakest accepted edge (grey levels per pixel of the 0-255 image).
         inlier_px: line inlier distance (undistorted px).
         min_inlier_frac: a side is good when at least this fraction of its samples are
@@ -74,6 +79,8 @@ class RefineConfig:
         corners_from: "lines" (intersect the per-side lines: tolerant of a gate that is
             not a perfect square) or "pose" (project the fitted pose's corners).
         blur_sigma: optional Gaussian pre-smoothing of the crop (px), 0 = none.
+        gamma: the image's encoding gamma (sRGB-like cameras and our renderer: 2.2);
+            values are linearised before the gradients. 0 or 1: use the values as they are.
     """
 
     band_frac: float = 0.1
@@ -84,6 +91,7 @@ class RefineConfig:
     sample_spacing_px: float = 3.0
     t_margin: float = 0.1
     peak_ratio: float = 0.5
+    inner_edge_ratio: float = 0.35
     min_contrast: float = 6.0
     inlier_px: float = 1.0
     min_inlier_frac: float = 0.35
@@ -96,6 +104,7 @@ class RefineConfig:
     use_pose: bool = True
     corners_from: str = "lines"
     blur_sigma: float = 0.0
+    gamma: float = 2.2
 
     def __post_init__(self) -> None:
         if self.corners_from not in ("lines", "pose"):
@@ -129,6 +138,10 @@ class RefineResult:
 # front), w along the gate normal away from the camera. u = -y, v = -z, w = x of the
 # gate frame (a proper rotation), so tl = (-a, -a, 0), tr = (a, -a, 0), ...
 _LOGPEAK = True
+_HALF = False
+_PURITY = True
+_CENTROID = True
+_SAME_EDGE_PX = 1.0
 _INTERP = 2  # cv2.INTER_CUBIC: less peak-locking than bilinear
 _R_G_L = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # gate <- local
 
@@ -242,6 +255,10 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     x1 = min(int(np.ceil(g[..., 0].max())) + 2, W)
     y1 = min(int(np.ceil(g[..., 1].max())) + 2, H)
     crop = img[y0:y1, x0:x1].astype(np.float32)
+    if cfg.gamma > 0 and cfg.gamma != 1.0:
+        # Back to linear light: a blurred edge is symmetric there, so its gradient peak
+        # sits on the edge; in gamma-encoded values it leans to the dark side.
+        crop = 255.0 * np.power(np.clip(crop, 0, 255) / 255.0, cfg.gamma, dtype=np.float32)
     if cfg.blur_sigma > 0:
         crop = cv2.GaussianBlur(crop, (0, 0), cfg.blur_sigma)
     if crop.ndim == 2:
@@ -251,19 +268,51 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     my = np.nan_to_num(grid[..., 1] - y0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
     prof = cv2.remap(crop, mx, my, _INTERP, borderMode=cv2.BORDER_REPLICATE)
     prof = prof.reshape(4, n_max, 2 * n_off + 1, C)
-    deriv = prof[:, :, 2:, :] - prof[:, :, :-2, :]  # (4, n, O-2, C) at offs[1:-1]
-    o_in = offs[1:-1]
+    if _HALF:  # derivative over 0.5 px (less overlap with a neighbouring edge), at the midpoints
+        deriv = 2.0 * (prof[:, :, 1:, :] - prof[:, :, :-1, :])
+        o_in = 0.5 * (offs[1:] + offs[:-1])
+    else:
+        deriv = prof[:, :, 2:, :] - prof[:, :, :-2, :]  # (4, n, O-2, C) at offs[1:-1]
+        o_in = offs[1:-1]
     in_band = np.abs(o_in)[None, :] <= band[:, None]  # (4, B)
-    # Channel and polarity per side: the strongest mean peak over the valid samples.
-    band_mask = (valid[:, :, None] & in_band[:, None, :])[..., None]  # (4, n, B, 1)
-    dmax = np.where(band_mask, deriv, -np.inf).max(axis=2)  # (4, n, C)
-    dmin = np.where(band_mask, deriv, np.inf).min(axis=2)
+    # Channel and polarity per side. Candidates are (channel, polarity) pairs with a strong
+    # consistent edge; the opening's silhouette is the innermost of them: a visible inner
+    # face of the bar (often shaded dark) adds a second edge farther out (face -> front).
+    D = np.concatenate([deriv, -deriv], axis=3)  # (4, n, B, 2C): polarity-major
+    D = np.where((valid[:, :, None] & in_band[:, None, :])[..., None], D, -np.inf)
+    Dmax = D.max(axis=2)  # (4, n, 2C)
+    Dp = np.pad(D, ((0, 0), (0, 0), (1, 1), (0, 0)), constant_values=-np.inf)
+    cand_pk = (D > Dp[:, :, :-2]) & (D >= Dp[:, :, 2:]) & (D >= cfg.peak_ratio * Dmax[:, :, None]) \
+        & (D >= cfg.min_contrast)
+    has = cand_pk.any(axis=2)  # (4, n, 2C)
     nv = np.maximum(valid.sum(axis=1), 1)[:, None]
-    pk = np.stack([np.where(valid[..., None], dmax, 0).sum(1) / nv,
-                   np.where(valid[..., None], -dmin, 0).sum(1) / nv], 1)  # (4, 2, C) mean peak
-    flat = pk.reshape(4, -1)
-    best = np.argmax(flat, axis=1)
-    contrast = flat[np.arange(4), best]
+    cand_contrast = np.where(has, Dmax, 0.0).sum(axis=1) / nv  # (4, 2C) mean peak strength
+    first = np.argmax(cand_pk, axis=2)
+    # Purity of each candidate's edge: how little other edge (either polarity) follows it
+    # 1-3 px farther out. A channel in which the shaded inner face and the front face
+    # differ merges the two edges (biased outwards) or pushes the peak (biased inwards).
+    Dabs = np.abs(np.concatenate([deriv, deriv], axis=3))  # (4, n, B, 2C)
+    Bn0 = D.shape[2]
+    win = first[:, :, None, :] + np.arange(2, 7)[None, None, :, None]  # (4, n, 5, 2C)
+    sec = np.take_along_axis(Dabs, np.clip(win, 0, Bn0 - 1), axis=2)
+    sec = np.where(win < Bn0, sec, 0.0).max(axis=2)  # (4, n, 2C)
+    pk_first = np.take_along_axis(D, first[:, :, None, :], axis=2)[:, :, 0, :]
+    ratio = np.where(has, np.clip(sec / np.maximum(pk_first, 1e-6), 0, 1), np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med_off = np.nanmedian(np.where(has, o_in[first], np.nan), axis=1)  # (4, 2C)
+        purity = 1.0 - np.nanmedian(ratio, axis=1)
+    qualify = (cand_contrast >= np.maximum(cfg.min_contrast, cfg.inner_edge_ratio
+                                           * cand_contrast.max(axis=1, keepdims=True))) \
+        & (has.sum(axis=1) >= 0.3 * nv) & np.isfinite(med_off)
+    inner = np.where(qualify, med_off, np.inf).min(axis=1, keepdims=True)
+    same_edge = qualify & (med_off <= inner + _SAME_EDGE_PX)  # candidates of the innermost edge
+    score = np.where(same_edge, (np.nan_to_num(purity) if _PURITY else 1.0) * np.sqrt(cand_contrast), -np.inf)
+    best = np.argmax(score, axis=1)
+    none = ~qualify.any(axis=1)
+    if none.any():
+        best[none] = np.argmax(cand_contrast[none], axis=1)
+    contrast = cand_contrast[np.arange(4), best]
     sgn = np.where(best // C == 0, 1.0, -1.0)
     ch = best % C
     G = sgn[:, None, None] * deriv[np.arange(4), :, :, ch]  # (4, n, B)
@@ -288,12 +337,25 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         delta = np.where(np.abs(den) > 1e-12, 0.5 * (gm - gp) / np.where(den == 0, 1, den), 0.0)
     delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
     off = o_in[jj] + delta * 0.5
+    if _CENTROID:  # centroid of the peak's positive lobe over +-1.5 px (no peak-locking)
+        k = np.arange(-3, 4)
+        idx = jj[..., None] + k
+        ok_i = (idx >= 0) & (idx < Bn)
+        vals = np.take_along_axis(G, np.clip(idx, 0, Bn - 1), axis=2)
+        half = 0.5 * np.nan_to_num(np.take_along_axis(G, jj[..., None], 2), neginf=0.0, posinf=0.0)
+        vals = np.where(ok_i & np.isfinite(vals), vals, 0.0)
+        vals = np.maximum(vals - half, 0.0)  # the lobe above half its maximum
+        sw = vals.sum(axis=2)
+        cen = (vals * k).sum(axis=2) / np.maximum(sw, 1e-9)
+        off = np.where(sw > 0, o_in[jj] + 0.5 * cen, off)
     p = centre + off[..., None] * normal  # (4, n, 2)
     for s in range(4):
         k = keep[s]
         if valid[s].sum() < 3:
             k = np.zeros_like(k)
         out.append(dict(points=p[s][k], t=t[s][k], strength=strength[s][k], n=int(ns[s]),
+                        channel=int(ch[s]), polarity=float(sgn[s]), cand_contrast=cand_contrast[s],
+                        cand_offset=med_off[s],
                         band=float(band[s]), contrast=float(contrast[s]) if valid[s].sum() >= 3 else 0.0))
     return out, side_len
 

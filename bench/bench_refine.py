@@ -1,0 +1,77 @@
+"""Benchmark: sub-pixel corner refinement on the benchmark's test flights (issue 6 table).
+
+For the test flights 06 (ellipse, low light) and 09 (lemniscate, high blur), per model
+image size, with and without ``refine="edge"``: OKS mAP50-95 at sigma 0.025 and 0.25,
+corner error median / p90 (px) against the labels, the refinement's cost per gate (ms)
+and the map error of both mappers (Label baseline, Prediction, Prediction + refinement).
+
+Usage::
+
+    .venv/bin/python bench/bench_refine.py --benchmark data/benchmark --model models/<default>.onnx \\
+        [--model other.onnx] [--imgsz 192 --imgsz 224] [--max-images N] [--stride K] [--no-map]
+    .venv/bin/python bench/bench_refine.py --benchmark DIR --noise-px 3   # no model yet: labels + noise
+
+Prints a Markdown table and writes ``runs/bench/refine.json`` and ``runs/bench/refine.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+MACHINE = "2-core Sapphire Rapids CPU, shared/contended"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--benchmark", default=str(ROOT / "data" / "benchmark"), help="benchmark root folder")
+    ap.add_argument("--flights", nargs="+", default=["flight-06", "flight-09"],
+                    help="flight name prefixes (default: the test flights 06 and 09)")
+    ap.add_argument("--model", action="append", default=[], help="exported detector(s) (.onnx / .xml)")
+    ap.add_argument("--imgsz", action="append", type=int, default=[], help="detector input size(s)")
+    ap.add_argument("--noise-px", type=float, default=None,
+                    help="no model: predictions = labels + noise of this median error (px)")
+    ap.add_argument("--max-images", type=int, default=None)
+    ap.add_argument("--stride", type=int, default=1)
+    ap.add_argument("--no-map", action="store_true", help="skip the map errors")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "refine.json"))
+    args = ap.parse_args(argv)
+
+    from gatepose.cli._common import to_jsonable
+    from gatepose.evaluation.refine_report import evaluate_refinement, find_test_flights
+
+    flights = find_test_flights(args.benchmark, args.flights)
+    if not flights:
+        print(f"no flights {args.flights} under {args.benchmark}", file=sys.stderr)
+        return 2
+    if not args.model and args.noise_px is None:
+        print("give --model M (or --noise-px X for the labels + noise stand-in)", file=sys.stderr)
+        return 2
+    cmd = "python bench/bench_refine.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    rep = evaluate_refinement(flights, models=args.model, imgsizes=args.imgsz or [None],
+                              noise_px=args.noise_px, seed=args.seed, max_images=args.max_images,
+                              stride=args.stride, map_errors=not args.no_map, command=cmd)
+    rep.machine = MACHINE
+    md = rep.to_markdown()
+    print(md)
+    print(f"\n{MACHINE}; {rep.seconds:.0f} s; command: {cmd}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for path, text in ((out, json.dumps(to_jsonable(rep.to_dict()), indent=2)),
+                       (out.with_suffix(".md"), md + f"\n\n{MACHINE}; command: `{cmd}`\n")):
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    print(f"wrote {out} and {out.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

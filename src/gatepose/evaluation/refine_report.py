@@ -1,0 +1,292 @@
+"""Measured effect of corner refinement: OKS mAP, corner error, cost, map error.
+
+For each flight (the benchmark's test flights 06 and 09), each detector image size, and
+refinement off / on (``"edge"``):
+
+- OKS mAP50-95 at sigma 0.025 (the thesis' metric) and 0.25, as Ultralytics computes it
+  (:func:`gatepose.evaluation.oks.evaluate_keypoints`);
+- corner error median / p90 / share under 1 px of the labelled corners of matched gates
+  (:func:`gatepose.evaluation.oks.corner_errors`);
+- the cost of refinement per gate (ms, wall time of :func:`refine_detection`);
+- with ``map_errors``: the map error of both mappers for the Label baseline, the
+  prediction and the prediction + refinement
+  (:func:`gatepose.evaluation.map_error.map_flight_all`).
+
+Predictions come from a model (:class:`gatepose.runtime.detector.GateDetector`) or,
+when none exists yet, from the labels perturbed by Gaussian noise whose median radial
+error is ``noise_px`` (the network's typical 3 px); the report states which.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from gatepose.containers import Detection
+from gatepose.errors import InputError
+
+__all__ = ["RefineRow", "MapRow", "RefineReport", "NoisyLabelDetector", "evaluate_refinement",
+           "find_test_flights"]
+
+
+@dataclass
+class RefineRow:
+    """One (flight, image size, refine) cell of the table."""
+
+    flight: str
+    source: str            # "model <path>" or "labels + noise <x> px"
+    imgsz: int | None
+    refine: str            # "none" | "edge"
+    n_images: int
+    n_gt: int
+    n_pred: int
+    map50_95_s0025: float  # percent
+    map50_s0025: float
+    map50_95_s025: float
+    corner_median_px: float
+    corner_p90_px: float
+    corner_under_1px: float  # fraction of matched labelled corners
+    n_corners: int
+    refined_frac: float    # fraction of predicted corners the refinement moved (quality > 0)
+    ms_per_gate: float     # refinement cost per gate (wall), NaN without refinement
+
+
+@dataclass
+class MapRow:
+    """Map error of one flight, one mapper and one corner source."""
+
+    flight: str
+    mapper: str
+    source: str            # "Label", "Prediction", "Prediction + refinement"
+    imgsz: int | None
+    mean_t_cm: float
+    std_t_cm: float
+    final_mean_t_cm: float
+    final_mean_r_deg: float
+    n_poses: int
+    missed: int
+    spurious: int
+
+
+@dataclass
+class RefineReport:
+    rows: list = field(default_factory=list)
+    map_rows: list = field(default_factory=list)
+    machine: str = ""
+    command: str = ""
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"rows": [asdict(r) for r in self.rows], "map_rows": [asdict(r) for r in self.map_rows],
+                "machine": self.machine, "command": self.command, "seconds": self.seconds}
+
+    def to_markdown(self) -> str:
+        f = (lambda v, nd=1: "-" if v is None or not np.isfinite(v) else f"{v:.{nd}f}")
+        out = ["| flight | source | imgsz | refine | mAP50-95 s=0.025 | mAP50-95 s=0.25 | corner err median / p90 (px) | < 1 px | refined | ms / gate |",
+               "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in self.rows:
+            out.append(f"| {r.flight} | {r.source} | {r.imgsz or '-'} | {r.refine} | {f(r.map50_95_s0025)} | "
+                       f"{f(r.map50_95_s025)} | {f(r.corner_median_px, 2)} / {f(r.corner_p90_px, 2)} | "
+                       f"{f(100 * r.corner_under_1px, 0)}% | {f(100 * r.refined_frac, 0)}% | {f(r.ms_per_gate, 2)} |")
+        if self.map_rows:
+            out += ["", "| flight | mapper | corners | imgsz | map error mean +- std (cm) | final map (cm / deg) | poses | missed | spurious |",
+                    "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+            for m in self.map_rows:
+                out.append(f"| {m.flight} | {m.mapper} | {m.source} | {m.imgsz or '-'} | {f(m.mean_t_cm)} +- {f(m.std_t_cm)} | "
+                           f"{f(m.final_mean_t_cm)} / {f(m.final_mean_r_deg)} | {m.n_poses} | {m.missed} | {m.spurious} |")
+        return "\n".join(out)
+
+    def summary(self) -> str:
+        return self.to_markdown() + (f"\n\n{self.machine}; {self.seconds:.0f} s" if self.machine else "")
+
+
+def find_test_flights(benchmark_dir: str | Path, patterns: Sequence[str] = ("flight-06", "flight-09")) -> list[Path]:
+    """Flight folders under ``benchmark_dir`` whose names start with one of ``patterns``."""
+    root = Path(benchmark_dir)
+    if not root.is_dir():
+        raise InputError(f"{root}: benchmark folder not found")
+    found = sorted(p for p in root.rglob("flight-*") if p.is_dir() and any(p.name.startswith(s) for s in patterns)
+                   and not p.name.startswith(("camera_", "labels_")))
+    # Keep only real flight folders (with a CSV of their own name).
+    return [p for p in found if any(p.glob(f"{p.name}*.csv"))]
+
+
+def _hash(image: np.ndarray) -> str:
+    return hashlib.blake2b(np.ascontiguousarray(image).tobytes(), digest_size=16).hexdigest()
+
+
+def _noisy(labels, rng: np.random.Generator, noise_px: float) -> list[Detection]:
+    # Per-axis sigma for a median radial error of noise_px (Rayleigh median = 1.1774 sigma).
+    sigma = noise_px / 1.1774
+    out = []
+    for lab in labels:
+        c = np.asarray(lab.corners_px, float) + rng.normal(0, sigma, (4, 2))
+        conf = (np.asarray(lab.visibility) > 0).astype(float)
+        score = float(rng.uniform(0.6, 1.0))
+        out.append(Detection(lab.box_xyxy, score, c, conf, class_id=lab.class_id))
+    return out
+
+
+class NoisyLabelDetector:
+    """A stand-in detector: the labels of the image shown, corners perturbed (see module doc).
+
+    ``detect(image)`` finds the image by content hash among ``images`` (paths) and returns
+    its labels (``labels`` list per image) as detections with noisy corners; the noise is
+    fixed per image (seeded by its index), so every run sees the same predictions.
+    """
+
+    def __init__(self, images: Sequence, labels: Sequence, noise_px: float = 3.0, seed: int = 0):
+        import cv2
+
+        self.noise_px, self.seed = float(noise_px), int(seed)
+        self._by_hash: dict[str, int] = {}
+        self._labels = list(labels)
+        for i, p in enumerate(images):
+            img = cv2.imread(str(p), cv2.IMREAD_COLOR) if p is not None else None
+            if img is not None:
+                self._by_hash[_hash(img)] = i
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        i = self._by_hash.get(_hash(image))
+        if i is None or self._labels[i] is None:
+            return []
+        return _noisy(self._labels[i], np.random.default_rng([self.seed, i]), self.noise_px)
+
+
+def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, name, source, imgsz):
+    """Both rows (refine none / edge) for one flight and one detector."""
+    import cv2
+
+    from gatepose.evaluation.oks import corner_errors, evaluate_keypoints
+    from gatepose.runtime.refine import refine_detection
+
+    gts, raw, ref = [], [], []
+    t_ref, n_ref_gates, n_moved, n_corners = 0.0, 0, 0, 0
+    for r in rows_idx:
+        labels = flight.labels[r] if flight.labels is not None else None
+        path = flight.image_paths[r] if flight.image_paths else None
+        if labels is None or path is None:
+            continue
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is None:
+            continue
+        dets = detect_fn(img, r)
+        t0 = time.perf_counter()
+        rd = [refine_detection(img, d, camera, gate_model, refine_config) for d in dets]
+        t_ref += time.perf_counter() - t0
+        n_ref_gates += len(dets)
+        for d in rd:
+            n_moved += int(np.sum(np.nan_to_num(d.corner_quality) > 0))
+            n_corners += 4
+        gts.append(list(labels))
+        raw.append(dets)
+        ref.append(rd)
+    out = []
+    for mode, preds in (("none", raw), ("edge", ref)):
+        a = evaluate_keypoints(preds, gts, sigmas=0.025)
+        b = evaluate_keypoints(preds, gts, sigmas=0.25)
+        ce = corner_errors(preds, gts)
+        e = ce["errors_px"]
+        out.append(RefineRow(
+            flight=name, source=source, imgsz=imgsz, refine=mode, n_images=len(gts), n_gt=a.n_gt, n_pred=a.n_pred,
+            map50_95_s0025=100 * a.map50_95, map50_s0025=100 * a.map50, map50_95_s025=100 * b.map50_95,
+            corner_median_px=ce["median_px"], corner_p90_px=ce["p90_px"],
+            corner_under_1px=float(np.mean(e < 1.0)) if len(e) else float("nan"), n_corners=int(len(e)),
+            refined_frac=(n_moved / n_corners if n_corners else float("nan")) if mode == "edge" else 0.0,
+            ms_per_gate=(1e3 * t_ref / n_ref_gates if n_ref_gates else float("nan")) if mode == "edge" else float("nan")))
+    return out
+
+
+def _map_rows(flight_dir, name, detector, imgsz, label_done: set, max_frames, stride, label_source):
+    from gatepose.evaluation.map_error import map_flight_all
+
+    rows = []
+    runs = []
+    if name not in label_done:
+        runs.append(("Label", dict(use_labels=True)))
+        label_done.add(name)
+    runs += [(f"{label_source}", dict(detector=detector, refine="none")),
+             (f"{label_source} + refinement", dict(detector=detector, refine="edge"))]
+    for src, kw in runs:
+        res = map_flight_all(flight_dir, mappers=("paper", "track"), max_frames=max_frames, stride=stride, **kw)
+        for m in res:
+            rows.append(MapRow(name, m.mapper, src, None if src == "Label" else imgsz, m.mean_t_cm, m.std_t_cm,
+                               m.final_mean_t_cm, m.final_mean_r_deg, m.n_poses, len(m.missed), int(m.spurious)))
+    return rows
+
+
+def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str | Path] = (),
+                        imgsizes: Sequence[int | None] = (None,), noise_px: float | None = None,
+                        seed: int = 0, max_images: int | None = None, stride: int = 1,
+                        refine_config=None, map_errors: bool = True, gate_model=None,
+                        progress: bool = False, command: str = "") -> RefineReport:
+    """The refinement table (see the module doc).
+
+    Args:
+        flight_dirs: TII flight folders with images and label TXTs.
+        models: exported detectors (``.onnx`` / ``.xml``); each is run at every size of
+            ``imgsizes`` (None: the model's own size).
+        noise_px: without models, the labels + noise of this median radial error (px)
+            are the predictions (``NoisyLabelDetector``).
+        max_images, stride: evaluate rows ``0, stride, ...`` (at most ``max_images``).
+        map_errors: also run both mappers (Label / Prediction / Prediction + refinement).
+    """
+    from gatepose.dataset.tii import camera_for_flight, read_flight
+    from gatepose.gate import GateModel
+
+    if not models and noise_px is None:
+        raise InputError("give a model (--model) or --noise-px for the labels + noise stand-in")
+    t_start = time.perf_counter()
+    gm = gate_model or GateModel()
+    rep = RefineReport(machine=f"{platform.processor() or platform.machine()}, {platform.system()}",
+                       command=command)
+    label_done: set = set()
+    for fd in flight_dirs:
+        flight = read_flight(fd, read_labels=True)
+        camera = camera_for_flight(flight.name)
+        idx = list(range(0, len(flight), stride))
+        if max_images is not None:
+            idx = idx[:max_images]
+        if not models:
+            imgs = [flight.image_paths[r] if flight.image_paths else None for r in range(len(flight))]
+            det = NoisyLabelDetector(imgs, flight.labels or [None] * len(flight), noise_px, seed)
+            source = f"labels + noise {noise_px:g} px"
+
+            def fn(img, r, det=det):
+                return det.detect(img)
+
+            rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name, source, None)
+            if map_errors:
+                rep.map_rows += _map_rows(fd, flight.name, det, None, label_done, max_images, stride,
+                                          "Labels + noise")
+            continue
+        from gatepose.runtime.detector import GateDetector
+
+        for model in models:
+            for s in imgsizes:
+                det = GateDetector(model, imgsz=s) if s else GateDetector(model)
+                size = s or _model_size(det)
+
+                def fn(img, r, det=det):
+                    return det.detect(img)
+
+                rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name,
+                                      f"model {Path(model).name}", size)
+                if map_errors:
+                    rep.map_rows += _map_rows(fd, flight.name, det, size, label_done, max_images, stride,
+                                              "Prediction")
+    rep.seconds = time.perf_counter() - t_start
+    return rep
+
+
+def _model_size(det) -> int | None:
+    s = (getattr(det, "metadata", None) or {}).get("imgsz")
+    if isinstance(s, (list, tuple)):
+        s = s[0]
+    return int(s) if s else getattr(det, "imgsz", None)
