@@ -10,7 +10,7 @@ from gatepose.cli.main import main
 from gatepose.containers import Detection
 from gatepose.dataset.labels import read_labels
 from gatepose.labelling.model_assisted import detections_to_labels, label_flight_with_model
-from tests.runtime.test_refine import CAM, SCENES, perturb, render_gate, true_corners
+from tests.runtime.test_refine import SCENES, TOL_PX, perturb, render_gate, true_corners
 
 NAME = "flight-01a-ellipse"
 
@@ -31,7 +31,7 @@ class FakeDetector:
 
 @pytest.fixture(scope="module")
 def scene():
-    T = SCENES["oblique"]
+    T = SCENES["close-rolled"]
     return render_gate(T, seed=5), true_corners(T)
 
 
@@ -53,7 +53,7 @@ def test_refined_labels_match_truth(tmp_path, scene):
     assert len(labels) == 1
     # Label files store 6 decimals of the normalised coordinate (<= 0.0005 px here).
     err = np.linalg.norm(labels[0].corners_px - gt, axis=1)
-    assert err.max() < 0.2, err
+    assert err.max() < TOL_PX["close-rolled"], err
     assert labels[0].visibility.tolist() == [2, 2, 2, 1]
     # Without refinement the labels keep the detector's (perturbed) corners.
     out2 = tmp_path / "plain"
