@@ -135,6 +135,8 @@ def build_typestore(distro: str = "humble", msg_dirs: Iterable[str | Path] = (),
 
     if distro not in DISTROS:
         raise InputError(f"unknown ROS 2 distro '{distro}'; choose from {sorted(DISTROS)}")
+    if not hasattr(Stores, DISTROS[distro]):
+        raise InputError(f"this rosbags version has no '{distro}' type store; upgrade rosbags")
     base = get_typestore(getattr(Stores, DISTROS[distro]))
     types = dict(base.fielddefs)
     types.update(bundled_types())
