@@ -47,7 +47,7 @@ __all__ = ["SceneGate", "Light", "Box", "Arena", "Sensor", "Scene", "RenderResul
            "encode_jpeg", "sensor_response", "look_at", "MAX_LIGHTS"]
 
 MAX_LIGHTS = 4  # the thesis scenes have four lights
-_MAX_LAYERS = 16  # textures per scene
+_MAX_LAYERS = 64  # texture layers kept on the GL side (a whole texture bank stays resident)
 
 
 def _pose(T, name: str, owner: str) -> np.ndarray:
@@ -258,26 +258,34 @@ def _soup(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return tri.reshape(-1, 3), np.repeat(n, 3, axis=0)
 
 
+@lru_cache(maxsize=512)
+def _unit_grid(nb: int, nc: int) -> np.ndarray:
+    """Triangles (nb * nc * 6, 2) of an nb x nc grid of the unit square."""
+    gb, gc = np.linspace(0, 1, nb + 1), np.linspace(0, 1, nc + 1)
+    B0, C0 = np.meshgrid(gb[:-1], gc[:-1], indexing="ij")
+    B1, C1 = np.meshgrid(gb[1:], gc[1:], indexing="ij")
+    quad = np.stack([np.stack([B0, C0], -1), np.stack([B1, C0], -1),
+                     np.stack([B1, C1], -1), np.stack([B0, C1], -1)], axis=2).reshape(-1, 4, 2)
+    out = quad[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 2)
+    out.setflags(write=False)
+    return out
+
+
 def _tess_box(lo, hi, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """Triangle soup (N, 3) and normals (N, 3) of a box whose faces are cut into a grid of
     cells no larger than ``cell`` (m), so per-vertex lighting follows point lights."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    size = hi - lo
     pos, nrm = [], []
     for ax in range(3):
         b, c = [i for i in range(3) if i != ax]
-        nb = max(1, int(np.ceil((hi[b] - lo[b]) / cell)))
-        nc = max(1, int(np.ceil((hi[c] - lo[c]) / cell)))
-        gb = np.linspace(lo[b], hi[b], nb + 1)
-        gc = np.linspace(lo[c], hi[c], nc + 1)
-        B0, C0 = np.meshgrid(gb[:-1], gc[:-1], indexing="ij")
-        B1, C1 = np.meshgrid(gb[1:], gc[1:], indexing="ij")
-        quad_bc = np.stack([np.stack([B0, C0], -1), np.stack([B1, C0], -1),
-                            np.stack([B1, C1], -1), np.stack([B0, C1], -1)], axis=2).reshape(-1, 4, 2)
-        tri_bc = quad_bc[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 2)
+        unit = _unit_grid(max(1, int(np.ceil(size[b] / cell))), max(1, int(np.ceil(size[c] / cell))))
         for side, val in ((-1.0, lo[ax]), (1.0, hi[ax])):
-            p = np.empty((len(tri_bc), 3))
-            p[:, ax], p[:, b], p[:, c] = val, tri_bc[:, 0], tri_bc[:, 1]
-            n = np.zeros((len(tri_bc), 3))
+            p = np.empty((len(unit), 3))
+            p[:, ax] = val
+            p[:, b] = lo[b] + unit[:, 0] * size[b]
+            p[:, c] = lo[c] + unit[:, 1] * size[c]
+            n = np.zeros((len(unit), 3))
             n[:, ax] = side
             pos.append(p)
             nrm.append(n)
@@ -319,13 +327,22 @@ def _planar_uv(pos_local: np.ndarray, nrm_local: np.ndarray, scale: float) -> np
 
 
 # --------------------------------------------------------------------------- sensor
+@lru_cache(maxsize=4)
+def _noise_bank(h: int, w: int) -> np.ndarray:
+    """A fixed (h + 64, w + 64, 3) float32 bank of unit Gaussian noise (seeded once)."""
+    bank = np.random.default_rng(0x6A7E).standard_normal((h + 64, w + 64, 3), dtype=np.float32)
+    bank.setflags(write=False)
+    return bank
+
+
 def sensor_response(linear_rgb: np.ndarray, sensor: Sensor, blur_kernel: np.ndarray | None = None
                     ) -> np.ndarray:
     """8-bit BGR image (H, W, 3) from linear RGB radiance (H, W, 3) float32.
 
     Order: blur kernel (in linear light, as optics/motion would), gain (auto: mean
-    luminance -> ``auto_target``), shot + read noise (seeded by ``sensor.seed``), clip,
-    gamma, round.
+    luminance -> ``auto_target``), shot + read noise, clip, gamma, round. The noise is a
+    window of a fixed Gaussian bank at an offset and sign drawn from ``sensor.seed``
+    (a fresh 921,600-sample draw per frame cost more than the rest of the sensor).
     """
     import cv2
 
@@ -335,27 +352,24 @@ def sensor_response(linear_rgb: np.ndarray, sensor: Sensor, blur_kernel: np.ndar
     if sensor.gain is None:
         m = cv2.mean(img)
         luma = 0.2126 * m[0] + 0.7152 * m[1] + 0.0722 * m[2]
-        gain = sensor.auto_target / max(luma, 1e-6)
-        gain = float(np.clip(gain, *sensor.gain_range))
+        gain = float(np.clip(sensor.auto_target / max(luma, 1e-6), *sensor.gain_range))
     else:
         gain = float(sensor.gain)
-    img = img * np.float32(gain)
+    img = cv2.multiply(img, (gain, gain, gain, 0.0))
     if sensor.read_noise > 0 or sensor.shot_noise > 0:
+        h, w = img.shape[:2]
         rng = np.random.default_rng(sensor.seed)
-        noise = rng.standard_normal(img.shape, dtype=np.float32)
-        var = np.float32(sensor.read_noise ** 2) + np.float32(sensor.shot_noise) * np.maximum(img, 0)
-        img += np.sqrt(var) * noise
-    np.clip(img, 0.0, 1.0, out=img)
-    lut = _gamma_lut(float(sensor.gamma))
-    idx = (img * np.float32(4095.0) + np.float32(0.5)).astype(np.uint16)
-    rgb = lut[idx]
-    return np.ascontiguousarray(rgb[..., ::-1])
-
-
-@lru_cache(maxsize=8)
-def _gamma_lut(gamma: float) -> np.ndarray:
-    x = np.arange(4096) / 4095.0
-    return np.round(255.0 * x ** (1.0 / gamma)).astype(np.uint8)
+        dy, dx = (int(v) for v in rng.integers(0, 64, 2))
+        noise = _noise_bank(h, w)[dy:dy + h, dx:dx + w]
+        if rng.random() < 0.5:
+            noise = noise[::-1]
+        var = cv2.add(cv2.multiply(cv2.max(img, 0.0), (sensor.shot_noise,) * 3 + (0.0,)),
+                      (sensor.read_noise ** 2,) * 3 + (0.0,))
+        img = cv2.add(img, cv2.multiply(cv2.sqrt(var), np.ascontiguousarray(noise)))
+    img = cv2.min(cv2.max(img, 0.0), 1.0)
+    img = cv2.pow(img, 1.0 / float(sensor.gamma))
+    rgb = cv2.convertScaleAbs(img, alpha=255.0)  # rounds and saturates to uint8
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
 
 
 def encode_jpeg(image_bgr: np.ndarray, quality: int = 90) -> bytes:
@@ -590,6 +604,7 @@ class Renderer:
         tex.write(white.tobytes(), viewport=(0, 0, 0, ts, ts, 1))
         tex.build_mipmaps()
         g["tex"], g["tex_keys"] = tex, ["<white>"] + [None] * (_MAX_LAYERS - 1)
+        g["tex_age"] = []
         g["prog"]["P"].write(self.projection_matrix().T.astype("f4").tobytes())  # column-major
         g["prog"]["tex"].value = 3
         g["vbo"], g["vao"], g["vbo_cap"] = None, None, 0
@@ -599,26 +614,42 @@ class Renderer:
         return g
 
     def _bind_textures(self, g, keys: list[str]) -> dict:
+        """Layers of the texture array holding ``keys``; textures stay resident, so the
+        (costly) mipmap rebuild only happens when a new texture is first seen."""
         from gatepose.synth.textures import get_texture
 
         if len(keys) > _MAX_LAYERS - 1:
             raise ValueError(f"a scene may use at most {_MAX_LAYERS - 1} textures, got {len(keys)}")
         slots = g["tex_keys"]
         layer = {k: slots.index(k) for k in keys if k in slots}
-        free = [i for i in range(1, _MAX_LAYERS) if slots[i] not in keys]
         changed = False
         for k in keys:
             if k in layer:
                 continue
-            i = free.pop(0)
+            free = [i for i in range(1, _MAX_LAYERS) if slots[i] is None]
+            if not free:  # evict the oldest layers this scene does not use
+                free = [i for i in g["tex_age"] if slots[i] not in keys]
+            i = free[0]
             img = get_texture(k)
             g["tex"].write(img.tobytes(), viewport=(0, 0, i, img.shape[1], img.shape[0], 1))
             slots[i] = k
+            if i in g["tex_age"]:
+                g["tex_age"].remove(i)
+            g["tex_age"].append(i)
             layer[k] = i
             changed = True
         if changed:
             g["tex"].build_mipmaps()
         return layer
+
+    def preload_textures(self, keys: list[str]) -> None:
+        """Upload textures (keys of :func:`gatepose.synth.textures.get_texture`) now, with
+        one mipmap build, instead of one rebuild per newly seen texture while rendering."""
+        g = self._ensure_gl()
+        keys = [k for k in dict.fromkeys(keys) if k not in g["tex_keys"]]
+        with g["ctx"]:
+            for i in range(0, len(keys), _MAX_LAYERS - 1):
+                self._bind_textures(g, keys[i:i + _MAX_LAYERS - 1])
 
     # ---------------------------------------------------------------- geometry
     def _vertices(self, scene: Scene, g) -> np.ndarray:

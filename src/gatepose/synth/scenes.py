@@ -391,8 +391,12 @@ def _renderer(camera_name: str, supersample: int) -> tuple[Renderer, Camera]:
         cache = _LOCAL.renderers = {}
     key = (camera_name, supersample)
     if key not in cache:
+        from gatepose.synth.textures import texture_keys
+
         cam = Camera.preset(camera_name)
-        cache[key] = (Renderer(cam, supersample=supersample), cam)
+        r = Renderer(cam, supersample=supersample)
+        r.preload_textures(texture_keys())  # the scene sampler's default bank
+        cache[key] = (r, cam)
     return cache[key]
 
 
