@@ -59,7 +59,14 @@ def _compare(out: Path, flight, results, final_map):
         by_topic.setdefault(topic, []).append((t, m))
     dets = by_topic[bags.TOPICS["detections"]]
     lists = by_topic[bags.TOPICS["gate_poses"]]
-    assert len(dets) == len(lists) == len(results) == len(flight)
+    overlays = by_topic[bags.TOPICS["image_markers"]]
+    assert len(dets) == len(lists) == len(overlays) == len(results) == len(flight)
+    for (_, im), res in zip(overlays, results):
+        pts = np.array([[p.x, p.y] for p in im.points]).reshape(-1, 8, 2)
+        assert im.type == 2 and len(pts) == len(res.detections)
+        for quad, d in zip(pts, res.detections):  # LINE_LIST: tl-tr, tr-br, br-bl, bl-tl
+            np.testing.assert_allclose(quad[0::2], d.corners_px, atol=1e-9)
+            np.testing.assert_allclose(quad[1::2], np.roll(d.corners_px, -1, axis=0), atol=1e-9)
     n_checked = 0
     for k, ((t, dmsg), (_, lmsg), res) in enumerate(zip(dets, lists, results)):
         ns = int(flight.timestamps_us[k]) * 1000

@@ -200,6 +200,8 @@ def test_nodes_wiring_with_fake_ros(fake_ros, monkeypatch):
     det.on_image(img)
     (dmsg,) = dnode.pubs["/gatepose/detections"][2]
     (lmsg,) = dnode.pubs["/gatepose/gate_poses"][2]
+    (imsg,) = dnode.pubs["/gatepose/image_markers"][2]
+    assert len(imsg.points) == 8 and imsg.header.frame_id == "camera"
     dets, poses = M.detections_from_msg(dmsg)
     assert poses[0].ok and geo.gate_pose_distance(poses[0].T_c_g, T_c_g)[0] < 1e-6
     assert lmsg.timestamp == 2_000_000 and len(lmsg.gates) == 1

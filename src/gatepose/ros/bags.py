@@ -53,6 +53,7 @@ TOPICS = {
     "map": "/gatepose/map",
     "gate_map": "/gatepose/gate_map",
     "markers": "/gatepose/map_markers",
+    "image_markers": "/gatepose/image_markers",
 }
 #: Frame ids: world (MoCap), body (FLU at the IMU), camera (optical: x right, y down, z forward).
 FRAMES = {"world": "world", "body": "base_link", "camera": "camera", "gate": "gate{i}"}
@@ -450,7 +451,8 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
             loading ``model`` (tests).
 
     Output topics (``TOPICS``): ``/gatepose/detections`` (Detection2DArray),
-    ``/gatepose/gate_poses`` (gatepose_msgs/GatePoseList), and after each image with a
+    ``/gatepose/gate_poses`` (gatepose_msgs/GatePoseList), ``/gatepose/image_markers``
+    (visualization_msgs/ImageMarker: the corner quads, for image overlays), and after each image with a
     state: ``/gatepose/map`` (PoseArray), ``/gatepose/gate_map`` (GateMap, with hits),
     ``/gatepose/map_markers`` (MarkerArray).
 
@@ -526,7 +528,7 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
         with _atomic_bag(out, "mcap", overwrite) as writer:
             f = M.RosbagsFactory(ts)
             o = _Out(writer, ts)
-            for key in ("detections", "gate_poses", "map", "gate_map", "markers"):
+            for key in ("detections", "gate_poses", "image_markers", "map", "gate_map", "markers"):
                 o.add(TOPICS[key], M.TYPES["pose_array" if key == "map" else key])
             copy_topics = ([img_t, pose_t] + [TOPICS[k] for k in ("tf", "tf_static", "camera_info")
                                               if TOPICS[k] in conns]) if copy_inputs else []
@@ -568,6 +570,7 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
                     o.write(TOPICS["gate_poses"], stamp,
                             M.gate_pose_list_msg(f, stamp, fid, frame.detections, frame.poses,
                                                  frame.image_size))
+                    o.write(TOPICS["image_markers"], stamp, M.image_marker_msg(f, stamp, fid, frame.detections))
                     n_img += 1
                     n_det += len(frame)
                     n_ok += sum(1 for p in frame.poses if p.ok)

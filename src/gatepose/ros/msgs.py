@@ -38,7 +38,7 @@ __all__ = [
     "stamp_msg", "stamp_ns", "header_msg", "pose_msg", "T_from_pose", "transform_msg",
     "image_msg", "compressed_image_msg", "image_from_msg", "camera_info_msg", "imu_msg",
     "detection_array_msg", "gate_pose_list_msg", "pose_array_msg", "gate_map_msg",
-    "marker_array_msg", "detections_from_msg", "gate_pose_list_from_msg", "map_from_msgs",
+    "marker_array_msg", "image_marker_msg", "detections_from_msg", "gate_pose_list_from_msg", "map_from_msgs",
     "state_from_msg", "states_from_msg", "pose_stamped_msg", "tf_msg",
 ]
 
@@ -62,6 +62,7 @@ TYPES = {
     "gate_poses": "gatepose_msgs/msg/GatePoseList",
     "gate_map": "gatepose_msgs/msg/GateMap",
     "markers": "visualization_msgs/msg/MarkerArray",
+    "image_markers": "visualization_msgs/msg/ImageMarker",
 }
 
 #: Class ids of the four corner hypotheses in a Detection2D (after the gate's own).
@@ -537,6 +538,23 @@ def marker_array_msg(f: MessageFactory, ns: int, frame_id: str, gates: Sequence[
             points=[f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2]))
                     for p in pts]))
     return f.new("visualization_msgs/msg/MarkerArray", markers=markers)
+
+
+def image_marker_msg(f: MessageFactory, ns: int, frame_id: str, detections: Sequence[Detection],
+                     rgba: tuple = (0.1, 1.0, 0.2, 1.0), width_px: float = 2.0) -> Any:
+    """``visualization_msgs/ImageMarker`` (LINE_LIST, pixels): each detection's corner quad
+    tl-tr-br-bl, for image-panel overlays (Foxglove, rqt) synchronised by the image stamp."""
+    pts = []
+    for d in detections:
+        c = np.asarray(d.corners_px, float)
+        for a, b in ((0, 1), (1, 2), (2, 3), (3, 0)):
+            pts += [f.new("geometry_msgs/msg/Point", x=float(c[a, 0]), y=float(c[a, 1]), z=0.0),
+                    f.new("geometry_msgs/msg/Point", x=float(c[b, 0]), y=float(c[b, 1]), z=0.0)]
+    color = f.new("std_msgs/msg/ColorRGBA", r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]),
+                  a=float(rgba[3]))
+    return f.new("visualization_msgs/msg/ImageMarker", header=header_msg(f, ns, frame_id),
+                 ns="gates", id=0, type=2, action=0, scale=float(width_px), outline_color=color,
+                 points=pts)
 
 
 # --------------------------------------------------------------------------- state

@@ -53,6 +53,7 @@ DETECTOR_PARAMS = {
     "compressed_topic": "/camera/image_raw/compressed",
     "detections_topic": "/gatepose/detections",
     "gate_poses_topic": "/gatepose/gate_poses",
+    "image_markers_topic": "/gatepose/image_markers",  # "" = do not publish the overlay
 }
 #: Mapper node parameters and defaults.
 MAPPER_PARAMS = {
@@ -179,6 +180,10 @@ class DetectorNode:
             self.f.cls(t)  # fail early when vision_msgs is not installed
         self.pub_det = node.create_publisher(self.f.cls(M.TYPES["detections"]), p["detections_topic"],
                                              sensor_qos())
+        self.pub_img_markers = None
+        if p["image_markers_topic"]:
+            self.pub_img_markers = node.create_publisher(self.f.cls(M.TYPES["image_markers"]),
+                                                         p["image_markers_topic"], sensor_qos())
         self.pub_list = None
         if self.f.available(M.TYPES["gate_poses"]):
             self.pub_list = node.create_publisher(self.f.cls(M.TYPES["gate_poses"]),
@@ -205,6 +210,8 @@ class DetectorNode:
             return
         fid = msg.header.frame_id or "camera"
         self.pub_det.publish(M.detection_array_msg(self.f, stamp, fid, frame.detections, frame.poses))
+        if self.pub_img_markers is not None:
+            self.pub_img_markers.publish(M.image_marker_msg(self.f, stamp, fid, frame.detections))
         if self.pub_list is not None:
             self.pub_list.publish(M.gate_pose_list_msg(self.f, stamp, fid, frame.detections,
                                                        frame.poses, frame.image_size))
