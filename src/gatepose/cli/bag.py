@@ -107,6 +107,7 @@ def register(subparsers) -> None:
         description="Replay a ROS 2 bag's images and state estimate through the gatepose "
                     "detector, PnP and mapper, and write /gatepose/detections "
                     "(vision_msgs/Detection2DArray), /gatepose/gate_poses (gatepose_msgs/GatePoseList), "
+                    "/gatepose/image_markers (visualization_msgs/ImageMarker), "
                     "/gatepose/map (geometry_msgs/PoseArray), /gatepose/gate_map (gatepose_msgs/GateMap) "
                     "and /gatepose/map_markers (visualization_msgs/MarkerArray) with their "
                     "message definitions embedded into an MCAP file.")
