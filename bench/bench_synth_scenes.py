@@ -67,7 +67,8 @@ def make_grid(out_dir: Path, n: int, path: Path, cols: int = 4, tile_w: int = 32
         tiles.append(np.zeros_like(tiles[0]))
     rows = [np.concatenate(tiles[r:r + cols], axis=1) for r in range(0, len(tiles), cols)]
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), np.concatenate(rows, axis=0), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    ok, buf = cv2.imencode(".jpg", np.concatenate(rows, axis=0), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    path.write_bytes(buf.tobytes())
 
 
 def main(argv=None) -> int:
@@ -78,11 +79,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--physical", action="store_true", help="also measure with physical blur on every frame")
     ap.add_argument("--grid", type=Path, default=None, help="write a sample grid (12 scenes) here")
+    ap.add_argument("--grid-only", action="store_true", help="only write the grid (no timing)")
     ap.add_argument("--json", type=Path, default=ROOT / "runs" / "bench" / "synth_scenes.json")
     args = ap.parse_args(argv)
 
     rows = []
-    settings = [(w, s, 0.0) for s in args.supersample for w in args.workers]
+    settings = [] if args.grid_only else [(w, s, 0.0) for s in args.supersample for w in args.workers]
     if args.physical:
         settings += [(w, s, 1.0) for s in args.supersample for w in args.workers]
     for workers, ss, phys in settings:
@@ -110,11 +112,13 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"{r['workers']:>7} {r['supersample']:>3} {str(r['physical_blur']):>9} {r['frames']:>6} "
               f"{r['seconds']:>7.2f} {r['frames_per_s']:>9.2f} {r['load_avg_1min']:>5.1f}")
-    args.json.parent.mkdir(parents=True, exist_ok=True)
+    if rows:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {"machine": "2-core Sapphire Rapids CPU, shared/contended", "cpu_count": os.cpu_count(),
             "python": platform.python_version(), "command": " ".join(sys.argv)}
-    args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
-    print(f"wrote {args.json}")
+    if rows:
+        args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+        print(f"wrote {args.json}")
     if args.grid is not None:
         tmp = Path(tempfile.mkdtemp(prefix="grid_scenes_"))
         try:

@@ -148,3 +148,20 @@ def test_same_scene_same_bytes_and_motion_of_identical_frames(renderers):
     assert np.array_equal(a.image_bgr, b.image_bgr) and np.array_equal(a.gate_mask, b.gate_mask)
     m = r.render_motion([scene] * 3)
     assert np.array_equal(m.image_bgr, a.image_bgr)
+
+
+def test_sensor_response_gain_gamma_and_channels_hand_computed():
+    from gatepose.synth.render import sensor_response
+
+    lin = np.zeros((4, 5, 3), np.float32)
+    lin[..., 0], lin[..., 1], lin[..., 2] = 0.1, 0.25, 0.6  # R, G, B
+    out = sensor_response(lin, Sensor(gain=1.5, gamma=2.2))
+    want_rgb = np.round(255 * np.clip(np.array([0.1, 0.25, 0.6]) * 1.5, 0, 1) ** (1 / 2.2))
+    assert out.dtype == np.uint8 and out.shape == (4, 5, 3)
+    assert np.all(np.abs(out.reshape(-1, 3).astype(int) - want_rgb[::-1]) <= 1)  # BGR order
+    auto = sensor_response(lin, Sensor(gain=None, auto_target=0.3))
+    luma = 0.2126 * 0.1 + 0.7152 * 0.25 + 0.0722 * 0.6
+    want_auto = np.round(255 * np.clip(np.array([0.1, 0.25, 0.6]) * 0.3 / luma, 0, 1) ** (1 / 2.2))
+    assert np.all(np.abs(auto[0, 0].astype(int) - want_auto[::-1]) <= 1)
+    noisy = sensor_response(lin, Sensor(gain=1.5, read_noise=0.02, seed=3)).astype(float)
+    assert 0.5 < np.std(noisy[..., 1] - out[..., 1]) < 6 and abs(np.mean(noisy - out)) < 1.0

@@ -363,10 +363,10 @@ def sensor_response(linear_rgb: np.ndarray, sensor: Sensor, blur_kernel: np.ndar
         noise = _noise_bank(h, w)[dy:dy + h, dx:dx + w]
         if rng.random() < 0.5:
             noise = noise[::-1]
-        var = cv2.add(cv2.multiply(cv2.max(img, 0.0), (sensor.shot_noise,) * 3 + (0.0,)),
+        var = cv2.add(cv2.multiply(cv2.max(img, (0.0,) * 4), (sensor.shot_noise,) * 3 + (0.0,)),
                       (sensor.read_noise ** 2,) * 3 + (0.0,))
         img = cv2.add(img, cv2.multiply(cv2.sqrt(var), np.ascontiguousarray(noise)))
-    img = cv2.min(cv2.max(img, 0.0), 1.0)
+    np.clip(img, 0.0, 1.0, out=img)  # (a bare cv2 scalar would only clip channel 0)
     img = cv2.pow(img, 1.0 / float(sensor.gamma))
     rgb = cv2.convertScaleAbs(img, alpha=255.0)  # rounds and saturates to uint8
     return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
