@@ -241,13 +241,19 @@ def _raster_box(T_w_g, cam_K, W=640, H=480, pad=3000):
     """Reference box: rasterise the outer outline (front and back faces, pinhole) with OpenCV."""
     cv2 = pytest.importorskip("cv2")
     gm = GateModel()
-    mask = np.zeros((H + 2 * pad, W + 2 * pad), np.uint8)
-    for dx in (-gm.depth / 2, gm.depth / 2):
-        q = geo.transform_points(T_w_g, gm.outer_corners() + [dx, 0, 0])
-        c = q @ T_B_C[:3, :3]  # camera frame for T_w_b = I
+    m = np.zeros((H, W), bool)
+
+    def quad(corners, dx):
+        c = geo.transform_points(T_w_g, corners + [dx, 0, 0]) @ T_B_C[:3, :3]  # camera frame, T_w_b = I
+        assert np.all(c[:, 2] > 0)
         uv = (c[:, :2] / c[:, 2:]) * [cam_K[0, 0], cam_K[1, 1]] + [cam_K[0, 2], cam_K[1, 2]]
-        cv2.fillPoly(mask, [np.round((uv + pad) * 16).astype(np.int32)], 255, shift=4)
-    m = mask[pad:pad + H, pad:pad + W]
+        return [np.round((uv + pad) * 16).astype(np.int32)]
+
+    for dx in (-gm.depth / 2, gm.depth / 2):  # each face: the outer square minus the opening
+        face = np.zeros((H + 2 * pad, W + 2 * pad), np.uint8)
+        cv2.fillPoly(face, quad(gm.outer_corners(), dx), 255, shift=4)
+        cv2.fillPoly(face, quad(gm.inner_corners(), dx), 0, shift=4)
+        m |= face[pad:pad + H, pad:pad + W] > 0
     ys, xs = np.nonzero(m)
     return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)
 
@@ -256,6 +262,7 @@ def _raster_box(T_w_g, cam_K, W=640, H=480, pad=3000):
     geo.se3(geo.rpy_to_matrix([0.5, 0.2, 0.3]), [5.0, 4.6, 0.3]),  # rolled, crossing the left border
     gate_at(1.6, 0.0, 0.0),                                        # outline beyond top and bottom
     gate_at(1.6, 0.5, 0.5),                                        # covers the image's top-left corner
+    gate_at(1.0, -0.5, 0.0),  # 1 m away, looking through the opening: only the left bar is in view
 ])
 def test_box_matches_a_rasterised_outline(T_w_g):
     p = project_flight(one_frame(np.eye(4), [T_w_g]), PINHOLE, T_B_C, GateModel())
@@ -271,3 +278,43 @@ def test_box_of_a_frame_surrounding_the_view():
     assert p.kept[0, 0] and p.visibility[0, 0, 0] == 2
     np.testing.assert_allclose(p.corners_px[0, 0, 0], [320, 240], atol=1e-9)
     np.testing.assert_allclose(p.box_xyxy[0, 0], [0, 0, 640, 480])
+
+
+def test_boxes_match_the_renderers_gate_mask():
+    """Independent reference: the OpenGL renderer's per-pixel gate mask (frame parts only).
+
+    Frames include the drone flying through a gate (the frame surrounds the view) and
+    gates cut by the image border; a gate partly hidden by a nearer gate is skipped
+    (its label box is amodal, the mask is not).
+    """
+    pytest.importorskip("moderngl")
+    from gatepose.dataset.tii import gate_poses
+    from gatepose.gate import PART_FRAME
+    from tests.factories import make_flight
+
+    try:
+        from gatepose.synth.render import Renderer, Scene, SceneGate
+        f = make_flight(240)
+        cam = camera_for_flight(f.name)
+        r = Renderer(cam, supersample=1)
+        T_b_c = load_T_b_c(flight_name=f.name)
+        G = gate_poses(f)
+        frames = [4, 8, 20, 52, 90, 124, 128, 150]
+        results = [r.render(Scene(T_w_c=f.T_w_b[n] @ T_b_c, gates=tuple(SceneGate(T) for T in G))) for n in frames]
+    except Exception as e:  # no GL context on this machine
+        pytest.skip(f"renderer unavailable: {e}")
+    p = project_flight(f, cam, T_b_c)
+    checked = []
+    for n, res in zip(frames, results):
+        for g in range(f.n_gates):
+            m = (res.gate_mask == g) & (res.part_mask == PART_FRAME)
+            if not p.kept[n, g] or m.sum() < 30:
+                continue
+            x1, y1, x2, y2 = np.round(p.box_xyxy[n, g]).astype(int)
+            if np.any((res.gate_mask[y1:y2, x1:x2] >= 0) & (res.gate_mask[y1:y2, x1:x2] != g)):
+                continue  # partly behind another gate
+            ys, xs = np.nonzero(m)
+            ref = [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]
+            np.testing.assert_allclose(p.box_xyxy[n, g], ref, atol=2.5, err_msg=f"frame {n} gate {g}")
+            checked.append(n)
+    assert len(checked) >= 6 and {4, 8, 124, 128} <= set(checked), checked  # incl. flying through gates

@@ -92,13 +92,15 @@ def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray,
     return T, ok & in_range
 
 
-def _outer_samples(gate_model: GateModel, per_edge: int) -> np.ndarray:
-    """Points (4 * per_edge, 3) along the outer frame edges (gate frame), front and back faces."""
-    oc = gate_model.outer_corners()
+def _outline_samples(gate_model: GateModel, per_edge: int) -> np.ndarray:
+    """Closed outlines (4, 4 * per_edge, 3) in the gate frame: outer front, outer back, inner front, inner back."""
     s = np.linspace(0.0, 1.0, per_edge, endpoint=False)
-    pts = np.concatenate([oc[k] + s[:, None] * (oc[(k + 1) % 4] - oc[k]) for k in range(4)])
     d = gate_model.depth / 2
-    return np.concatenate([pts + [-d, 0, 0], pts + [d, 0, 0]])
+    rings = []
+    for c in (gate_model.outer_corners(), gate_model.inner_corners()):
+        pts = np.concatenate([c[k] + s[:, None] * (c[(k + 1) % 4] - c[k]) for k in range(4)])
+        rings += [pts + [-d, 0, 0], pts + [d, 0, 0]]
+    return np.stack(rings)
 
 
 def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model: GateModel | None = None, *,
@@ -150,8 +152,8 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
         inner_g = gm.inner_corners()  # (4, 3)
         corners_w = np.einsum("gij,kj->gki", Tg[:, :3, :3], inner_g) + Tg[:, None, :3, 3]  # (G, 4, 3)
         T_g_w = geo.invert(Tg)
-        samples = _outer_samples(gm, box_samples_per_edge)  # (S, 3)
-        samp_w = np.einsum("gij,sj->gsi", Tg[:, :3, :3], samples) + Tg[:, None, :3, 3]  # (G, S, 3)
+        samples = _outline_samples(gm, box_samples_per_edge).reshape(-1, 3)  # (4 M, 3)
+        samp_w = np.einsum("gij,sj->gsi", Tg[:, :3, :3], samples) + Tg[:, None, :3, 3]  # (G, 4 M, 3)
         for c0 in range(0, F, _CHUNK):  # bounded memory on long flights
             fb = fi[c0:c0 + _CHUNK]
             pix, v, keep, beh, bx = _project_block(T_w_b[fb], T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w,
@@ -208,7 +210,7 @@ def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_c
     if len(kf):
         R, t = T_c_w[kf, :3, :3], T_c_w[kf, :3, 3]
         sc = np.einsum("kij,ksj->ksi", R, samp_w[kg]) + t[:, None, :]
-        rings_c = sc.reshape(len(kf), 2, -1, 3)  # front and back face outlines, camera frame
+        rings_c = sc.reshape(len(kf), 4, -1, 3)  # outer front/back, inner front/back; camera frame
         cpix = np.where(v[kf, kg][..., None] > 0, pix[kf, kg], np.nan)
         bx[kf, kg] = _visible_extent(camera, rings_c, cpix)
     keep &= np.all(np.isfinite(bx), axis=2)
@@ -219,22 +221,26 @@ _Z_NEAR = 1e-3  # m: outline edges are cut at this depth before projecting
 
 
 def _visible_extent(camera: Camera, rings_c: np.ndarray, extra_px: np.ndarray) -> np.ndarray:
-    """Box (K, 4) x1 y1 x2 y2 of the closed outlines ``rings_c`` (K, R, M, 3) (camera frame) in the image.
+    """Box (K, 4) x1 y1 x2 y2 of a gate's frame in the image, from its outlines.
 
-    Each outline edge is cut at the near plane (the part behind the camera is dropped),
-    its ends are projected (:func:`_box_pixels`) and the 2D segment is clipped to
-    ``[0, W] x [0, H]`` (Liang-Barsky). Image corners inside an outline (crossing
-    number, the cut outline closed along the near plane) count too, so a frame that
-    surrounds the view gives the whole image. ``extra_px`` (K, E, 2): more points in
-    the image (NaN = none), e.g. the visible inner corners.
+    ``rings_c`` (K, 4, M, 3): closed outlines in the camera frame (outer front, outer
+    back, inner front, inner back). Each outline edge is cut at the near plane (the part
+    behind the camera is dropped), its ends are projected (:func:`_box_pixels`) and the
+    2D segment is clipped to ``[0, W] x [0, H]`` (Liang-Barsky). An image corner counts
+    when it lies on the frame (inside an outer outline, outside that face's inner one;
+    crossing number, a cut outline closed along the near plane), so a frame that
+    surrounds the view reaches the image's corners while a view through the opening
+    does not. ``extra_px`` (K, E, 2): more points in the image (NaN = none), e.g. the
+    visible inner corners.
     """
     W, H = camera.width, camera.height
     K, R, M, _ = rings_c.shape
-    z0 = rings_c[..., 2]
+    outer = rings_c[:, :2]
+    z0 = outer[..., 2]
     in0 = z0 > _Z_NEAR
-    V = np.where(in0[..., None], _box_pixels(camera, rings_c.reshape(-1, 3)).reshape(K, R, M, 2), np.nan)
+    V = np.where(in0[..., None], _box_pixels(camera, outer.reshape(-1, 3)).reshape(K, 2, M, 2), np.nan)
     extra = extra_px.reshape(K, -1, 2)
-    # fast path: the whole outline in front of the camera and inside the image
+    # fast path: the whole outer outline in front of the camera and inside the image
     inside_img = (V[..., 0] >= 0) & (V[..., 0] <= W) & (V[..., 1] >= 0) & (V[..., 1] <= H)
     simple = np.all(inside_img, axis=(1, 2))
     box = np.full((K, 4), np.nan)
@@ -245,7 +251,10 @@ def _visible_extent(camera: Camera, rings_c: np.ndarray, extra_px: np.ndarray) -
     if np.all(simple):
         return box
     hard = ~simple
-    box[hard] = _clipped_extent(camera, rings_c[hard], V[hard], extra[hard])
+    rc = rings_c[hard]
+    Vall = np.where((rc[..., 2] > _Z_NEAR)[..., None],
+                    _box_pixels(camera, rc.reshape(-1, 3)).reshape(rc.shape[:-1] + (2,)), np.nan)
+    box[hard] = _clipped_extent(camera, rc, Vall, extra[hard])
     return box
 
 
@@ -300,7 +309,9 @@ def _clipped_extent(camera: Camera, rings_c: np.ndarray, V: np.ndarray, extra: n
     for cx, cy in corners:
         with np.errstate(divide="ignore", invalid="ignore"):
             cross = e_ok & ((y0 > cy) != (y1 > cy)) & (cx < x0 + (cy - y0) * (x1 - x0) / (y1 - y0))
-        inside.append(np.any(np.sum(cross, axis=-1) % 2 == 1, axis=1))  # (K,)
+        odd = np.sum(cross, axis=-1) % 2 == 1  # (K, R): inside ring r
+        on_frame = odd[:, :2] & ~odd[:, 2:4] if R == 4 else odd  # outer face f minus its opening
+        inside.append(np.any(on_frame, axis=1))  # (K,)
     inside = np.stack(inside, axis=-1)  # (K, 4)
     cin = np.where(inside[..., None], corners[None], np.nan)
     pts = np.concatenate([CA.reshape(K, -1, 2), CB.reshape(K, -1, 2), cin, extra], axis=1)
