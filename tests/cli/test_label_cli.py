@@ -7,7 +7,6 @@ import sys
 import types
 
 import pandas as pd
-import pytest
 
 from gatepose.cli.main import build_parser, main
 from gatepose.dataset.labels import read_labels

@@ -6,10 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from gatepose import geometry as geo
 from gatepose.errors import ConfigError, InputError
 from gatepose.dataset import tii
-from gatepose.dataset.labels import read_labels
 from gatepose.containers import Flight, GateLabel
 from tests.factories import make_flight, make_flight_dir
 
