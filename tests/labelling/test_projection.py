@@ -318,3 +318,14 @@ def test_boxes_match_the_renderers_gate_mask():
             np.testing.assert_allclose(p.box_xyxy[n, g], ref, atol=2.5, err_msg=f"frame {n} gate {g}")
             checked.append(n)
     assert len(checked) >= 6 and {4, 8, 124, 128} <= set(checked), checked  # incl. flying through gates
+
+
+def test_time_offset_never_bridges_a_long_dropout():
+    from tests.factories import make_flight
+
+    f = make_flight(60, fps=125.0, nan_rows=[20, 21, 22, 23, 24])  # a 48 ms gap of valid rows
+    cam, T_b_c = camera_for_flight(f.name), load_T_b_c(flight_name=f.name)
+    p = project_flight(f, cam, T_b_c, time_offset_s=0.004)  # half a period
+    ok = p.frame_ok
+    assert not ok[19]  # t_19 + 4 ms falls inside the gap 19 -> 25
+    assert ok[18] and ok[25] and not ok[20:25].any()

@@ -66,8 +66,9 @@ def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray,
     """Drone poses at the frames' times shifted by ``time_offset_s``: ``(T_w_b (N, 4, 4), ok (N,))``.
 
     Frame n uses the MoCap pose at ``t_n + time_offset_s`` (s), linear + SLERP
-    interpolated between valid rows; ``ok`` is False for invalid rows and outside the
-    valid rows' time range. With a zero offset the rows are used as they are.
+    interpolated between valid rows; ``ok`` is False for invalid rows, outside the
+    valid rows' time range and inside a gap of valid rows longer than 3 nominal
+    periods. With a zero offset the rows are used as they are.
     """
     ok = flight.valid.copy()
     if time_offset_s == 0.0 or len(flight) == 0:
@@ -89,6 +90,12 @@ def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray,
     for edge in (ts[0], ts[-1]):  # within 1 µs of the first/last row counts as on it (float rounding)
         q = np.where(np.abs(q - edge) < 1e-6, edge, q)
     T, in_range = geo.interpolate_poses(q, ts, flight.T_w_b[idx])
+    if len(ts) >= 2:
+        # no interpolation across a MoCap gap longer than 3 nominal periods
+        gap = 3.0 * float(np.median(np.diff(ts)))
+        i1 = np.clip(np.searchsorted(ts, q, side="left"), 1, len(ts) - 1)
+        exact = np.isclose(ts[i1], q, rtol=0, atol=1e-9) | np.isclose(ts[i1 - 1], q, rtol=0, atol=1e-9)
+        in_range &= exact | (ts[i1] - ts[i1 - 1] <= gap)
     return T, ok & in_range
 
 
