@@ -117,3 +117,50 @@ def test_onnx_model_end_to_end(two_flight_dataset):
     r = kv.validate(model, two_flight_dataset.yaml_path)
     assert r.n_images == 9 and set(r.per_flight) == {"flight-06a-ellipse", "flight-09a-lemniscate"}
     json.dumps(to_jsonable(r))
+
+
+@pytest.fixture(scope="module")
+def tiny_model_dataset(tmp_path_factory):
+    """Flights drawn like the training images of tests/data/tiny-pose.* (H6's test model)."""
+    import cv2
+
+    draw = pytest.importorskip("tests.data.make_tiny_model").draw_gate_image
+    from gatepose.train.dataset_yaml import build_dataset
+
+    root = tmp_path_factory.mktemp("tinymodel")
+    for name, n, seed in (("flight-01a-ellipse", 2, 1), ("flight-06a-ellipse", 16, 6),
+                          ("flight-09a-lemniscate", 16, 9)):
+        rng = np.random.default_rng(seed)
+        d = root / "fl" / name
+        (d / f"camera_{name}").mkdir(parents=True)
+        (d / f"labels_{name}").mkdir()
+        for i in range(n):
+            img, box, corners = draw(rng)
+            cv2.imwrite(str(d / f"camera_{name}" / f"f{i:03d}.jpg"), img)
+            s = np.array([320.0, 240.0])
+            b = np.r_[box[:2] / s, box[2:] / s]
+            kp = " ".join(f"{x:.6f} {y:.6f} 2" for x, y in corners / s)
+            (d / f"labels_{name}" / f"f{i:03d}.txt").write_text(
+                "0 " + " ".join(f"{v:.6f}" for v in b) + f" {kp}\n")
+    return build_dataset([root / "fl"], [], ["flight-06a-ellipse", "flight-09a-lemniscate"],
+                         root / "ds")
+
+
+def test_pt_headline_agrees_with_oks_and_onnx(tiny_model_dataset, tmp_path):
+    """Same network three ways: Ultralytics' validator, oks.py on Ultralytics' predictor,
+    oks.py on GateDetector (ONNX). They differ only in preprocessing."""
+    pt, onnx = Path("tests/data/tiny-pose.pt"), Path("tests/data/tiny-pose.onnx")
+    if not (pt.is_file() and onnx.is_file()):
+        pytest.skip("tests/data/tiny-pose.* not built")
+    pytest.importorskip("ultralytics")
+    r_pt = kv.validate(pt, tiny_model_dataset.yaml_path, sigmas=0.25, out_dir=tmp_path)
+    r_onnx = kv.validate(onnx, tiny_model_dataset.yaml_path, sigmas=0.25)
+    assert r_pt.headline_source == "ultralytics" and r_onnx.headline_source == "gatepose.oks"
+    ours = r_pt.gatepose_oks
+    assert r_pt.box_map50_95 > 0.5  # the model detects the gates (measured 82.0)
+    # 32 images of a weak model: a few borderline matches move mAP by some points.
+    for key in ("box_map50_95", "box_map50", "pose_map50_95", "pose_map50"):
+        assert abs(getattr(r_pt, key) - ours[key]) < 0.06, (key, getattr(r_pt, key), ours[key])
+        assert abs(getattr(r_onnx, key) - ours[key]) < 0.06, (key, getattr(r_onnx, key), ours[key])
+    assert abs(r_pt.corner_median_px - r_onnx.corner_median_px) < 2.0
+    assert r_pt.per_flight.keys() == r_onnx.per_flight.keys()
