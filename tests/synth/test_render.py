@@ -146,8 +146,12 @@ def test_same_scene_same_bytes_and_motion_of_identical_frames(renderers):
     r = renderers[2]
     a, b = r.render(scene), r.render(scene)
     assert np.array_equal(a.image_bgr, b.image_bgr) and np.array_equal(a.gate_mask, b.gate_mask)
-    m = r.render_motion([scene] * 3)
-    assert np.array_equal(m.image_bgr, a.image_bgr)
+    m = r.render_motion([scene] * 3)  # linear path: numpy sensor on the average
+    lin = r.render(scene, keep_linear=True)
+    assert np.array_equal(m.image_bgr, lin.image_bgr) and np.array_equal(m.gate_mask, a.gate_mask)
+    # the fast path (sensor in the GL pass) and the numpy sensor agree up to rounding
+    diff = np.abs(a.image_bgr.astype(int) - lin.image_bgr.astype(int))
+    assert diff.max() <= 2 and diff.mean() < 0.1, (diff.max(), diff.mean())
 
 
 def test_sensor_response_gain_gamma_and_channels_hand_computed():

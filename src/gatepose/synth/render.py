@@ -292,7 +292,7 @@ def _tess_box(lo, hi, cell: float) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(pos), np.concatenate(nrm)
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=512)
 def _gate_soup(model: GateModel, cell: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The solids of :meth:`GateModel.boxes` (the boxes :meth:`GateModel.mesh` is made
     of), tessellated: positions (N, 3), normals (N, 3) in the gate frame, part (N,)."""
@@ -339,8 +339,9 @@ def sensor_response(linear_rgb: np.ndarray, sensor: Sensor, blur_kernel: np.ndar
                     ) -> np.ndarray:
     """8-bit BGR image (H, W, 3) from linear RGB radiance (H, W, 3) float32.
 
-    Order: blur kernel (in linear light, as optics/motion would), gain (auto: mean
-    luminance -> ``auto_target``), shot + read noise, clip, gamma, round. The noise is a
+    Order: blur kernel (in linear light, as optics/motion would), gain (auto: the mean
+    luminance of a ~40x30 pixel grid -> ``auto_target``), shot + read noise, clip, gamma,
+    round. The noise is a
     window of a fixed Gaussian bank at an offset and sign drawn from ``sensor.seed``
     (a fresh 921,600-sample draw per frame cost more than the rest of the sensor).
     """
@@ -350,18 +351,16 @@ def sensor_response(linear_rgb: np.ndarray, sensor: Sensor, blur_kernel: np.ndar
     if blur_kernel is not None:
         img = cv2.filter2D(img, -1, np.asarray(blur_kernel, np.float32), borderType=cv2.BORDER_REFLECT)
     if sensor.gain is None:
-        m = cv2.mean(img)
-        luma = 0.2126 * m[0] + 0.7152 * m[1] + 0.0722 * m[2]
-        gain = float(np.clip(sensor.auto_target / max(luma, 1e-6), *sensor.gain_range))
+        ys, xs = _exposure_grid(*img.shape[:2])
+        gain = _auto_gain(img[ys, xs].reshape(-1, 3).mean(axis=0, dtype=np.float64), sensor)
     else:
         gain = float(sensor.gain)
     img = cv2.multiply(img, (gain, gain, gain, 0.0))
     if sensor.read_noise > 0 or sensor.shot_noise > 0:
         h, w = img.shape[:2]
-        rng = np.random.default_rng(sensor.seed)
-        dy, dx = (int(v) for v in rng.integers(0, 64, 2))
+        dy, dx, flip = _noise_params(sensor)
         noise = _noise_bank(h, w)[dy:dy + h, dx:dx + w]
-        if rng.random() < 0.5:
+        if flip:
             noise = noise[::-1]
         var = cv2.add(cv2.multiply(cv2.max(img, (0.0,) * 4), (sensor.shot_noise,) * 3 + (0.0,)),
                       (sensor.read_noise ** 2,) * 3 + (0.0,))
@@ -460,6 +459,65 @@ void main() {
     o_depth = 2.0 * f * n / ((f + n) - d * (f - n));
 }
 """
+
+
+# The whole sensor in pass 2 (the fast path of Renderer.render): gain, noise from the
+# same bank and offsets as sensor_response, clip, gamma, BGR, 8 bits; the packed id goes
+# to the 8-bit alpha (exact: ids < 256), depth to a float target.
+_FS_FINAL = """
+#version 330
+uniform sampler2D col_tex;
+uniform sampler2D depth_tex;
+uniform sampler2D map_tex;
+uniform sampler2D noise_tex;
+uniform float lod;
+uniform vec2 pin_size;
+uniform float ss;
+uniform vec2 near_far;
+uniform float gain;
+uniform float inv_gamma;
+uniform vec2 noise_rs;      // (read_noise^2, shot_noise)
+uniform ivec2 noise_off;    // (dx, dy) into the bank
+uniform int noise_flip;     // 1: rows reversed
+uniform int noise_on;
+uniform int out_h;
+layout(location = 0) out vec4 o_bgra;
+layout(location = 1) out float o_depth;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    vec2 m = texelFetch(map_tex, p, 0).xy;
+    vec3 c = textureLod(col_tex, (m + 0.5) / pin_size, lod).rgb * gain;
+    ivec2 q = clamp(ivec2(floor((m + 0.5) * ss)), ivec2(0), textureSize(col_tex, 0) - 1);
+    float id = texelFetch(col_tex, q, 0).a;
+    float d = texelFetch(depth_tex, q, 0).r * 2.0 - 1.0;
+    float n = near_far.x, f = near_far.y;
+    if (noise_on == 1) {
+        int row = noise_flip == 1 ? out_h - 1 - p.y : p.y;
+        vec3 z = texelFetch(noise_tex, ivec2(p.x, row) + noise_off, 0).rgb;
+        c += sqrt(noise_rs.x + noise_rs.y * max(c, 0.0)) * z;
+    }
+    c = pow(clamp(c, 0.0, 1.0), vec3(inv_gamma));
+    o_bgra = vec4(c.b, c.g, c.r, id / 255.0);
+    o_depth = 2.0 * f * n / ((f + n) - d * (f - n));
+}
+"""
+
+
+def _exposure_grid(h: int, w: int) -> tuple[slice, slice]:
+    """The pixels auto exposure averages: a ~40x30 grid of pixels (rows, cols slices)."""
+    sy, sx = max(1, h // 30), max(1, w // 40)
+    return slice(sy // 2, h, sy), slice(sx // 2, w, sx)
+
+
+def _auto_gain(mean_rgb, sensor: "Sensor") -> float:
+    luma = 0.2126 * mean_rgb[0] + 0.7152 * mean_rgb[1] + 0.0722 * mean_rgb[2]
+    return float(np.clip(sensor.auto_target / max(float(luma), 1e-6), *sensor.gain_range))
+
+
+def _noise_params(sensor: "Sensor") -> tuple[int, int, bool]:
+    rng = np.random.default_rng(sensor.seed)
+    dy, dx = (int(v) for v in rng.integers(0, 64, 2))
+    return dy, dx, bool(rng.random() < 0.5)
 
 
 # ------------------------------------------------------------------------ renderer
@@ -596,6 +654,28 @@ class Renderer:
         pd["pin_size"].value = (float(Wp), float(Hp))
         pd["ss"].value = float(s)
         pd["near_far"].value = (self.near_m, self.far_m)
+        pf = ctx.program(vertex_shader=_VS_QUAD, fragment_shader=_FS_FINAL)
+        g["prog_final"] = pf
+        g["quad_vao_final"] = ctx.vertex_array(pf, [(g["quad_vbo"], "2f", "in_xy")])
+        pf["col_tex"].value, pf["depth_tex"].value, pf["map_tex"].value, pf["noise_tex"].value = 0, 1, 2, 4
+        pf["lod"].value = float(np.log2(s))
+        pf["pin_size"].value = (float(Wp), float(Hp))
+        pf["ss"].value = float(s)
+        pf["near_far"].value = (self.near_m, self.far_m)
+        pf["out_h"].value = H
+        g["final_bgra"] = ctx.texture((W, H), 4, dtype="f1")
+        g["fbo_final"] = ctx.framebuffer([g["final_bgra"], g["out_depth"]])
+        bank = _noise_bank(H, W)
+        g["noise"] = ctx.texture((bank.shape[1], bank.shape[0]), 3, data=bank.tobytes(), dtype="f4")
+        g["noise"].filter = (moderngl.NEAREST, moderngl.NEAREST)
+        ys, xs = _exposure_grid(H, W)
+        small = np.ascontiguousarray(self.map_px[ys, xs])
+        g["small_shape"] = small.shape[:2]
+        g["map_small"] = ctx.texture((small.shape[1], small.shape[0]), 2, data=small.tobytes(), dtype="f4")
+        g["map_small"].filter = (moderngl.NEAREST, moderngl.NEAREST)
+        g["fbo_small"] = ctx.framebuffer([ctx.texture((small.shape[1], small.shape[0]), 4, dtype="f4"),
+                                          ctx.texture((small.shape[1], small.shape[0]), 1, dtype="f4")])
+        g["buf_bgra"] = bytearray(W * H * 4)
         ts = TEXTURE_SIZE
         tex = ctx.texture_array((ts, ts, _MAX_LAYERS), 3, dtype="f1")
         tex.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
@@ -720,15 +800,18 @@ class Renderer:
         return np.concatenate(rows) if rows else np.zeros((0, 15), np.float32)
 
     # ------------------------------------------------------------------ drawing
-    def _draw(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-        """Linear colour (H, W, 3) float32 and aux (H, W, 2) float32 (packed id, depth)."""
+    def _draw(self, scene: Scene, final: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Pass 1 + pass 2. ``final=False``: linear colour (H, W, 3) float32 and aux
+        (H, W, 2) float32 (packed id, depth). ``final=True``: the sensor runs in pass 2:
+        BGRA (H, W, 4) uint8 (alpha = packed id) and depth (H, W) float32."""
         g = self._ensure_gl()
         if g["thread"] != threading.get_ident():
             raise RuntimeError("a Renderer must be used by the thread that created its GL context")
         with g["ctx"]:  # make this Renderer's context current
-            return self._draw_current(scene, g)
+            self._pass1(scene, g)
+            return self._pass2_final(scene, g) if final else self._pass2_linear(g)
 
-    def _draw_current(self, scene: Scene, g) -> tuple[np.ndarray, np.ndarray]:
+    def _pass1(self, scene: Scene, g) -> None:
         import moderngl
 
         ctx = g["ctx"]
@@ -765,9 +848,13 @@ class Renderer:
         if self.supersample > 1:
             g["col"].build_mipmaps(0, int(np.log2(self.supersample)))
         ctx.disable(moderngl.DEPTH_TEST)
-        g["fbo_out"].use()
         g["col"].use(0)
         g["depth"].use(1)
+
+    def _pass2_linear(self, g) -> tuple[np.ndarray, np.ndarray]:
+        import moderngl
+
+        g["fbo_out"].use()
         g["map"].use(2)
         g["quad_vao"].render(moderngl.TRIANGLES, vertices=3)
         W, H = self.camera.width, self.camera.height
@@ -776,6 +863,40 @@ class Renderer:
         out = np.frombuffer(g["buf_col"], np.float32).reshape(H, W, 4)
         depth = np.frombuffer(g["buf_depth"], np.float32).reshape(H, W)
         return out[..., :3].copy(), np.stack([out[..., 3], depth], axis=-1)
+
+    def _pass2_final(self, scene: Scene, g) -> tuple[np.ndarray, np.ndarray]:
+        import moderngl
+
+        sensor = scene.sensor
+        if sensor.gain is None:  # auto exposure from the ~40x30 grid, same as sensor_response
+            g["fbo_small"].use()
+            g["map_small"].use(2)
+            g["quad_vao"].render(moderngl.TRIANGLES, vertices=3)
+            h, w = g["small_shape"]
+            small = np.frombuffer(g["fbo_small"].read(components=4, attachment=0, dtype="f4"),
+                                  np.float32).reshape(h * w, 4)
+            gain = _auto_gain(small[:, :3].mean(axis=0, dtype=np.float64), sensor)
+        else:
+            gain = float(sensor.gain)
+        pf = g["prog_final"]
+        pf["gain"].value = gain
+        pf["inv_gamma"].value = 1.0 / float(sensor.gamma)
+        noisy = sensor.read_noise > 0 or sensor.shot_noise > 0
+        pf["noise_on"].value = 1 if noisy else 0
+        dy, dx, flip = _noise_params(sensor)
+        pf["noise_off"].value = (dx, dy)
+        pf["noise_flip"].value = 1 if flip else 0
+        pf["noise_rs"].value = (float(sensor.read_noise) ** 2, float(sensor.shot_noise))
+        g["fbo_final"].use()
+        g["map"].use(2)
+        g["noise"].use(4)
+        g["quad_vao_final"].render(moderngl.TRIANGLES, vertices=3)
+        W, H = self.camera.width, self.camera.height
+        g["fbo_final"].read_into(g["buf_bgra"], components=4, attachment=0, dtype="f1")
+        g["fbo_final"].read_into(g["buf_depth"], components=1, attachment=1, dtype="f4")
+        bgra = np.frombuffer(g["buf_bgra"], np.uint8).reshape(H, W, 4).copy()
+        depth = np.frombuffer(g["buf_depth"], np.float32).reshape(H, W).copy()
+        return bgra, depth
 
     def _masks(self, aux: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         packed = np.rint(aux[..., 0]).astype(np.int32)
@@ -795,11 +916,27 @@ class Renderer:
         return RenderResult(img, gate, depth, part, col)
 
     def render(self, scene: Scene, keep_linear: bool = False) -> RenderResult:
-        """Render ``scene`` to a :class:`RenderResult` (image through the sensor model)."""
-        col, aux = self._draw(scene)
-        gate, part, depth = self._masks(aux)
-        img = sensor_response(col, scene.sensor, scene.blur_kernel)
-        return RenderResult(img, gate, depth, part, col if keep_linear else None)
+        """Render ``scene`` to a :class:`RenderResult` (image through the sensor model).
+
+        Fast path (``keep_linear=False``): the sensor runs in the GL distortion pass and
+        only 8-bit pixels come back; a blur kernel is then convolved with the 8-bit image
+        (as the thesis did). With ``keep_linear=True`` the linear image comes back and
+        :func:`sensor_response` runs in numpy (kernel in linear light). Both use the same
+        exposure grid and noise; pixels agree to a level or two of rounding.
+        """
+        if keep_linear:
+            col, aux = self._draw(scene)
+            gate, part, depth = self._masks(aux)
+            img = sensor_response(col, scene.sensor, scene.blur_kernel)
+            return RenderResult(img, gate, depth, part, col)
+        bgra, depth = self._draw(scene, final=True)
+        gate, part, depth = self._masks(np.stack([bgra[..., 3].astype(np.float32), depth], axis=-1))
+        img = np.ascontiguousarray(bgra[..., :3])
+        if scene.blur_kernel is not None:
+            import cv2
+
+            img = cv2.filter2D(img, -1, scene.blur_kernel, borderType=cv2.BORDER_REFLECT)
+        return RenderResult(img, gate, depth, part, None)
 
     def render_motion(self, scenes, weights=None, keep_linear: bool = False) -> RenderResult:
         """Physically based motion blur: average sub-frames in linear light.

@@ -162,9 +162,10 @@ def sample_scene(rng: np.random.Generator, config: ScenesConfig = ScenesConfig()
     for _ in range(400):
         if len(gates) == config.n_gates:
             break
-        model = GateModel(inner_side=float(rng.uniform(1.4, 1.6)),
-                          outer_side=float(rng.uniform(2.2, 2.9)),
-                          depth=float(rng.uniform(0.05, 0.2)))
+        # sizes on a grid (cm) so the tessellated meshes are cached
+        model = GateModel(inner_side=float(rng.choice([1.40, 1.45, 1.50, 1.524, 1.55, 1.60])),
+                          outer_side=float(rng.choice([2.2, 2.3, 2.4, 2.5, 2.6, 2.7, 2.8, 2.9])),
+                          depth=float(rng.choice([0.05, 0.08, 0.10, 0.15, 0.20])))
         xy = rng.uniform(-half, half)
         T = _gate_pose(rng, model, xy, arena_mode)
         r = np.hypot(model.outer_side / 2, model.outer_side / 2 + model.stand_height)
@@ -309,7 +310,9 @@ def labels_from_render(scene: Scene, result: RenderResult, camera: Camera, min_f
            "box_xyxy": np.full((G, 4), np.nan), "labelled": np.zeros(G, bool), "behind": np.zeros(G, bool),
            "frame_px": np.zeros(G, int)}
     labels = []
-    frame_all = result.part_mask == PART_FRAME
+    frame_gate = np.where(result.part_mask == PART_FRAME, result.gate_mask, -1).ravel()
+    flat = np.flatnonzero(frame_gate >= 0)  # one pass over the image for all gates
+    flat_gate = frame_gate[flat]
     for i, g in enumerate(scene.gates):
         T_c_g = T_c_w @ g.T_w_g
         corners_c = transform_points(T_c_g, g.model.inner_corners())
@@ -317,7 +320,8 @@ def labels_from_render(scene: Scene, result: RenderResult, camera: Camera, min_f
         behind = transform_points(invert(T_c_g), np.zeros((1, 3)))[0, 0] > 0  # camera on +x side
         if behind:
             pix, vis = pix[BEHIND_PERM], vis[BEHIND_PERM]
-        vs, us = np.nonzero((result.gate_mask == i) & frame_all)
+        sel = flat[flat_gate == i]
+        vs, us = sel // W, sel % W
         out["frame_px"][i] = len(us)
         out["behind"][i] = behind
         out["corners_px"][i], out["visibility"][i] = pix, vis
