@@ -9,10 +9,11 @@ hover_s: 0.5
 speed_scale: 1.0
 # Generation order: the test flights (06 ellipse low light, 09 lemniscate high blur) first.
 flights: [6, 9, 1, 2, 3, 4, 5, 7, 8, 10, 11, 12]
-# Rendering: no supersampling, physical motion blur with one sub-frame per 2 px of image
-# motion during the exposure (2 ms normal, 6 ms high blur), at most 8 sub-frames.
+# Rendering: no supersampling, physical motion blur with one sub-frame per 4 px of image
+# motion during the exposure (2 ms normal, 6 ms high blur), at most 4 sub-frames, the gaps
+# between them filled by a line kernel along the motion (CPU time: see docs/simulator.md).
 supersample: 1
-max_subframes: 8
-px_per_subframe: 2.0
+max_subframes: 4
+px_per_subframe: 4.0
 jpeg_quality: 90
 chunk: 16

@@ -62,8 +62,8 @@ class BenchmarkConfig:
     speed_scale: float = 1.0
     flights: tuple = (6, 9, 1, 2, 3, 4, 5, 7, 8, 10, 11, 12)
     supersample: int = 1
-    max_subframes: int = 8
-    px_per_subframe: float = 2.0
+    max_subframes: int = 4
+    px_per_subframe: float = 4.0
     jpeg_quality: int = 90
     chunk: int = 16
 

@@ -22,7 +22,8 @@ With :meth:`FlightErrors.none` the two coincide and ``project_labels`` of the CS
 Lighting ``high|medium|low`` sets the lights and exposure target; blur ``high|normal``
 the exposure time, rendered as physical motion blur: sub-frames along the true camera
 motion during the exposure, averaged in linear light (:meth:`Renderer.render_motion`),
-as many as the image motion needs (``px_per_subframe``, capped by ``max_subframes``).
+as many as the image motion needs (``px_per_subframe``, capped by ``max_subframes``),
+the gap between two sub-frames filled by a short line kernel along the motion.
 
 Frames are rendered in chunks by :func:`gatepose.parallel.run_tasks` (process pool or
 Dask), each frame deterministic for (seed, frame index), resumable (a frame whose JPEG
@@ -47,7 +48,7 @@ from gatepose.synth.track import TrackLayout, default_track, gate_deformations, 
 from gatepose.synth.trajectories import TRAJECTORIES, Trajectory, TrajectoryConfig
 
 __all__ = ["LIGHTING", "BLUR", "EXPOSURE_S", "FlightErrors", "FlightSimConfig", "FlightSimResult",
-           "FlightPlan", "plan_flight", "simulate_flight", "full_duration_s"]
+           "FlightPlan", "plan_flight", "simulate_flight", "full_duration_s", "render_visibility", "line_kernel"]
 
 log = logging.getLogger(__name__)
 
@@ -158,8 +159,8 @@ class FlightSimConfig:
     errors: FlightErrors = field(default_factory=FlightErrors)
     jpeg_quality: int = 90
     supersample: int = 1
-    px_per_subframe: float = 2.0
-    max_subframes: int = 8
+    px_per_subframe: float = 4.0
+    max_subframes: int = 4
     chunk: int = 16
     write_500hz: bool = True
     render: bool = True
@@ -406,34 +407,72 @@ def _scene_template(plan: FlightPlan):
     return Scene(plan.T_w_c_true[0], gates, lights, hall, ambient_rgb=(L["ambient"],) * 3, sensor=sensor)
 
 
-def _subframe_times(plan: FlightPlan) -> list[np.ndarray]:
-    """Per frame, the sub-frame times (s) over the exposure (symmetric about the frame time)."""
+def _subframe_times(plan: FlightPlan) -> tuple[list[np.ndarray], np.ndarray]:
+    """Per frame, the sub-frame times (s) over the exposure (symmetric about the frame time)
+    and the residual blur ``(N, 3)``: (length px, direction x, direction y).
+
+    The image motion during the exposure is the largest displacement of a gate corner
+    (true camera), or the rotation's motion at the image centre, whichever is larger.
+    Sub-frames are spaced ``px_per_subframe`` apart, at most ``max_subframes``; the gap
+    left between two sub-frames (motion / n) is filled by a line kernel along the mean
+    corner motion, so a capped number of sub-frames still gives a continuous streak.
+    """
     cfg = plan.config
     exp = EXPOSURE_S[cfg.blur]
     t = plan.t_traj_s
-    # image motion during the exposure: corners of every gate, true camera
     Tm = plan.trajectory.sample(t - exp / 2).T_w_b @ plan.T_b_c_true
     Tp = plan.trajectory.sample(t + exp / 2).T_w_b @ plan.T_b_c_true
     corners = (np.einsum("gij,kj->gki", plan.T_w_g_true[:, :3, :3], plan.track.gate_model.inner_corners())
                + plan.T_w_g_true[:, None, :3, 3]).reshape(-1, 3)
     cam = plan.camera_true
-    motion = np.zeros(len(t))
-    for T0, T1, out in ((Tm, Tp, motion),):
-        pc0 = np.einsum("nij,kj->nki", geo.invert(T0)[:, :3, :3], corners) + geo.invert(T0)[:, None, :3, 3]
-        pc1 = np.einsum("nij,kj->nki", geo.invert(T1)[:, :3, :3], corners) + geo.invert(T1)[:, None, :3, 3]
-        p0, ok0 = cam.project(pc0.reshape(-1, 3))
-        p1, ok1 = cam.project(pc1.reshape(-1, 3))
-        d = np.where(ok0 & ok1, np.linalg.norm(p1 - p0, axis=1), 0.0).reshape(len(t), -1)
-        out[:] = d.max(axis=1)
-    # plus the background's rotational motion at the image centre (focal length x angle)
+    n = len(t)
+    Ti0, Ti1 = geo.invert(Tm), geo.invert(Tp)
+    pc0 = np.einsum("nij,kj->nki", Ti0[:, :3, :3], corners) + Ti0[:, None, :3, 3]
+    pc1 = np.einsum("nij,kj->nki", Ti1[:, :3, :3], corners) + Ti1[:, None, :3, 3]
+    p0, ok0 = cam.project(pc0.reshape(-1, 3))
+    p1, ok1 = cam.project(pc1.reshape(-1, 3))
+    ok = (ok0 & ok1).reshape(n, -1)
+    dp = np.where(ok[..., None], (p1 - p0).reshape(n, -1, 2), 0.0)
+    motion = np.linalg.norm(dp, axis=2).max(axis=1)
+    # the background's rotational motion at the image centre (focal length x angle)
     R_rel = np.einsum("nji,njk->nik", Tm[:, :3, :3], Tp[:, :3, :3])
-    motion = np.maximum(motion, geo.rotation_angle(R_rel) * float(cam.K[1, 1]))
+    rot_px = geo.rotation_angle(R_rel) * float(cam.K[1, 1])
+    # direction: mean corner motion, else the rotation's image-centre motion
+    c = np.array([cam.K[0, 2], cam.K[1, 2]])
+    ray = np.einsum("nij,j->ni", R_rel, np.array([0.0, 0.0, 1.0]))  # optical axis of t- seen at t+
+    ctr, _ = cam.project(ray, require_in_image=False)
+    d_rot = np.nan_to_num(c - ctr)
+    d = np.where(ok.any(axis=1)[:, None], dp.sum(axis=1), d_rot)
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    d = np.where(norm > 1e-9, d / np.maximum(norm, 1e-9), np.array([1.0, 0.0]))
+    motion = np.maximum(motion, rot_px)
     n_sub = np.clip(np.ceil(motion / cfg.px_per_subframe), 1, cfg.max_subframes).astype(int)
+    residual = np.c_[motion / n_sub, d]
     out = []
-    for k in range(len(t)):
+    for k in range(n):
         m = n_sub[k]
         out.append(t[k] + ((np.arange(m) + 0.5) / m - 0.5) * exp if m > 1 else np.array([t[k]]))
-    return out
+    return out, residual
+
+
+def line_kernel(length_px: float, direction_xy) -> np.ndarray | None:
+    """A normalised (k, k) line kernel of ``length_px`` along ``direction_xy`` (2,), or None
+    when shorter than 1 px (nothing to blur). Anti-aliased: sampled at 1/4 px steps."""
+    if not length_px >= 1.0:
+        return None
+    k = int(np.ceil(length_px)) | 1
+    ker = np.zeros((k, k), np.float32)
+    dx, dy = np.asarray(direction_xy, float) / max(np.linalg.norm(direction_xy), 1e-12)
+    h = (k - 1) / 2
+    for s in np.linspace(-length_px / 2, length_px / 2, int(4 * length_px) + 1):
+        x, y = h + s * dx, h + s * dy
+        x0, y0 = int(np.floor(x)), int(np.floor(y))
+        fx, fy = x - x0, y - y0
+        for (xi, yi, w) in ((x0, y0, (1 - fx) * (1 - fy)), (x0 + 1, y0, fx * (1 - fy)),
+                            (x0, y0 + 1, (1 - fx) * fy), (x0 + 1, y0 + 1, fx * fy)):
+            if 0 <= xi < k and 0 <= yi < k:
+                ker[yi, xi] += w
+    return ker / ker.sum()
 
 
 def _true_labels(plan: FlightPlan):
@@ -542,10 +581,12 @@ def _render_chunk(task: dict) -> list:
         sensor = replace(template.sensor, seed=int(fr["noise_seed"]))
         subs = fr["T_w_c_subs"]
         mid = len(subs) // 2
+        rb = fr.get("residual_blur")
+        ker = None if rb is None else line_kernel(float(rb[0]), rb[1:])
         if len(subs) == 1:
-            res = renderer.render(replace(template, T_w_c=subs[mid], sensor=sensor))
+            res = renderer.render(replace(template, T_w_c=subs[mid], sensor=sensor, blur_kernel=ker))
         else:
-            scenes = [replace(template, T_w_c=T, sensor=sensor) for T in subs]
+            scenes = [replace(template, T_w_c=T, sensor=sensor, blur_kernel=ker) for T in subs]
             res = renderer.render_motion(scenes)
         labels = fr["labels"]
         vis = render_visibility(labels, fr["corner_depth"], res.gate_mask, res.depth_m, fr["gate_index"])
@@ -641,7 +682,7 @@ def simulate_flight(out_root: str | Path, config: FlightSimConfig = FlightSimCon
             top_speed_m_s=float(np.max(np.linalg.norm(plan.trajectory.sample(plan.t_traj_s).velocity, axis=1))),
             labels=int(sum(len(x) for x in proj.labels)), dropout_rows=int(np.sum(~plan.valid)),
             mean_subframes=0.0, seconds=time.perf_counter() - t_start, fps=0.0, config=_config_dict(cfg))
-    subs_t = _subframe_times(plan)
+    subs_t, residual = _subframe_times(plan)
     names = plan.img_filenames
     frames = []
     todo = []
@@ -665,6 +706,7 @@ def simulate_flight(out_root: str | Path, config: FlightSimConfig = FlightSimCon
         frames.append({"index": k, "img_path": str(layout.camera_dir / names[k]),
                        "label_path": str(layout.label_path(names[k])), "T_w_c_subs": Ts,
                        "noise_seed": int(cfg.seed) * 1_000_003 + k, "labels": labs,
+                       "residual_blur": residual[k],
                        "corner_depth": [zc[k, g] for g in gidx], "gate_index": gidx})
     scene = _scene_template(plan)
     tasks = [{"camera": plan.camera_true, "supersample": cfg.supersample, "scene": scene,

@@ -213,8 +213,8 @@ class Trajectory:
         self.length_m = L
         scale = float(config.speed_scale)
         # 1) envelope over arc length
-        ds = 0.002
-        s = np.arange(0.0, L + ds / 2, ds)
+        s = np.linspace(0.0, L, int(round(L / 0.002)) + 1)  # every sample inside [0, L]
+        ds = float(s[1] - s[0])
         if kind == "ellipse":
             knots_s = np.array([0.0, L / 2, L])
             knots_v = np.array([0.0, config.top_speed, 0.0])
@@ -225,7 +225,7 @@ class Trajectory:
             v_list = [kv[min(i, len(kv) - 1)] for i in range(n_half)] + [0.0]
             knots_s = np.arange(n_half + 1) * half
             knots_v = np.array(v_list, dtype=float)
-        env = np.empty_like(s)
+        env = np.zeros_like(s)
         for k in range(len(knots_s) - 1):
             ss, vv = _scurve(knots_v[k], knots_v[k + 1], knots_s[k + 1] - knots_s[k])
             m = (s >= knots_s[k]) & (s <= knots_s[k + 1])
