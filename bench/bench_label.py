@@ -47,39 +47,49 @@ def main(argv: list[str] | None = None) -> int:
     T_b_c = load_T_b_c(flight_name=flight.name)
     gm = GateModel()
     project_labels(flight, cam, T_b_c, gm)  # warm-up (imports, caches)
-    proj_s = []
+    proj_s, proj_cpu = [], []
     for _ in range(args.repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         labels = project_labels(flight, cam, T_b_c, gm)
         proj_s.append(time.perf_counter() - t)
+        proj_cpu.append(time.process_time() - c)
     n_labels = sum(len(x) for x in labels)
     vis = np.concatenate([lb.visibility for x in labels for lb in x]) if n_labels else np.zeros(0, int)
 
-    job_s = []
+    job_s, job_cpu = [], []
     with tempfile.TemporaryDirectory() as tmp:
         d = make_flight_dir(tmp, n_frames=args.frames, n_gates=args.gates)
         for _ in range(max(1, args.repeat // 2)):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             res = label_flight(d)
             job_s.append(time.perf_counter() - t)
+            job_cpu.append(time.process_time() - c)
+    try:
+        import os
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        load = float("nan")
 
     rows = [
-        ("project_labels (in memory)", statistics.median(proj_s), min(proj_s)),
-        ("label_flight (CSV -> TXT + COCO)", statistics.median(job_s), min(job_s)),
+        ("project_labels (in memory)", statistics.median(proj_s), min(proj_s), statistics.median(proj_cpu)),
+        ("label_flight (CSV -> TXT + COCO)", statistics.median(job_s), min(job_s), statistics.median(job_cpu)),
     ]
     print(f"labelling {args.frames} frames x {args.gates} gates: {n_labels} gate labels, corners "
-          f"v2={int(np.sum(vis == 2))} v1={int(np.sum(vis == 1))} v0={int(np.sum(vis == 0))}")
-    print(f"{'step':36s} {'median s':>9s} {'min s':>9s} {'frames/s':>10s}")
-    for name, med, mn in rows:
-        print(f"{name:36s} {med:9.3f} {mn:9.3f} {args.frames / med:10.0f}")
+          f"v2={int(np.sum(vis == 2))} v1={int(np.sum(vis == 1))} v0={int(np.sum(vis == 0))}; "
+          f"load average {load:.1f}")
+    print(f"{'step':36s} {'median s':>9s} {'min s':>9s} {'cpu s':>9s} {'frames/s':>10s}")
+    for name, med, mn, cpu in rows:
+        print(f"{name:36s} {med:9.3f} {mn:9.3f} {cpu:9.3f} {args.frames / med:10.0f}")
     limit_ok = statistics.median(proj_s) < 2.0
     print(f"issue 2 limit (< 2 s for project_labels): {'PASS' if limit_ok else 'FAIL'}")
     out = {
         "frames": args.frames, "gates": args.gates, "repeat": args.repeat, "gate_labels": n_labels,
         "corners": {"v2": int(np.sum(vis == 2)), "v1": int(np.sum(vis == 1)), "v0": int(np.sum(vis == 0))},
-        "project_labels_s": {"median": statistics.median(proj_s), "min": min(proj_s), "all": proj_s},
+        "project_labels_s": {"median": statistics.median(proj_s), "min": min(proj_s), "all": proj_s,
+                             "cpu_median": statistics.median(proj_cpu)},
         "label_flight_s": {"median": statistics.median(job_s), "min": min(job_s), "all": job_s,
-                           "projection_s": res.projection_seconds},
+                           "cpu_median": statistics.median(job_cpu), "projection_s": res.projection_seconds},
+        "load_average_1min": load,
         "limit_s": 2.0, "pass": limit_ok,
         "machine": "2-core Sapphire Rapids CPU, shared/contended", "python": platform.python_version(),
         "command": "python bench/bench_label.py " + " ".join(argv if argv is not None else sys.argv[1:]),

@@ -43,14 +43,16 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``).
 
     The temp name carries the process and thread id, so parallel writers never share one.
+    (Plain string paths: this runs once per label file, thousands of times per flight.)
     """
-    path = Path(path)
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp"
+    path = os.fspath(path)
+    head, tail = os.path.split(path)
+    tmp = os.path.join(head, f".{tail}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         try:
             f = open(tmp, "w", encoding="utf-8", newline="\n")
         except FileNotFoundError:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            os.makedirs(head or ".", exist_ok=True)
             f = open(tmp, "w", encoding="utf-8", newline="\n")
         with f:
             f.write(text)
@@ -117,8 +119,7 @@ def read_labels(path: str | Path, width: int = 640, height: int = 480) -> list[G
     return labels
 
 
-def _norm(v: float, lo: float = 0.0, hi: float = 1.0) -> float:
-    return min(max(float(v), lo), hi)
+_LINE_FMT = "%d " + " ".join(["%.6f"] * 4) + " " + " ".join(["%.6f %.6f %d"] * 4)
 
 
 def format_label_line(label: GateLabel, width: int = 640, height: int = 480) -> str:
@@ -127,14 +128,16 @@ def format_label_line(label: GateLabel, width: int = 640, height: int = 480) -> 
     Corners with visibility 0 are written as ``0 0 0``. Values are clipped to [0, 1]
     (a visible corner lies in ``[0, width)``, so clipping only removes rounding noise).
     """
-    cx, cy, w, h = label.box_xywh
-    out = [str(int(label.class_id)), *(f"{_norm(x):.6f}" for x in (cx / width, cy / height, w / width, h / height))]
-    for (x, y), v in zip(label.corners_px, label.visibility):
-        if v == 0:
-            out += ["0.000000", "0.000000", "0"]
-        else:
-            out += [f"{_norm(x / width):.6f}", f"{_norm(y / height):.6f}", str(int(v))]
-    return " ".join(out)
+    # plain Python floats: numpy on 4-element arrays costs more than it saves here
+    cx, cy, w, h = label.box_xywh.tolist()
+    vals = [int(label.class_id), _clip01(cx / width), _clip01(cy / height), _clip01(w / width), _clip01(h / height)]
+    for (x, y), v in zip(label.corners_px.tolist(), label.visibility.tolist()):
+        vals += [_clip01(x / width), _clip01(y / height), v] if v else [0.0, 0.0, 0]
+    return _LINE_FMT % tuple(vals)
+
+
+def _clip01(v: float) -> float:
+    return 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
 
 
 def write_labels(path: str | Path, labels: Iterable[GateLabel], width: int = 640, height: int = 480) -> Path:

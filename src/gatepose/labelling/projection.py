@@ -19,6 +19,7 @@ image. A gate is kept when at least ``min_corners_in_image`` corners are in the 
 from __future__ import annotations
 
 import logging
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -259,8 +260,10 @@ def _visible_extent(camera: Camera, rings_c: np.ndarray, extra_px: np.ndarray) -
         return box
     hard = ~simple
     rc = rings_c[hard]
-    Vall = np.where((rc[..., 2] > _Z_NEAR)[..., None],
-                    _box_pixels(camera, rc.reshape(-1, 3)).reshape(rc.shape[:-1] + (2,)), np.nan)
+    inner = rc[:, 2:]  # the outer outlines are projected already
+    Vin = np.where((inner[..., 2] > _Z_NEAR)[..., None],
+                   _box_pixels(camera, inner.reshape(-1, 3)).reshape(inner.shape[:-1] + (2,)), np.nan)
+    Vall = np.concatenate([V[hard], Vin], axis=1)
     box[hard] = _clipped_extent(camera, rc, Vall, extra[hard])
     return box
 
@@ -464,7 +467,7 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
     from tqdm import tqdm
 
     from gatepose.dataset.coco import write_coco_keypoints
-    from gatepose.dataset.labels import write_labels
+    from gatepose.dataset.labels import atomic_write_text, format_label_line
     from gatepose.dataset.tii import FlightLayout, dropout_counts, extrinsics_key_for, load_T_b_c, read_flight
 
     t0 = time.perf_counter()
@@ -488,9 +491,11 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
     write = proj.frame_ok & has_img
     images, per_image = [], []
     cam_dir_name = layout.camera_dir.name
+    out_s = os.fspath(out)  # plain strings in the per-frame loop (pathlib costs ~0.1 ms a call)
     for i in tqdm(np.flatnonzero(write), desc=f"label {flight.name}", unit="frame", disable=None, leave=False):
         name = flight.image_paths[i].name
-        write_labels(out / (name.rsplit(".", 1)[0] + ".txt"), proj.labels[i], cam.width, cam.height)
+        text = "".join(format_label_line(lb, cam.width, cam.height) + "\n" for lb in proj.labels[i])
+        atomic_write_text(os.path.join(out_s, name.rsplit(".", 1)[0] + ".txt"), text)
         images.append({"id": int(i) + 1, "file_name": f"{cam_dir_name}/{name}"})
         per_image.append(proj.labels[i])
     cpath = None
