@@ -154,3 +154,26 @@ def test_cli_export_json_and_error(tiny_pt, tmp_path, capsys):
     rc = main(["export", "--model", str(tmp_path / "missing.pt")])
     assert rc == InputError.exit_code
     assert "missing.pt" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_int8_onnx_export_with_calibration_data(tiny_pt, tmp_path, gate_images, exported_96):
+    from tests.data.make_tiny_model import write_dataset
+
+    from gatepose.runtime.detector import GateDetector
+
+    data = write_dataset(tmp_path / "ds", seed=3)
+    res = export_model(tiny_pt, imgsz=96, int8=True, data=data, out=tmp_path / "tiny_96_int8.onnx")
+    assert res.precision == "int8" and res.model_path.is_file()
+    assert json.loads(res.metadata_path.read_text())["precision"] == "int8"
+    # INT8 weights are about 4x smaller than fp32
+    assert res.model_path.stat().st_size < 0.5 * exported_96.model_path.stat().st_size
+    a = GateDetector(exported_96.model_path, threads=1)
+    b = GateDetector(res.model_path, threads=1)
+    found = 0
+    for img in gate_images:
+        da, db = a.detect(img), b.detect(img)
+        if da and db:
+            found += 1
+            assert np.abs(da[0].corners_px - db[0].corners_px).max() < 10.0  # quantised, not broken
+    assert found >= 1

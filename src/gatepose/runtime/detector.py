@@ -141,7 +141,6 @@ class GateDetector:
         self.input_hw = self._input_hw(imgsz)
         self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
         self.clip_corners = bool(clip_corners)
-        self._buf = np.empty((*self.input_hw, 3), np.uint8)
 
     def _input_hw(self, imgsz) -> tuple[int, int]:
         fixed = self.backend.input_hw
@@ -168,7 +167,7 @@ class GateDetector:
             raise InputError(f"image must be an (h, w, 3) uint8 BGR array, got shape {shape}")
         if image_bgr.dtype != np.uint8:
             raise InputError(f"image must be uint8, got {image_bgr.dtype}")
-        lb, params = letterbox(image_bgr, self.input_hw, out=self._buf)
+        lb, params = letterbox(image_bgr, self.input_hw)  # fresh buffers: thread-safe
         return to_input_tensor(lb, self.backend.input_dtype), params
 
     def infer(self, x: np.ndarray) -> np.ndarray:

@@ -96,12 +96,20 @@ def letterbox(image_bgr: np.ndarray, input_hw: tuple[int, int] | int,
 
 
 def to_input_tensor(images_bgr: list[np.ndarray] | np.ndarray, dtype=np.float32) -> np.ndarray:
-    """(B, H, W, 3) uint8 BGR letterboxed images -> (B, 3, H, W) RGB float in [0, 1]."""
-    batch = np.asarray(images_bgr) if not isinstance(images_bgr, np.ndarray) else images_bgr
+    """(B, H, W, 3) or (H, W, 3) uint8 BGR letterboxed images -> (B, 3, H, W) RGB float in [0, 1].
+
+    One multiply per channel straight into the NCHW buffer (about 2x faster than a
+    transposed ``astype``); values within 1 ulp of Ultralytics' float32 ``x / 255``.
+    """
+    batch = images_bgr if isinstance(images_bgr, np.ndarray) else np.asarray(images_bgr)
     if batch.ndim == 3:
         batch = batch[None]
-    x = batch[..., ::-1].transpose(0, 3, 1, 2).astype(np.float32)
-    x *= np.float32(1.0 / 255.0)
+    n, h, w, _ = batch.shape
+    x = np.empty((n, 3, h, w), np.float32)
+    scale = np.float32(1.0 / 255.0)
+    for b in range(n):
+        for c in range(3):  # BGR -> RGB
+            np.multiply(batch[b, :, :, 2 - c], scale, out=x[b, c], dtype=np.float32)
     return x if dtype is np.float32 else x.astype(dtype)
 
 
