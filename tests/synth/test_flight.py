@@ -18,8 +18,8 @@ from gatepose.synth.flight import FlightErrors, FlightSimConfig, plan_flight, re
 from gatepose.synth.mocap import MocapConfig
 from gatepose.synth.track import FLIGHT_GATE_MODEL
 
-# a tiny flight that starts in motion with gates in view (0.25 s, 30 frames)
-TINY = dict(trajectory="ellipse", lighting="medium", blur="high", duration_s=0.25, speed_scale=0.3,
+# a tiny flight that starts in motion with gates in view (0.2 s, 24 frames)
+TINY = dict(trajectory="ellipse", lighting="medium", blur="high", duration_s=0.2, speed_scale=0.3,
             start_s=5.0, seed=3, progress=False)
 
 
@@ -68,7 +68,7 @@ def test_zero_error_labels_equal_projection_of_the_csv(tiny):
 def test_written_folder_reads_back(tiny):
     root, cfg, res = tiny
     fl = read_flight(res.flight_dir)
-    assert len(fl) == res.frames == 30
+    assert len(fl) == res.frames == 24
     assert list(fl.table.columns) == column_order(fl.gate_ids)
     assert list(fl.gate_ids) == [1, 2, 3, 4]
     assert all(p.exists() for p in fl.image_paths)
@@ -90,9 +90,9 @@ def test_same_seed_same_bytes_and_resume(tiny, tmp_path):
         assert filecmp.cmp(d0 / f, d1 / f, shallow=False), f
     # a run "killed" mid-way: some frames missing, a stray temp file; re-running completes it
     cams = sorted((d1 / f"camera_{cfg.flight_name}").glob("*.jpg"))
-    for p in cams[10:20]:
+    for p in cams[5:15]:
         p.unlink()
-    (d1 / f"labels_{cfg.flight_name}" / cams[25].with_suffix(".txt").name).unlink()
+    (d1 / f"labels_{cfg.flight_name}" / cams[20].with_suffix(".txt").name).unlink()
     resumed = simulate_flight(tmp_path / "a", cfg)
     assert resumed.rendered == 11
     for f in _files(d0):
