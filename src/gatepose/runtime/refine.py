@@ -64,7 +64,9 @@ class RefineConfig:
         inner_edge_ratio: a (channel, polarity) whose mean edge strength reaches this
             fraction of the side's strongest competes; the innermost one wins (the
             silhouette, not the edge between a shaded inner face and the front face).
-        min_contrast: weakest accepted edge (grey levels per pixel of the 0-255 image).
+        min_contrast: weakest accepted edge (linear grey levels per pixel, 0-255 scale).
+        snr: an edge peak must also exceed ``snr`` x the band's noise (robust std of the
+            derivative, per side and channel).
         inlier_px: line inlier distance (undistorted px).
         min_inlier_frac: a side is good when at least this fraction of its samples are
             inliers of its line.
@@ -79,6 +81,11 @@ class RefineConfig:
         corners_from: "lines" (intersect the per-side lines: tolerant of a gate that is
             not a perfect square) or "pose" (project the fitted pose's corners).
         blur_sigma: optional Gaussian pre-smoothing of the crop (px), 0 = none.
+        tangent_samples, tangent_half_px: each normal profile is the mean of this many
+            parallel profiles spread over +-half px along the side (noise averaging).
+        auto_blur_noise, auto_blur_sigma: with ``blur_sigma`` 0, smooth the crop by
+            ``auto_blur_sigma`` when its estimated pixel noise (grey levels) exceeds
+            ``auto_blur_noise`` (low light); clean images keep their sharp edges.
         gamma: the image's encoding gamma (sRGB-like cameras and our renderer: 2.2);
             values are linearised before the gradients. 0 or 1: use the values as they are.
     """
@@ -92,7 +99,8 @@ class RefineConfig:
     t_margin: float = 0.1
     peak_ratio: float = 0.5
     inner_edge_ratio: float = 0.35
-    min_contrast: float = 6.0
+    min_contrast: float = 2.0
+    snr: float = 3.0
     inlier_px: float = 1.0
     min_inlier_frac: float = 0.35
     corner_support: float = 0.3
@@ -104,6 +112,10 @@ class RefineConfig:
     use_pose: bool = True
     corners_from: str = "lines"
     blur_sigma: float = 0.0
+    tangent_samples: int = 7
+    tangent_half_px: float = 3.0
+    auto_blur_noise: float = 3.0
+    auto_blur_sigma: float = 1.0
     gamma: float = 2.2
 
     def __post_init__(self) -> None:
@@ -250,24 +262,41 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         return [dict(points=np.zeros((0, 2)), t=np.zeros(0), strength=np.zeros(0), n=int(ns[s]),
                      band=float(band[s]), contrast=0.0) for s in range(4)], side_len
     g = grid[valid]
-    x0 = max(int(np.floor(g[..., 0].min())) - 1, 0)
-    y0 = max(int(np.floor(g[..., 1].min())) - 1, 0)
-    x1 = min(int(np.ceil(g[..., 0].max())) + 2, W)
-    y1 = min(int(np.ceil(g[..., 1].max())) + 2, H)
+    m = int(np.ceil(cfg.tangent_half_px)) + 3  # bicubic support and the tangent spread
+    x0 = max(int(np.floor(g[..., 0].min())) - m, 0)
+    y0 = max(int(np.floor(g[..., 1].min())) - m, 0)
+    x1 = min(int(np.ceil(g[..., 0].max())) + m, W)
+    y1 = min(int(np.ceil(g[..., 1].max())) + m, H)
     crop = img[y0:y1, x0:x1].astype(np.float32)
+    blur = cfg.blur_sigma
+    if blur <= 0 and cfg.auto_blur_noise > 0 and crop.shape[0] > 4 and crop.shape[1] > 4:
+        # Noisy (low-light) image: estimate the pixel noise from the Laplacian's median
+        # absolute value (edges are sparse) and smooth when it is high.
+        g = crop[:, :, min(1, crop.shape[2] - 1)] if crop.ndim == 3 else crop
+        lap = g[1:-1, 1:-1] * 4 - g[:-2, 1:-1] - g[2:, 1:-1] - g[1:-1, :-2] - g[1:-1, 2:]
+        sigma_px = 1.4826 * float(np.median(np.abs(lap))) / np.sqrt(20.0)
+        if sigma_px > cfg.auto_blur_noise:
+            blur = cfg.auto_blur_sigma
     if cfg.gamma > 0 and cfg.gamma != 1.0:
         # Back to linear light: a blurred edge is symmetric there, so its gradient peak
         # sits on the edge; in gamma-encoded values it leans to the dark side.
         crop = 255.0 * np.power(np.clip(crop, 0, 255) / 255.0, cfg.gamma, dtype=np.float32)
-    if cfg.blur_sigma > 0:
-        crop = cv2.GaussianBlur(crop, (0, 0), cfg.blur_sigma)
+    if blur > 0:
+        crop = cv2.GaussianBlur(crop, (0, 0), blur)
     if crop.ndim == 2:
         crop = crop[:, :, None]
     C = crop.shape[2]
-    mx = np.nan_to_num(grid[..., 0] - x0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
-    my = np.nan_to_num(grid[..., 1] - y0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
+    # Each profile is the mean of ``tangent_samples`` parallel profiles within
+    # +-tangent_half_px along the side: noise down by ~sqrt(n), the edge stays put.
+    nt = max(int(cfg.tangent_samples), 1)
+    tof = np.linspace(-cfg.tangent_half_px, cfg.tangent_half_px, nt) if nt > 1 else np.zeros(1)
+    gt = grid[:, :, None, :, :] + tof[None, None, :, None, None] * tang[:, :, None, None, :]  # (4, n, T, O, 2)
+    gt[:, :, :, :, 0] = np.clip(gt[:, :, :, :, 0], 0, W - 1)
+    gt[:, :, :, :, 1] = np.clip(gt[:, :, :, :, 1], 0, H - 1)
+    mx = np.nan_to_num(gt[..., 0] - x0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
+    my = np.nan_to_num(gt[..., 1] - y0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
     prof = cv2.remap(crop, mx, my, _INTERP, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.reshape(4, n_max, 2 * n_off + 1, C)
+    prof = prof.reshape(4, n_max, nt, 2 * n_off + 1, C).mean(axis=2)
     if _HALF:  # derivative over 0.5 px (less overlap with a neighbouring edge), at the midpoints
         deriv = 2.0 * (prof[:, :, 1:, :] - prof[:, :, :-1, :])
         o_in = 0.5 * (offs[1:] + offs[:-1])
@@ -275,19 +304,41 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         deriv = prof[:, :, 2:, :] - prof[:, :, :-2, :]  # (4, n, O-2, C) at offs[1:-1]
         o_in = offs[1:-1]
     in_band = np.abs(o_in)[None, :] <= band[:, None]  # (4, B)
-    # Channel and polarity per side. Candidates are (channel, polarity) pairs with a strong
-    # consistent edge; the opening's silhouette is the innermost of them: a visible inner
-    # face of the bar (often shaded dark) adds a second edge farther out (face -> front).
+    # Channel and polarity per side. Candidates are (channel, polarity) pairs with a strong,
+    # consistent edge (peaks above the noise, lined up along the side); the opening's
+    # silhouette is the innermost of them: a visible inner face of the bar (often shaded
+    # dark) adds a second edge farther out (face -> front face).
+    band_ok = (valid[:, :, None] & in_band[:, None, :])[..., None]  # (4, n, B, 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        # Noise per side and channel: robust std of the derivative in the band (edges are sparse).
+        noise = 1.4826 * np.nanmedian(np.where(band_ok, np.abs(deriv), np.nan).reshape(4, -1, C), axis=1)
+    thr = np.maximum(cfg.min_contrast, cfg.snr * np.nan_to_num(noise, nan=np.inf))  # (4, C)
+    thr2 = np.concatenate([thr, thr], axis=1)  # (4, 2C)
     D = np.concatenate([deriv, -deriv], axis=3)  # (4, n, B, 2C): polarity-major
-    D = np.where((valid[:, :, None] & in_band[:, None, :])[..., None], D, -np.inf)
+    D = np.where(band_ok, D, -np.inf)
     Dmax = D.max(axis=2)  # (4, n, 2C)
     Dp = np.pad(D, ((0, 0), (0, 0), (1, 1), (0, 0)), constant_values=-np.inf)
     cand_pk = (D > Dp[:, :, :-2]) & (D >= Dp[:, :, 2:]) & (D >= cfg.peak_ratio * Dmax[:, :, None]) \
-        & (D >= cfg.min_contrast)
+        & (D >= thr2[:, None, None, :])
     has = cand_pk.any(axis=2)  # (4, n, 2C)
     nv = np.maximum(valid.sum(axis=1), 1)[:, None]
-    cand_contrast = np.where(has, Dmax, 0.0).sum(axis=1) / nv  # (4, 2C) mean peak strength
     first = np.argmax(cand_pk, axis=2)
+    off_first = np.where(has, o_in[first], np.nan)  # (4, n, 2C)
+    tt = t[:, :, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        # Trend of the innermost peaks along the side (the coarse side may be tilted to
+        # the edge): medians of both halves, a line through them.
+        lo = tt < 0.5
+        m1 = np.nanmedian(np.where(lo, off_first, np.nan), axis=1)
+        m2 = np.nanmedian(np.where(~lo, off_first, np.nan), axis=1)
+        m1, m2 = np.where(np.isnan(m1), m2, m1), np.where(np.isnan(m2), m1, m2)
+        trend = m1[:, None, :] + (tt - 0.3) * ((m2 - m1) / 0.4)[:, None, :]  # (4, n, 2C)
+        cons = has & (np.abs(off_first - trend) <= 1.5)
+        cons_frac = cons.sum(axis=1) / nv  # (4, 2C)
+        cand_contrast = np.where(cons, Dmax, 0.0).sum(axis=1) / nv  # mean consistent peak strength
+        med_off = 0.5 * (m1 + m2)
     # Purity of each candidate's edge: how little other edge (either polarity) follows it
     # 1-3 px farther out. A channel in which the shaded inner face and the front face
     # differ merges the two edges (biased outwards) or pushes the peak (biased inwards).
@@ -297,14 +348,13 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     sec = np.take_along_axis(Dabs, np.clip(win, 0, Bn0 - 1), axis=2)
     sec = np.where(win < Bn0, sec, 0.0).max(axis=2)  # (4, n, 2C)
     pk_first = np.take_along_axis(D, first[:, :, None, :], axis=2)[:, :, 0, :]
-    ratio = np.where(has, np.clip(sec / np.maximum(pk_first, 1e-6), 0, 1), np.nan)
+    ratio = np.where(cons, np.clip(sec / np.maximum(pk_first, 1e-6), 0, 1), np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        med_off = np.nanmedian(np.where(has, o_in[first], np.nan), axis=1)  # (4, 2C)
         purity = 1.0 - np.nanmedian(ratio, axis=1)
-    qualify = (cand_contrast >= np.maximum(cfg.min_contrast, cfg.inner_edge_ratio
-                                           * cand_contrast.max(axis=1, keepdims=True))) \
-        & (has.sum(axis=1) >= 0.3 * nv) & np.isfinite(med_off)
+    qualify = (cons_frac >= cfg.min_inlier_frac) & np.isfinite(med_off)
+    cmax = np.where(qualify, cand_contrast, 0.0).max(axis=1, keepdims=True)
+    qualify &= cand_contrast >= cfg.inner_edge_ratio * cmax
     inner = np.where(qualify, med_off, np.inf).min(axis=1, keepdims=True)
     same_edge = qualify & (med_off <= inner + _SAME_EDGE_PX)  # candidates of the innermost edge
     score = np.where(same_edge, (np.nan_to_num(purity) if _PURITY else 1.0) * np.sqrt(cand_contrast), -np.inf)
@@ -320,14 +370,20 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     gmax = G.max(axis=2, keepdims=True)
     Gp = np.pad(G, ((0, 0), (0, 0), (1, 1)), constant_values=-np.inf)
     is_pk = (Gp[..., 1:-1] > Gp[..., :-2]) & (Gp[..., 1:-1] >= Gp[..., 2:])
-    ok_pk = is_pk & (G >= cfg.peak_ratio * gmax) & (G >= cfg.min_contrast)
-    j = np.argmax(ok_pk, axis=2)  # innermost (lowest offset) qualifying peak
+    thr_s = thr[np.arange(4), ch]  # (4,)
+    ok_pk = is_pk & (G >= cfg.peak_ratio * gmax) & (G >= thr_s[:, None, None])
+    # The qualifying peak nearest to the chosen edge's trend (noise peaks elsewhere lose).
+    tr = trend[np.arange(4), :, best]  # (4, n)
+    dist_tr = np.where(ok_pk, np.abs(o_in[None, None, :] - np.nan_to_num(tr)[:, :, None]), np.inf)
+    j = np.argmin(dist_tr, axis=2)
+    ok_pk &= dist_tr <= 2.0
     Bn = G.shape[2]
     jj = np.clip(j, 1, Bn - 2)
     gm = np.take_along_axis(G, (jj - 1)[..., None], 2)[..., 0]
     g0 = np.take_along_axis(G, jj[..., None], 2)[..., 0]
     gp = np.take_along_axis(G, (jj + 1)[..., None], 2)[..., 0]
-    keep = valid & ok_pk.any(axis=2) & (j > 0) & (j < Bn - 1) & np.isfinite(gm) & np.isfinite(gp)
+    keep = valid & np.take_along_axis(ok_pk, j[..., None], 2)[..., 0] & (j > 0) & (j < Bn - 1) \
+        & np.isfinite(gm) & np.isfinite(gp)
     strength = g0
     if _LOGPEAK:  # Gaussian 3-point fit: unbiased for a Gaussian-shaped gradient peak
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -355,6 +411,7 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
             k = np.zeros_like(k)
         out.append(dict(points=p[s][k], t=t[s][k], strength=strength[s][k], n=int(ns[s]),
                         channel=int(ch[s]), polarity=float(sgn[s]), cand_contrast=cand_contrast[s],
+                        threshold=float(thr_s[s]),
                         cand_offset=med_off[s],
                         band=float(band[s]), contrast=float(contrast[s]) if valid[s].sum() >= 3 else 0.0))
     return out, side_len
@@ -387,10 +444,14 @@ def _fit_line(p: np.ndarray, cfg: RefineConfig):
     best = int(np.argmin(score))
     line = np.array([nrm[best, 0], nrm[best, 1], c[best]])
     # Huber IRLS (weighted total least squares).
-    kh = cfg.inlier_px
     for _ in range(3):
         r = p @ line[:2] + line[2]
         ar = np.abs(r)
+        # Huber threshold from the inliers' own spread (sharp, clean edges: ~0.3 px), so
+        # that a bent stretch near an occluder does not pull the line; at most inlier_px.
+        close = ar[ar <= 2 * cfg.inlier_px]
+        spread = 1.4826 * float(np.median(close)) if close.size else cfg.inlier_px
+        kh = float(np.clip(2.0 * spread, 0.3, cfg.inlier_px))
         w = np.where(ar <= kh, 1.0, kh / np.maximum(ar, 1e-12))
         w[ar > 4 * kh] = 0.0
         sw = w.sum()
@@ -596,7 +657,7 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
         if frac >= cfg.min_inlier_frac and mask.sum() >= 3:
             lines[s] = line
             side_ok[s] = True
-            side_q[s] = min(1.0, frac / 0.8) * min(1.0, smp["contrast"] / (3 * cfg.min_contrast))
+            side_q[s] = min(1.0, frac / 0.8) * min(1.0, smp["contrast"] / (2 * smp.get("threshold", cfg.min_contrast)))
 
     # PnP start from the line intersections where both lines exist (close to the optimum:
     # the planar-pose cost has a curved, flat valley that Gauss-Newton walks slowly).
