@@ -105,6 +105,7 @@ class SpeedRow:
     frames: int
     pose_from_truth_share: float = 0.0
     untrained: bool = False
+    outside_network_share_median: float = 0.0
 
     def to_dict(self) -> dict:
         return {"imgsz": self.imgsz, "backend": self.backend, "model": self.model,
@@ -113,6 +114,7 @@ class SpeedRow:
                 "frame": self.frame.to_dict(), "fps_sequential": round(self.fps_sequential, 2),
                 "fps_overlapped": None if self.fps_overlapped is None else round(self.fps_overlapped, 2),
                 "outside_network_share": round(self.outside_network_share, 4),
+                "outside_network_share_median": round(self.outside_network_share_median, 4),
                 "detections_per_frame": round(self.detections_per_frame, 3),
                 "poses_ok_per_frame": round(self.poses_ok_per_frame, 3), "frames": self.frames,
                 "pose_from_truth_share": round(self.pose_from_truth_share, 3),
@@ -149,7 +151,7 @@ class SpeedResult:
             cells += [f"{r.stages[s].median_ms:.2f}" if s in r.stages else "-" for s in stages]
             cells += [f"{r.frame.median_ms:.2f} / {r.frame.p99_ms:.2f}", f"{r.fps_sequential:.0f}",
                       "-" if r.fps_overlapped is None else f"{r.fps_overlapped:.0f}",
-                      f"{100 * r.outside_network_share:.0f}%"]
+                      f"{100 * r.outside_network_share_median:.0f}%"]
             lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines)
 
@@ -399,6 +401,9 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
     # share of the frame outside the network, from means (they add up; medians do not)
     net = float(np.mean(rec["inference"]))
     outside = max(0.0, 1.0 - net / frame.mean_ms) if frame.mean_ms > 0 else 0.0
+    # the same from stage medians: robust to preemption spikes on a shared machine
+    med_sum = sum(v.median_ms for v in stages.values())
+    outside_med = 1.0 - stages["inference"].median_ms / med_sum if med_sum > 0 else 0.0
     desc = detector.describe()
     return SpeedRow(imgsz=int(detector.input_hw[0]), backend=detector.backend_name,
                     model=str(detector.model_path), precision=str(desc.get("precision")),
@@ -407,7 +412,8 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
                     detections_per_frame=float(np.mean(rec["dets"])),
                     poses_ok_per_frame=float(np.mean(rec["ok"])), frames=config.frames,
                     pose_from_truth_share=len(rec["truth"]) / config.frames,
-                    untrained=bool(detector.metadata.get("untrained", False)))
+                    untrained=bool(detector.metadata.get("untrained", False)),
+                    outside_network_share_median=outside_med)
 
 
 def plot_speed(result: SpeedResult, path: str | Path) -> Path:
