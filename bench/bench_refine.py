@@ -10,6 +10,7 @@ Usage::
     .venv/bin/python bench/bench_refine.py --benchmark data/benchmark --model models/<default>.onnx \\
         [--model other.onnx] [--imgsz 192 --imgsz 224] [--max-images N] [--stride K] [--no-map]
     .venv/bin/python bench/bench_refine.py --benchmark DIR --noise-px 3   # no model yet: labels + noise
+    .venv/bin/python bench/bench_refine.py --synthetic   # the unit-test scenes: accuracy and ms / gate
 
 Prints a Markdown table and writes ``runs/bench/refine.json`` and ``runs/bench/refine.md``.
 """
@@ -24,6 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT))
 
 MACHINE = "2-core Sapphire Rapids CPU, shared/contended"
 
@@ -41,8 +43,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--no-map", action="store_true", help="skip the map errors")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "refine.json"))
+    ap.add_argument("--synthetic", action="store_true",
+                    help="instead: the ray-cast test scenes of tests/runtime/test_refine.py")
+    ap.add_argument("--out", default=None, help="JSON path (default runs/bench/refine[-synthetic].json)")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = str(ROOT / "runs" / "bench" / ("refine-synthetic.json" if args.synthetic else "refine.json"))
+    if args.synthetic:
+        return synthetic(args)
 
     from gatepose.cli._common import to_jsonable
     from gatepose.evaluation.refine_report import evaluate_refinement, find_test_flights
@@ -70,6 +78,52 @@ def main(argv: list[str] | None = None) -> int:
         tmp.write_text(text)
         os.replace(tmp, path)
     print(f"wrote {out} and {out.with_suffix('.md')}")
+    return 0
+
+
+def synthetic(args) -> int:
+    """Corner error and cost per gate on the unit tests' ray-cast scenes (exact corners)."""
+    import time
+
+    import numpy as np
+
+    from gatepose.runtime.refine import refine_corners
+    from tests.runtime.test_refine import CAM, GATE, SCENES, perturb, render_gate, true_corners
+
+    rows = []
+    for i, (name, T) in enumerate(SCENES.items()):
+        gt = true_corners(T)
+        errs, coarse_errs, times = [], [], []
+        for noise_seed in range(2):
+            img = render_gate(T, seed=10 * i + noise_seed)
+            for k in range(10):
+                c = perturb(gt, seed=1000 * noise_seed + k, max_px=4.0)
+                t0 = time.process_time()
+                ref, q = refine_corners(img, c, CAM, GATE)
+                times.append(time.process_time() - t0)
+                errs.append(np.linalg.norm(ref - gt, axis=1))
+                coarse_errs.append(np.linalg.norm(c - gt, axis=1))
+        e, e0 = np.concatenate(errs), np.concatenate(coarse_errs)
+        rows.append(dict(scene=name, n_corners=int(e.size), coarse_median_px=float(np.median(e0)),
+                         median_px=float(np.median(e)), p90_px=float(np.percentile(e, 90)),
+                         max_px=float(e.max()), cpu_ms_per_gate=1e3 * float(np.median(times))))
+    md = ["| scene | corners | coarse median (px) | refined median / p90 / max (px) | CPU ms / gate (median) |",
+          "| --- | --- | --- | --- | --- |"]
+    for r in rows:
+        md.append(f"| {r['scene']} | {r['n_corners']} | {r['coarse_median_px']:.2f} | {r['median_px']:.3f} / "
+                  f"{r['p90_px']:.3f} / {r['max_px']:.3f} | {r['cpu_ms_per_gate']:.2f} |")
+    text = "\n".join(md)
+    cmd = "python bench/bench_refine.py --synthetic"
+    print(text)
+    print(f"\n{MACHINE}; command: {cmd}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for path, body in ((out, json.dumps({"rows": rows, "machine": MACHINE, "command": cmd}, indent=2)),
+                       (out.with_suffix(".md"), text + f"\n\n{MACHINE}; command: `{cmd}`\n")):
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(body)
+        os.replace(tmp, path)
+    print(f"wrote {out}")
     return 0
 
 

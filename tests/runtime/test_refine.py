@@ -310,3 +310,20 @@ def test_speed_per_gate(images):
     ms = (time.perf_counter() - t0) / n * 1e3
     print(f"refine_corners: {ms:.2f} ms per gate")
     assert ms < 50.0
+
+
+def test_refine_gate_pose_matches_true_pose(images):
+    """Pose-level refinement: the edge-fitted T_c_g is the rendering's pose (item 2)."""
+    from gatepose.runtime.refine_pose import refine_gate_pose
+
+    for name in ("oblique", "near-border-curved"):
+        T = SCENES[name]
+        pose = refine_gate_pose(images[name], perturb(true_corners(T), seed=4), CAM, GATE)
+        assert pose.ok, pose.reason
+        dt = np.linalg.norm(pose.T_c_g[:3, 3] - T[:3, 3])
+        cos = (np.trace(pose.T_c_g[:3, :3].T @ T[:3, :3]) - 1) / 2
+        assert dt < 0.02 * np.linalg.norm(T[:3, 3]), (name, dt)  # 2 % of the distance
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 1.0
+        assert pose.reprojection_error_px < 0.3
+    blank = np.full_like(images["oblique"], 100)
+    assert not refine_gate_pose(blank, true_corners(SCENES["oblique"]), CAM, GATE).ok
