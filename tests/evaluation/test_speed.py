@@ -189,3 +189,58 @@ def test_precision_check_on_tiny_dataset(tmp_path):
     assert ov32.corner_shift_max_px < 0.05
     assert 0 <= ref.pose_map50_95 <= 1 and ref.n_images == 8
     assert json.loads((tmp_path / "precision.json").read_text())["rows"][0]["backend"] == "ort"
+
+
+# ------------------------------------------------------------------ reduced JPEG decoding
+
+def test_auto_reduce_hand_cases():
+    from gatepose.runtime.stream import auto_reduce
+
+    assert auto_reduce((640, 480), (224, 224)) == 2  # 320x240 still >= 224x168 letterbox
+    assert auto_reduce((640, 480), (128, 128)) == 4  # 160x120 >= 128x96
+    assert auto_reduce((640, 480), (640, 640)) == 1
+    assert auto_reduce((640, 480), (448, 448)) == 1  # 320 < 448: would upsample
+
+
+def _shift_reduced_vs_full(size: int, reduce: int) -> np.ndarray:
+    import cv2
+
+    from gatepose.runtime.letterbox import letterbox
+
+    rng = np.random.default_rng(0)
+    img = cv2.GaussianBlur(rng.integers(0, 255, (480, 640, 3), dtype=np.uint8), (0, 0), 4)
+    img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX)
+    b = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 98])[1].tobytes()
+    assert decode_jpeg(b, reduce).shape == (480 // reduce, 640 // reduce, 3)
+    full, _ = letterbox(decode_jpeg(b), size)
+    red, _ = letterbox(decode_jpeg(b, reduce), size)
+    g = [cv2.cvtColor(a, cv2.COLOR_BGR2GRAY).astype(np.float64) for a in (full, red)]
+    return np.array(cv2.phaseCorrelate(g[0], g[1])[0])
+
+
+def test_reduced_decode_gives_nearly_the_same_network_input():
+    # DCT-reduced decode + letterbox vs full decode + letterbox: the content lines up at
+    # 128 (within 0.1 input px) and is shifted by about half an input pixel at 224
+    # (OpenCV's bilinear resampling of the two paths differs), i.e. ~1.4 px at 640x480.
+    assert np.all(np.abs(_shift_reduced_vs_full(128, 4)) < 0.1)
+    assert np.all(np.abs(_shift_reduced_vs_full(224, 2)) < 0.6)
+
+
+def test_postprocess_scale_maps_to_full_pixels(tiny_detector_speed):
+    import cv2
+
+    from tests.runtime.conftest import make_gate_images
+
+    det = tiny_detector_speed
+    img = make_gate_images(seed=2, shapes_wh=[(320, 240)])[0][0]
+    x, params = det.preprocess(img)
+    raw = det.infer(x)[0]
+    d1, d2 = det.postprocess(raw, params), det.postprocess(raw, params, scale=2.0)
+    assert d1 and len(d1) == len(d2)
+    np.testing.assert_allclose(d2[0].corners_px, 2 * d1[0].corners_px, atol=1e-9)
+    np.testing.assert_allclose(d2[0].box_xyxy, 2 * d1[0].box_xyxy, atol=1e-9)
+    # detect() on a half-size decode lands near the full-size result (in full-size pixels)
+    b = cv2.imencode(".jpg", cv2.resize(img, (640, 480)), [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+    full, half = det.detect(decode_jpeg(b)), det.detect(decode_jpeg(b, 2), scale=2)
+    assert full and half
+    assert np.abs(full[0].corners_px - half[0].corners_px).max() < 8.0

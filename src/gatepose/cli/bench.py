@@ -14,7 +14,8 @@ def _speed(args) -> int:
 
     config = SpeedConfig(frames=args.frames, warmup=args.warmup, threads=args.threads,
                          precision=args.precision, mapper=args.mapper, refine=args.refine,
-                         overlap=not args.no_overlap, conf=args.conf)
+                         overlap=not args.no_overlap, conf=args.conf,
+                         decode_reduce=args.decode_reduce)
     result = run_speed_benchmark(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend,
                                  config=config, models=args.model, images=args.images,
                                  out_dir=args.out, progress=not args.json,
@@ -27,7 +28,8 @@ def _precision(args) -> int:
     from gatepose.evaluation.speed import precision_check
 
     result = precision_check(args.model, args.data, sigmas=args.sigmas, max_images=args.max_images,
-                             threads=args.threads, out_dir=args.out)
+                             threads=args.threads, out_dir=args.out,
+                             decode_reduce=args.decode_reduce)
     emit(result, args)
     return 0
 
@@ -63,6 +65,9 @@ def register(subparsers) -> None:
     s.add_argument("--refine", action="store_true", help="also time corner refinement")
     s.add_argument("--no-overlap", action="store_true", help="skip the overlapped-decode run")
     s.add_argument("--conf", type=float, default=0.25, help="detection threshold (default 0.25)")
+    s.add_argument("--decode-reduce", type=int, default=1, choices=(0, 1, 2, 4, 8),
+                   help="decode JPEGs at 1/N size (DCT scaling, ~3x faster; 0 = largest N that "
+                        "does not upsample into the network; default 1 = Ultralytics' path)")
     s.add_argument("--images", nargs="+", default=None, metavar="JPG",
                    help="JPEG frames to use instead of the synthetic ones")
     s.add_argument("--export-from", default=None, metavar="M.pt",
@@ -83,6 +88,8 @@ def register(subparsers) -> None:
                    help="OKS sigma(s) (default: the YAML's kpt_oks_sigmas, else 0.025)")
     q.add_argument("--max-images", type=int, default=300, help="first N val images (default 300)")
     q.add_argument("--threads", type=int, default=2)
+    q.add_argument("--decode-reduce", type=int, default=1, choices=(1, 2, 4, 8),
+                   help="also score OpenVINO on images decoded at 1/N size")
     q.add_argument("--out", default="runs/bench", metavar="DIR", help="precision.json goes here")
     add_output_flags(q)
     q.set_defaults(func=_precision)

@@ -61,6 +61,7 @@ class SpeedConfig:
     jpeg_quality: int = 90
     conf: float = 0.25
     seed: int = 0
+    decode_reduce: int = 1  # 2/4/8: JPEG decoded at that fraction (DCT scaling); 0 = auto
 
     def __post_init__(self) -> None:
         if self.frames < 1 or self.warmup < 0:
@@ -106,6 +107,7 @@ class SpeedRow:
     pose_from_truth_share: float = 0.0
     untrained: bool = False
     outside_network_share_median: float = 0.0
+    decode_reduce: int = 1
 
     def to_dict(self) -> dict:
         return {"imgsz": self.imgsz, "backend": self.backend, "model": self.model,
@@ -115,6 +117,7 @@ class SpeedRow:
                 "fps_overlapped": None if self.fps_overlapped is None else round(self.fps_overlapped, 2),
                 "outside_network_share": round(self.outside_network_share, 4),
                 "outside_network_share_median": round(self.outside_network_share_median, 4),
+                "decode_reduce": self.decode_reduce,
                 "detections_per_frame": round(self.detections_per_frame, 3),
                 "poses_ok_per_frame": round(self.poses_ok_per_frame, 3), "frames": self.frames,
                 "pose_from_truth_share": round(self.pose_from_truth_share, 3),
@@ -339,13 +342,13 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
     def one_frame(i: int, mapper, record: dict | None):
         b = jpegs[i % n_src]
         t0 = pc()
-        img = decode_jpeg(b)
+        img = decode_jpeg(b, red)
         t1 = pc()
         x, params = detector.preprocess(img)
         t2 = pc()
         raw = detector.infer(x)
         t3 = pc()
-        dets = detector.postprocess(raw[0], params)
+        dets = detector.postprocess(raw[0], params, red)
         t4 = pc()
         if refine_fn is not None:
             dets = [refine_fn(img, d, camera, gate_model) for d in dets]
@@ -370,6 +373,12 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
             record["dets"].append(len(dets))
             record["ok"].append(sum(p.ok for p in poses))
 
+    from gatepose.runtime.stream import auto_reduce
+
+    red = config.decode_reduce
+    if red == 0:
+        h0, w0 = decode_jpeg(jpegs[0]).shape[:2]
+        red = auto_reduce((w0, h0), detector.input_hw)
     mapper = make_mapper(config.mapper)
     for i in range(config.warmup):
         one_frame(i, mapper, None)
@@ -383,10 +392,10 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
         mapper = make_mapper(config.mapper)
         frames = [jpegs[i % n_src] for i in range(config.frames)]
         t0 = pc()
-        with ImageStream(frames, transform=detector.preprocess, depth=3) as stream:
+        with ImageStream(frames, transform=detector.preprocess, depth=3, reduce=red) as stream:
             for i, (_, (x, params)) in enumerate(stream):
                 raw = detector.infer(x)
-                dets = detector.postprocess(raw[0], params)
+                dets = detector.postprocess(raw[0], params, red)
                 if not dets and truth_corners_px is not None:
                     c = truth_corners_px[i % n_src]
                     dets = [Detection(np.r_[c.min(0), c.max(0)], 1.0, c, np.ones(4))]
@@ -413,7 +422,7 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
                     poses_ok_per_frame=float(np.mean(rec["ok"])), frames=config.frames,
                     pose_from_truth_share=len(rec["truth"]) / config.frames,
                     untrained=bool(detector.metadata.get("untrained", False)),
-                    outside_network_share_median=outside_med)
+                    outside_network_share_median=outside_med, decode_reduce=red)
 
 
 def plot_speed(result: SpeedResult, path: str | Path) -> Path:
@@ -553,6 +562,7 @@ class PrecisionRow:
 
     backend: str
     precision: str
+    decode_reduce: int
     pose_map50_95: float
     pose_map50: float
     delta_map_points: float  # (this - fp32) * 100
@@ -579,10 +589,10 @@ class PrecisionResult:
 
     def summary(self) -> str:
         lines = [f"{self.model} on {self.data} (sigmas {self.sigmas})",
-                 "| backend | precision | pose mAP50-95 | mAP50 | delta vs fp32 (points) | corner shift median / max (px) |",
-                 "|---|---|---|---|---|---|"]
+                 "| backend | precision | decode | pose mAP50-95 | mAP50 | delta vs fp32 (points) | corner shift median / max (px) |",
+                 "|---|---|---|---|---|---|---|"]
         for r in self.rows:
-            lines.append(f"| {r.backend} | {r.precision} | {100 * r.pose_map50_95:.2f} | "
+            lines.append(f"| {r.backend} | {r.precision} | 1/{r.decode_reduce} | {100 * r.pose_map50_95:.2f} | "
                          f"{100 * r.pose_map50:.2f} | {r.delta_map_points:+.2f} | "
                          f"{r.corner_shift_median_px:.3f} / {r.corner_shift_max_px:.3f} |")
         if self.json_path:
@@ -591,15 +601,16 @@ class PrecisionResult:
 
 
 def precision_check(model: str | Path, data: str | Path,
-                    variants: Sequence[tuple[str, str | None]] = (("ort", None), ("openvino", "f32"),
-                                                                   ("openvino", None)),
+                    variants: Sequence[tuple] = (("ort", None), ("openvino", "f32"), ("openvino", None)),
                     sigmas=None, max_images: int | None = 300, threads: int = 2,
-                    conf: float = 0.001, out_dir: str | Path | None = None) -> PrecisionResult:
-    """Pose mAP of each (backend, OpenVINO precision hint) on a dataset's val split vs ORT fp32.
+                    conf: float = 0.001, out_dir: str | Path | None = None,
+                    decode_reduce: int = 1) -> PrecisionResult:
+    """Pose mAP of each (backend, OpenVINO precision hint[, decode reduce]) vs ORT fp32.
 
-    The first variant is the reference (ORT fp32). ``None`` as hint is OpenVINO's device
-    default (bf16 on AMX CPUs). Corner shifts compare each variant's best detection per
-    image with the reference's (pixels, original image).
+    The first variant is the reference (ORT fp32, full decode). ``None`` as hint is
+    OpenVINO's device default (bf16 on AMX CPUs). ``decode_reduce`` > 1 adds a variant:
+    OpenVINO default precision on images decoded at 1/decode_reduce size. Corner shifts
+    compare each variant's best detection per image with the reference's (original px).
     """
     from gatepose.dataset.labels import read_labels
     from gatepose.evaluation.keypoint_val import dataset_images
@@ -611,26 +622,31 @@ def precision_check(model: str | Path, data: str | Path,
     if max_images is not None:
         images = images[:max_images]
     s = sigmas if sigmas is not None else (d.get("kpt_oks_sigmas") or 0.025)
+    variants = [tuple(v) + (1,) * (3 - len(v)) for v in variants]
+    if decode_reduce > 1:
+        variants.append(("openvino", None, int(decode_reduce)))
     imgs = [read_image(p) for p in images]
     gts = []
     for p, im in zip(images, imgs):
         lab = Path(str(p).replace("/images/", "/labels/")).with_suffix(".txt")
         gts.append(read_labels(lab, im.shape[1], im.shape[0]) if lab.is_file() else [])
     preds_by = []
-    for backend, hint in variants:
+    for backend, hint, red in variants:
         det = GateDetector(model, backend=backend, threads=threads, conf=conf,
                            precision=hint if backend == "openvino" else None)
-        preds_by.append((backend, det.describe()["precision"], [det.detect(im) for im in imgs]))
+        ims = imgs if red == 1 else [read_image(p, red) for p in images]
+        preds_by.append((backend, det.describe()["precision"], red,
+                         [det.detect(im, scale=red) for im in ims]))
     rows = []
     ref_map = None
-    ref_preds = preds_by[0][2]
-    for backend, prec, preds in preds_by:
+    ref_preds = preds_by[0][3]
+    for backend, prec, red, preds in preds_by:
         k = evaluate_keypoints(preds, gts, s)
         if ref_map is None:
             ref_map = k.map50_95
         shifts = [np.abs(a[0].corners_px - b[0].corners_px).max()
                   for a, b in zip(preds, ref_preds) if a and b]
-        rows.append(PrecisionRow(backend, prec, float(k.map50_95), float(k.map50),
+        rows.append(PrecisionRow(backend, prec, red, float(k.map50_95), float(k.map50),
                                  100 * (float(k.map50_95) - ref_map),
                                  float(np.median(shifts)) if shifts else float("nan"),
                                  float(np.max(shifts)) if shifts else float("nan"), len(imgs)))

@@ -179,8 +179,16 @@ class GateDetector:
             return np.concatenate([self.backend.run(x[i:i + 1]) for i in range(x.shape[0])])
         return self.backend.run(x)
 
-    def postprocess(self, raw_one: np.ndarray, params: LetterboxParams) -> list[Detection]:
-        """One image's raw output (C, N) -> detections in original pixels, best first."""
+    def postprocess(self, raw_one: np.ndarray, params: LetterboxParams, scale: float = 1.0
+                    ) -> list[Detection]:
+        """One image's raw output (C, N) -> detections in original pixels, best first.
+
+        ``scale``: original pixels per pixel of the image that was preprocessed (e.g. 2
+        for a JPEG decoded at half size): ``x_orig = scale * x``, clipped to the original
+        image. No half-pixel offset: a DCT-reduced decode followed by the letterbox gives
+        (up to resampling) the same network input as the full-size letterbox, and the
+        full-size path maps back by the overall scale alone (Ultralytics' convention).
+        """
         d = decode_pose_output(raw_one, self.nc, self.nkpt, self.kdim, self.conf, self.iou,
                                self.max_det)
         if d["score"].size == 0:
@@ -188,15 +196,28 @@ class GateDetector:
         boxes = boxes_to_original(d["box_xyxy"], params)
         pts = points_to_original(d["kpts"][..., :2], params, clip=self.clip_corners)
         vis = d["kpts"][..., 2] if self.kdim == 3 else np.ones(pts.shape[:2])
+        if scale != 1.0:
+            h, w = params.orig_hw
+            boxes = boxes * scale
+            boxes[:, [0, 2]] = boxes[:, [0, 2]].clip(0, w * scale)
+            boxes[:, [1, 3]] = boxes[:, [1, 3]].clip(0, h * scale)
+            pts = pts * scale
+            if self.clip_corners:
+                pts[..., 0] = pts[..., 0].clip(0, w * scale)
+                pts[..., 1] = pts[..., 1].clip(0, h * scale)
         return [Detection(boxes[i], d["score"][i], pts[i], vis[i], class_id=int(d["class_id"][i]))
                 for i in range(boxes.shape[0])]
 
     # ------------------------------------------------------------ calls
-    def detect(self, image_bgr: np.ndarray) -> list[Detection]:
-        """Detect gates in one (h, w, 3) uint8 BGR image; detections in its pixels, best first."""
+    def detect(self, image_bgr: np.ndarray, scale: float = 1.0) -> list[Detection]:
+        """Detect gates in one (h, w, 3) uint8 BGR image; detections in its pixels, best first.
+
+        ``scale`` > 1 when ``image_bgr`` is a reduced decode of the real frame (see
+        :meth:`postprocess`); detections are then in the real frame's pixels.
+        """
         x, params = self.preprocess(image_bgr)
         raw = self.infer(x)
-        return self.postprocess(raw[0], params)
+        return self.postprocess(raw[0], params, scale)
 
     def detect_batch(self, images_bgr: Sequence[np.ndarray]) -> list[list[Detection]]:
         """Detect in several images (any sizes); one list of detections per image."""

@@ -25,28 +25,60 @@ import numpy as np
 
 from gatepose.errors import ConfigError, InputError
 
-__all__ = ["decode_jpeg", "read_image", "Prefetcher", "ImageStream"]
+__all__ = ["decode_jpeg", "read_image", "Prefetcher", "ImageStream", "REDUCE_FLAGS",
+           "auto_reduce"]
+
+# OpenCV decodes a JPEG at 1/2, 1/4, 1/8 size in the DCT domain, ~3x faster than full size.
+REDUCE_FLAGS = {1: "IMREAD_COLOR", 2: "IMREAD_REDUCED_COLOR_2", 4: "IMREAD_REDUCED_COLOR_4",
+                8: "IMREAD_REDUCED_COLOR_8"}
+
+
+def _flag(reduce: int) -> int:
+    import cv2
+
+    if reduce not in REDUCE_FLAGS:
+        raise ConfigError(f"reduce must be one of {sorted(REDUCE_FLAGS)}, got {reduce}")
+    return getattr(cv2, REDUCE_FLAGS[reduce])
+
+
+def auto_reduce(image_wh: tuple[int, int], input_hw: tuple[int, int]) -> int:
+    """Largest decode reduction (1, 2, 4, 8) that still does not upsample into the network.
+
+    The letterbox scale is ``min(H / h, W / w)``; reducing by ``s`` is free of upsampling
+    while ``min(H * s / h, W * s / w) <= 1``.
+    """
+    w, h = image_wh
+    H, W = input_hw
+    best = 1
+    for s in (2, 4, 8):
+        if min(H / (h / s), W / (w / s)) <= 1.0:
+            best = s
+    return best
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 
-def decode_jpeg(data: bytes | np.ndarray) -> np.ndarray:
-    """Encoded image bytes (JPEG/PNG) -> (H, W, 3) uint8 BGR."""
+def decode_jpeg(data: bytes | np.ndarray, reduce: int = 1) -> np.ndarray:
+    """Encoded image bytes (JPEG/PNG) -> (H / reduce, W / reduce, 3) uint8 BGR.
+
+    ``reduce`` 2/4/8 decodes a JPEG directly at that fraction of its size (see
+    :data:`REDUCE_FLAGS`); detections on it map back with ``scale=reduce``.
+    """
     import cv2
 
     buf = np.frombuffer(data, np.uint8) if isinstance(data, (bytes, bytearray, memoryview)) else data
-    img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    img = cv2.imdecode(buf, _flag(reduce))
     if img is None:
         raise InputError("cannot decode image bytes (not a JPEG/PNG?)")
     return img
 
 
-def read_image(path: str | Path) -> np.ndarray:
-    """Image file -> (H, W, 3) uint8 BGR; InputError naming the file if unreadable."""
+def read_image(path: str | Path, reduce: int = 1) -> np.ndarray:
+    """Image file -> (H, W, 3) uint8 BGR (``reduce``: as :func:`decode_jpeg`); InputError if unreadable."""
     import cv2
 
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    img = cv2.imread(str(path), _flag(reduce))
     if img is None:
         raise InputError(f"{path}: cannot read image")
     return img
@@ -123,14 +155,19 @@ class ImageStream(Prefetcher):
         transform: optional ``fn(image_bgr) -> anything`` run in the same background thread
             (e.g. ``detector.preprocess``), so the main thread only runs the network.
         depth: frames decoded ahead (2 is enough to hide decode behind inference).
+        reduce: decode at 1/reduce size (JPEG DCT scaling; pass ``scale=reduce`` to
+            ``GateDetector.postprocess``/``detect`` to get full-size pixels back).
 
     Yields ``(source, image_bgr)`` or ``(source, transform(image_bgr))``.
     """
 
     def __init__(self, sources: Iterable[str | Path | bytes], transform: Callable | None = None,
-                 depth: int = 2):
+                 depth: int = 2, reduce: int = 1):
+        _flag(reduce)
+
         def work(src):
-            img = decode_jpeg(src) if isinstance(src, (bytes, bytearray, memoryview)) else read_image(src)
+            img = (decode_jpeg(src, reduce) if isinstance(src, (bytes, bytearray, memoryview))
+                   else read_image(src, reduce))
             return transform(img) if transform is not None else img
 
         super().__init__(work, sources, depth=depth, workers=1)
