@@ -76,6 +76,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=60, help="frames per setting")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--supersample", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--pinhole-scale", type=float, nargs="+", default=[1.0, 0.7])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--physical", action="store_true", help="also measure with physical blur on every frame")
     ap.add_argument("--grid", type=Path, default=None, help="write a sample grid (12 scenes) here")
@@ -84,11 +85,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     rows = []
-    settings = [] if args.grid_only else [(w, s, 0.0) for s in args.supersample for w in args.workers]
+    combos = [(s, p) for s in args.supersample for p in args.pinhole_scale]
+    settings = [] if args.grid_only else [(w, s, p, 0.0) for s, p in combos for w in args.workers]
     if args.physical:
-        settings += [(w, s, 1.0) for s in args.supersample for w in args.workers]
-    for workers, ss, phys in settings:
-        cfg = replace(ScenesConfig(), supersample=ss, physical_blur_prob=phys)
+        settings += [(w, s, p, 1.0) for s, p in combos for w in args.workers]
+    for workers, ss, scale, phys in settings:
+        cfg = replace(ScenesConfig(), supersample=ss, pinhole_scale=scale, physical_blur_prob=phys)
         tmp = Path(tempfile.mkdtemp(prefix="bench_scenes_"))
         try:
             # warm-up (imports, GL context, pool start) is excluded: 2 frames first
@@ -100,7 +102,8 @@ def main(argv=None) -> int:
             cpu1 = os.times()
             cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) + \
                   (cpu1.children_user - cpu0.children_user) + (cpu1.children_system - cpu0.children_system)
-            rows.append({"workers": workers, "supersample": ss, "physical_blur": bool(phys), "frames": args.n,
+            rows.append({"workers": workers, "supersample": ss, "pinhole_scale": scale,
+                         "physical_blur": bool(phys), "frames": args.n,
                          "seconds": round(dt, 3), "frames_per_s": round(args.n / dt, 2),
                          "labels": res.n_labels, "load_avg_1min": round(os.getloadavg()[0], 2),
                          "cpu_s_per_frame_main": round(cpu / args.n, 4)})
@@ -108,10 +111,12 @@ def main(argv=None) -> int:
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     print()
-    print(f"{'workers':>7} {'ss':>3} {'phys blur':>9} {'frames':>6} {'s':>7} {'frames/s':>9} {'load':>5}")
+    print(f"{'workers':>7} {'ss':>3} {'scale':>5} {'phys blur':>9} {'frames':>6} {'s':>7} {'frames/s':>9} "
+          f"{'CPU ms/frame':>12} {'load':>5}")
     for r in rows:
-        print(f"{r['workers']:>7} {r['supersample']:>3} {str(r['physical_blur']):>9} {r['frames']:>6} "
-              f"{r['seconds']:>7.2f} {r['frames_per_s']:>9.2f} {r['load_avg_1min']:>5.1f}")
+        print(f"{r['workers']:>7} {r['supersample']:>3} {r['pinhole_scale']:>5} {str(r['physical_blur']):>9} "
+              f"{r['frames']:>6} {r['seconds']:>7.2f} {r['frames_per_s']:>9.2f} "
+              f"{1000 * r['cpu_s_per_frame_main']:>12.1f} {r['load_avg_1min']:>5.1f}")
     if rows:
         args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {"machine": "2-core Sapphire Rapids CPU, shared/contended", "cpu_count": os.cpu_count(),

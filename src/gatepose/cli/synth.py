@@ -28,7 +28,10 @@ def _scenes(args) -> int:
         v = getattr(args, name)
         if v is not None and not 0 <= v <= 1:
             raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 1], got {v}")
-    cfg = replace(ScenesConfig(), camera=args.camera, supersample=args.supersample)
+    if not 0.25 <= args.pinhole_scale <= 2.0:
+        raise ConfigError(f"--pinhole-scale must be in [0.25, 2], got {args.pinhole_scale}")
+    cfg = replace(ScenesConfig(), camera=args.camera, supersample=args.supersample,
+                  pinhole_scale=args.pinhole_scale)
     if args.physical_blur is not None:
         cfg = replace(cfg, physical_blur_prob=args.physical_blur)
     if args.kernel_blur is not None:
@@ -62,6 +65,8 @@ def register(subparsers) -> None:
     q.add_argument("--camera", default="tii-ellipse-lemniscate", help="camera preset (default %(default)s)")
     q.add_argument("--supersample", type=int, choices=(1, 2, 4), default=2,
                    help="renderer super-sampling per axis (default 2; 1 is fastest)")
+    q.add_argument("--pinhole-scale", type=float, default=1.0, metavar="S",
+                   help="render canvas focal scale (default 1; 0.7 renders ~2x fewer pixels, softer centre)")
     q.add_argument("--physical-blur", type=float, default=None, metavar="P",
                    help="fraction of frames with camera-motion blur (default 0.1)")
     q.add_argument("--kernel-blur", type=float, default=None, metavar="P",

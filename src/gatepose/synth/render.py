@@ -527,6 +527,9 @@ class Renderer:
     Args:
         camera: the real camera (size, ``K``, plumb-bob distortion).
         supersample: pass-1 resolution factor per axis, 1, 2 or 4 (box-filtered).
+        pinhole_scale: focal length of the pinhole canvas relative to the camera's; 1
+            keeps the image centre at one canvas pixel per output pixel (the wide lens
+            makes the canvas ~2.4x the output's pixels); 0.7 halves the fill cost.
         near_m, far_m: clip planes (m).
 
     The GL context, programs and framebuffers are created on first use and reused; a
@@ -534,11 +537,14 @@ class Renderer:
     """
 
     def __init__(self, camera: Camera, supersample: int = 2,
-                 near_m: float = 0.05, far_m: float = 300.0) -> None:
+                 near_m: float = 0.05, far_m: float = 300.0, pinhole_scale: float = 1.0) -> None:
         if supersample not in (1, 2, 4):
             raise ValueError(f"supersample must be 1, 2 or 4, got {supersample}")
+        if not 0.25 <= pinhole_scale <= 2.0:
+            raise ValueError(f"pinhole_scale must be in [0.25, 2], got {pinhole_scale}")
         self.camera = camera
         self.supersample = int(supersample)
+        self.pinhole_scale = float(pinhole_scale)
         self.near_m, self.far_m = float(near_m), float(far_m)
         self._gl = None
         self._build_maps()
@@ -567,7 +573,8 @@ class Renderer:
             scale = rm * np.maximum(rd / max(rd_max, 1e-6), 1.0) / np.maximum(rd, 1e-12)
             cont = np.stack([xd, yd], axis=1) * scale[:, None]
             xy = np.where(valid[:, None], xy, cont)
-        K = cam.K
+        K = cam.K.copy()
+        K[:2, :2] *= self.pinhole_scale  # < 1: a coarser canvas (faster, softer centre)
         up = K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1]
         vp = K[1, 1] * xy[:, 1]
         margin = 3.0

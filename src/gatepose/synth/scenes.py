@@ -67,6 +67,7 @@ class ScenesConfig:
         physical_blur_prob: camera-motion blur (sub-frames); exclusive with a kernel.
         max_speed_mps, max_rate_rps, exposure_ms, motion_subframes: physical blur.
         supersample: renderer super-sampling (2: box-filtered edges, 1: fastest).
+        pinhole_scale: renderer canvas focal scale (1: full detail; 0.7: ~2x less fill).
         jpeg_quality: range of JPEG qualities.
         min_frame_px: a gate gets a label when at least this many pixels of its frame are
             seen, or at least one corner is in the image.
@@ -85,6 +86,7 @@ class ScenesConfig:
     exposure_ms: tuple = (1.0, 8.0)
     motion_subframes: int = 6
     supersample: int = 2
+    pinhole_scale: float = 1.0
     jpeg_quality: tuple = (75, 95)
     min_frame_px: int = 20
 
@@ -388,17 +390,17 @@ def save_npz_deterministic(path: str | Path, **arrays) -> None:
 _LOCAL = threading.local()
 
 
-def _renderer(camera_name: str, supersample: int) -> tuple[Renderer, Camera]:
-    """One Renderer per (thread, camera, supersample): GL contexts belong to a thread."""
+def _renderer(camera_name: str, supersample: int, pinhole_scale: float = 1.0) -> tuple[Renderer, Camera]:
+    """One Renderer per (thread, camera, settings): GL contexts belong to a thread."""
     cache = getattr(_LOCAL, "renderers", None)
     if cache is None:
         cache = _LOCAL.renderers = {}
-    key = (camera_name, supersample)
+    key = (camera_name, supersample, pinhole_scale)
     if key not in cache:
         from gatepose.synth.textures import texture_keys
 
         cam = Camera.preset(camera_name)
-        r = Renderer(cam, supersample=supersample)
+        r = Renderer(cam, supersample=supersample, pinhole_scale=pinhole_scale)
         r.preload_textures(texture_keys())  # the scene sampler's default bank
         cache[key] = (r, cam)
     return cache[key]
@@ -416,7 +418,7 @@ def render_scene_item(task: tuple) -> dict:
         return {"index": index, "skipped": True, "n_labels": -1, "seconds": 0.0}
     t0 = time.perf_counter()
     rng = np.random.default_rng([int(seed), int(index)])
-    renderer, cam = _renderer(config.camera, config.supersample)
+    renderer, cam = _renderer(config.camera, config.supersample, config.pinhole_scale)
     scene, info = sample_scene(rng, config)
     if info.blur == "physical":
         from gatepose.synth.blur import camera_motion_scenes
