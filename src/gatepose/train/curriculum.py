@@ -268,6 +268,9 @@ def train_curriculum(config: CurriculumConfig | str | Path | None = None, imgsz:
                     if k in args:
                         train_kw[k] = args[k]
             else:
+                # Fresh start: a results.csv left by a run killed before its first
+                # checkpoint would be appended to (Ultralytics appends to an existing file).
+                (sdir / "results.csv").unlink(missing_ok=True)
                 yolo = YOLO(init)
                 train_kw = args
             for event, fns in cbs.items():
