@@ -193,3 +193,28 @@ def test_metadata_from_sidecar(tiny_detector):
     m = tiny_detector.metadata
     assert m["kpt_shape"] == [4, 3] and m["names"] == {0: "gate"} and m["imgsz"] == [128, 128]
     assert tiny_detector.input_hw == (128, 128)
+
+
+def test_embedded_metadata_without_sidecar(tmp_path, tiny_onnx, gate_images):
+    import shutil
+
+    bare = tmp_path / "bare.onnx"
+    shutil.copy(tiny_onnx, bare)  # Ultralytics' own metadata_props only, no gatepose sidecar
+    det = GateDetector(bare, threads=1)
+    assert det.metadata["imgsz"] == [128, 128] and det.metadata["kpt_shape"] == [4, 3]
+    assert det.metadata["names"] == {0: "gate"} and "schema" not in det.metadata
+    ref = GateDetector(tiny_onnx, threads=1)
+    a, b = det.detect(gate_images[0]), ref.detect(gate_images[0])
+    assert len(a) == len(b) and all(np.allclose(x.corners_px, y.corners_px) for x, y in zip(a, b))
+
+
+def test_thread_safe_preprocess_from_a_prefetch_thread(tiny_detector, gate_images):
+    from gatepose.runtime.stream import Prefetcher
+
+    seq = [tiny_detector.detect(im) for im in gate_images]
+    with Prefetcher(tiny_detector.preprocess, gate_images, depth=3) as pf:
+        par = [tiny_detector.postprocess(tiny_detector.infer(x)[0], p) for _, (x, p) in pf]
+    for a, b in zip(seq, par):
+        assert len(a) == len(b)
+        for da, db in zip(a, b):
+            np.testing.assert_array_equal(da.corners_px, db.corners_px)
