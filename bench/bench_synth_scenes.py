@@ -71,6 +71,50 @@ def make_grid(out_dir: Path, n: int, path: Path, cols: int = 4, tile_w: int = 32
     path.write_bytes(buf.tobytes())
 
 
+def subpixel_report() -> list[dict]:
+    """Edge and corner agreement of renders with Camera.project, by the method of
+    tests/synth/test_render.py (50 % crossings along the projected inner edges of a thin,
+    generic-pose gate; corners from lines fitted in the undistorted image)."""
+    import importlib.util
+
+    from gatepose.gate import GateModel
+    from gatepose.geometry import invert, transform_points
+
+    spec = importlib.util.spec_from_file_location("_tr", ROOT / "tests" / "synth" / "test_render.py")
+    tr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tr)
+    cam = tr.CAM
+    out = []
+    for ss in (1, 2):
+        for scale in (1.0, 0.7):
+            r = tr.Renderer(cam, supersample=ss, pinhole_scale=scale)
+            model = GateModel(depth=0.0002)
+            scene = tr._big_gate_scene(model)
+            T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
+            edges = tr._edge_crossings(r.render_linear(scene).linear_rgb[..., 1].copy(), T_c_g, model)
+            offs = np.concatenate([o for o, _ in edges])
+            lines = []
+            for _, pts in edges:
+                q = cam.undistort(pts)
+                c = q.mean(axis=0)
+                lines.append((c, np.linalg.svd(q - c)[2][0]))
+            want, _ = cam.project(transform_points(T_c_g, model.inner_corners()))
+            Kinv = np.linalg.inv(cam.K)
+            errs = []
+            for i in range(4):
+                (c0, d0), (c1, d1) = lines[i - 1], lines[i]
+                st = np.linalg.solve(np.stack([d0, -d1], axis=1), c1 - c0)
+                x = c0 + st[0] * d0
+                got, _ = cam.project((Kinv @ np.array([x[0], x[1], 1.0]))[None], require_in_image=False)
+                errs.append(float(np.linalg.norm(got[0] - want[i])))
+            out.append({"supersample": ss, "pinhole_scale": scale,
+                        "edge_bias_px_per_edge": [round(float(o.mean()), 3) for o, _ in edges],
+                        "edge_rms_px": round(float(np.sqrt(np.mean(offs ** 2))), 3),
+                        "corner_err_px_max": round(max(errs), 3)})
+            r.close()
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=60, help="frames per setting")
@@ -81,6 +125,7 @@ def main(argv=None) -> int:
     ap.add_argument("--physical", action="store_true", help="also measure with physical blur on every frame")
     ap.add_argument("--grid", type=Path, default=None, help="write a sample grid (12 scenes) here")
     ap.add_argument("--grid-only", action="store_true", help="only write the grid (no timing)")
+    ap.add_argument("--subpixel", action="store_true", help="also report edge/corner agreement")
     ap.add_argument("--json", type=Path, default=ROOT / "runs" / "bench" / "synth_scenes.json")
     args = ap.parse_args(argv)
 
@@ -121,8 +166,17 @@ def main(argv=None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {"machine": "2-core Sapphire Rapids CPU, shared/contended", "cpu_count": os.cpu_count(),
             "python": platform.python_version(), "command": " ".join(sys.argv)}
-    if rows:
-        args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    sub = None
+    if args.subpixel:
+        sub = subpixel_report()
+        print()
+        print(f"{'ss':>3} {'scale':>5} {'edge bias per edge (px)':>32} {'edge rms':>8} {'corner max':>10}")
+        for r in sub:
+            print(f"{r['supersample']:>3} {r['pinhole_scale']:>5} {str(r['edge_bias_px_per_edge']):>32} "
+                  f"{r['edge_rms_px']:>8} {r['corner_err_px_max']:>10}")
+    if rows or sub:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"meta": meta, "rows": rows, "subpixel": sub}, indent=2))
         print(f"wrote {args.json}")
     if args.grid is not None:
         tmp = Path(tempfile.mkdtemp(prefix="grid_scenes_"))

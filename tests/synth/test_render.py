@@ -68,20 +68,22 @@ def _edge_crossings(img: np.ndarray, T_c_g: np.ndarray, model: GateModel, n: int
     return out
 
 
-@pytest.mark.parametrize("ss, tol_rms", [(2, 0.3), (1, 0.45)])
-def test_inner_edges_agree_with_projection_to_a_tenth_of_a_pixel(renderers, ss, tol_rms):
-    model = GateModel(depth=0.002)  # thin: front and back edges coincide with the label plane
+@pytest.mark.parametrize("ss, scale, tol_rms", [(2, 1.0, 0.15), (1, 1.0, 0.35), (2, 0.7, 0.2)])
+def test_inner_edges_agree_with_projection_to_a_tenth_of_a_pixel(renderers, ss, scale, tol_rms):
+    model = GateModel(depth=0.0002)  # thin: front and back edges coincide with the label plane
     scene = _big_gate_scene(model)
-    res = renderers[ss].render_linear(scene)
+    r = renderers[ss] if scale == 1.0 else Renderer(CAM, supersample=ss, pinhole_scale=scale)
+    res = r.render_linear(scene)
     img = res.linear_rgb[..., 1].copy()
     T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
     for offs, _ in _edge_crossings(img, T_c_g, model):
-        assert abs(offs.mean()) < 0.1, offs.mean()  # no bias (LINE_AA-style growth would fail)
+        # no bias: measured <= 0.025 px; a LINE_AA-style 0.65 px growth would fail by far
+        assert abs(offs.mean()) < 0.05, offs.mean()
         assert np.sqrt(np.mean(offs ** 2)) < tol_rms
 
 
 def test_rendered_corners_within_half_pixel_of_camera_project(renderers):
-    model = GateModel(depth=0.002)
+    model = GateModel(depth=0.0002)
     scene = _big_gate_scene(model)
     res = renderers[2].render_linear(scene)
     T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
