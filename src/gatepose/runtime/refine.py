@@ -153,7 +153,7 @@ _LOGPEAK = True
 _HALF = False
 _PURITY = True
 _CENTROID = True
-_SAME_EDGE_PX = 1.0
+_SAME_EDGE_PX = 0.5  # px: candidates this close to the innermost edge count as that edge
 _INTERP = 2  # cv2.INTER_CUBIC: less peak-locking than bilinear
 _R_G_L = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # gate <- local
 
