@@ -244,3 +244,19 @@ def test_postprocess_scale_maps_to_full_pixels(tiny_detector_speed):
     full, half = det.detect(decode_jpeg(b)), det.detect(decode_jpeg(b, 2), scale=2)
     assert full and half
     assert np.abs(full[0].corners_px - half[0].corners_px).max() < 8.0
+
+
+def test_refine_stage_is_timed(tiny_detector_speed):
+    pytest.importorskip("gatepose.runtime.refine")
+    from gatepose.camera import Camera
+    from gatepose.gate import GateModel
+
+    cam, gate = Camera.preset("tii-ellipse-lemniscate"), GateModel()
+    jpegs, T_w_b, T_b_c = synthetic_frames(3, cam, gate)
+    cfg = SpeedConfig(frames=3, warmup=1, refine=True)
+    row = time_detector_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate, cfg)
+    assert "refine" in row.stages and row.fps_overlapped > 0
+    with pytest.raises(ConfigError):
+        SpeedConfig(refine=True, decode_reduce=2)
+    with pytest.raises(ConfigError):
+        SpeedConfig(decode_reduce=3)

@@ -68,6 +68,10 @@ class SpeedConfig:
             raise ConfigError(f"frames must be >= 1 and warmup >= 0, got {self.frames}, {self.warmup}")
         if self.threads < 1:
             raise ConfigError(f"threads must be >= 1, got {self.threads}")
+        if self.decode_reduce not in (0, 1, 2, 4, 8):
+            raise ConfigError(f"decode_reduce must be 0, 1, 2, 4 or 8, got {self.decode_reduce}")
+        if self.refine and self.decode_reduce != 1:
+            raise ConfigError("refinement needs the full-resolution image: use decode_reduce 1")
 
 
 @dataclass(frozen=True)
@@ -392,10 +396,15 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
         mapper = make_mapper(config.mapper)
         frames = [jpegs[i % n_src] for i in range(config.frames)]
         t0 = pc()
-        with ImageStream(frames, transform=detector.preprocess, depth=3, reduce=red) as stream:
-            for i, (_, (x, params)) in enumerate(stream):
+        def prep(im):
+            return (im, *detector.preprocess(im))
+
+        with ImageStream(frames, transform=prep, depth=3, reduce=red) as stream:
+            for i, (_, (img, x, params)) in enumerate(stream):
                 raw = detector.infer(x)
                 dets = detector.postprocess(raw[0], params, red)
+                if refine_fn is not None:
+                    dets = [refine_fn(img, d, camera, gate_model) for d in dets]
                 if not dets and truth_corners_px is not None:
                     c = truth_corners_px[i % n_src]
                     dets = [Detection(np.r_[c.min(0), c.max(0)], 1.0, c, np.ones(4))]
