@@ -125,14 +125,15 @@ def test_nms_against_torchvision():
     import torch
 
     rng = np.random.default_rng(3)
-    xy = rng.uniform(0, 100, (200, 2))
-    wh = rng.uniform(5, 40, (200, 2))
-    boxes = np.concatenate([xy, xy + wh], 1)
-    scores = rng.uniform(0, 1, 200)
-    for thr in (0.3, 0.5, 0.7):
-        ours = nms_xyxy(boxes, scores, thr)
-        ref = torchvision.ops.nms(torch.tensor(boxes), torch.tensor(scores), thr).numpy()
-        np.testing.assert_array_equal(ours, ref)
+    for n in (200, 2500):  # the IoU-matrix path and the large-n loop
+        xy = rng.uniform(0, 10 * np.sqrt(n), (n, 2))
+        wh = rng.uniform(5, 40, (n, 2))
+        boxes = np.concatenate([xy, xy + wh], 1)
+        scores = rng.uniform(0, 1, n)
+        for thr in (0.3, 0.5, 0.7):
+            ours = nms_xyxy(boxes, scores, thr)
+            ref = torchvision.ops.nms(torch.tensor(boxes), torch.tensor(scores), thr).numpy()
+            np.testing.assert_array_equal(ours, ref)
 
 
 def test_nms_hand_case():

@@ -47,6 +47,22 @@ def nms_xyxy(boxes_xyxy: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarr
     b = boxes_xyxy[order].astype(np.float64)
     area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
     keep = []
+    if n <= 2048:
+        # one IoU matrix, then a greedy pass that only touches numpy for kept boxes
+        xx1 = np.maximum(b[:, None, 0], b[None, :, 0])
+        yy1 = np.maximum(b[:, None, 1], b[None, :, 1])
+        xx2 = np.minimum(b[:, None, 2], b[None, :, 2])
+        yy2 = np.minimum(b[:, None, 3], b[None, :, 3])
+        inter = np.clip(xx2 - xx1, 0, None) * np.clip(yy2 - yy1, 0, None)
+        union = area[:, None] + area[None, :] - inter
+        with np.errstate(divide="ignore", invalid="ignore"):
+            over = np.where(union > 0, inter / union, 0.0) > iou
+        alive = np.ones(n, dtype=bool)
+        for i in range(n):
+            if alive[i]:
+                keep.append(i)
+                alive[i + 1:] &= ~over[i, i + 1:]
+        return order[np.array(keep, dtype=np.int64)]
     alive = np.ones(n, dtype=bool)
     for i in range(n):
         if not alive[i]:
