@@ -26,7 +26,9 @@ What it does differently from the thesis' :class:`~gatepose.mapping.paper.PaperM
 - **Outlier rejection.** The first ``init_hits`` observations of a gate are buffered;
   then the gate is initialised from the inliers around their median (robust start).
   After that an observation farther than ``max(outlier_floor_m, outlier_k *
-  sqrt(sigma_obs^2 + sigma_gate^2))`` from the gate, or rotated more than
+  sqrt(sigma_obs^2 + sigma_gate^2))`` from the gate (``sigma_gate``: the weighted mean
+  of its observations' sigmas, which does not shrink with their number, so that a gate
+  first seen only from far away still accepts the closer, better views), or rotated more than
   ``outlier_rot_deg`` (modulo the flip), is rejected (counted, not fused). Poses farther
   than ``max_range_m`` or with a reprojection error above ``max_reprojection_px`` are
   ignored outright.
@@ -107,7 +109,7 @@ class _Track:
     rejected: int = 0
     # running sums (valid once initialised)
     w_sum: float = 0.0
-    inv_var_sum: float = 0.0                   # sum of 1 / sigma^2 (for the outlier gate)
+    wsigma_sum: float = 0.0                    # sum of w * sigma (for the outlier gate)
     wt_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))
     M: np.ndarray = field(default_factory=lambda: np.zeros((4, 4)))
     t_est: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -123,7 +125,7 @@ class _Track:
         t = np.asarray(self.t)
         q = np.asarray(self.q)
         self.w_sum = float(w.sum())
-        self.inv_var_sum = float(np.sum(1.0 / np.asarray(self.sigma) ** 2))
+        self.wsigma_sum = float(np.sum(w * np.asarray(self.sigma)))
         self.wt_sum = (w[:, None] * t).sum(axis=0)
         self.M = (q * w[:, None]).T @ q
         self._estimate()
@@ -134,7 +136,7 @@ class _Track:
         self.w.append(w)
         self.sigma.append(sigma)
         self.w_sum += w
-        self.inv_var_sum += 1.0 / sigma**2
+        self.wsigma_sum += w * sigma
         self.wt_sum = self.wt_sum + w * t
         self.M = self.M + w * np.outer(q, q)
         self._estimate()
@@ -146,7 +148,9 @@ class _Track:
 
     @property
     def sigma_est(self) -> float:
-        return float(1.0 / np.sqrt(self.inv_var_sum)) if self.inv_var_sum > 0 else float("inf")
+        # The weighted mean of the members' sigmas, not sigma / sqrt(N): the errors that
+        # dominate are systematic and do not shrink with the number of observations.
+        return float(self.wsigma_sum / self.w_sum) if self.w_sum > 0 else float("inf")
 
 
 def _canonical_to(R_ref: np.ndarray, R: np.ndarray) -> np.ndarray:
