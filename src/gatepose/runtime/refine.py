@@ -167,6 +167,19 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
+def _nanmedian(x: np.ndarray, axis: int) -> np.ndarray:
+    """Median over ``axis`` ignoring NaN (NaN where all are NaN); np.nanmedian is slow here."""
+    x = np.moveaxis(np.asarray(x), axis, -1)
+    srt = np.sort(x, axis=-1)  # NaN sorts last
+    k = np.sum(~np.isnan(x), axis=-1)
+    lo = np.clip((k - 1) // 2, 0, None)[..., None]
+    hi = np.clip(k // 2, 0, None)[..., None]
+    hi = np.minimum(hi, x.shape[-1] - 1)
+    lo = np.minimum(lo, x.shape[-1] - 1)
+    med = 0.5 * (np.take_along_axis(srt, lo, -1)[..., 0] + np.take_along_axis(srt, hi, -1)[..., 0])
+    return np.where(k > 0, med, np.nan)
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (..., 3) arrays (np.cross is slow for small arrays)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
@@ -312,7 +325,7 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         # Noise per side and channel: robust std of the derivative in the band (edges are sparse).
-        noise = 1.4826 * np.nanmedian(np.where(band_ok, np.abs(deriv), np.nan).reshape(4, -1, C), axis=1)
+        noise = 1.4826 * _nanmedian(np.where(band_ok, np.abs(deriv), np.nan).reshape(4, -1, C), axis=1)
     thr = np.maximum(cfg.min_contrast, cfg.snr * np.nan_to_num(noise, nan=np.inf))  # (4, C)
     thr2 = np.concatenate([thr, thr], axis=1)  # (4, 2C)
     D = np.concatenate([deriv, -deriv], axis=3)  # (4, n, B, 2C): polarity-major
@@ -331,8 +344,8 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         # Trend of the innermost peaks along the side (the coarse side may be tilted to
         # the edge): medians of both halves, a line through them.
         lo = tt < 0.5
-        m1 = np.nanmedian(np.where(lo, off_first, np.nan), axis=1)
-        m2 = np.nanmedian(np.where(~lo, off_first, np.nan), axis=1)
+        m1 = _nanmedian(np.where(lo, off_first, np.nan), axis=1)
+        m2 = _nanmedian(np.where(~lo, off_first, np.nan), axis=1)
         m1, m2 = np.where(np.isnan(m1), m2, m1), np.where(np.isnan(m2), m1, m2)
         trend = m1[:, None, :] + (tt - 0.3) * ((m2 - m1) / 0.4)[:, None, :]  # (4, n, 2C)
         cons = has & (np.abs(off_first - trend) <= 1.5)
@@ -351,7 +364,7 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     ratio = np.where(cons, np.clip(sec / np.maximum(pk_first, 1e-6), 0, 1), np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        purity = 1.0 - np.nanmedian(ratio, axis=1)
+        purity = 1.0 - _nanmedian(ratio, axis=1)
     qualify = (cons_frac >= cfg.min_inlier_frac) & np.isfinite(med_off)
     cmax = np.where(qualify, cand_contrast, 0.0).max(axis=1, keepdims=True)
     qualify &= cand_contrast >= cfg.inner_edge_ratio * cmax
