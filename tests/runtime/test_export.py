@@ -177,3 +177,33 @@ def test_int8_onnx_export_with_calibration_data(tiny_pt, tmp_path, gate_images, 
             found += 1
             assert np.abs(da[0].corners_px - db[0].corners_px).max() < 10.0  # quantised, not broken
     assert found >= 1
+
+
+def test_export_never_touches_the_network(tiny_pt, tmp_path, monkeypatch):
+    import socket
+
+    attempts = []
+
+    def local(host) -> bool:
+        return str(host) in ("127.0.0.1", "::1", "localhost", "") or str(host).startswith("127.")
+
+    real_connect, real_gai = socket.socket.connect, socket.getaddrinfo
+
+    def connect(self, address, *a, **k):
+        host = address[0] if isinstance(address, tuple) else address
+        if isinstance(address, tuple) and not local(host):
+            attempts.append(address)
+            raise OSError(f"blocked network connection to {address}")
+        return real_connect(self, address, *a, **k)
+
+    def getaddrinfo(host, *a, **k):
+        h = host.decode() if isinstance(host, bytes) else host
+        if h is not None and not local(h):
+            attempts.append((h, "dns"))
+            raise OSError(f"blocked name lookup {h}")
+        return real_gai(host, *a, **k)
+
+    monkeypatch.setattr(socket.socket, "connect", connect)
+    monkeypatch.setattr(socket, "getaddrinfo", getaddrinfo)
+    export_model(tiny_pt, imgsz=64, out=tmp_path / "net.onnx")
+    assert attempts == []
