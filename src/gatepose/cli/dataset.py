@@ -22,6 +22,10 @@ def register(subparsers) -> None:
     b.add_argument("--sigmas", type=float, nargs="+", default=[0.025],
                    help="kpt_oks_sigmas: one value or 4 (default 0.025)")
     b.add_argument("--out", required=True, help="output folder (data.yaml, images/, labels/)")
+    b.add_argument("--stride", type=int, default=1,
+                   help="keep every N-th frame of each training flight (default 1)")
+    b.add_argument("--val-stride", type=int, default=1,
+                   help="keep every N-th frame of each val flight (default 1)")
     add_output_flags(b)
     b.set_defaults(func=_build)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
@@ -33,6 +37,6 @@ def _build(args) -> int:
     sigmas = args.sigmas[0] if len(args.sigmas) == 1 else args.sigmas
     result = build_dataset(args.flights, args.scenes,
                            [v.strip() for v in args.val.split(",") if v.strip()], args.out,
-                           sigmas=sigmas)
+                           sigmas=sigmas, stride=args.stride, val_stride=args.val_stride)
     emit(result, args)
     return 0

@@ -191,7 +191,8 @@ def _link(src: Path, dst: Path) -> None:
 
 def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Path] = (),
                   val: Sequence[str] = THESIS_VAL_FLIGHTS, out_dir: str | Path = "runs/dataset",
-                  sigmas: Sequence[float] | float = 0.025) -> DatasetBuildResult:
+                  sigmas: Sequence[float] | float = 0.025, stride: int = 1,
+                  val_stride: int = 1) -> DatasetBuildResult:
     """Build the symlinked Ultralytics pose dataset (see module docstring).
 
     Args:
@@ -201,7 +202,12 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
         out_dir: output folder; rebuilt if it holds an earlier build, refused if it holds
             anything else.
         sigmas: ``kpt_oks_sigmas`` written to ``data.yaml`` (4 values or one).
+        stride: keep every ``stride``-th frame of each training flight (120 Hz neighbours
+            are near-duplicates; a stride spends a CPU budget on more distinct views).
+        val_stride: the same for the val flights (e.g. a quick val set for training).
     """
+    if int(stride) < 1 or int(val_stride) < 1:
+        raise ConfigError(f"dataset build: strides must be >= 1, got {stride}, {val_stride}")
     out = Path(out_dir)
     flight_dirs = find_flights(flights)
     scene_dirs = find_scene_sets(scenes)
@@ -222,12 +228,13 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
         if (out / sub).exists():
             shutil.rmtree(out / sub)
 
-    sources: list[tuple[str, str, Path, Path]] = []  # name, split, images dir, labels dir
+    sources: list[tuple[str, str, Path, Path, int]] = []  # name, split, images, labels, stride
     for f in flight_dirs:
-        sources.append((f.name, "val" if f.name in val else "train",
-                        f / f"camera_{f.name}", f / f"labels_{f.name}"))
+        split = "val" if f.name in val else "train"
+        sources.append((f.name, split, f / f"camera_{f.name}", f / f"labels_{f.name}",
+                        int(val_stride if split == "val" else stride)))
     for s in scene_dirs:
-        sources.append((s.name, "train", s / "images", s / "labels"))
+        sources.append((s.name, "train", s / "images", s / "labels", 1))
 
     result = DatasetBuildResult(yaml_path=out / "data.yaml", root=out.resolve(),
                                 sigmas=_sigmas(sigmas))
@@ -236,8 +243,8 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
         (out / "labels" / split).mkdir(parents=True, exist_ok=True)
         result.n_images[split] = 0
         result.n_labels[split] = 0
-    for name, split, img_dir, lab_dir in sources:
-        imgs = _images(img_dir) if img_dir.is_dir() else []
+    for name, split, img_dir, lab_dir, step in sources:
+        imgs = (_images(img_dir) if img_dir.is_dir() else [])[::step]
         gates = 0
         for img in imgs:
             stem = f"{name}{SEP}{img.stem}"
