@@ -195,3 +195,22 @@ def test_config_threshold_changes_repeated_check():
     c[1] = c[0] + np.array([3.0, 0.0])
     assert estimate_gate_pose(c, CAM, GATE, config=PnPConfig(min_corner_distance_px=5.0)).reason == \
         "repeated corners"
+
+
+def test_random_corners_never_raise():
+    # Fuzz: random pixel quadruples (inside and outside the image) never raise; accepted ones
+    # are finite, in front of the camera and re-project to the reported error.
+    from gatepose.pose import reprojection_error_px
+
+    rng = np.random.default_rng(0)
+    n_ok = 0
+    for _ in range(300):
+        c = rng.uniform([-50, -50], [690, 530], size=(4, 2))
+        est = estimate_gate_pose(c, CAM, GATE)
+        if est.ok:
+            n_ok += 1
+            assert np.all(np.isfinite(est.T_c_g)) and est.T_c_g[2, 3] > 0
+            assert est.reprojection_error_px == pytest.approx(reprojection_error_px(est.T_c_g, c, CAM, GATE))
+        else:
+            assert est.reason
+    assert n_ok > 0
