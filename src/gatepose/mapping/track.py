@@ -268,7 +268,10 @@ class TrackMapper(Mapper):
                     keep.sigma += drop.sigma
                     keep.rejected += drop.rejected
                     keep.rebuild()
-                    keep.initialised = keep.initialised or drop.initialised or keep.hits >= self.config.init_hits
+                    if keep.initialised or drop.initialised:
+                        keep.initialised = True
+                    elif keep.hits >= self.config.init_hits:
+                        self._initialise(keep)
                     self._tracks[i] = keep
                     del self._tracks[j]
                     merged = True
