@@ -37,6 +37,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import warnings
+from functools import lru_cache
 
 import numpy as np
 
@@ -180,6 +181,14 @@ def _nanmedian(x: np.ndarray, axis: int) -> np.ndarray:
     return np.where(k > 0, med, np.nan)
 
 
+@lru_cache(maxsize=8)
+def _gamma_lut(gamma: float) -> np.ndarray:
+    """(256,) float32: 8-bit encoded value -> linear value on the 0-255 scale."""
+    lut = (255.0 * (np.arange(256) / 255.0) ** gamma).astype(np.float32)
+    lut.setflags(write=False)
+    return lut
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (..., 3) arrays (np.cross is slow for small arrays)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
@@ -280,20 +289,27 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     y0 = max(int(np.floor(g[..., 1].min())) - m, 0)
     x1 = min(int(np.ceil(g[..., 0].max())) + m, W)
     y1 = min(int(np.ceil(g[..., 1].max())) + m, H)
-    crop = img[y0:y1, x0:x1].astype(np.float32)
+    raw = img[y0:y1, x0:x1]
     blur = cfg.blur_sigma
-    if blur <= 0 and cfg.auto_blur_noise > 0 and crop.shape[0] > 4 and crop.shape[1] > 4:
+    if blur <= 0 and cfg.auto_blur_noise > 0 and raw.shape[0] > 8 and raw.shape[1] > 8:
         # Noisy (low-light) image: estimate the pixel noise from the Laplacian's median
-        # absolute value (edges are sparse) and smooth when it is high.
-        g = crop[:, :, min(1, crop.shape[2] - 1)] if crop.ndim == 3 else crop
+        # absolute value (edges are sparse; every 2nd row is plenty) and smooth when high.
+        g = raw[::2, :, min(1, raw.shape[2] - 1)].astype(np.float32)
         lap = g[1:-1, 1:-1] * 4 - g[:-2, 1:-1] - g[2:, 1:-1] - g[1:-1, :-2] - g[1:-1, 2:]
         sigma_px = 1.4826 * float(np.median(np.abs(lap))) / np.sqrt(20.0)
         if sigma_px > cfg.auto_blur_noise:
             blur = cfg.auto_blur_sigma
+    crop = None
     if cfg.gamma > 0 and cfg.gamma != 1.0:
         # Back to linear light: a blurred edge is symmetric there, so its gradient peak
         # sits on the edge; in gamma-encoded values it leans to the dark side.
-        crop = 255.0 * np.power(np.clip(crop, 0, 255) / 255.0, cfg.gamma, dtype=np.float32)
+        if raw.dtype == np.uint8:
+            crop = _gamma_lut(float(cfg.gamma))[raw]
+        else:
+            crop = 255.0 * np.power(np.clip(raw.astype(np.float32), 0, 255) / 255.0, cfg.gamma,
+                                    dtype=np.float32)
+    if crop is None:
+        crop = raw.astype(np.float32)
     if blur > 0:
         crop = cv2.GaussianBlur(crop, (0, 0), blur)
     if crop.ndim == 2:
@@ -303,11 +319,11 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     # +-tangent_half_px along the side: noise down by ~sqrt(n), the edge stays put.
     nt = max(int(cfg.tangent_samples), 1)
     tof = np.linspace(-cfg.tangent_half_px, cfg.tangent_half_px, nt) if nt > 1 else np.zeros(1)
-    gt = grid[:, :, None, :, :] + tof[None, None, :, None, None] * tang[:, :, None, None, :]  # (4, n, T, O, 2)
-    gt[:, :, :, :, 0] = np.clip(gt[:, :, :, :, 0], 0, W - 1)
-    gt[:, :, :, :, 1] = np.clip(gt[:, :, :, :, 1], 0, H - 1)
-    mx = np.nan_to_num(gt[..., 0] - x0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
-    my = np.nan_to_num(gt[..., 1] - y0, nan=-10).astype(np.float32).reshape(-1, 2 * n_off + 1)
+    gt = grid.astype(np.float32)[:, :, None, :, :] \
+        + (tof[None, None, :, None, None] * tang[:, :, None, None, :]).astype(np.float32)  # (4, n, T, O, 2)
+    # (no clipping: samples beyond the crop only belong to masked, invalid samples)
+    mx = np.nan_to_num(gt[..., 0] - np.float32(x0), copy=False, nan=-10).reshape(-1, 2 * n_off + 1)
+    my = np.nan_to_num(gt[..., 1] - np.float32(y0), copy=False, nan=-10).reshape(-1, 2 * n_off + 1)
     prof = cv2.remap(crop, mx, my, _INTERP, borderMode=cv2.BORDER_REPLICATE)
     prof = prof.reshape(4, n_max, nt, 2 * n_off + 1, C).mean(axis=2)
     if _HALF:  # derivative over 0.5 px (less overlap with a neighbouring edge), at the midpoints
@@ -325,7 +341,12 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         # Noise per side and channel: robust std of the derivative in the band (edges are sparse).
-        noise = 1.4826 * _nanmedian(np.where(band_ok, np.abs(deriv), np.nan).reshape(4, -1, C), axis=1)
+        absd = np.abs(deriv)
+        noise = np.full((4, C), np.nan)
+        for s_ in range(4):
+            vals = absd[s_][band_ok[s_, :, :, 0]][::3]  # (m, C), every 3rd is plenty
+            if len(vals):
+                noise[s_] = 1.4826 * np.median(vals, axis=0)
     thr = np.maximum(cfg.min_contrast, cfg.snr * np.nan_to_num(noise, nan=np.inf))  # (4, C)
     thr2 = np.concatenate([thr, thr], axis=1)  # (4, 2C)
     D = np.concatenate([deriv, -deriv], axis=3)  # (4, n, B, 2C): polarity-major
@@ -355,10 +376,11 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     # Purity of each candidate's edge: how little other edge (either polarity) follows it
     # 1-3 px farther out. A channel in which the shaded inner face and the front face
     # differ merges the two edges (biased outwards) or pushes the peak (biased inwards).
-    Dabs = np.abs(np.concatenate([deriv, deriv], axis=3))  # (4, n, B, 2C)
     Bn0 = D.shape[2]
     win = first[:, :, None, :] + np.arange(2, 7)[None, None, :, None]  # (4, n, 5, 2C)
-    sec = np.take_along_axis(Dabs, np.clip(win, 0, Bn0 - 1), axis=2)
+    wc = np.clip(win, 0, Bn0 - 1)
+    sec = np.concatenate([np.take_along_axis(absd, wc[..., :C], axis=2),
+                          np.take_along_axis(absd, wc[..., C:], axis=2)], axis=3)
     sec = np.where(win < Bn0, sec, 0.0).max(axis=2)  # (4, n, 2C)
     pk_first = np.take_along_axis(D, first[:, :, None, :], axis=2)[:, :, 0, :]
     ratio = np.where(cons, np.clip(sec / np.maximum(pk_first, 1e-6), 0, 1), np.nan)
