@@ -136,6 +136,7 @@ class FlightSimConfig:
         errors: the error sources.
         jpeg_quality: JPEG quality.
         supersample: renderer supersampling (1 or 2).
+        physical_blur: False renders one sharp frame at the frame time (no motion blur).
         px_per_subframe: image motion (px) between motion-blur sub-frames.
         max_subframes: cap on sub-frames per frame.
         chunk: frames per parallel task.
@@ -159,6 +160,7 @@ class FlightSimConfig:
     errors: FlightErrors = field(default_factory=FlightErrors)
     jpeg_quality: int = 90
     supersample: int = 1
+    physical_blur: bool = True
     px_per_subframe: float = 4.0
     max_subframes: int = 4
     chunk: int = 16
@@ -682,7 +684,10 @@ def simulate_flight(out_root: str | Path, config: FlightSimConfig = FlightSimCon
             top_speed_m_s=float(np.max(np.linalg.norm(plan.trajectory.sample(plan.t_traj_s).velocity, axis=1))),
             labels=int(sum(len(x) for x in proj.labels)), dropout_rows=int(np.sum(~plan.valid)),
             mean_subframes=0.0, seconds=time.perf_counter() - t_start, fps=0.0, config=_config_dict(cfg))
-    subs_t, residual = _subframe_times(plan)
+    if cfg.physical_blur:
+        subs_t, residual = _subframe_times(plan)
+    else:
+        subs_t, residual = [np.array([t]) for t in plan.t_traj_s], [None] * len(plan.t_s)
     names = plan.img_filenames
     frames = []
     todo = []
