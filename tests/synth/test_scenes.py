@@ -231,3 +231,20 @@ def test_process_pool_and_dask_give_identical_output(reference, tmp_path):
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
         generate_scenes(tmp_path / "dask", N, seed=SEED, scheduler=cluster.scheduler_address)
     assert _files(tmp_path / "dask") == _files(reference)
+
+
+def test_cli_scenes_json_and_user_errors(tmp_path, capsys):
+    import json
+
+    from gatepose.cli.main import main
+
+    assert main(["synth", "scenes", "--out", str(tmp_path / "c"), "--n", "1", "--seed", "5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["generated"] == 1 and out["n"] == 1 and Path(out["coco_path"]).exists()
+    assert main(["synth", "scenes", "--out", str(tmp_path / "c"), "--n", "1", "--seed", "5"]) == 0
+    assert "1 already done" in capsys.readouterr().out
+    for bad in (["--n", "-1"], ["--n", "1", "--workers", "0"], ["--n", "1", "--physical-blur", "2"],
+                ["--n", "1", "--camera", "nope"]):
+        assert main(["synth", "scenes", "--out", str(tmp_path / "d")] + bad) == 3
+        err = capsys.readouterr().err
+        assert err.startswith("gatepose synth: error:") and err.count("\n") == 1

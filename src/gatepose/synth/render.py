@@ -931,11 +931,11 @@ class Renderer:
         :func:`sensor_response` runs in numpy (kernel in linear light). Both use the same
         exposure grid and noise; pixels agree to a level or two of rounding.
         """
-        if keep_linear:
+        if keep_linear or len(scene.gates) > 62:  # the 8-bit alpha holds ids of <= 62 gates
             col, aux = self._draw(scene)
             gate, part, depth = self._masks(aux)
             img = sensor_response(col, scene.sensor, scene.blur_kernel)
-            return RenderResult(img, gate, depth, part, col)
+            return RenderResult(img, gate, depth, part, col if keep_linear else None)
         bgra, depth = self._draw(scene, final=True)
         gate, part, depth = self._masks(np.stack([bgra[..., 3].astype(np.float32), depth], axis=-1))
         img = np.ascontiguousarray(bgra[..., :3])
