@@ -428,17 +428,23 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         delta = np.where(np.abs(den) > 1e-12, 0.5 * (gm - gp) / np.where(den == 0, 1, den), 0.0)
     delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
     off = o_in[jj] + delta * 0.5
-    if _CENTROID:  # centroid of the peak's positive lobe over +-1.5 px (no peak-locking)
-        k = np.arange(-3, 4)
-        idx = jj[..., None] + k
-        ok_i = (idx >= 0) & (idx < Bn)
-        vals = np.take_along_axis(G, np.clip(idx, 0, Bn - 1), axis=2)
+    if _CENTROID:
+        # Centroid of the peak's whole contiguous lobe above half its maximum (at most
+        # +-8 px): no peak-locking, and a motion-blurred edge (a broad, flat-topped
+        # gradient) is located at its centre, not at whichever noise bump tops it.
         half = 0.5 * np.nan_to_num(np.take_along_axis(G, jj[..., None], 2), neginf=0.0, posinf=0.0)
-        vals = np.where(ok_i & np.isfinite(vals), vals, 0.0)
-        vals = np.maximum(vals - half, 0.0)  # the lobe above half its maximum
-        sw = vals.sum(axis=2)
-        cen = (vals * k).sum(axis=2) / np.maximum(sw, 1e-9)
-        off = np.where(sw > 0, o_in[jj] + 0.5 * cen, off)
+        idx = np.arange(Bn)[None, None, :]
+        Gf = np.where(np.isfinite(G), G, -np.inf)
+        below = Gf < half
+        left = np.where(below & (idx < jj[..., None]), idx, -1).max(axis=2)
+        right = np.where(below & (idx > jj[..., None]), idx, Bn).min(axis=2)
+        left = np.maximum(left, jj - 16)
+        right = np.minimum(right, jj + 16)
+        lobe = (idx > left[..., None]) & (idx < right[..., None])
+        w = np.where(lobe, np.maximum(Gf - half, 0.0), 0.0)
+        sw = w.sum(axis=2)
+        cen = (w * o_in[None, None, :]).sum(axis=2) / np.maximum(sw, 1e-9)
+        off = np.where(sw > 0, cen, off)
     p = centre + off[..., None] * normal  # (4, n, 2)
     for s in range(4):
         k = keep[s]
