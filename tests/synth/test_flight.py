@@ -174,3 +174,18 @@ def test_render_visibility_hand_built():
 def test_bad_config(kw):
     with pytest.raises(ConfigError):
         FlightSimConfig(**kw)
+
+
+@pytest.mark.slow
+def test_process_pool_and_dask_give_identical_output(tiny, tmp_path):
+    from distributed import LocalCluster
+
+    root, cfg, res = tiny
+    short = replace(cfg, duration_s=0.05, chunk=2)
+    ref = simulate_flight(tmp_path / "ref", short).flight_dir
+    pool = simulate_flight(tmp_path / "pool", replace(short, workers=2)).flight_dir
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        dask = simulate_flight(tmp_path / "dask", replace(short, scheduler=cluster.scheduler_address)).flight_dir
+    assert _files(ref) == _files(pool) == _files(dask)
+    for f in _files(ref):
+        assert filecmp.cmp(ref / f, pool / f, shallow=False) and filecmp.cmp(ref / f, dask / f, shallow=False), f

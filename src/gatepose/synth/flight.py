@@ -496,17 +496,22 @@ def _true_labels(plan: FlightPlan):
 
 
 # ----------------------------------------------------------------------- rendering
-_RENDERERS: dict = {}  # per process: built on first use (GL context creation is slow)
+_RENDERERS: dict = {}  # per process and thread: built on first use (GL context creation is slow)
 
 
 def _renderer(camera, supersample: int):
+    import threading
+
     from gatepose.synth.render import Renderer
 
-    key = (tuple(np.asarray(camera.K).ravel()), tuple(camera.dist), camera.width, camera.height, supersample)
+    # a GL context belongs to the thread that made it (Dask runs tasks in worker threads)
+    key = (threading.get_ident(), tuple(np.asarray(camera.K).ravel()), tuple(camera.dist), camera.width,
+           camera.height, supersample)
     r = _RENDERERS.get(key)
     if r is None:
         r = Renderer(camera, supersample=supersample)
-        _RENDERERS.clear()  # one camera at a time per worker
+        for k in [k for k in _RENDERERS if k[0] == key[0]]:
+            del _RENDERERS[k]  # one camera at a time per thread
         _RENDERERS[key] = r
     return r
 
