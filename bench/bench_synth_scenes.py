@@ -85,9 +85,9 @@ def subpixel_report() -> list[dict]:
     spec.loader.exec_module(tr)
     cam = tr.CAM
     out = []
-    for ss in (1, 2):
+    for ss, msaa in ((1, 4), (2, 0), (1, 0)):
         for scale in (1.0, 0.7):
-            r = tr.Renderer(cam, supersample=ss, pinhole_scale=scale)
+            r = tr.Renderer(cam, supersample=ss, pinhole_scale=scale, msaa=msaa)
             model = GateModel(depth=0.0002)
             scene = tr._big_gate_scene(model)
             T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
@@ -107,7 +107,7 @@ def subpixel_report() -> list[dict]:
                 x = c0 + st[0] * d0
                 got, _ = cam.project((Kinv @ np.array([x[0], x[1], 1.0]))[None], require_in_image=False)
                 errs.append(float(np.linalg.norm(got[0] - want[i])))
-            out.append({"supersample": ss, "pinhole_scale": scale,
+            out.append({"supersample": ss, "msaa": msaa, "pinhole_scale": scale,
                         "edge_bias_px_per_edge": [round(float(o.mean()), 3) for o, _ in edges],
                         "edge_rms_px": round(float(np.sqrt(np.mean(offs ** 2))), 3),
                         "corner_err_px_max": round(max(errs), 3)})
@@ -121,6 +121,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--supersample", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--pinhole-scale", type=float, nargs="+", default=[1.0, 0.7])
+    ap.add_argument("--msaa", type=int, nargs="+", default=[4, 0])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--physical", action="store_true", help="also measure with physical blur on every frame")
     ap.add_argument("--grid", type=Path, default=None, help="write a sample grid (12 scenes) here")
@@ -130,12 +131,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     rows = []
-    combos = [(s, p) for s in args.supersample for p in args.pinhole_scale]
-    settings = [] if args.grid_only else [(w, s, p, 0.0) for s, p in combos for w in args.workers]
+    combos = [(s, p, m) for s in args.supersample for p in args.pinhole_scale for m in args.msaa]
+    settings = [] if args.grid_only else [(w, s, p, m, 0.0) for s, p, m in combos for w in args.workers]
     if args.physical:
-        settings += [(w, s, p, 1.0) for s, p in combos for w in args.workers]
-    for workers, ss, scale, phys in settings:
-        cfg = replace(ScenesConfig(), supersample=ss, pinhole_scale=scale, physical_blur_prob=phys)
+        settings += [(w, s, p, m, 1.0) for s, p, m in combos for w in args.workers]
+    for workers, ss, scale, msaa, phys in settings:
+        cfg = replace(ScenesConfig(), supersample=ss, pinhole_scale=scale, msaa=msaa, physical_blur_prob=phys)
         tmp = Path(tempfile.mkdtemp(prefix="bench_scenes_"))
         try:
             # warm-up (imports, GL context, pool start) is excluded: 2 frames first
@@ -147,7 +148,7 @@ def main(argv=None) -> int:
             cpu1 = os.times()
             cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) + \
                   (cpu1.children_user - cpu0.children_user) + (cpu1.children_system - cpu0.children_system)
-            rows.append({"workers": workers, "supersample": ss, "pinhole_scale": scale,
+            rows.append({"workers": workers, "supersample": ss, "msaa": msaa, "pinhole_scale": scale,
                          "physical_blur": bool(phys), "frames": args.n,
                          "seconds": round(dt, 3), "frames_per_s": round(args.n / dt, 2),
                          "labels": res.n_labels, "load_avg_1min": round(os.getloadavg()[0], 2),
@@ -156,10 +157,10 @@ def main(argv=None) -> int:
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     print()
-    print(f"{'workers':>7} {'ss':>3} {'scale':>5} {'phys blur':>9} {'frames':>6} {'s':>7} {'frames/s':>9} "
+    print(f"{'workers':>7} {'ss':>3} {'msaa':>4} {'scale':>5} {'phys blur':>9} {'frames':>6} {'s':>7} {'frames/s':>9} "
           f"{'CPU ms/frame':>12} {'load':>5}")
     for r in rows:
-        print(f"{r['workers']:>7} {r['supersample']:>3} {r['pinhole_scale']:>5} {str(r['physical_blur']):>9} "
+        print(f"{r['workers']:>7} {r['supersample']:>3} {r['msaa']:>4} {r['pinhole_scale']:>5} {str(r['physical_blur']):>9} "
               f"{r['frames']:>6} {r['seconds']:>7.2f} {r['frames_per_s']:>9.2f} "
               f"{1000 * r['cpu_s_per_frame_main']:>12.1f} {r['load_avg_1min']:>5.1f}")
     if rows:
@@ -170,9 +171,9 @@ def main(argv=None) -> int:
     if args.subpixel:
         sub = subpixel_report()
         print()
-        print(f"{'ss':>3} {'scale':>5} {'edge bias per edge (px)':>32} {'edge rms':>8} {'corner max':>10}")
+        print(f"{'ss':>3} {'msaa':>4} {'scale':>5} {'edge bias per edge (px)':>32} {'edge rms':>8} {'corner max':>10}")
         for r in sub:
-            print(f"{r['supersample']:>3} {r['pinhole_scale']:>5} {str(r['edge_bias_px_per_edge']):>32} "
+            print(f"{r['supersample']:>3} {r['msaa']:>4} {r['pinhole_scale']:>5} {str(r['edge_bias_px_per_edge']):>32} "
                   f"{r['edge_rms_px']:>8} {r['corner_err_px_max']:>10}")
     if rows or sub:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -68,11 +68,13 @@ def _edge_crossings(img: np.ndarray, T_c_g: np.ndarray, model: GateModel, n: int
     return out
 
 
-@pytest.mark.parametrize("ss, scale, tol_rms", [(2, 1.0, 0.15), (1, 1.0, 0.35), (2, 0.7, 0.2)])
-def test_inner_edges_agree_with_projection_to_a_tenth_of_a_pixel(renderers, ss, scale, tol_rms):
+@pytest.mark.parametrize("ss, scale, msaa, tol_rms", [(2, 1.0, 0, 0.15), (1, 1.0, 0, 0.35), (2, 0.7, 0, 0.2),
+                                                     (1, 1.0, 4, 0.15)])
+def test_inner_edges_agree_with_projection_to_a_tenth_of_a_pixel(renderers, ss, scale, msaa, tol_rms):
     model = GateModel(depth=0.0002)  # thin: front and back edges coincide with the label plane
     scene = _big_gate_scene(model)
-    r = renderers[ss] if scale == 1.0 else Renderer(CAM, supersample=ss, pinhole_scale=scale)
+    r = renderers[ss] if (scale, msaa) == (1.0, 0) else Renderer(CAM, supersample=ss, pinhole_scale=scale,
+                                                                 msaa=msaa)
     res = r.render_linear(scene)
     img = res.linear_rgb[..., 1].copy()
     T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
@@ -106,10 +108,11 @@ def test_rendered_corners_within_half_pixel_of_camera_project(renderers):
         assert np.linalg.norm(got[0] - want[i]) < 0.5, (i, got[0], want[i])
 
 
-def test_mask_pixels_around_corners_belong_to_the_gate_frame(renderers):
+@pytest.mark.parametrize("msaa", [0, 4])
+def test_mask_pixels_around_corners_belong_to_the_gate_frame(renderers, msaa):
     model = GateModel()
     scene = _big_gate_scene(model)
-    res = renderers[2].render(scene)
+    res = (renderers[2] if msaa == 0 else Renderer(CAM, supersample=1, msaa=4)).render(scene)
     T_c_g = invert(scene.T_w_c) @ scene.gates[0].T_w_g
     C = model.inner_corners()
     for c in C:
@@ -123,10 +126,11 @@ def test_mask_pixels_around_corners_belong_to_the_gate_frame(renderers):
         assert res.gate_mask[v, u] == -1 and np.isinf(res.depth_m[v, u])
 
 
-def test_depth_is_camera_z_of_the_front_face(renderers):
+@pytest.mark.parametrize("msaa", [0, 4])
+def test_depth_is_camera_z_of_the_front_face(renderers, msaa):
     model = GateModel()
     scene = _big_gate_scene(model)
-    res = renderers[1].render(scene)
+    res = (renderers[1] if msaa == 0 else Renderer(CAM, supersample=1, msaa=4)).render(scene)
     T_g_c = invert(scene.gates[0].T_w_g) @ scene.T_w_c
     vs, us = np.nonzero(res.gate_mask == 0)
     rays_c = CAM.rays(np.stack([us, vs], axis=1).astype(float))

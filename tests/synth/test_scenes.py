@@ -173,7 +173,7 @@ def test_visible_corners_sit_on_their_gate_frame_in_the_mask(reference):
     from gatepose.synth.scenes import _renderer
 
     cfg = ScenesConfig()
-    r, cam = _renderer(cfg.camera, cfg.supersample)
+    r, cam = _renderer(cfg.camera, cfg.supersample, cfg.pinhole_scale, cfg.msaa)
     checked = 0
     for i in range(N):
         scene, info = sample_scene(np.random.default_rng([SEED, i]), cfg)

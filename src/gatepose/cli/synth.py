@@ -30,7 +30,7 @@ def _scenes(args) -> int:
             raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 1], got {v}")
     if not 0.25 <= args.pinhole_scale <= 2.0:
         raise ConfigError(f"--pinhole-scale must be in [0.25, 2], got {args.pinhole_scale}")
-    cfg = replace(ScenesConfig(), camera=args.camera, supersample=args.supersample,
+    cfg = replace(ScenesConfig(), camera=args.camera, supersample=args.supersample, msaa=args.msaa,
                   pinhole_scale=args.pinhole_scale)
     if args.physical_blur is not None:
         cfg = replace(cfg, physical_blur_prob=args.physical_blur)
@@ -63,8 +63,10 @@ def register(subparsers) -> None:
     q.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the items on the Dask distributed scheduler at ADDRESS (e.g. tcp://host:8786)")
     q.add_argument("--camera", default="tii-ellipse-lemniscate", help="camera preset (default %(default)s)")
-    q.add_argument("--supersample", type=int, choices=(1, 2, 4), default=2,
-                   help="renderer super-sampling per axis (default 2; 1 is fastest)")
+    q.add_argument("--supersample", type=int, choices=(1, 2, 4), default=1,
+                   help="renderer super-sampling per axis (default 1)")
+    q.add_argument("--msaa", type=int, choices=(0, 4), default=4,
+                   help="multisample anti-aliasing samples (default 4; 0 = aliased, fastest)")
     q.add_argument("--pinhole-scale", type=float, default=1.0, metavar="S",
                    help="render canvas focal scale (default 1; 0.7 renders ~2x fewer pixels, softer centre)")
     q.add_argument("--physical-blur", type=float, default=None, metavar="P",

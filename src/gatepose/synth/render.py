@@ -439,6 +439,7 @@ void main() { gl_Position = vec4(in_xy, 0.0, 1.0); }
 _FS_DISTORT = """
 #version 330
 uniform sampler2D col_tex;
+uniform sampler2D id_tex;
 uniform sampler2D depth_tex;
 uniform sampler2D map_tex;
 uniform float lod;
@@ -452,7 +453,7 @@ void main() {
     vec2 m = texelFetch(map_tex, p, 0).xy;  // pinhole pixel (OpenCV centres)
     vec3 c = textureLod(col_tex, (m + 0.5) / pin_size, lod).rgb;
     ivec2 q = clamp(ivec2(floor((m + 0.5) * ss)), ivec2(0), textureSize(col_tex, 0) - 1);
-    float id = texelFetch(col_tex, q, 0).a;  // nearest super-sample: never a blend of objects
+    float id = texelFetch(id_tex, q, 0).a;  // nearest super-sample: never a blend of objects
     float d = texelFetch(depth_tex, q, 0).r * 2.0 - 1.0;
     float n = near_far.x, f = near_far.y;
     o_col = vec4(c, id);
@@ -461,12 +462,21 @@ void main() {
 """
 
 
+# MSAA: the colour is resolved (averaged), so ids come from a second, single-sample pass.
+_FS_ID = """
+#version 330
+flat in vec4 v_misc;
+layout(location = 0) out vec4 f_id;
+void main() { f_id = vec4(0.0, 0.0, 0.0, v_misc.z * 4.0 + v_misc.w); }
+"""
+
 # The whole sensor in pass 2 (the fast path of Renderer.render): gain, noise from the
 # same bank and offsets as sensor_response, clip, gamma, BGR, 8 bits; the packed id goes
 # to the 8-bit alpha (exact: ids < 256), depth to a float target.
 _FS_FINAL = """
 #version 330
 uniform sampler2D col_tex;
+uniform sampler2D id_tex;
 uniform sampler2D depth_tex;
 uniform sampler2D map_tex;
 uniform sampler2D noise_tex;
@@ -488,7 +498,7 @@ void main() {
     vec2 m = texelFetch(map_tex, p, 0).xy;
     vec3 c = textureLod(col_tex, (m + 0.5) / pin_size, lod).rgb * gain;
     ivec2 q = clamp(ivec2(floor((m + 0.5) * ss)), ivec2(0), textureSize(col_tex, 0) - 1);
-    float id = texelFetch(col_tex, q, 0).a;
+    float id = texelFetch(id_tex, q, 0).a;
     float d = texelFetch(depth_tex, q, 0).r * 2.0 - 1.0;
     float n = near_far.x, f = near_far.y;
     if (noise_on == 1) {
@@ -527,6 +537,9 @@ class Renderer:
     Args:
         camera: the real camera (size, ``K``, plumb-bob distortion).
         supersample: pass-1 resolution factor per axis, 1, 2 or 4 (box-filtered).
+        msaa: 0 or 4: 4x multisampling of pass 1 (colour resolved by a box average of the
+            samples; masks from a second, single-sample pass). Cheaper than
+            ``supersample=2`` for similar edges.
         pinhole_scale: focal length of the pinhole canvas relative to the camera's; 1
             keeps the image centre at one canvas pixel per output pixel (the wide lens
             makes the canvas ~2.4x the output's pixels); 0.7 halves the fill cost.
@@ -537,9 +550,13 @@ class Renderer:
     """
 
     def __init__(self, camera: Camera, supersample: int = 2,
-                 near_m: float = 0.05, far_m: float = 300.0, pinhole_scale: float = 1.0) -> None:
+                 near_m: float = 0.05, far_m: float = 300.0, pinhole_scale: float = 1.0,
+                 msaa: int = 0) -> None:
         if supersample not in (1, 2, 4):
             raise ValueError(f"supersample must be 1, 2 or 4, got {supersample}")
+        if msaa not in (0, 4):
+            raise ValueError(f"msaa must be 0 or 4, got {msaa}")
+        self.msaa = int(msaa)
         if not 0.25 <= pinhole_scale <= 2.0:
             raise ValueError(f"pinhole_scale must be in [0.25, 2], got {pinhole_scale}")
         self.camera = camera
@@ -643,8 +660,20 @@ class Renderer:
         depth = ctx.depth_texture((Ws, Hs))
         depth.compare_func = ""
         depth.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        g["fbo_main"] = ctx.framebuffer([col], depth)
-        g["col"], g["depth"] = col, depth
+        if self.msaa:
+            g["fbo_ms"] = ctx.framebuffer([ctx.renderbuffer((Ws, Hs), 4, samples=self.msaa, dtype="f2")],
+                                          ctx.depth_renderbuffer((Ws, Hs), samples=self.msaa))
+            g["fbo_resolve"] = ctx.framebuffer([col])
+            idt = ctx.texture((Ws, Hs), 4, dtype="f2")
+            idt.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            g["fbo_main"] = ctx.framebuffer([idt], depth)
+            g["prog_id"] = ctx.program(vertex_shader=_VS % (MAX_LIGHTS, MAX_LIGHTS, MAX_LIGHTS),
+                                       fragment_shader=_FS_ID)
+            g["prog_id"]["P"].write(self.projection_matrix().T.astype("f4").tobytes())
+        else:
+            idt = col  # the id rides in the colour's alpha
+            g["fbo_main"] = ctx.framebuffer([col], depth)
+        g["col"], g["depth"], g["id"] = col, depth, idt
         # Pass 2: the per-camera distortion map, output colour+id and depth.
         mp = ctx.texture((W, H), 2, data=self.map_px.tobytes(), dtype="f4")
         mp.filter = (moderngl.NEAREST, moderngl.NEAREST)
@@ -656,7 +685,7 @@ class Renderer:
         g["quad_vbo"] = ctx.buffer(quad.tobytes())
         g["quad_vao"] = ctx.vertex_array(g["prog_distort"], [(g["quad_vbo"], "2f", "in_xy")])
         pd = g["prog_distort"]
-        pd["col_tex"].value, pd["depth_tex"].value, pd["map_tex"].value = 0, 1, 2
+        pd["col_tex"].value, pd["depth_tex"].value, pd["map_tex"].value, pd["id_tex"].value = 0, 1, 2, 5
         pd["lod"].value = float(np.log2(s))
         pd["pin_size"].value = (float(Wp), float(Hp))
         pd["ss"].value = float(s)
@@ -665,6 +694,7 @@ class Renderer:
         g["prog_final"] = pf
         g["quad_vao_final"] = ctx.vertex_array(pf, [(g["quad_vbo"], "2f", "in_xy")])
         pf["col_tex"].value, pf["depth_tex"].value, pf["map_tex"].value, pf["noise_tex"].value = 0, 1, 2, 4
+        pf["id_tex"].value = 5
         pf["lod"].value = float(np.log2(s))
         pf["pin_size"].value = (float(Wp), float(Hp))
         pf["ss"].value = float(s)
@@ -827,12 +857,17 @@ class Renderer:
         if g["vbo"] is None or g["vbo_cap"] < len(data):
             if g["vbo"] is not None:
                 g["vao"].release()
+                if g.get("vao_id") is not None:
+                    g["vao_id"].release()
                 g["vbo"].release()
             cap = max(len(data), 1 << 16) * 2
             g["vbo"] = ctx.buffer(reserve=cap, dynamic=True)
             g["vbo_cap"] = cap
             g["vao"] = ctx.vertex_array(g["prog"], [(g["vbo"], "3f 3f 3f 2f 4f", "in_pos", "in_nrm",
                                                      "in_col", "in_uv", "in_misc")])
+            if self.msaa:
+                g["vao_id"] = ctx.vertex_array(g["prog_id"], [(g["vbo"], "3f 3f 3f 2f 4f", "in_pos", "in_nrm",
+                                                               "in_col", "in_uv", "in_misc")], skip_errors=True)
         g["vbo"].write(data)
         nv = len(verts)
         prog = g["prog"]
@@ -848,15 +883,22 @@ class Renderer:
         g["tex"].use(3)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+        if self.msaa:
+            g["fbo_ms"].use()
+            g["fbo_ms"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            if nv:
+                g["vao"].render(moderngl.TRIANGLES, vertices=nv)
+            ctx.copy_framebuffer(g["fbo_resolve"], g["fbo_ms"])  # box average of the samples
         g["fbo_main"].use()
         g["fbo_main"].clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         if nv:
-            g["vao"].render(moderngl.TRIANGLES, vertices=nv)
+            g["vao_id" if self.msaa else "vao"].render(moderngl.TRIANGLES, vertices=nv)
         if self.supersample > 1:
             g["col"].build_mipmaps(0, int(np.log2(self.supersample)))
         ctx.disable(moderngl.DEPTH_TEST)
         g["col"].use(0)
         g["depth"].use(1)
+        g["id"].use(5)
 
     def _pass2_linear(self, g) -> tuple[np.ndarray, np.ndarray]:
         import moderngl

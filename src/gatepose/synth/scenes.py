@@ -66,7 +66,8 @@ class ScenesConfig:
         kernel_blur_prob: thesis random 3x3/5x5/7x7 kernel.
         physical_blur_prob: camera-motion blur (sub-frames); exclusive with a kernel.
         max_speed_mps, max_rate_rps, exposure_ms, motion_subframes: physical blur.
-        supersample: renderer super-sampling (2: box-filtered edges, 1: fastest).
+        supersample, msaa: renderer anti-aliasing; 4x MSAA at 1x resolution measured the
+            best edges per cost (rms 0.07 px; supersample 2: 0.09 px and slower).
         pinhole_scale: renderer canvas focal scale (1: full detail; 0.7: ~2x less fill).
         jpeg_quality: range of JPEG qualities.
         min_frame_px: a gate gets a label when at least this many pixels of its frame are
@@ -85,7 +86,8 @@ class ScenesConfig:
     max_rate_rps: float = 3.0
     exposure_ms: tuple = (1.0, 8.0)
     motion_subframes: int = 6
-    supersample: int = 2
+    supersample: int = 1
+    msaa: int = 4
     pinhole_scale: float = 1.0
     jpeg_quality: tuple = (75, 95)
     min_frame_px: int = 20
@@ -390,17 +392,18 @@ def save_npz_deterministic(path: str | Path, **arrays) -> None:
 _LOCAL = threading.local()
 
 
-def _renderer(camera_name: str, supersample: int, pinhole_scale: float = 1.0) -> tuple[Renderer, Camera]:
+def _renderer(camera_name: str, supersample: int, pinhole_scale: float = 1.0, msaa: int = 0
+              ) -> tuple[Renderer, Camera]:
     """One Renderer per (thread, camera, settings): GL contexts belong to a thread."""
     cache = getattr(_LOCAL, "renderers", None)
     if cache is None:
         cache = _LOCAL.renderers = {}
-    key = (camera_name, supersample, pinhole_scale)
+    key = (camera_name, supersample, pinhole_scale, msaa)
     if key not in cache:
         from gatepose.synth.textures import texture_keys
 
         cam = Camera.preset(camera_name)
-        r = Renderer(cam, supersample=supersample, pinhole_scale=pinhole_scale)
+        r = Renderer(cam, supersample=supersample, pinhole_scale=pinhole_scale, msaa=msaa)
         r.preload_textures(texture_keys())  # the scene sampler's default bank
         cache[key] = (r, cam)
     return cache[key]
@@ -418,7 +421,7 @@ def render_scene_item(task: tuple) -> dict:
         return {"index": index, "skipped": True, "n_labels": -1, "seconds": 0.0}
     t0 = time.perf_counter()
     rng = np.random.default_rng([int(seed), int(index)])
-    renderer, cam = _renderer(config.camera, config.supersample, config.pinhole_scale)
+    renderer, cam = _renderer(config.camera, config.supersample, config.pinhole_scale, config.msaa)
     scene, info = sample_scene(rng, config)
     if info.blur == "physical":
         from gatepose.synth.blur import camera_motion_scenes
