@@ -82,6 +82,8 @@ class RefineConfig:
         corners_from: "lines" (intersect the per-side lines: tolerant of a gate that is
             not a perfect square) or "pose" (project the fitted pose's corners).
         blur_sigma: optional Gaussian pre-smoothing of the crop (px), 0 = none.
+        max_edge_width_px: a side whose gradient lobe (above half maximum) is wider than
+            this (heavy motion blur: the ramp outgrows the band) gives no line.
         tangent_samples, tangent_half_px: each normal profile is the mean of this many
             parallel profiles spread over +-half px along the side (noise averaging).
         auto_blur_noise, auto_blur_sigma: with ``blur_sigma`` 0, smooth the crop by
@@ -113,6 +115,7 @@ class RefineConfig:
     use_pose: bool = True
     corners_from: str = "lines"
     blur_sigma: float = 0.0
+    max_edge_width_px: float = 6.0
     tangent_samples: int = 7
     tangent_half_px: float = 3.0
     auto_blur_noise: float = 3.0
@@ -445,6 +448,9 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         sw = w.sum(axis=2)
         cen = (w * o_in[None, None, :]).sum(axis=2) / np.maximum(sw, 1e-9)
         off = np.where(sw > 0, cen, off)
+        width = (right - left - 1) * 0.5  # px: lobe width above half maximum
+    else:
+        width = np.zeros(jj.shape)
     p = centre + off[..., None] * normal  # (4, n, 2)
     for s in range(4):
         k = keep[s]
@@ -453,6 +459,7 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         out.append(dict(points=p[s][k], t=t[s][k], strength=strength[s][k], n=int(ns[s]),
                         channel=int(ch[s]), polarity=float(sgn[s]), cand_contrast=cand_contrast[s],
                         threshold=float(thr_s[s]),
+                        edge_width=float(np.median(width[s][k])) if k.any() else np.inf,
                         cand_offset=med_off[s],
                         band=float(band[s]), contrast=float(contrast[s]) if valid[s].sum() >= 3 else 0.0))
     return out, side_len
@@ -526,6 +533,16 @@ class _PoseModel:
         self.a = a
         self.d = gate.depth / 2
         self.mid = np.array([[-a, -a, 0], [a, -a, 0], [a, a, 0], [-a, a, 0]], float)
+        # Sides whose measured edge is the inner face's front edge (face -> front face)
+        # although the face is visible: its silhouette against the background was too
+        # faint (set by the fit, see refine_corners_full).
+        self.front_override = np.zeros(4, bool)
+
+    def visible_faces(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """(4,) bool: is each bar's inner face (top, right, bottom, left) seen by the camera."""
+        C = -R.T @ t
+        a = self.a
+        return np.array([C[1] > -a, C[0] < a, C[1] < a, C[0] > -a])
 
     def side_lines_3d(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """(4, 2, 3) end points (local frame) of each side's visible silhouette edge.
@@ -533,10 +550,9 @@ class _PoseModel:
         A bar's inner face is seen when the camera is on the opening's side of it; the
         opening's boundary is then the bar's back edge (w = +d), otherwise its front edge.
         """
-        C = -R.T @ t  # camera centre in the local frame
-        a, d = self.a, self.d
-        vis = np.array([C[1] > -a, C[0] < a, C[1] < a, C[0] > -a])  # top, right, bottom, left
-        w = np.where(vis, d, -d)
+        d = self.d
+        vis = self.visible_faces(R, t)  # top, right, bottom, left
+        w = np.where(vis & ~self.front_override, d, -d)
         m = self.mid
         ends = np.stack([m, np.roll(m, -1, 0)], 1).copy()  # (4, 2, 3) side s: corner s -> s+1
         ends[:, :, 2] = w[:, None]
@@ -695,6 +711,8 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
         if line is None:
             continue
         frac = mask.sum() / smp["n"]
+        if smp.get("edge_width", 0.0) > cfg.max_edge_width_px:
+            continue  # heavy motion blur: the edge's centre is not measurable in the band
         if frac >= cfg.min_inlier_frac and mask.sum() >= 3:
             lines[s] = line
             side_ok[s] = True
@@ -722,6 +740,27 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
             R1, t1, pl, med = _fit_pose(geo, model, R, t, pts, use, coarse_u, prior_w, cfg)
             bad = [s for s in use if med[s] > cfg.consistency_px]
             if not bad:
+                # A side with a visible inner face may show the face -> front-face edge
+                # instead of the (faint) silhouette: if its points sit clearly closer to
+                # the front edge, say so and refit once.
+                vis = model.visible_faces(R1, t1)
+                model.front_override[:] = False
+                fr = model.side_lines_3d(R1, t1).copy()
+                fr[:, :, 2] = -model.d
+                lf, _ = _lines_from_pose(geo.K, R1, t1, fr)
+                lf = lf / np.linalg.norm(lf[:, :2], axis=1, keepdims=True)
+                switch = np.zeros(4, bool)
+                for s_, p_ in zip(use, pts):
+                    if vis[s_] and len(p_):
+                        med_f = float(np.median(np.abs(np.c_[p_, np.ones(len(p_))] @ lf[s_])))
+                        switch[s_] = med[s_] > 0.4 and med_f < 0.5 * med[s_]
+                if switch.any():
+                    model.front_override[:] = switch
+                    R2, t2, pl2, med2 = _fit_pose(geo, model, R1, t1, pts, use, coarse_u, prior_w, cfg)
+                    if np.median([med2[s_] for s_ in use]) <= np.median([med[s_] for s_ in use]):
+                        R1, t1, pl, med = R2, t2, pl2, med2
+                    else:
+                        model.front_override[:] = False
                 pose, pose_lines = (R1, t1), pl
                 break
             worst = max(bad, key=lambda s: med[s])
