@@ -327,3 +327,42 @@ def test_refine_gate_pose_matches_true_pose(images):
         assert pose.reprojection_error_px < 0.3
     blank = np.full_like(images["oblique"], 100)
     assert not refine_gate_pose(blank, true_corners(SCENES["oblique"]), CAM, GATE).ok
+
+
+@pytest.mark.slow
+def test_on_the_project_renderer():
+    """The same on gatepose.synth.render (OpenGL, supersample 4, arena, two lights, gamma).
+
+    Its own sub-pixel test allows 0.1 px edge bias and 0.5 px corner error, and a lit
+    bottom inner face (a ~1.2 px bright strip) merges with the silhouette in every channel,
+    so the bounds here are looser: median < 0.2 px, every corner < 0.8 px.
+    """
+    render = pytest.importorskip("gatepose.synth.render")
+    from gatepose.geometry import invert, se3
+
+    try:
+        rend = render.Renderer(CAM, supersample=4)
+        T_w_g = se3(np.eye(3), np.array([5.0, 0.0, 1.95]))
+        views = [((0.5, 0.6, 1.5), (5, 0, 1.95), 0.1), ((1.0, -1.0, 2.3), (5, 0.8, 1.7), -0.2),
+                 ((2.0, 0.3, 1.8), (5, -1.6, 2.4), 0.0)]
+        errs = []
+        for k, (eye, tgt, roll) in enumerate(views):
+            T_w_c = render.look_at(eye, tgt, roll_rad=roll)
+            scene = render.Scene(T_w_c, gates=(render.SceneGate(T_w_g),),
+                                 lights=(render.Light((3, 0, 6), 200.0), render.Light((8, 3, 6), 200.0)),
+                                 arena=render.Arena(), sensor=render.Sensor(read_noise=0.004, seed=k))
+            img = rend.render(scene).image_bgr
+            T_c_g = invert(T_w_c) @ T_w_g
+            gt, ok = CAM.project(GATE.inner_corners() @ T_c_g[:3, :3].T + T_c_g[:3, 3])
+            assert ok.all()
+            for seed in range(3):
+                ref, q = refine_corners(img, perturb(gt, seed), CAM, GATE)
+                assert np.all(q > 0)
+                errs.append(np.linalg.norm(ref - gt, axis=1))
+    except Exception as e:  # no GL context on this machine
+        if "EGL" in str(e) or "context" in str(e).lower() or "moderngl" in str(e).lower():
+            pytest.skip(f"no OpenGL: {e}")
+        raise
+    e = np.concatenate(errs)
+    print(f"project renderer: median {np.median(e):.3f} px, p90 {np.percentile(e, 90):.3f}, max {e.max():.3f}")
+    assert np.median(e) < 0.2 and e.max() < 0.8
