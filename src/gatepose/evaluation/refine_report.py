@@ -55,6 +55,7 @@ class RefineRow:
     n_corners: int
     refined_frac: float    # fraction of predicted corners the refinement moved (quality > 0)
     ms_per_gate: float     # refinement cost per gate (wall), NaN without refinement
+    full_gate_frac: float = float("nan")  # share of GT gates with all 4 corners labelled (in the image)
 
 
 @dataclass
@@ -88,12 +89,13 @@ class RefineReport:
 
     def to_markdown(self) -> str:
         f = (lambda v, nd=1: "-" if v is None or not np.isfinite(v) else f"{v:.{nd}f}")
-        out = ["| flight | source | imgsz | refine | mAP50-95 s=0.025 | mAP50-95 s=0.25 | corner err median / p90 (px) | < 1 px | refined | ms / gate |",
-               "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        out = ["| flight | source | imgsz | refine | mAP50-95 s=0.025 | mAP50-95 s=0.25 | corner err median / p90 (px) | < 1 px | refined | ms / gate | gates fully in image |",
+               "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for r in self.rows:
             out.append(f"| {r.flight} | {r.source} | {r.imgsz or '-'} | {r.refine} | {f(r.map50_95_s0025)} | "
                        f"{f(r.map50_95_s025)} | {f(r.corner_median_px, 2)} / {f(r.corner_p90_px, 2)} | "
-                       f"{f(100 * r.corner_under_1px, 0)}% | {f(100 * r.refined_frac, 0)}% | {f(r.ms_per_gate, 2)} |")
+                       f"{f(100 * r.corner_under_1px, 0)}% | {f(100 * r.refined_frac, 0)}% | {f(r.ms_per_gate, 2)} | "
+                       f"{f(100 * r.full_gate_frac, 0)}% |")
         if self.map_rows:
             out += ["", "| flight | mapper | corners | imgsz | map error mean +- std (cm) | final map (cm / deg) | poses | missed | spurious |",
                     "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -187,6 +189,8 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, na
         gts.append(list(labels))
         raw.append(dets)
         ref.append(rd)
+    n_all = sum(len(g) for g in gts)
+    n_full = sum(int(np.all(np.asarray(lab.visibility) > 0)) for g in gts for lab in g)
     out = []
     for mode, preds in (("none", raw), ("edge", ref)):
         a = evaluate_keypoints(preds, gts, sigmas=0.025)
@@ -199,7 +203,8 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, na
             corner_median_px=ce["median_px"], corner_p90_px=ce["p90_px"],
             corner_under_1px=float(np.mean(e < 1.0)) if len(e) else float("nan"), n_corners=int(len(e)),
             refined_frac=(n_moved / n_corners if n_corners else float("nan")) if mode == "edge" else 0.0,
-            ms_per_gate=(1e3 * t_ref / n_ref_gates if n_ref_gates else float("nan")) if mode == "edge" else float("nan")))
+            ms_per_gate=(1e3 * t_ref / n_ref_gates if n_ref_gates else float("nan")) if mode == "edge" else float("nan"),
+            full_gate_frac=n_full / n_all if n_all else float("nan")))
     return out
 
 
