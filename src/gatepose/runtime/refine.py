@@ -84,6 +84,8 @@ class RefineConfig:
         blur_sigma: optional Gaussian pre-smoothing of the crop (px), 0 = none.
         max_edge_width_px: a side whose gradient lobe (above half maximum) is wider than
             this (heavy motion blur: the ramp outgrows the band) gives no line.
+        strip_min_px: a visible inner face at least this wide (px, from the pose) is
+            tested for being the edge found (see refine_corners_full).
         tangent_samples, tangent_half_px: each normal profile is the mean of this many
             parallel profiles spread over +-half px along the side (noise averaging).
         auto_blur_noise, auto_blur_sigma: with ``blur_sigma`` 0, smooth the crop by
@@ -116,6 +118,7 @@ class RefineConfig:
     corners_from: str = "lines"
     blur_sigma: float = 0.0
     max_edge_width_px: float = 6.0
+    strip_min_px: float = 1.5
     tangent_samples: int = 7
     tangent_half_px: float = 3.0
     auto_blur_noise: float = 3.0
@@ -156,6 +159,7 @@ class RefineResult:
 _LOGPEAK = True
 _HALF = False
 _PURITY = True
+_EV_IN, _EV_OUT = 0.5, 0.25  # strip test: edge found inside / outside by a strip width
 _CENTROID = True
 _SAME_EDGE_PX = 0.5  # px: candidates this close to the innermost edge count as that edge
 _INTERP = 2  # cv2.INTER_CUBIC: less peak-locking than bilinear
@@ -460,6 +464,10 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
                         channel=int(ch[s]), polarity=float(sgn[s]), cand_contrast=cand_contrast[s],
                         threshold=float(thr_s[s]),
                         edge_width=float(np.median(width[s][k])) if k.any() else np.inf,
+                        # normalised edge strength (any channel / polarity) per sample and
+                        # offset, and the kept samples' offsets: for the strip test
+                        strength_map=(absd[s] / thr[s][None, None, :]).max(axis=2)[k], offsets=off[s][k],
+                        grid=o_in,
                         cand_offset=med_off[s],
                         band=float(band[s]), contrast=float(contrast[s]) if valid[s].sum() >= 3 else 0.0))
     return out, side_len
@@ -740,24 +748,38 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
             R1, t1, pl, med = _fit_pose(geo, model, R, t, pts, use, coarse_u, prior_w, cfg)
             bad = [s for s in use if med[s] > cfg.consistency_px]
             if not bad:
-                # A side with a visible inner face may show the face -> front-face edge
-                # instead of the (faint) silhouette: if its points sit clearly closer to
-                # the front edge, say so and refit once.
+                # A side with a visible inner face shows two edges, the silhouette and,
+                # a strip width w farther out, the face -> front-face edge. If the edge
+                # found has another edge w *inside* it and none w outside, it is the
+                # front one (the silhouette was the fainter): say so and refit once.
                 vis = model.visible_faces(R1, t1)
                 model.front_override[:] = False
                 fr = model.side_lines_3d(R1, t1).copy()
                 fr[:, :, 2] = -model.d
+                lb = pl
                 lf, _ = _lines_from_pose(geo.K, R1, t1, fr)
                 lf = lf / np.linalg.norm(lf[:, :2], axis=1, keepdims=True)
                 switch = np.zeros(4, bool)
-                for s_, p_ in zip(use, pts):
-                    if vis[s_] and len(p_):
-                        med_f = float(np.median(np.abs(np.c_[p_, np.ones(len(p_))] @ lf[s_])))
-                        switch[s_] = med[s_] > 0.4 and med_f < 0.5 * med[s_]
+                for s_ in use:
+                    smp = samples[s_]
+                    if not vis[s_] or len(smp.get("offsets", ())) < 3:
+                        continue
+                    # strip width: distance between the two lines at the side's middle (px)
+                    mid_pt = 0.5 * (coarse_u[s_] + coarse_u[(s_ + 1) % 4])
+                    w_strip = abs(float(np.r_[mid_pt, 1.0] @ lb[s_] - np.r_[mid_pt, 1.0] @ lf[s_]))
+                    if w_strip < cfg.strip_min_px:
+                        continue
+                    grid_o = smp["grid"]
+                    ev = []
+                    for sign in (-1.0, 1.0):
+                        tgt = smp["offsets"] + sign * w_strip
+                        win = np.abs(grid_o[None, :] - tgt[:, None]) <= 0.75
+                        ev.append(float(np.mean(np.any(win & (smp["strength_map"] >= 1.0), axis=1))))
+                    switch[s_] = ev[0] >= _EV_IN and ev[1] < _EV_OUT
                 if switch.any():
                     model.front_override[:] = switch
                     R2, t2, pl2, med2 = _fit_pose(geo, model, R1, t1, pts, use, coarse_u, prior_w, cfg)
-                    if np.median([med2[s_] for s_ in use]) <= np.median([med[s_] for s_ in use]):
+                    if np.median([med2[s_] for s_ in use]) <= 1.5 * np.median([med[s_] for s_ in use]) + 0.1:
                         R1, t1, pl, med = R2, t2, pl2, med2
                     else:
                         model.front_override[:] = False
