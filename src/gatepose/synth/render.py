@@ -62,7 +62,8 @@ def look_at(eye_w, target_w, up_w=(0.0, 0.0, 1.0), roll_rad: float = 0.0) -> np.
     """Camera pose ``T_w_c`` (4, 4) at ``eye_w`` (3,) looking at ``target_w`` (3,).
 
     Camera frame OpenCV RDF: z towards the target, x to the right of ``up_w``, y down;
-    then rolled by ``roll_rad`` about z (positive turns the image clockwise).
+    then the camera is rolled by ``roll_rad`` about its z axis (the image content turns
+    the opposite way: positive roll moves what is above the target to the left).
     """
     eye, tgt, up = (np.asarray(v, float).reshape(3) for v in (eye_w, target_w, up_w))
     z = tgt - eye

@@ -40,7 +40,7 @@ import numpy as np
 from gatepose.camera import Camera
 from gatepose.containers import GateLabel
 from gatepose.gate import PART_FRAME, GateModel
-from gatepose.geometry import invert, rpy_to_matrix, se3, transform_points
+from gatepose.geometry import axis_angle_to_matrix, invert, rpy_to_matrix, se3, transform_points
 from gatepose.synth.materials import (Material, random_gate_material, random_stand_material,
                                       random_surface_material)
 from gatepose.synth.render import (Arena, Box, Light, RenderResult, Renderer, Scene, SceneGate, Sensor,
@@ -217,8 +217,6 @@ def sample_scene(rng: np.random.Generator, config: ScenesConfig = ScenesConfig()
         Rz = rpy_to_matrix([0.0, 0.0, yaw_off])
         right = np.cross(fwd, [0, 0, 1.0])
         right = right / max(np.linalg.norm(right), 1e-9)
-        from gatepose.geometry import axis_angle_to_matrix
-
         fwd2 = axis_angle_to_matrix(right * pitch_off) @ (Rz @ fwd)
         roll = rng.normal(0, 0.25) if rng.random() < 0.9 else rng.uniform(-1.0, 1.0)
         T_w_c = look_at(eye, eye + fwd2, roll_rad=float(roll))
@@ -533,7 +531,8 @@ def generate_scenes(out_dir: str | Path, n: int, seed: int = 0, workers: int = 1
     """Render ``n`` random labelled scenes into ``out_dir`` (see the module docstring).
 
     Deterministic for ``seed``; resumable (finished items are skipped); parallel over
-    ``workers`` processes or the Dask cluster at ``scheduler`` (same bytes either way).
+    ``workers`` processes or the Dask cluster at ``scheduler`` (same bytes either way;
+    Dask workers write ``out_dir`` themselves, so it must be on a file system they share).
     """
     from gatepose.errors import ConfigError
     from gatepose.parallel import run_tasks
