@@ -248,3 +248,21 @@ def test_cli_scenes_json_and_user_errors(tmp_path, capsys):
         assert main(["synth", "scenes", "--out", str(tmp_path / "d")] + bad) == 3
         err = capsys.readouterr().err
         assert err.startswith("gatepose synth: error:") and err.count("\n") == 1
+
+
+def test_subframes_follow_the_image_travel():
+    from gatepose.synth.scenes import subframes_for_travel
+
+    gate = SceneGate(se3(np.eye(3), [4.0, 0.0, 2.0]), GateModel())
+    T0 = look_at([0.0, 0.0, 2.0], [4.0, 0.0, 2.0])
+
+    def shifted(dy):
+        T = T0.copy()
+        T[1, 3] += dy
+        return T
+
+    assert subframes_for_travel(T0, T0, gate, CAM) == 2
+    # 8 cm sideways at 4 m: the gate's centre moves fx * 0.08 / 4 = 5.8 px, its corners
+    # (nearer the lens' compressed edge) a little less: 4 sub-frames of <= 1.5 px
+    assert subframes_for_travel(shifted(-0.04), shifted(0.04), gate, CAM) == 4
+    assert subframes_for_travel(shifted(-0.5), shifted(0.5), gate, CAM, max_n=16) == 16

@@ -46,7 +46,7 @@ from gatepose.synth.materials import (Material, random_gate_material, random_sta
 from gatepose.synth.render import (Arena, Box, Light, RenderResult, Renderer, Scene, SceneGate, Sensor,
                                    encode_jpeg, look_at)
 
-__all__ = ["ScenesConfig", "ScenesResult", "SceneInfo", "sample_scene", "labels_from_render",
+__all__ = ["ScenesConfig", "ScenesResult", "SceneInfo", "sample_scene", "labels_from_render", "subframes_for_travel",
            "corner_visibility", "render_scene_item", "generate_scenes", "item_paths",
            "save_npz_deterministic"]
 
@@ -65,7 +65,10 @@ class ScenesConfig:
         arena_prob: indoor arena; otherwise gates before a background picture (thesis).
         kernel_blur_prob: thesis random 3x3/5x5/7x7 kernel.
         physical_blur_prob: camera-motion blur (sub-frames); exclusive with a kernel.
-        max_speed_mps, max_rate_rps, exposure_ms, motion_subframes: physical blur.
+        max_speed_mps, max_rate_rps, exposure_ms: physical blur's camera motion.
+        motion_subframes: most sub-frames of a physically blurred frame; each frame uses
+            one per 1.5 px of image travel of the target gate (at least 2), so a long
+            streak is smooth and a short one cheap.
         supersample, msaa: renderer anti-aliasing; 4x MSAA at 1x resolution measured the
             best edges per cost (rms 0.07 px; supersample 2: 0.09 px and slower).
         pinhole_scale: renderer canvas focal scale (1: full detail; 0.7: ~2x less fill).
@@ -85,7 +88,7 @@ class ScenesConfig:
     max_speed_mps: float = 20.0
     max_rate_rps: float = 3.0
     exposure_ms: tuple = (1.0, 8.0)
-    motion_subframes: int = 6
+    motion_subframes: int = 16
     supersample: int = 1
     msaa: int = 4
     pinhole_scale: float = 1.0
@@ -264,6 +267,19 @@ def sample_scene(rng: np.random.Generator, config: ScenesConfig = ScenesConfig()
     return scene, SceneInfo(**info)
 
 
+def subframes_for_travel(T_w_c0: np.ndarray, T_w_c1: np.ndarray, gate: SceneGate, camera: Camera,
+                         max_n: int = 16, px_per_subframe: float = 1.5) -> int:
+    """Sub-frames for physical blur: one per ``px_per_subframe`` of the largest image
+    travel of the gate's corners between camera poses (4, 4) at exposure start and end,
+    clipped to [2, max_n]."""
+    pts = transform_points(gate.T_w_g, np.concatenate([gate.model.inner_corners(), gate.model.outer_corners()]))
+    p0, ok0 = camera.project(transform_points(invert(T_w_c0), pts), require_in_image=False)
+    p1, ok1 = camera.project(transform_points(invert(T_w_c1), pts), require_in_image=False)
+    ok = ok0 & ok1
+    travel = float(np.max(np.linalg.norm(p1[ok] - p0[ok], axis=1))) if np.any(ok) else 0.0
+    return int(np.clip(np.ceil(travel / px_per_subframe), 2, max(2, int(max_n))))
+
+
 # ------------------------------------------------------------------------ labels
 def corner_visibility(corners_c: np.ndarray, gate_index: int, result: RenderResult, camera: Camera,
                       radius_px: int = 2, tol_m: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
@@ -421,11 +437,14 @@ def render_scene_item(task: tuple) -> dict:
     rng = np.random.default_rng([int(seed), int(index)])
     renderer, cam = _renderer(config.camera, config.supersample, config.pinhole_scale, config.msaa)
     scene, info = sample_scene(rng, config)
+    n_sub = 1
     if info.blur == "physical":
         from gatepose.synth.blur import camera_motion_scenes
 
-        subs = camera_motion_scenes(scene, info.velocity_w, info.omega_c, info.exposure_s,
-                                    config.motion_subframes)
+        ends = camera_motion_scenes(scene, info.velocity_w, info.omega_c, 2 * info.exposure_s, 2)
+        n_sub = subframes_for_travel(ends[0].T_w_c, ends[1].T_w_c, scene.gates[info.target], cam,
+                                     config.motion_subframes)
+        subs = camera_motion_scenes(scene, info.velocity_w, info.omega_c, info.exposure_s, n_sub)
         result = renderer.render_motion(subs)
     else:
         result = renderer.render(scene)
@@ -456,7 +475,7 @@ def render_scene_item(task: tuple) -> dict:
         target_gate=np.array(info.target), blur=np.array(info.blur),
         jpeg_quality=np.array(info.jpeg_quality),
         velocity_w=np.array(info.velocity_w), omega_c=np.array(info.omega_c),
-        exposure_s=np.array(info.exposure_s),
+        exposure_s=np.array(info.exposure_s), n_subframes=np.array(n_sub),
         seed=np.array([int(seed), int(index)]),
         **arr,
     )
