@@ -87,8 +87,12 @@ def synthetic(args) -> int:
 
     import numpy as np
 
+    import cv2
+
     from gatepose.runtime.refine import refine_corners
     from tests.runtime.test_refine import CAM, GATE, SCENES, perturb, render_gate, true_corners
+
+    cv2.setNumThreads(1)  # CPU time of one thread: what one gate costs the per-frame loop
 
     rows = []
     for i, (name, T) in enumerate(SCENES.items()):
