@@ -98,6 +98,27 @@ def grid(path: Path, seconds: float) -> None:
     print(f"grid -> {path} ({len(buf) // 1024} KB)")
 
 
+def projection_gap_px(flight_dir: Path, trajectory: str) -> float:
+    """Median distance (px) between a flight's labels (image truth) and ``project_labels`` of
+    its CSV with the published calibration, over corners labelled in both."""
+    from gatepose.camera import Camera
+    from gatepose.dataset.tii import load_T_b_c, read_flight
+    from gatepose.labelling.projection import project_labels
+    from gatepose.synth.track import FLIGHT_GATE_MODEL
+
+    fl = read_flight(flight_dir)
+    proj = project_labels(fl, Camera.preset("tii-ellipse-lemniscate"), load_T_b_c(key=trajectory), FLIGHT_GATE_MODEL)
+    d = []
+    for a, b in zip(fl.labels, proj):
+        for la in a or []:
+            if not b:
+                continue
+            lb = min(b, key=lambda x: np.abs(x.box_xywh - la.box_xywh).sum())
+            m = (la.visibility > 0) & (lb.visibility > 0)
+            d += list(np.linalg.norm(la.corners_px[m] - lb.corners_px[m], axis=1))
+    return float(np.median(d)) if d else float("nan")
+
+
 def baseline(out: Path) -> None:
     """The label baseline (thesis Tables 4.2/4.3 "Label" row) of the default error sources,
     and of each source alone: labels-only flights (two laps, default length) mapped with
@@ -126,19 +147,22 @@ def baseline(out: Path) -> None:
                                       name=f"flight-{len(rows):02d}a-{traj}", progress=False)
                 res = simulate_flight(tmp, cfg)
                 m = map_flight(res.flight_dir, use_labels=True, mapper="paper")
+                row[f"{traj}_gap_px"] = projection_gap_px(res.flight_dir, traj)
                 row[f"{traj}_mean_t_cm"] = m.mean_t_cm
                 row[f"{traj}_final_t_cm"] = m.final_mean_t_cm
             rows.append(row)
-            print(f"{name:<28} ellipse {row['ellipse_mean_t_cm']:6.1f} cm   lemniscate "
-                  f"{row['lemniscate_mean_t_cm']:6.1f} cm", flush=True)
+            print(f"{name:<28} ellipse {row['ellipse_mean_t_cm']:6.1f} cm ({row['ellipse_gap_px']:.1f} px)  "
+                  f"lemniscate {row['lemniscate_mean_t_cm']:6.1f} cm ({row['lemniscate_gap_px']:.1f} px)", flush=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print()
-    print("| error sources | ellipse mean (cm) | ellipse final (cm) | lemniscate mean (cm) | lemniscate final (cm) |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| error sources | ellipse mean (cm) | ellipse final (cm) | ellipse label gap (px) | "
+          "lemniscate mean (cm) | lemniscate final (cm) | lemniscate label gap (px) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(f"| {r['errors']} | {r['ellipse_mean_t_cm']:.1f} | {r['ellipse_final_t_cm']:.1f} | "
-              f"{r['lemniscate_mean_t_cm']:.1f} | {r['lemniscate_final_t_cm']:.1f} |")
+              f"{r['ellipse_gap_px']:.1f} | {r['lemniscate_mean_t_cm']:.1f} | {r['lemniscate_final_t_cm']:.1f} | "
+              f"{r['lemniscate_gap_px']:.1f} |")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"thesis_label_baseline_cm": {"ellipse": 13, "lemniscate": 28}, "rows": rows},
                               indent=2) + "\n")
