@@ -175,3 +175,36 @@ def test_sensor_response_gain_gamma_and_channels_hand_computed():
     assert np.all(np.abs(auto[0, 0].astype(int) - want_auto[::-1]) <= 1)
     noisy = sensor_response(lin, Sensor(gain=1.5, read_noise=0.02, seed=3)).astype(float)
     assert 0.5 < np.std(noisy[..., 1] - out[..., 1]) < 6 and abs(np.mean(noisy - out)) < 1.0
+
+
+def test_textures_keys_and_background_picture_mapping(renderers):
+    """A background picture fills the canvas: each output pixel shows the texel of its ray
+    (canvas position / canvas size), decoded as t^2 (the shader's sRGB approximation)."""
+    import cv2
+
+    from gatepose.synth.textures import get_texture, texture_keys
+
+    keys = texture_keys(10)
+    assert any(k.startswith("skimage:") for k in keys) and len(set(keys)) == len(keys)
+    for k in keys[:3] + ["checker:3", "noise:3", "bricks:3", "stripes:3", "blobs:3"]:
+        t = get_texture(k)
+        assert t.shape == (256, 256, 3) and t.dtype == np.uint8
+    assert np.array_equal(get_texture("noise:11"), get_texture.__wrapped__("noise:11"))
+    with pytest.raises(ValueError):
+        get_texture("nope:1")
+    with pytest.raises(ValueError):
+        get_texture("skimage:not_a_sample")
+    r = renderers[1]
+    scene = Scene(look_at([0, 0, 0], [1, 0, 0]), (), (), None, background="skimage:astronaut",
+                  background_gain=1.0, sensor=Sensor(gain=1.0))
+    lin = r.render_linear(scene).linear_rgb
+    tex = get_texture("skimage:astronaut").astype(np.float32) / 255.0
+    Wp, Hp = r.pinhole_size
+    ys, xs = np.mgrid[100:380:40, 100:540:40]
+    m = r.map_px[ys, xs]
+    # texel coordinates of the ray: uv * 256 - 0.5 (GL texel centres)
+    tu = ((m[..., 0] + 0.5) / Wp * 256 - 0.5).astype(np.float32)
+    tv = ((m[..., 1] + 0.5) / Hp * 256 - 0.5).astype(np.float32)
+    want = cv2.remap(tex, tu, tv, cv2.INTER_LINEAR) ** 2
+    got = lin[ys, xs]
+    assert np.median(np.abs(got - want)) < 0.003 and np.max(np.abs(got - want)) < 0.04  # flipped: 0.17
