@@ -63,3 +63,15 @@ def test_find_test_flights_and_errors(flight_dir, tmp_path):
         find_test_flights(tmp_path / "missing")
     with pytest.raises(InputError):
         evaluate_refinement([flight_dir])  # neither a model nor noise
+
+
+def test_outside_corners_completed_from_the_mocap_projection():
+    from gatepose.evaluation.refine_report import _complete
+
+    true = np.array([[-20.0, 100.0], [100.0, 100.0], [100.0, 220.0], [-20.0, 220.0]])
+    lab = GateLabel(np.array([40.0, 160.0, 120.0, 120.0]), np.where([[0], [1], [1], [0]], true, 0.0),
+                    np.array([0, 2, 2, 0]))
+    proj = np.stack([true + 7.0, true + 300.0])  # gate 0 matches, off by a shift of 7 px
+    np.testing.assert_allclose(_complete(lab, proj), true)
+    far = np.stack([true + 300.0])
+    np.testing.assert_array_equal(_complete(lab, far), lab.corners_px)  # no match: unchanged

@@ -32,7 +32,7 @@ from gatepose.containers import Detection
 from gatepose.errors import InputError
 
 __all__ = ["RefineRow", "MapRow", "RefineReport", "NoisyLabelDetector", "evaluate_refinement",
-           "find_test_flights"]
+           "find_test_flights", "mocap_corners"]
 
 
 @dataclass
@@ -123,12 +123,50 @@ def _hash(image: np.ndarray) -> str:
     return hashlib.blake2b(np.ascontiguousarray(image).tobytes(), digest_size=16).hexdigest()
 
 
-def _noisy(labels, rng: np.random.Generator, noise_px: float) -> list[Detection]:
+def mocap_corners(flight, camera, gate_model=None) -> np.ndarray:
+    """(N, G, 4, 2) inner corners of every gate projected from the CSV's MoCap poses, in
+    image order, *including* corners outside the image (NaN behind the camera or beyond
+    the lens model). Off from the labels by the flight's calibration / timing errors."""
+    from gatepose.dataset.tii import gate_poses, load_T_b_c
+    from gatepose.gate import GateModel
+    from gatepose.geometry import invert
+    from gatepose.labelling.projection import BEHIND_PERM
+
+    gm = gate_model or GateModel()
+    Tg = gate_poses(flight)  # (G, 4, 4)
+    T_w_c = flight.T_w_b @ load_T_b_c(flight_name=flight.name)
+    T_c_w = invert(T_w_c)
+    corners_w = np.einsum("gij,kj->gki", Tg[:, :3, :3], gm.inner_corners()) + Tg[:, None, :3, 3]
+    pc = np.einsum("fij,gkj->fgki", T_c_w[:, :3, :3], corners_w) + T_c_w[:, None, None, :3, 3]
+    pix, _ = camera.project(pc.reshape(-1, 3), require_in_image=False)
+    pix = pix.reshape(len(flight), len(Tg), 4, 2)
+    cam_g_x = np.einsum("gj,fj->fg", invert(Tg)[:, 0, :3], T_w_c[:, :3, 3]) + invert(Tg)[None, :, 0, 3]
+    return np.where(cam_g_x[..., None, None] > 0, pix[:, :, list(BEHIND_PERM)], pix)
+
+
+def _complete(lab, proj: np.ndarray | None, max_px: float = 25.0) -> np.ndarray:
+    """The label's corners (4, 2) with the outside ones (visibility 0) taken from the MoCap
+    projection ``proj`` (G, 4, 2) of the gate that matches its labelled corners best."""
+    c = np.asarray(lab.corners_px, float).copy()
+    v = np.asarray(lab.visibility) > 0
+    if proj is None or v.all() or not v.any():
+        return c
+    d = np.linalg.norm(proj[:, v] - c[v][None], axis=2).mean(axis=1)  # (G,)
+    d = np.where(np.isfinite(d), d, np.inf)
+    g = int(np.argmin(d))
+    if d[g] <= max_px and np.all(np.isfinite(proj[g][~v])):
+        # The projection is off by the flight's calibration / timing errors, mostly a
+        # shift: move it onto the labelled corners first.
+        c[~v] = proj[g][~v] + np.mean(c[v] - proj[g][v], axis=0)
+    return c
+
+
+def _noisy(labels, rng: np.random.Generator, noise_px: float, proj: np.ndarray | None = None) -> list[Detection]:
     # Per-axis sigma for a median radial error of noise_px (Rayleigh median = 1.1774 sigma).
     sigma = noise_px / 1.1774
     out = []
     for lab in labels:
-        c = np.asarray(lab.corners_px, float) + rng.normal(0, sigma, (4, 2))
+        c = _complete(lab, proj) + rng.normal(0, sigma, (4, 2))
         conf = (np.asarray(lab.visibility) > 0).astype(float)
         score = float(rng.uniform(0.6, 1.0))
         out.append(Detection(lab.box_xyxy, score, c, conf, class_id=lab.class_id))
@@ -140,13 +178,18 @@ class NoisyLabelDetector:
 
     ``detect(image)`` finds the image by content hash among ``images`` (paths) and returns
     its labels (``labels`` list per image) as detections with noisy corners; the noise is
-    fixed per image (seeded by its index), so every run sees the same predictions.
+    fixed per image (seeded by its index), so every run sees the same predictions. The
+    labels hold no position for corners outside the image; with ``projections`` (from
+    :func:`mocap_corners`) those come from the MoCap projection of the matching gate (a
+    network predicts them too), else they stay at (0, 0) and the gate cannot be refined.
     """
 
-    def __init__(self, images: Sequence, labels: Sequence, noise_px: float = 3.0, seed: int = 0):
+    def __init__(self, images: Sequence, labels: Sequence, noise_px: float = 3.0, seed: int = 0,
+                 projections: np.ndarray | None = None):
         import cv2
 
         self.noise_px, self.seed = float(noise_px), int(seed)
+        self.projections = projections  # (N, G, 4, 2) or None: fills corners outside the image
         self._by_hash: dict[str, int] = {}
         self._labels = list(labels)
         for i, p in enumerate(images):
@@ -158,7 +201,8 @@ class NoisyLabelDetector:
         i = self._by_hash.get(_hash(image))
         if i is None or self._labels[i] is None:
             return []
-        return _noisy(self._labels[i], np.random.default_rng([self.seed, i]), self.noise_px)
+        proj = self.projections[i] if self.projections is not None else None
+        return _noisy(self._labels[i], np.random.default_rng([self.seed, i]), self.noise_px, proj)
 
 
 def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, name, source, imgsz):
@@ -260,7 +304,11 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
             idx = idx[:max_images]
         if not models:
             imgs = [flight.image_paths[r] if flight.image_paths else None for r in range(len(flight))]
-            det = NoisyLabelDetector(imgs, flight.labels or [None] * len(flight), noise_px, seed)
+            try:
+                proj = mocap_corners(flight, camera, gm)
+            except Exception:  # no usable MoCap gate poses: outside corners stay unknown
+                proj = None
+            det = NoisyLabelDetector(imgs, flight.labels or [None] * len(flight), noise_px, seed, proj)
             source = f"labels + noise {noise_px:g} px"
 
             def fn(img, r, det=det):
