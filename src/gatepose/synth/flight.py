@@ -143,7 +143,8 @@ class FlightSimConfig:
         write_500hz: also write the 500 Hz CSV.
         render: False writes the CSVs and the labels only (visibility from the 3D
             occlusion test instead of the render; no JPEGs): a cheap label-baseline study.
-        progress: show a tqdm bar.
+        progress: kept for callers; :func:`gatepose.parallel.run_tasks` always draws its
+            tqdm bar (one step per chunk of ``chunk`` frames, with rate and time left).
     """
 
     trajectory: str = "ellipse"
