@@ -189,3 +189,29 @@ def test_process_pool_and_dask_give_identical_output(tiny, tmp_path):
     assert _files(ref) == _files(pool) == _files(dask)
     for f in _files(ref):
         assert filecmp.cmp(ref / f, pool / f, shallow=False) and filecmp.cmp(ref / f, dask / f, shallow=False), f
+
+
+def test_mocap_noise_statistics_and_dropout_kinds():
+    from gatepose.geometry import rotation_angle, se3
+    from gatepose.synth.mocap import measure
+
+    T0 = se3(np.eye(3), [1.0, 2.0, 3.0])
+    cfg = replace(MocapConfig(), dropout_rate_hz=0.0)
+    t = np.arange(0, 20.0, 1 / 275.0) + 1e-4  # one output per MoCap sample: no interpolation smoothing
+    m = measure(t, lambda tt: np.broadcast_to(T0, (len(tt), 4, 4)), T0[None], np.zeros((1, 4, 3)),
+                np.random.default_rng(0), cfg)
+    ok = np.all(np.isfinite(m.T_w_b[:, 0]), axis=1)
+    # interpolating two independent samples shrinks the std by sqrt(s^2 + (1-s)^2), in [0.71, 1]
+    pos_std = np.std(m.T_w_b[ok, :3, 3], axis=0)
+    assert np.all(pos_std > 0.6 * cfg.drone_pos_sigma_m) and np.all(pos_std < 1.1 * cfg.drone_pos_sigma_m)
+    ang = np.degrees(rotation_angle(m.T_w_b[ok, :3, :3]))
+    rms_axis = np.sqrt(np.mean(ang**2) / 3)  # 3 independent axes
+    assert 0.6 * cfg.drone_rot_sigma_deg < rms_axis < 1.1 * cfg.drone_rot_sigma_deg
+    # with dropouts: NaN rows and frozen (bit-identical to the previous) rows both appear
+    m2 = measure(t, lambda tt: np.broadcast_to(T0, (len(tt), 4, 4)), T0[None], np.zeros((1, 4, 3)),
+                 np.random.default_rng(1), replace(MocapConfig(), dropout_rate_hz=3.0))
+    nan = ~np.all(np.isfinite(m2.T_w_b[:, 0]), axis=1)
+    same = np.zeros(len(t), bool)
+    same[1:] = np.all(m2.T_w_b[1:] == m2.T_w_b[:-1], axis=(1, 2))
+    assert nan.sum() > 10 and same.sum() > 10
+    assert not np.any(m2.valid & (nan | same))
