@@ -298,6 +298,7 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     y1 = min(int(np.ceil(g[..., 1].max())) + m, H)
     raw = img[y0:y1, x0:x1]
     blur = cfg.blur_sigma
+    quiet = False  # a clean crop (noise under half the blur threshold) needs less averaging
     if blur <= 0 and cfg.auto_blur_noise > 0 and raw.shape[0] > 8 and raw.shape[1] > 8:
         # Noisy (low-light) image: estimate the pixel noise from the Laplacian's median
         # absolute value (edges are sparse; every 2nd row is plenty) and smooth when high.
@@ -306,6 +307,7 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         sigma_px = 1.4826 * float(np.median(np.abs(lap))) / np.sqrt(20.0)
         if sigma_px > cfg.auto_blur_noise:
             blur = cfg.auto_blur_sigma
+        quiet = sigma_px < 0.5 * cfg.auto_blur_noise
     crop = None
     if cfg.gamma > 0 and cfg.gamma != 1.0:
         # Back to linear light: a blurred edge is symmetric there, so its gradient peak
@@ -325,7 +327,10 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     # Each profile is the mean of ``tangent_samples`` parallel profiles within
     # +-tangent_half_px along the side: noise down by ~sqrt(n), the edge stays put.
     nt = max(int(cfg.tangent_samples), 1)
-    tof = np.linspace(-cfg.tangent_half_px, cfg.tangent_half_px, nt) if nt > 1 else np.zeros(1)
+    half_t = cfg.tangent_half_px
+    if quiet:  # clean image: 3 profiles over +-1 px suffice
+        nt, half_t = min(nt, 3), min(half_t, 1.0)
+    tof = np.linspace(-half_t, half_t, nt) if nt > 1 else np.zeros(1)
     gt = grid.astype(np.float32)[:, :, None, :, :] \
         + (tof[None, None, :, None, None] * tang[:, :, None, None, :]).astype(np.float32)  # (4, n, T, O, 2)
     # (no clipping: samples beyond the crop only belong to masked, invalid samples)
