@@ -9,6 +9,9 @@ hover_s: 0.5
 speed_scale: 1.0
 # Generation order: the test flights (06 ellipse low light, 09 lemniscate high blur) first.
 flights: [6, 9, 1, 2, 3, 4, 5, 7, 8, 10, 11, 12]
+# true: each flight's tracking wobble (2 cm) is drawn from its seed, so the six flights of
+# a trajectory differ in geometry too; false (the generated default set): one path each.
+vary_path: false
 # Rendering: no supersampling, physical motion blur with one sub-frame per 4 px of image
 # motion during the exposure (2 ms normal, 6 ms high blur), at most 4 sub-frames, the gaps
 # between them filled by a line kernel along the motion (CPU time: see docs/simulator.md).

@@ -108,3 +108,14 @@ def test_paths_pass_through_the_gate_openings(traj):
 def test_bad_config_raises(kw):
     with pytest.raises(ConfigError):
         TrajectoryConfig(**kw)
+
+
+def test_wobble_seed_varies_the_path_and_none_keeps_it():
+    t = np.linspace(0, 5, 200)
+    a = make_trajectory("ellipse").sample(t).position
+    b = make_trajectory("ellipse").sample(t).position
+    c = make_trajectory("ellipse", wobble_seed=7).sample(t).position
+    d = make_trajectory("ellipse", wobble_seed=7).sample(t).position
+    assert np.array_equal(a, b) and np.array_equal(c, d)
+    diff = np.linalg.norm(a - c, axis=1)
+    assert 0.002 < diff.max() < 0.1  # cm-level, a different tracking error

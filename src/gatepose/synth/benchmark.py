@@ -52,6 +52,8 @@ class BenchmarkConfig:
         hover_s: hover before and after the laps when ``duration_s`` is None.
         speed_scale: multiplies every speed.
         flights: which flight numbers (default all 12, test flights first).
+        vary_path: each flight's tracking wobble drawn from its seed (default False:
+            the flights of one trajectory share one path, as the generated default set).
         supersample, max_subframes, px_per_subframe, jpeg_quality, chunk: rendering
             (see :class:`gatepose.synth.flight.FlightSimConfig`).
     """
@@ -61,6 +63,7 @@ class BenchmarkConfig:
     hover_s: float = 0.5
     speed_scale: float = 1.0
     flights: tuple = (6, 9, 1, 2, 3, 4, 5, 7, 8, 10, 11, 12)
+    vary_path: bool = False
     supersample: int = 1
     max_subframes: int = 4
     px_per_subframe: float = 4.0
@@ -117,6 +120,7 @@ def benchmark_flights(config: BenchmarkConfig, workers: int = 1, scheduler=None,
         out.append(FlightSimConfig(
             trajectory=kind, lighting=lighting, blur=blur, seed=int(config.seed) * 100 + n,
             duration_s=duration, hover_s=config.hover_s, speed_scale=config.speed_scale,
+            vary_path=config.vary_path,
             name=flight_name(n), workers=workers, scheduler=scheduler, supersample=config.supersample,
             max_subframes=config.max_subframes, px_per_subframe=config.px_per_subframe,
             jpeg_quality=config.jpeg_quality, chunk=config.chunk, progress=progress))

@@ -131,6 +131,8 @@ class FlightSimConfig:
         speed_scale: multiplies every speed of the trajectory.
         start_s: skip the trajectory's first ``start_s`` seconds (short test flights
             that start in motion, with gates in view).
+        vary_path: draw the path's tracking wobble from ``seed`` (flights of one kind
+            then differ in geometry too); False: the same path for every seed.
         name: flight folder name (default ``flight-sim-<trajectory>``).
         workers, scheduler: parallel rendering (process pool / Dask address).
         errors: the error sources.
@@ -155,6 +157,7 @@ class FlightSimConfig:
     hover_s: float = 1.0
     speed_scale: float = 1.0
     start_s: float = 0.0
+    vary_path: bool = False
     name: str | None = None
     workers: int = 1
     scheduler: str | None = None
@@ -308,7 +311,8 @@ def _calibration_errors(errors: FlightErrors, kind: str, camera, n_gates: int, g
 
 
 def _trajectory_for(config: FlightSimConfig) -> Trajectory:
-    base = TrajectoryConfig(kind=config.trajectory, speed_scale=config.speed_scale, hover_s=0.0)
+    base = TrajectoryConfig(kind=config.trajectory, speed_scale=config.speed_scale, hover_s=0.0,
+                            wobble_seed=int(config.seed) if config.vary_path else None)
     tr = Trajectory(base)
     if config.duration_s is None:
         return Trajectory(replace(base, hover_s=float(config.hover_s)))

@@ -65,6 +65,8 @@ class TrajectoryConfig:
         wobble_m: amplitude (m) of a smooth position error added along the whole flight
             (a real quadrotor never hovers still nor tracks its reference exactly):
             three sinusoids per axis at 0.21-0.73 Hz with fixed phases.
+        wobble_seed: None keeps those fixed phases (every flight of a kind flies the
+            same path); an int draws the phases and +-20 % of the frequencies from it.
     """
 
     kind: str = "ellipse"
@@ -78,6 +80,7 @@ class TrajectoryConfig:
     smooth_s: float = 0.1
     hover_s: float = 1.0
     wobble_m: float = 0.02
+    wobble_seed: int | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in TRAJECTORIES:
@@ -268,6 +271,11 @@ class Trajectory:
         self._v = np.gradient(sm, dt)
         self._a = np.gradient(self._v, dt)
         self._u_tab, self._s_tab = u_tab, s_tab
+        self._wf, self._wp = self._WOBBLE_F, self._WOBBLE_P
+        if config.wobble_seed is not None:
+            rng = np.random.default_rng([int(config.wobble_seed), 11])
+            self._wf = self._WOBBLE_F * rng.uniform(0.8, 1.2, self._WOBBLE_F.shape)
+            self._wp = rng.uniform(0.0, 2 * np.pi, self._WOBBLE_P.shape)
         self.top_speed_m_s = float(self._v.max())
 
     def _geometry(self, s: np.ndarray):
@@ -319,8 +327,8 @@ class Trajectory:
     def _wobble(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity, acceleration (each (N, 3)) of the smooth tracking error."""
         A = float(self.config.wobble_m) / np.sqrt(3.0)
-        w = 2 * np.pi * self._WOBBLE_F  # (3 axes, 3 terms)
-        ph = w[None] * t[:, None, None] + self._WOBBLE_P[None]
+        w = 2 * np.pi * self._wf  # (3 axes, 3 terms)
+        ph = w[None] * t[:, None, None] + self._wp[None]
         z_scale = np.array([1.0, 1.0, 0.5])[None, :]  # height is held tighter
         p = A * np.sin(ph).sum(-1) * z_scale
         v = A * (w[None] * np.cos(ph)).sum(-1) * z_scale
