@@ -156,11 +156,13 @@ class RefineResult:
 # Local fitting frame of the gate: u right, v down (as in the image for a camera in
 # front), w along the gate normal away from the camera. u = -y, v = -z, w = x of the
 # gate frame (a proper rotation), so tl = (-a, -a, 0), tr = (a, -a, 0), ...
-_LOGPEAK = True
-_HALF = False
-_PURITY = True
+# Internal switches of design alternatives that were measured (docs/refinement.md); the
+# defaults are the chosen ones. Not configuration: kept for the comparisons.
+_LOGPEAK = True  # 3-point Gaussian (log-parabola) fallback for the sub-pixel peak
+_HALF = False  # derivative over 0.5 px instead of 1 px (noisier, no gain)
+_PURITY = True  # pick the purest candidate of the innermost edge (else the strongest)
 _EV_IN, _EV_OUT = 0.5, 0.25  # strip test: edge found inside / outside by a strip width
-_CENTROID = True
+_CENTROID = True  # sub-pixel: centroid of the half-maximum lobe (else the 3-point fit)
 _SAME_EDGE_PX = 0.5  # px: candidates this close to the innermost edge count as that edge
 _INTERP = 2  # cv2.INTER_CUBIC: less peak-locking than bilinear
 _R_G_L = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # gate <- local
