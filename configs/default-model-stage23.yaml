@@ -27,11 +27,11 @@ stages:
     sigma: 0.05
     epochs: 30
     lr0: 0.001
-    time_h: 0.30
+    time_h: 0.35
     args: {warmup_bias_lr: 0.0, warmup_epochs: 0.5}
   - name: s3-sigma0.025
     sigma: 0.025
     epochs: 60
     lr0: 0.0005
-    time_h: 0.55
+    time_h: 0.45
     args: {warmup_bias_lr: 0.0, warmup_epochs: 0.5}

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Reproduces the default model models/gate-yolov8n-pose-224.{pt,onnx} on a 2-core CPU.
+# Every step is deterministic for its seed; re-running a step resumes or skips it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+G=.venv/bin/gatepose
+# 1. data: the simulated benchmark (12 flights, thesis Table 3.2) and 1,500 random scenes
+$G synth benchmark --out data/benchmark --seed 0 --workers 2
+$G synth scenes --out data/scenes --n 1500 --seed 0 --workers 2
+# 2. phase 1: sigma 0.25 on the scenes (val: every 8th frame of test flights 06 and 09)
+$G dataset build --flights data/benchmark/autonomous/flight-06a-ellipse \
+  data/benchmark/autonomous/flight-09a-lemniscate --scenes data/scenes \
+  --val flight-06a-ellipse,flight-09a-lemniscate --val-stride 8 --out runs/dataset-phase1
+$G train --config configs/default-model-stage1.yaml --data runs/dataset-phase1/data.yaml \
+  --imgsz 224 --out runs/train/default-phase1
+# 3. phase 2: sigma 0.05 then 0.025 on the 10 training flights (every 4th frame) + scenes
+$G dataset build --flights data/benchmark/autonomous --scenes data/scenes \
+  --val flight-06a-ellipse,flight-09a-lemniscate --stride 4 --val-stride 8 --out runs/dataset-phase2
+$G train --config configs/default-model-stage23.yaml --data runs/dataset-phase2/data.yaml \
+  --imgsz 224 --weights runs/train/default-phase1/s1-sigma0.25/weights/best.pt \
+  --out runs/train/default-phase2
+# 4. evaluate on all frames of the test flights, export
+$G dataset build --flights data/benchmark/autonomous --scenes data/scenes \
+  --val flight-06a-ellipse,flight-09a-lemniscate --out runs/dataset-full
+cp runs/train/default-phase2/s3-sigma0.025/weights/best.pt models/gate-yolov8n-pose-224.pt
+$G export --model models/gate-yolov8n-pose-224.pt --imgsz 224 --format onnx
+$G val --model models/gate-yolov8n-pose-224.onnx --data runs/dataset-full/data.yaml --sigmas 0.025 --json > models/metrics-224-sigma0.025.json
