@@ -1,0 +1,18 @@
+"""Suite-wide set-up.
+
+One test process may render with moderngl (Mesa llvmpipe JIT-compiles shaders with its
+LLVM) and later import torch._dynamo, which imports triton: loading libtriton after
+llvmpipe has run segfaults (its own LLVM's static initialisers clash). Loading triton
+first is safe, so do that once per process when it is installed (it is on the CUDA
+builds of torch). No gatepose command renders and imports torch in one process.
+"""
+
+import importlib.util
+
+
+def pytest_configure(config):
+    if importlib.util.find_spec("triton") is not None:
+        try:
+            import triton  # noqa: F401
+        except Exception:  # a broken triton must not stop the suite; torch then skips it
+            pass
