@@ -5,12 +5,20 @@ LLVM) and later import torch._dynamo, which imports triton: loading libtriton af
 llvmpipe has run segfaults (its own LLVM's static initialisers clash). Loading triton
 first is safe, so do that once per process when it is installed (it is on the CUDA
 builds of torch). No gatepose command renders and imports torch in one process.
+
+Ultralytics reads YOLO_CONFIG_DIR once, at its first import, in whichever test imports
+it first: point it at a throw-away folder for the whole run so no settings file lands
+in the user's home, whatever the test order.
 """
 
 import importlib.util
+import os
+import tempfile
 
 
 def pytest_configure(config):
+    os.environ.setdefault("YOLO_CONFIG_DIR", tempfile.mkdtemp(prefix="gatepose-yolo-"))
+    os.environ.setdefault("YOLO_OFFLINE", "1")
     if importlib.util.find_spec("triton") is not None:
         try:
             import triton  # noqa: F401
