@@ -211,7 +211,8 @@ class Camera:
             dx = (j11 * fx - j01 * fy) / det
             dy = (-j10 * fx + j00 * fy) / det
             xy = xy - np.stack([dx, dy], axis=1)
-            if len(xy) == 0 or np.nanmax(np.abs(dx) + np.abs(dy)) < 1e-15:
+            # 1e-12 in normalised coordinates is ~3e-10 px: converged
+            if len(xy) == 0 or not np.nanmax(np.abs(dx) + np.abs(dy)) >= 1e-12:
                 break
         return xy
 
