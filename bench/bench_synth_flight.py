@@ -196,7 +196,7 @@ def main() -> int:
                       f"{r['mean_subframes']:.2f} sub-frames/frame, {r['render_fps']:.1f} frames/s rendering, "
                       f"{r['end_to_end_fps']:.1f} frames/s end to end", flush=True)
     print()
-    print(f"| trajectory | physical blur | workers | frames | sub-frames/frame | frames/s (render) | frames/s (end to end) |")
+    print("| trajectory | physical blur | workers | frames | sub-frames/frame | frames/s (render) | frames/s (end to end) |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(f"| {r['trajectory']} | {r['blur']} | {r['workers']} | {r['frames']} | {r['mean_subframes']:.2f} | "

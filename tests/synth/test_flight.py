@@ -2,7 +2,6 @@
 and each error source doing what it says (checked against an independent computation)."""
 
 import filecmp
-import shutil
 from dataclasses import replace
 from pathlib import Path
 

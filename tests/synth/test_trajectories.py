@@ -6,7 +6,7 @@ import pytest
 
 from gatepose.errors import ConfigError
 from gatepose.synth.track import default_track
-from gatepose.synth.trajectories import GRAVITY, TrajectoryConfig, Trajectory, make_trajectory
+from gatepose.synth.trajectories import GRAVITY, TrajectoryConfig, make_trajectory
 
 
 @pytest.fixture(scope="module", params=["ellipse", "lemniscate"])

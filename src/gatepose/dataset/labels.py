@@ -17,13 +17,12 @@ coordinate outside [0, 1], a non-integer class or a visibility outside {0, 1, 2}
 from __future__ import annotations
 
 import math
-import os
-import threading
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
+from gatepose.atomic import atomic_write_text
 from gatepose.containers import GateLabel
 from gatepose.errors import InputError
 
@@ -37,32 +36,6 @@ FLIP_IDX = (1, 0, 3, 2)
 FIELD_NAMES = ("class", "cx", "cy", "w", "h") + tuple(
     f"{k}_{c}" for k in KEYPOINT_NAMES for c in ("x", "y", "v"))
 N_FIELDS = len(FIELD_NAMES)  # 17
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``).
-
-    The temp name carries the process and thread id, so parallel writers never share one.
-    (Plain string paths: this runs once per label file, thousands of times per flight.)
-    """
-    path = os.fspath(path)
-    head, tail = os.path.split(path)
-    tmp = os.path.join(head, f".{tail}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        try:
-            f = open(tmp, "w", encoding="utf-8", newline="\n")
-        except FileNotFoundError:
-            os.makedirs(head or ".", exist_ok=True)
-            f = open(tmp, "w", encoding="utf-8", newline="\n")
-        with f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def parse_label_line(line: str, width: int = 640, height: int = 480, *, where: str = "<line>") -> GateLabel:

@@ -27,9 +27,7 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import re
-import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -37,6 +35,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from gatepose.atomic import atomic_path
 from gatepose import geometry as geo
 from gatepose.containers import Flight
 from gatepose.errors import ConfigError, InputError
@@ -546,16 +545,8 @@ def build_table(name: str, timestamps_us: np.ndarray, T_w_b: np.ndarray, T_w_g_r
 
 
 def _atomic_to_csv(df, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         df.to_csv(tmp, index=False)  # full float precision: a round trip is exact
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # Columns of a read flight's table that write_flight keeps (everything it cannot derive).

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gatepose.atomic import atomic_write_bytes
 from gatepose import geometry as geo
 from gatepose.errors import ConfigError
 from gatepose.synth.mocap import MocapConfig, measure
@@ -521,20 +522,6 @@ def _renderer(camera, supersample: int):
     return r
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def render_visibility(labels, corner_depth, gate_mask, depth_m, gate_index, window: int = 1,
                       tol_m: float = 0.05):
     """Visibility (4,) per label from the render: 1 where a nearer solid covers the corner.
@@ -606,8 +593,8 @@ def _render_chunk(task: dict) -> list:
         for lab, v in zip(labels, vis):
             corners = np.where(v[:, None] > 0, lab.corners_px, 0.0)
             lines.append(format_label_line(GateLabel(lab.box_xywh, corners, v, lab.gate_id), cam.width, cam.height))
-        _atomic_write_bytes(img_path, encode_jpeg(res.image_bgr, task["jpeg_quality"]))
-        _atomic_write_bytes(lbl_path, ("".join(line + "\n" for line in lines)).encode())
+        atomic_write_bytes(img_path, encode_jpeg(res.image_bgr, task["jpeg_quality"]))
+        atomic_write_bytes(lbl_path, ("".join(line + "\n" for line in lines)).encode())
         out.append((fr["index"], len(subs), len(labels)))
     return out
 

@@ -28,7 +28,6 @@ file + ``os.replace``) and the NPZ last, so a killed run leaves no half-written 
 from __future__ import annotations
 
 import io
-import os
 import threading
 import time
 import zipfile
@@ -37,11 +36,12 @@ from pathlib import Path
 
 import numpy as np
 
+from gatepose.atomic import atomic_write_bytes
 from gatepose.camera import Camera
 from gatepose.containers import GateLabel
 from gatepose.gate import PART_FRAME, GateModel
 from gatepose.geometry import axis_angle_to_matrix, invert, rpy_to_matrix, se3, transform_points
-from gatepose.synth.materials import (Material, random_gate_material, random_stand_material,
+from gatepose.synth.materials import (random_gate_material, random_stand_material,
                                       random_surface_material)
 from gatepose.synth.render import (Arena, Box, Light, RenderResult, Renderer, Scene, SceneGate, Sensor,
                                    encode_jpeg, look_at)
@@ -376,20 +376,6 @@ def item_paths(out_dir: str | Path, index: int) -> dict:
             "npz": out / "poses" / f"{stem}.npz"}
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp"
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def save_npz_deterministic(path: str | Path, **arrays) -> None:
     """Like ``numpy.savez`` but byte-reproducible (fixed zip timestamps, sorted names) and atomic."""
     buf = io.BytesIO()
@@ -400,7 +386,7 @@ def save_npz_deterministic(path: str | Path, **arrays) -> None:
             arr = io.BytesIO()
             np.lib.format.write_array(arr, np.asarray(arrays[name]), allow_pickle=False)
             zf.writestr(info, arr.getvalue())
-    _atomic_bytes(Path(path), buf.getvalue())
+    atomic_write_bytes(Path(path), buf.getvalue())
 
 
 _LOCAL = threading.local()
@@ -454,9 +440,9 @@ def render_scene_item(task: tuple) -> dict:
         p.parent.mkdir(parents=True, exist_ok=True)
     from gatepose.dataset.labels import format_label_line
 
-    _atomic_bytes(paths["image"], jpg)
+    atomic_write_bytes(paths["image"], jpg)
     text = "".join(format_label_line(lb, cam.width, cam.height) + "\n" for lb in labels)
-    _atomic_bytes(paths["label"], text.encode("utf-8"))
+    atomic_write_bytes(paths["label"], text.encode("utf-8"))
     lights = scene.lights
     clutter = scene.arena.clutter if scene.arena is not None else ()
     save_npz_deterministic(

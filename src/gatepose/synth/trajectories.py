@@ -23,7 +23,7 @@ begins and ends with a hover of ``hover_s`` seconds).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np

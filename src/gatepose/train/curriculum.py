@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from gatepose.atomic import atomic_write_text
 from gatepose.errors import ConfigError, InputError
 from gatepose.train.config import CurriculumConfig, StageConfig, load_curriculum
 
@@ -153,9 +153,7 @@ def _metrics_from(trainer) -> dict:
 
 
 def _atomic_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=2))
 
 
 def _load_marker(path: Path) -> StageResult:

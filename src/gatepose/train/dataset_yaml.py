@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
 
+from gatepose.atomic import atomic_write_text
 from gatepose.errors import ConfigError, InputError
 
 __all__ = ["KPT_NAMES", "FLIP_IDX", "SEP", "DatasetBuildResult", "build_dataset",
@@ -67,19 +68,12 @@ def _sigmas(sigmas: Sequence[float] | float) -> list[float]:
     return vals
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_dataset_yaml(path: str | Path, data: dict) -> Path:
     """Write a dataset mapping as YAML (atomic). Returns the path."""
     import yaml
 
     path = Path(path)
-    _atomic_write(path, yaml.safe_dump(data, sort_keys=False))
+    atomic_write_text(path, yaml.safe_dump(data, sort_keys=False))
     return path
 
 
@@ -262,5 +256,5 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
         raise InputError(f"dataset build: empty split (images: {result.n_images}); "
                          "check --flights/--scenes/--val")
     write_dataset_yaml(result.yaml_path, dataset_dict(out, result.sigmas))
-    _atomic_write(out / MARKER, json.dumps(result.to_dict(), indent=2))
+    atomic_write_text(out / MARKER, json.dumps(result.to_dict(), indent=2))
     return result

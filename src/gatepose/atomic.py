@@ -1,0 +1,51 @@
+"""Atomic file writes: a killed job never leaves a half-written file behind.
+
+Every writer goes through :func:`atomic_path`: the content goes to a temp file in the
+target's folder (same file system, so ``os.replace`` is atomic) whose name carries the
+process and thread id (parallel writers never share one), and replaces the target only
+once it is complete; on any error the temp file is removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[str]:
+    """Yield a temp path to write to; on success it replaces ``path``, else it is deleted.
+
+    Plain string paths on purpose: labelling calls this thousands of times per flight.
+    """
+    path = os.fspath(path)
+    head, tail = os.path.split(path)
+    if head:
+        os.makedirs(head, exist_ok=True)
+    tmp = os.path.join(head, f".{tail}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns the path."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(data)
+    return Path(path)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8, ``\\n`` line ends) to ``path`` atomically; returns the path."""
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as f:
+        f.write(text)
+    return Path(path)
