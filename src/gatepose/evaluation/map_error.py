@@ -332,7 +332,8 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
 
 
 def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, strip: list) -> None:
-    from gatepose.evaluation.plots import atomic_write_bytes, image_strip, plot_map_top_down
+    from gatepose.atomic import atomic_write_bytes
+    from gatepose.evaluation.plots import image_strip, plot_map_top_down
 
     out.mkdir(parents=True, exist_ok=True)
     traj = flight.T_w_b[flight.valid, :3, 3] if np.any(flight.valid) else None

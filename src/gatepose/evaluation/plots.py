@@ -6,30 +6,14 @@ All writes are atomic (temp file in the same folder, then ``os.replace``).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_map_top_down", "draw_detections", "image_strip", "atomic_write_bytes"]
+from gatepose.atomic import atomic_write_bytes
 
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically; returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+__all__ = ["plot_map_top_down", "draw_detections", "image_strip"]
 
 
 def _gate_segment(T_w_g: np.ndarray, side: float) -> np.ndarray:

@@ -137,7 +137,7 @@ def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", o
         max_frames, stride: subsample the flights (quick looks; the tables use all images).
     """
     from gatepose.evaluation.map_error import map_flight_all
-    from gatepose.evaluation.plots import atomic_write_bytes
+    from gatepose.atomic import atomic_write_bytes
 
     bdir = Path(benchmark_dir)
     if not bdir.is_dir():
@@ -254,7 +254,7 @@ def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = 
     import time
 
     from gatepose.evaluation.map_error import map_flight_all
-    from gatepose.evaluation.plots import atomic_write_bytes
+    from gatepose.atomic import atomic_write_bytes
 
     t0 = time.perf_counter()
     out = Path(out_dir)
