@@ -190,7 +190,6 @@ def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_c
 
     Returns ``pix (F, G, 4, 2), v (F, G, 4), keep (F, G), behind (F, G), box_xyxy (F, G, 4)`` (image order).
     """
-    W, H = camera.width, camera.height
     F, G = len(T_w_b), len(Tg)
     T_w_c = T_w_b @ T_b_c
     T_c_w = geo.invert(T_w_c)
