@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Reproduces the default model models/gate-yolov8n-pose-224.{pt,onnx} on a 2-core CPU.
+# Reproduces the default model models/gatepose-yolov8n-pose.pt (+ _224 / _192 .onnx) on a 2-core CPU.
+# Measured run: 74 min of training (phase 1 25 min, phase 2 49 min), see models/README.md.
 # Every step is deterministic for its seed; re-running a step resumes or skips it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,6 +23,12 @@ $G train --config configs/default-model-stage23.yaml --data runs/dataset-phase2/
 # 4. evaluate on all frames of the test flights, export
 $G dataset build --flights data/benchmark/autonomous --scenes data/scenes \
   --val flight-06a-ellipse,flight-09a-lemniscate --out runs/dataset-full
-cp runs/train/default-phase2/s3-sigma0.025/weights/best.pt models/gate-yolov8n-pose-224.pt
-$G export --model models/gate-yolov8n-pose-224.pt --imgsz 224 --format onnx
-$G val --model models/gate-yolov8n-pose-224.onnx --data runs/dataset-full/data.yaml --sigmas 0.025 --json > models/metrics-224-sigma0.025.json
+cp runs/train/default-phase2/s3-sigma0.025/weights/best.pt models/gatepose-yolov8n-pose.pt
+$G export --model models/gatepose-yolov8n-pose.pt --imgsz 224 --format onnx   # -> models/gatepose-yolov8n-pose_224.onnx
+$G export --model models/gatepose-yolov8n-pose.pt --imgsz 192 --format onnx   # -> models/gatepose-yolov8n-pose_192.onnx
+M=models/gatepose-yolov8n-pose
+$G val --model ${M}_224.onnx --data runs/dataset-full/data.yaml --sigmas 0.025 --json > models/metrics-224-sigma0.025.json
+$G val --model ${M}_224.onnx --data runs/dataset-full/data.yaml --sigmas 0.025 --refine edge --json > models/metrics-224-sigma0.025-refine.json
+$G val --model ${M}_224.onnx --data runs/dataset-full/data.yaml --sigmas 0.25 --json > models/metrics-224-sigma0.25.json
+$G val --model ${M}_192.onnx --data runs/dataset-full/data.yaml --sigmas 0.025 --json > models/metrics-192-sigma0.025.json
+$G val --model $M.pt --data runs/dataset-full/data.yaml --sigmas 0.025 --imgsz 224 --json > models/metrics-224-sigma0.025-pt.json

@@ -163,7 +163,13 @@ def _camera_for(source: str):
     return Camera.preset("tii-ellipse-lemniscate")
 
 
-def _refine_all(images: Sequence[Path], preds: list[list]) -> list[list]:
+#: Predictions below this score are scored unrefined: mAP needs conf 0.001, i.e. ~20
+#: candidates per image, and those low-score ones only shape the precision-recall tail.
+REFINE_MIN_SCORE = 0.1
+
+
+def _refine_all(images: Sequence[Path], preds: list[list],
+                min_score: float = REFINE_MIN_SCORE) -> list[list]:
     import cv2
 
     try:
@@ -177,13 +183,14 @@ def _refine_all(images: Sequence[Path], preds: list[list]) -> list[list]:
     cams: dict = {}
     out = []
     for path, dets in zip(images, preds):
-        if not dets:
+        if not any(d.score >= min_score for d in dets):
             out.append(dets)
             continue
         img = cv2.imread(str(path))
         src = source_of(path)
         cam = cams.setdefault(src, _camera_for(src))
-        out.append([refine_detection(img, d, cam, gate) for d in dets])
+        out.append([refine_detection(img, d, cam, gate) if d.score >= min_score else d
+                    for d in dets])
     return out
 
 
