@@ -5,10 +5,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+
+#: Where ``--json`` output goes. With ``--json`` the CLI points ``sys.stdout`` at stderr
+#: while a command runs (libraries such as Ultralytics log to stdout) and sets this to the
+#: real stdout, so stdout carries nothing but the JSON document.
+JSON_STREAM = None
 
 
 def add_output_flags(parser) -> None:
@@ -41,7 +48,7 @@ def to_jsonable(obj: Any) -> Any:
 def emit(result: Any, args, text: str | None = None) -> None:
     """Print ``result`` as JSON when ``--json`` was given, else ``text`` (or a summary)."""
     if getattr(args, "json", False):
-        print(json.dumps(to_jsonable(result), indent=2))
+        print(json.dumps(to_jsonable(result), indent=2), file=JSON_STREAM or sys.stdout)
     elif text is not None:
         print(text)
     elif hasattr(result, "summary"):

@@ -46,6 +46,12 @@ def main(argv: list[str] | None = None) -> int:
     if not hasattr(args, "func"):
         parser.print_help()
         return 2
+    from gatepose.cli import _common
+
+    json_mode = bool(getattr(args, "json", False))
+    real_stdout = sys.stdout
+    if json_mode:  # stdout carries only the JSON document (see _common.JSON_STREAM)
+        _common.JSON_STREAM, sys.stdout = real_stdout, sys.stderr
     try:
         return int(args.func(args) or 0)
     except GateposeError as e:
@@ -54,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        if json_mode:
+            sys.stdout, _common.JSON_STREAM = real_stdout, None
 
 
 if __name__ == "__main__":
