@@ -7,7 +7,7 @@ and the map error of both mappers (Label baseline, Prediction, Prediction + refi
 
 Usage::
 
-    .venv/bin/python bench/bench_refine.py --benchmark data/benchmark --model models/gate-yolov8n-pose-224.onnx \\
+    .venv/bin/python bench/bench_refine.py --benchmark data/benchmark --model models/gatepose-yolov8n-pose_224.onnx \\
         [--model other.onnx] [--imgsz 192 --imgsz 224] [--max-images N] [--stride K] [--no-map]
     .venv/bin/python bench/bench_refine.py --benchmark DIR --noise-px 3   # no model yet: labels + noise
     .venv/bin/python bench/bench_refine.py --synthetic   # the unit-test scenes: accuracy and ms / gate
