@@ -22,6 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gatepose.dataset.yolo_yaml import load_yaml_mapping
 from gatepose.errors import ConfigError, InputError, MissingDependencyError
 from gatepose.evaluation.oks import corner_errors, evaluate_boxes, evaluate_keypoints
 
@@ -38,20 +39,6 @@ def source_of(image_path: str | Path) -> str:
     return stem.split(_SEP, 1)[0] if _SEP in stem else ""
 
 
-def _read_yaml(path: Path) -> dict:
-    import yaml
-
-    if not path.is_file():
-        raise InputError(f"{path}: dataset YAML not found")
-    try:
-        d = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise InputError(f"{path}: invalid YAML: {e}") from None
-    if not isinstance(d, dict):
-        raise InputError(f"{path}: not a dataset YAML mapping")
-    return d
-
-
 def dataset_images(data_yaml: str | Path, split: str = "val") -> tuple[list[Path], dict]:
     """(image paths of ``split``, the YAML mapping) of an Ultralytics dataset YAML.
 
@@ -59,7 +46,7 @@ def dataset_images(data_yaml: str | Path, split: str = "val") -> tuple[list[Path
     the YAML's ``path``. Sorted, like Ultralytics.
     """
     data_yaml = Path(data_yaml)
-    d = _read_yaml(data_yaml)
+    d = load_yaml_mapping(data_yaml)
     if d.get(split) in (None, ""):
         raise InputError(f"{data_yaml}: field '{split}' missing")
     root = Path(d.get("path") or data_yaml.parent)

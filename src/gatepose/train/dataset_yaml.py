@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from gatepose.atomic import atomic_write_text
+from gatepose.dataset.yolo_yaml import load_yaml_mapping
 from gatepose.errors import ConfigError, InputError
 
 __all__ = ["KPT_NAMES", "FLIP_IDX", "SEP", "DatasetBuildResult", "build_dataset",
@@ -79,16 +80,9 @@ def write_dataset_yaml(path: str | Path, data: dict) -> Path:
 
 def read_dataset_yaml(path: str | Path) -> dict:
     """Read a dataset YAML and make its ``path`` absolute (relative to the file)."""
-    import yaml
-
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: dataset YAML not found")
-    try:
-        d = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise InputError(f"{path}: invalid YAML: {e}") from None
-    if not isinstance(d, dict) or "val" not in d:
+    d = load_yaml_mapping(path)
+    if "val" not in d:
         raise InputError(f"{path}: not an Ultralytics dataset YAML (no 'val' field)")
     root = Path(d.get("path") or path.parent)
     if not root.is_absolute():
