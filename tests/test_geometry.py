@@ -136,3 +136,18 @@ def test_project_to_so3(rng):
     Rn = G.project_to_so3(R + rng.normal(size=R.shape) * 1e-3)
     np.testing.assert_allclose(np.linalg.det(Rn), 1, atol=1e-12)
     assert np.all(np.degrees(G.rotation_angle(np.swapaxes(Rn, 1, 2) @ R)) < 0.5)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_upright_gate_undoes_quarter_turns_about_the_normal(seed):
+    rng = np.random.default_rng(seed)
+    # an upright gate (z up, random yaw, small tilt), turned by k x 90 deg about its x axis
+    T = G.se3(G.rpy_to_matrix([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-np.pi, np.pi)]),
+                rng.normal(size=3))
+    for k in range(4):
+        turned = T @ G.se3(G.axis_angle_to_matrix(np.array([k * np.pi / 2, 0, 0])), np.zeros(3))
+        up = G.upright_gate(turned)
+        np.testing.assert_allclose(up, T, atol=1e-12)
+    batch = np.stack([T, T @ G.se3(G.axis_angle_to_matrix(np.array([np.pi, 0, 0])), np.zeros(3))])
+    np.testing.assert_allclose(G.upright_gate(batch), np.stack([T, T]), atol=1e-12)
+    np.testing.assert_allclose(G.upright_gate(T @ G.GATE_FLIP), T @ G.GATE_FLIP, atol=1e-12)

@@ -15,6 +15,7 @@ import numpy as np
 
 __all__ = [
     "GATE_FLIP",
+    "upright_gate",
     "se3",
     "invert",
     "compose",
@@ -303,6 +304,28 @@ def canonical_gate_pose(T_x_g: np.ndarray, reference_dir: np.ndarray = (1.0, 0.0
     ref = np.asarray(reference_dir, dtype=float)
     flip = np.einsum("...i,...i->...", T[..., :3, 0], np.broadcast_to(ref, T[..., :3, 0].shape)) < 0
     return np.where(flip[..., None, None], T @ GATE_FLIP, T)
+
+
+def upright_gate(T_x_g: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """The gate pose (..., 4, 4) turned by the multiple of 90 deg about its own x axis (the
+    normal) whose z axis points closest to ``up`` (3,) in frame x (the world's up).
+
+    A square opening is symmetric under those turns, so PnP on corners named as they look
+    in a rolled image (:func:`gatepose.labelling.projection.image_corner_order`) returns
+    the gate turned by one of them; gates stand upright. Origin and normal are unchanged.
+    """
+    T = np.asarray(T_x_g, dtype=float)
+    u = np.asarray(up, dtype=float)
+    # z axis of T @ Rx(k 90 deg) for k = 0..3: z, -y, -z, y
+    cand = np.stack([T[..., :3, 2], -T[..., :3, 1], -T[..., :3, 2], T[..., :3, 1]], axis=-2)  # (..., 4, 3)
+    k = np.argmax(cand @ u, axis=-1)
+    out = T.copy()
+    y, z = T[..., :3, 1], T[..., :3, 2]
+    new_y = np.stack([y, z, -y, -z], axis=-2)  # y axis after the turn
+    new_z = np.stack([z, -y, -z, y], axis=-2)
+    out[..., :3, 1] = np.take_along_axis(new_y, k[..., None, None], axis=-2)[..., 0, :]
+    out[..., :3, 2] = np.take_along_axis(new_z, k[..., None, None], axis=-2)[..., 0, :]
+    return out
 
 
 def gate_pose_distance(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -36,7 +36,7 @@ def test_label_project_options(tmp_path, capsys):
     out_dir = tmp_path / "labels"
     rc = main(["label", "project", str(d), "--out", str(out_dir), "--gate-source", "markers",
                "--time-offset-ms", "2.5", "--min-corners", "2", "--extrinsics-key", "lemniscate",
-               "--inner-side", "1.5", "--outer-side", "2.7", "--no-coco"])
+               "--inner-side", "1.5", "--outer-side", "2.7", "--no-coco", "--corner-order", "upright"])
     assert rc == 0
     text = capsys.readouterr().out
     assert "labelled" in text and str(out_dir) in text

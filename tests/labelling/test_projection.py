@@ -329,3 +329,68 @@ def test_time_offset_never_bridges_a_long_dropout():
     ok = p.frame_ok
     assert not ok[19]  # t_19 + 4 ms falls inside the gap 19 -> 25
     assert ok[18] and ok[25] and not ok[20:25].any()
+
+
+# ------------------------------------------------------------- corner names
+def _rolled_view(roll_deg, yaw_deg=0.0, behind=False, rng=None):
+    """T_c_g of a gate 4-6 m in front of a camera rolled by ``roll_deg`` about its axis."""
+    rng = rng or np.random.default_rng(0)
+    R0 = np.array([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]])  # gate x -> cam z, y -> -x, z -> -y
+    R = geo.axis_angle_to_matrix(np.array([0, 0, np.deg2rad(roll_deg)])) @ R0 \
+        @ geo.rpy_to_matrix([0.0, 0.0, np.deg2rad(yaw_deg) + (np.pi if behind else 0.0)])
+    t = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(4, 6)])
+    return geo.se3(R, t)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_image_corner_names_follow_the_look_of_the_gate(seed):
+    """Reference: cv2.projectPoints of the gate's corners; the corner named tl is the one
+    lying farthest up-left of the quad's centroid (the rolls avoid the 45 deg ties)."""
+    import cv2
+
+    from gatepose.labelling.projection import image_corner_order
+
+    rng = np.random.default_rng(seed)
+    roll = rng.uniform(5, 30) * rng.choice([-1, 1]) + 90 * rng.integers(0, 4)
+    T = _rolled_view(roll, yaw_deg=rng.uniform(-25, 25), behind=bool(seed % 2), rng=rng)
+    perm = image_corner_order(T)
+    corners_g = GateModel().inner_corners()
+    px, _ = cv2.projectPoints(corners_g, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], PINHOLE.K, None)
+    px = px.reshape(4, 2)[perm]  # in label order
+    rel = px - px.mean(axis=0)
+    for k, target in enumerate([(-1, -1), (1, -1), (1, 1), (-1, 1)]):
+        assert int(np.argmax(rel @ np.asarray(target, float))) == k, (roll, perm, px)
+    # a cyclic shift of the behind swap: still clockwise in the image (y down)
+    area = 0.5 * np.sum(px[:, 0] * np.roll(px[:, 1], -1) - np.roll(px[:, 0], -1) * px[:, 1])
+    assert area > 0
+
+
+@pytest.mark.parametrize("roll, behind, expected", [
+    (0, False, [0, 1, 2, 3]), (30, False, [0, 1, 2, 3]), (80, False, [3, 0, 1, 2]), (-80, False, [1, 2, 3, 0]),
+    (180, False, [2, 3, 0, 1]), (0, True, [1, 0, 3, 2]), (80, True, [2, 1, 0, 3])])
+def test_image_corner_order_table(roll, behind, expected):
+    from gatepose.labelling.projection import BEHIND_PERM, image_corner_order
+
+    T = _rolled_view(roll, behind=behind)
+    assert image_corner_order(T).tolist() == expected
+    assert image_corner_order(T, "upright").tolist() == (BEHIND_PERM.tolist() if behind else [0, 1, 2, 3])
+
+
+def test_corner_order_error_and_rolled_flight_labels():
+    """A banked camera: "image" names turn, "upright" names keep the gate's own; the
+    labelled positions are the same set of corners either way."""
+    from gatepose.errors import ConfigError
+    from gatepose.labelling.projection import image_corner_order
+
+    with pytest.raises(ConfigError, match="corner_order"):
+        image_corner_order(np.eye(4), "physical")
+    T_w_b = geo.se3(geo.rpy_to_matrix([np.deg2rad(75), 0.0, 0.0]), [0.0, 0.0, 0.0])  # rolled 75 deg
+    fl = one_frame(T_w_b, [gate_at(5.0, 0.0, 0.0)])
+    img = project_flight(fl, PINHOLE, T_B_C, corner_order="image").labels[0][0]
+    upr = project_flight(fl, PINHOLE, T_B_C, corner_order="upright").labels[0][0]
+    assert np.allclose(np.sort(img.corners_px, axis=0), np.sort(upr.corners_px, axis=0))
+    assert not np.allclose(img.corners_px, upr.corners_px)
+    c = np.asarray(img.corners_px)
+    assert np.argmin(c.sum(axis=1)) == 0  # tl: smallest x + y in the image
+    with pytest.raises(ConfigError, match="corner_order"):
+        project_flight(fl, PINHOLE, T_B_C, corner_order="gate")

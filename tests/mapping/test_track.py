@@ -138,3 +138,27 @@ def test_config_object():
     cfg = TrackMapperConfig(min_hits=7)
     assert TrackMapper(cfg).config.min_hits == 7
     assert cfg.sigma_m(10.0, 0.0) > cfg.sigma_m(2.0, 0.0) > 0
+
+
+@pytest.mark.parametrize("roll_deg", [0.0, 60.0, -85.0, 170.0])
+def test_banked_camera_corners_named_as_seen_map_upright(roll_deg):
+    """A banked camera names the corners as they look (image order); PnP then returns the
+    gate turned about its normal, and both mappers turn it back with the world's up."""
+    from gatepose.labelling.projection import image_corner_order
+    from gatepose.pose import estimate_gate_pose
+    from tests.mapping.helpers import CAM, GATE
+
+    T_g_c = se3(np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]), [-4.0, 0.3, -0.2])
+    roll = se3(axis_angle_to_matrix(np.array([0.0, 0.0, np.deg2rad(roll_deg)])), np.zeros(3))
+    T_w_c = T_W_G @ T_g_c @ roll
+    T_c_g = invert(T_w_c) @ T_W_G
+    corners_c = (T_c_g[:3, :3] @ GATE.inner_corners().T).T + T_c_g[:3, 3]
+    px, ok = CAM.project(corners_c)
+    assert ok.all()
+    px = px[image_corner_order(T_c_g)]
+    pose = estimate_gate_pose(px, CAM, GATE)
+    assert pose.ok
+    for mapper in (TrackMapper(TrackMapperConfig(min_hits=1)), PaperMapper()):
+        mapper.update(T_w_c, [pose])
+        dt, dr = gate_pose_distance(mapper.gates[0].T_w_g, T_W_G)
+        assert dt < 1e-3 and np.rad2deg(dr) < 0.05, (type(mapper).__name__, roll_deg)

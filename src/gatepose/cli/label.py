@@ -33,7 +33,8 @@ def _project(args) -> int:
         args.flight_dir, out_dir=args.out, camera=args.camera, gate_model=gm,
         extrinsics_path=args.extrinsics, extrinsics_key=args.extrinsics_key,
         time_offset_s=args.time_offset_ms / 1000.0, gate_source=args.gate_source,
-        min_corners_in_image=args.min_corners, write_coco=not args.no_coco, coco_path=args.coco)
+        min_corners_in_image=args.min_corners, write_coco=not args.no_coco, coco_path=args.coco,
+        corner_order=args.corner_order)
     emit(result, args)
     return 0
 
@@ -72,6 +73,9 @@ def register(subparsers) -> None:
                    help="inner opening side in metres (default 1.524)")
     q.add_argument("--outer-side", type=float, default=None, metavar="M",
                    help="outer frame side in metres (default 2.7)")
+    q.add_argument("--corner-order", choices=("image", "upright"), default="image",
+                   help="corner names: as they look in the image (default; a gate turned by more than "
+                        "45 deg is named as it looks) or by the gate's own up (only the behind swap)")
     q.add_argument("--min-corners", type=int, default=1, metavar="N",
                    help="keep a gate with at least N corners in the image (1-4, default 1)")
     add_output_flags(q)

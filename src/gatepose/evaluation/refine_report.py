@@ -130,7 +130,7 @@ def mocap_corners(flight, camera, gate_model=None) -> np.ndarray:
     from gatepose.dataset.tii import gate_poses, load_T_b_c
     from gatepose.gate import GateModel
     from gatepose.geometry import invert
-    from gatepose.labelling.projection import BEHIND_PERM
+    from gatepose.labelling.projection import image_corner_order
 
     gm = gate_model or GateModel()
     Tg = gate_poses(flight)  # (G, 4, 4)
@@ -140,8 +140,8 @@ def mocap_corners(flight, camera, gate_model=None) -> np.ndarray:
     pc = np.einsum("fij,gkj->fgki", T_c_w[:, :3, :3], corners_w) + T_c_w[:, None, None, :3, 3]
     pix, _ = camera.project(pc.reshape(-1, 3), require_in_image=False)
     pix = pix.reshape(len(flight), len(Tg), 4, 2)
-    cam_g_x = np.einsum("gj,fj->fg", invert(Tg)[:, 0, :3], T_w_c[:, :3, 3]) + invert(Tg)[None, :, 0, 3]
-    return np.where(cam_g_x[..., None, None] > 0, pix[:, :, list(BEHIND_PERM)], pix)
+    perm = image_corner_order(T_c_w[:, None] @ Tg[None])  # (N, G, 4)
+    return np.take_along_axis(pix, perm[..., None], axis=2)
 
 
 def _complete(lab, proj: np.ndarray | None, max_px: float = 25.0) -> np.ndarray:

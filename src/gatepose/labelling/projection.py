@@ -10,8 +10,10 @@ For frame n, ``T_c_w = inv(T_w_b[n] @ T_b_c)``; each gate's inner corners (stati
   or the gate's own frame at a grazing angle: :mod:`gatepose.labelling.occlusion`);
 - 2: otherwise.
 
-Corner order is as seen in the image: when the camera is behind the gate (on its +x
-side) the label's tl, tr, br, bl are the gate's tr, tl, bl, br (``flip_idx`` 1, 0, 3, 2).
+Corner order is as seen in the image (:func:`image_corner_order`): when the camera is
+behind the gate (on its +x side) the label's tl, tr, br, bl are the gate's tr, tl, bl, br
+(``flip_idx`` 1, 0, 3, 2); when the gate appears turned by more than 45 deg in the image
+(a banked drone), the names turn with it, so the corner that looks top-left is tl.
 The box covers the outer frame: its outer edges are sampled, projected, clipped to the
 image. A gate is kept when at least ``min_corners_in_image`` corners are in the image.
 """
@@ -35,12 +37,57 @@ from gatepose.gate import GateModel
 from gatepose.labelling.occlusion import corners_occluded
 
 __all__ = ["project_labels", "project_flight", "ProjectedFlight", "label_flight", "LabelResult",
-           "BEHIND_PERM", "frame_poses"]
+           "BEHIND_PERM", "CORNER_ORDERS", "image_corner_order", "frame_poses"]
 
 log = logging.getLogger(__name__)
 
 #: Gate-frame corner index of each image corner (tl, tr, br, bl) for a gate seen from behind.
 BEHIND_PERM = np.array([1, 0, 3, 2])
+#: ``"image"``: names turn with the gate's roll in the image (default, learnable from the
+#: gate's look); ``"upright"``: names follow the gate's own up (only the behind swap).
+CORNER_ORDERS = ("image", "upright")
+# Image directions (x right, y down) of tl, tr, br, bl for an unturned gate.
+_TARGET_DIRS = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+_CYCLES = (np.arange(4)[None, :] + np.arange(4)[:, None]) % 4  # (shift, k) -> (k + shift) % 4
+
+
+def image_corner_order(T_c_g: np.ndarray, corner_order: str = "image") -> np.ndarray:
+    """Gate-frame corner index of each image corner tl, tr, br, bl: (..., 4) int.
+
+    Args:
+        T_c_g: (..., 4, 4) gate poses in the camera frame (OpenCV camera: x right, y
+            down, z forward; gate x is its normal, z its up; frames.md).
+        corner_order: ``"image"`` or ``"upright"`` (:data:`CORNER_ORDERS`).
+
+    A square opening looks the same turned by 90 deg, so a network can only learn names
+    it can see. Seen from behind (camera on the gate's +x side) left and right swap
+    (:data:`BEHIND_PERM`); with ``"image"`` the cyclic shift is then chosen whose corners
+    point (from the gate's centre, linearised projection) closest to the image's
+    top-left, top-right, bottom-right and bottom-left: a gate turned by up to 45 deg keeps
+    its own names, one turned by 80 deg (a drone banked in a turn) is named as it looks.
+    PnP on such corners returns the gate turned by a multiple of 90 deg about its normal;
+    :func:`gatepose.geometry.upright_gate` undoes that with the world's up.
+    """
+    if corner_order not in CORNER_ORDERS:
+        raise ConfigError(f"corner_order must be one of {CORNER_ORDERS}, got {corner_order!r}")
+    T = np.asarray(T_c_g, dtype=float)
+    R, t = T[..., :3, :3], T[..., :3, 3]
+    behind = -np.einsum("...i,...i->...", R[..., :, 0], t) > 0  # camera centre's gate x
+    base = np.where(behind[..., None], BEHIND_PERM, np.arange(4))
+    if corner_order == "upright":
+        return base
+    unit = np.array([[0.0, 1, 1], [0, -1, 1], [0, -1, -1], [0, 1, -1]])  # tl tr br bl, gate frame
+    d = np.einsum("...ij,kj->...ki", R, unit)  # (..., 4, 3) camera frame
+    z = t[..., 2:3]
+    ok = z > 1e-6
+    # d(x/z) along d at the centre, up to the positive factor 1/z
+    dirs = np.where(ok[..., None], d[..., :2] - t[..., None, :2] / np.where(ok, z, 1.0)[..., None] * d[..., 2:3],
+                    d[..., :2])
+    dirs = np.take_along_axis(dirs, base[..., None], axis=-2)
+    perm = base[..., _CYCLES]  # (..., shift, 4)
+    score = np.einsum("...ski,ki->...s", dirs[..., _CYCLES, :], _TARGET_DIRS)
+    best = np.argmax(score, axis=-1)
+    return np.take_along_axis(perm, best[..., None, None], axis=-2)[..., 0, :]
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,7 +97,8 @@ class ProjectedFlight:
     ``labels``: per frame the kept GateLabels (empty for frames not ok); ``frame_ok``
     (F,) True where the drone pose was valid (and, with a time offset, interpolated);
     ``corners_px`` (F, G, 4, 2) and ``visibility`` (F, G, 4) in image order; ``kept``
-    (F, G); ``behind`` (F, G) camera on the gate's back side; ``box_xyxy`` (F, G, 4).
+    (F, G); ``behind`` (F, G) camera on the gate's back side; ``box_xyxy`` (F, G, 4);
+    ``corner_perm`` (F, G, 4) the gate-frame corner index of each image corner.
     """
 
     labels: list
@@ -61,6 +109,7 @@ class ProjectedFlight:
     behind: np.ndarray
     box_xyxy: np.ndarray
     gate_ids: np.ndarray
+    corner_perm: np.ndarray | None = None
 
 
 def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -114,7 +163,7 @@ def _outline_samples(gate_model: GateModel, per_edge: int) -> np.ndarray:
 def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model: GateModel | None = None, *,
                    time_offset_s: float = 0.0, gate_source: str = "rigid-body", min_corners_in_image: int = 1,
                    self_occlusion_m: float | None = None, box_samples_per_edge: int = 12,
-                   T_w_g: np.ndarray | None = None) -> ProjectedFlight:
+                   T_w_g: np.ndarray | None = None, corner_order: str = "image") -> ProjectedFlight:
     """Project every gate into every frame (vectorised over frames and gates).
 
     Args:
@@ -128,6 +177,7 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
         self_occlusion_m: see :func:`corners_occluded` (default: frame depth).
         box_samples_per_edge: outer-edge samples per side for the box.
         T_w_g: (G, 4, 4) gate poses overriding ``gate_source``.
+        corner_order: ``"image"`` (default) or ``"upright"``: :func:`image_corner_order`.
 
     Returns:
         :class:`ProjectedFlight`.
@@ -135,6 +185,8 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
     from gatepose.dataset.tii import gate_poses
 
     gm = gate_model or GateModel()
+    if corner_order not in CORNER_ORDERS:
+        raise ConfigError(f"corner_order must be one of {CORNER_ORDERS}, got {corner_order!r}")
     if min_corners_in_image < 1 or min_corners_in_image > 4:
         raise ConfigError(f"min_corners_in_image must be 1..4, got {min_corners_in_image}")
     if not np.isfinite(time_offset_s):
@@ -152,6 +204,7 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
     kept = np.zeros((n, g_all), dtype=bool)
     behind = np.zeros((n, g_all), dtype=bool)
     boxes = np.zeros((n, g_all, 4))
+    corner_perm = np.broadcast_to(np.arange(4), (n, g_all, 4)).copy()
     fi = np.flatnonzero(frame_ok)
     gi = np.flatnonzero(gate_ok)
     F, G = len(fi), len(gi)
@@ -164,12 +217,13 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
         samp_w = np.einsum("gij,sj->gsi", Tg[:, :3, :3], samples) + Tg[:, None, :3, 3]  # (G, 4 M, 3)
         for c0 in range(0, F, _CHUNK):  # bounded memory on long flights
             fb = fi[c0:c0 + _CHUNK]
-            pix, v, keep, beh, bx = _project_block(T_w_b[fb], T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w,
-                                                   min_corners_in_image, self_occlusion_m)
+            pix, v, keep, beh, bx, perm = _project_block(T_w_b[fb], T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w,
+                                                   min_corners_in_image, self_occlusion_m, corner_order)
             corners_px[np.ix_(fb, gi)] = pix
             vis[np.ix_(fb, gi)] = v
             kept[np.ix_(fb, gi)] = keep
             behind[np.ix_(fb, gi)] = beh
+            corner_perm[np.ix_(fb, gi)] = perm
             boxes[np.ix_(fb, gi)] = np.nan_to_num(bx)
     labels: list[list[GateLabel]] = [[] for _ in range(n)]
     gate_ids = np.asarray(flight.gate_ids, dtype=int)
@@ -179,16 +233,18 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
                                    corners_px=corners_px[f, g], visibility=vis[f, g],
                                    gate_id=int(gate_ids[g]) if g < len(gate_ids) else int(g)))
     return ProjectedFlight(labels=labels, frame_ok=frame_ok, corners_px=corners_px, visibility=vis, kept=kept,
-                           behind=behind, box_xyxy=boxes, gate_ids=gate_ids)
+                           behind=behind, box_xyxy=boxes, gate_ids=gate_ids, corner_perm=corner_perm)
 
 
 _CHUNK = 4096  # frames per block
 
 
-def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_corners_in_image, self_occlusion_m):
+def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_corners_in_image, self_occlusion_m,
+                   corner_order="image"):
     """Projection of all gates ``Tg`` (G, 4, 4) in frames ``T_w_b`` (F, 4, 4): see :func:`project_flight`.
 
-    Returns ``pix (F, G, 4, 2), v (F, G, 4), keep (F, G), behind (F, G), box_xyxy (F, G, 4)`` (image order).
+    Returns ``pix (F, G, 4, 2), v (F, G, 4), keep (F, G), behind (F, G), box_xyxy (F, G, 4),
+    perm (F, G, 4)`` (image order).
     """
     F, G = len(T_w_b), len(Tg)
     T_w_c = T_w_b @ T_b_c
@@ -207,9 +263,10 @@ def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_c
     v = np.zeros((F, G, 4), dtype=int)
     v[ff, gg, kk] = np.where(occ, 1, 2)
     pix = np.where(valid[..., None], pix, 0.0)
-    # image order: seen from behind, swap left and right
-    pix = np.where(beh[..., None, None], pix[:, :, BEHIND_PERM], pix)
-    v = np.where(beh[..., None], v[:, :, BEHIND_PERM], v)
+    # image order: seen from behind left and right swap; names turn with the gate's roll
+    perm = image_corner_order(T_c_w[:, None] @ Tg[None], corner_order)  # (F, G, 4)
+    pix = np.take_along_axis(pix, perm[..., None], axis=2)
+    v = np.take_along_axis(v, perm, axis=2)
     keep = np.sum(v > 0, axis=2) >= min_corners_in_image
     # box: outer frame edges, projected where modelled, clipped to the image (kept gates only)
     bx = np.full((F, G, 4), np.nan)
@@ -221,7 +278,7 @@ def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_c
         cpix = np.where(v[kf, kg][..., None] > 0, pix[kf, kg], np.nan)
         bx[kf, kg] = _visible_extent(camera, rings_c, cpix)
     keep &= np.all(np.isfinite(bx), axis=2)
-    return pix, v, keep, beh, bx
+    return pix, v, keep, beh, bx, perm
 
 
 _Z_NEAR = 1e-3  # m: outline edges are cut at this depth before projecting
@@ -371,7 +428,7 @@ class _quiet_nan:
 
 def project_labels(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model: GateModel | None = None, *,
                    time_offset_s: float = 0.0, gate_source: str = "rigid-body", min_corners_in_image: int = 1,
-                   self_occlusion_m: float | None = None) -> list[list[GateLabel]]:
+                   self_occlusion_m: float | None = None, corner_order: str = "image") -> list[list[GateLabel]]:
     """Labels per frame (N lists of :class:`GateLabel`, pixels, image corner order).
 
     Frames whose drone pose is invalid (MoCap dropout) get an empty list: use
@@ -380,7 +437,7 @@ def project_labels(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
     """
     return project_flight(flight, camera, T_b_c, gate_model, time_offset_s=time_offset_s,
                           gate_source=gate_source, min_corners_in_image=min_corners_in_image,
-                          self_occlusion_m=self_occlusion_m).labels
+                          self_occlusion_m=self_occlusion_m, corner_order=corner_order).labels
 
 
 # ----------------------------------------------------------------- whole flights
@@ -447,7 +504,7 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
                  extrinsics_path: str | Path | None = None, extrinsics_key: str | None = None,
                  time_offset_s: float = 0.0, gate_source: str = "rigid-body", min_corners_in_image: int = 1,
                  coco_path: str | Path | None = None, write_coco: bool = True,
-                 csv: str = "cam_ts_sync") -> LabelResult:
+                 csv: str = "cam_ts_sync", corner_order: str = "image") -> LabelResult:
     """Label a flight folder: one YOLO-pose TXT per valid frame plus a COCO keypoints JSON.
 
     Args:
@@ -457,7 +514,8 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
             the flight's name (:func:`gatepose.dataset.tii.camera_for_flight`).
         T_b_c: (4, 4), or None to load ``extrinsics_path`` (default: the packaged
             ``drone_to_camera.json``) with ``extrinsics_key`` (default from the name).
-        gate_model, time_offset_s, gate_source, min_corners_in_image: see :func:`project_flight`.
+        gate_model, time_offset_s, gate_source, min_corners_in_image, corner_order: see
+            :func:`project_flight`.
         coco_path: the COCO JSON (default ``<out_dir>/../<flight>_coco_keypoints.json``).
 
     Frames with a MoCap dropout (or outside the pose range with a time offset) and rows
@@ -481,7 +539,7 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
         T_b_c = load_T_b_c(extrinsics_path, flight.name, key)
     tp = time.perf_counter()
     proj = project_flight(flight, cam, T_b_c, gate_model, time_offset_s=time_offset_s, gate_source=gate_source,
-                          min_corners_in_image=min_corners_in_image)
+                          min_corners_in_image=min_corners_in_image, corner_order=corner_order)
     tp = time.perf_counter() - tp
     layout = FlightLayout.from_dir(flight_dir)
     out = Path(out_dir) if out_dir is not None else layout.labels_dir

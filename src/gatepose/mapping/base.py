@@ -17,6 +17,7 @@ import numpy as np
 
 from gatepose.containers import GatePose, MapGate
 from gatepose.errors import ConfigError
+from gatepose.geometry import upright_gate
 
 __all__ = ["Mapper", "make_mapper", "MAPPERS", "world_gate_poses"]
 
@@ -24,14 +25,16 @@ MAPPERS = ("paper", "track")
 
 
 def world_gate_poses(T_w_c: np.ndarray, gate_poses: Sequence[GatePose]) -> list[tuple[np.ndarray, GatePose]]:
-    """``(T_w_g (4, 4), pose)`` for every accepted pose: ``T_w_g = T_w_c @ T_c_g``.
+    """``(T_w_g (4, 4), pose)`` for every accepted pose: ``T_w_g = T_w_c @ T_c_g``, turned
+    upright (:func:`gatepose.geometry.upright_gate`, world z up): corners named as they
+    look in a rolled image give PnP poses turned by a multiple of 90 deg about the normal.
 
     Returns an empty list when ``T_w_c`` is not finite (no state estimate for this image).
     """
     T_w_c = np.asarray(T_w_c, dtype=float)
     if T_w_c.shape != (4, 4) or not np.all(np.isfinite(T_w_c)):
         return []
-    return [(T_w_c @ p.T_c_g, p) for p in gate_poses if p.ok]
+    return [(upright_gate(T_w_c @ p.T_c_g), p) for p in gate_poses if p.ok]
 
 
 class Mapper(ABC):

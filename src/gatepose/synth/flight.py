@@ -486,7 +486,7 @@ def line_kernel(length_px: float, direction_xy) -> np.ndarray | None:
 def _true_labels(plan: FlightPlan):
     """Projection of the true world: (ProjectedFlight, corner depths (N, G, 4) in image order)."""
     from gatepose.containers import Flight
-    from gatepose.labelling.projection import BEHIND_PERM, project_flight
+    from gatepose.labelling.projection import project_flight
 
     n = len(plan.t_s)
     G = plan.track.n_gates
@@ -497,7 +497,7 @@ def _true_labels(plan: FlightPlan):
     corners_w = np.einsum("gij,kj->gki", Tg[:, :3, :3], plan.track.gate_model.inner_corners()) + Tg[:, None, :3, 3]
     T_c_w = geo.invert(plan.T_w_c_true)
     z = np.einsum("nj,gkj->ngk", T_c_w[:, 2, :3], corners_w) + T_c_w[:, None, None, 2, 3]
-    z = np.where(proj.behind[..., None], z[:, :, BEHIND_PERM], z)
+    z = np.take_along_axis(z, proj.corner_perm, axis=2)
     return proj, z
 
 

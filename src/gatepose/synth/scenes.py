@@ -41,6 +41,7 @@ from gatepose.camera import Camera
 from gatepose.containers import GateLabel
 from gatepose.gate import PART_FRAME, GateModel
 from gatepose.geometry import axis_angle_to_matrix, invert, rpy_to_matrix, se3, transform_points
+from gatepose.labelling.projection import image_corner_order
 from gatepose.synth.materials import (random_gate_material, random_stand_material,
                                       random_surface_material)
 from gatepose.synth.render import (Arena, Box, Light, RenderResult, Renderer, Scene, SceneGate, Sensor,
@@ -50,7 +51,6 @@ __all__ = ["ScenesConfig", "ScenesResult", "SceneInfo", "sample_scene", "labels_
            "corner_visibility", "render_scene_item", "generate_scenes", "item_paths",
            "save_npz_deterministic"]
 
-BEHIND_PERM = np.array([1, 0, 3, 2])  # model corner order -> image order seen from behind
 
 
 @dataclass(frozen=True)
@@ -336,8 +336,8 @@ def labels_from_render(scene: Scene, result: RenderResult, camera: Camera, min_f
         corners_c = transform_points(T_c_g, g.model.inner_corners())
         pix, vis = corner_visibility(corners_c, i, result, camera)
         behind = transform_points(invert(T_c_g), np.zeros((1, 3)))[0, 0] > 0  # camera on +x side
-        if behind:
-            pix, vis = pix[BEHIND_PERM], vis[BEHIND_PERM]
+        perm = image_corner_order(T_c_g)  # seen from behind or turned: names as they look
+        pix, vis = pix[perm], vis[perm]
         sel = flat[flat_gate == i]
         vs, us = sel // W, sel % W
         out["frame_px"][i] = len(us)
