@@ -274,15 +274,16 @@ def test_no_exception_on_bad_input(images, case):
         assert np.linalg.norm(refined - gt, axis=1).max() < 0.3
     if case == "partly-outside":
         # Corners far from the true ones can never move more than the bound.
-        assert np.linalg.norm(refined - coarse, axis=1).max() <= 8.0 + 1e-9
+        assert np.linalg.norm(refined - coarse, axis=1).max() <= RefineConfig().max_shift_px + 1e-9
 
 
 def test_never_moves_beyond_bound(images):
     gt = true_corners(SCENES["centre-frontal"])
-    coarse = gt + np.array([[12.0, 0.0], [0.0, 12.0], [-12.0, 0.0], [0.0, -12.0]])
+    bound = RefineConfig().max_shift_px
+    coarse = gt + (bound + 4.0) * np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
     refined, quality = refine_corners(images["centre-frontal"], coarse, CAM, GATE)
     moved = np.linalg.norm(refined - coarse, axis=1)
-    assert np.all(moved <= 8.0 + 1e-9)
+    assert np.all(moved <= bound + 1e-9)
     assert np.all((quality == 0) == (moved == 0))
 
 
@@ -366,3 +367,20 @@ def test_on_the_project_renderer():
     e = np.concatenate(errs)
     print(f"project renderer: median {np.median(e):.3f} px, p90 {np.percentile(e, 90):.3f}, max {e.max():.3f}")
     assert np.median(e) < 0.2 and e.max() < 0.8
+
+
+def test_one_corner_beyond_the_lens_model_keeps_it_and_refines_three(images):
+    """A gate partly out of the image: one coarse corner where the lens model has no ray
+    (far outside) is kept, with its reason; the other three are still refined."""
+    gt = true_corners(SCENES["centre-frontal"])
+    rng = np.random.default_rng(3)
+    coarse = gt + rng.uniform(-3, 3, (4, 2))
+    far = np.array([-2000.0, -1500.0])
+    assert np.sum(CAM.undistort_points(far[None]) ** 2) >= CAM.r2_max or \
+        not np.all(np.isfinite(CAM.undistort_points(far[None])))
+    coarse[0] = far
+    res = refine_corners_full(images["centre-frontal"], coarse, CAM, GATE)
+    assert res.reasons[0] == "corner outside the camera model" and res.quality[0] == 0
+    np.testing.assert_array_equal(res.corners_px[0], far)
+    assert res.refined[1:].all()
+    assert np.linalg.norm(res.corners_px[1:] - gt[1:], axis=1).max() < 0.2

@@ -9,7 +9,7 @@ pixel. Steps (all vectorised over the four sides):
 1. Sample each side of the coarse quadrilateral *as a curve*: points interpolated on the
    straight side in undistorted coordinates, distorted back, so the band follows the
    lens' curvature. Along the local normal of each sample, a band of
-   ``clip(0.1 x side, 4, 16)`` px is read by bilinear interpolation (cv2.remap) of a
+   ``clip(0.15 x side, 6, 16)`` px is read by bilinear interpolation (cv2.remap) of a
    float crop of the image around the gate.
 2. Per side pick the colour channel and polarity with the strongest consistent edge;
    per sample take the innermost strong gradient peak (the opening's silhouette lies
@@ -51,7 +51,9 @@ __all__ = ["RefineConfig", "RefineResult", "refine_corners", "refine_corners_ful
 
 @dataclass(frozen=True)
 class RefineConfig:
-    """Edge refinement settings (defaults: the issue-6 prototype, tuned on synthetic gates).
+    """Edge refinement settings (defaults: the issue-6 prototype, tuned on synthetic gates;
+    band and bound widened for the network's coarse corners, chosen on training flights
+    03a and 10a with the default model: docs/refinement.md).
 
     Attributes:
         band_frac, band_min_px, band_max_px: half-width of the search band along each
@@ -95,8 +97,8 @@ class RefineConfig:
             values are linearised before the gradients. 0 or 1: use the values as they are.
     """
 
-    band_frac: float = 0.1
-    band_min_px: float = 4.0
+    band_frac: float = 0.15
+    band_min_px: float = 6.0
     band_max_px: float = 16.0
     samples_min: int = 8
     samples_max: int = 40
@@ -110,8 +112,8 @@ class RefineConfig:
     min_inlier_frac: float = 0.35
     corner_support: float = 0.3
     near_frac: float = 0.35
-    max_shift_px: float = 8.0
-    max_shift_frac: float = 0.15
+    max_shift_px: float = 12.0
+    max_shift_frac: float = 0.25
     consistency_px: float = 1.0
     prior_sigma_px: float = 4.0
     use_pose: bool = True
@@ -287,7 +289,10 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     finite = np.all(np.isfinite(grid), axis=(-1, -2))
     inside = finite & np.all((grid[..., 0] >= 0) & (grid[..., 0] <= W - 1)
                              & (grid[..., 1] >= 0) & (grid[..., 1] <= H - 1), axis=-1)
-    valid = t_valid & inside
+    # Samples beyond the lens model's monotonic radius have no pixel (a completed corner).
+    h = np.concatenate([pts_u[1], np.ones(pts_u.shape[1:3] + (1,))], -1) @ geo.Kinv.T
+    r2 = np.sum((h[..., :2] / h[..., 2:3]) ** 2, -1)
+    valid = t_valid & inside & (r2 < 0.98 * geo.cam.r2_max)
     out = []
     if not valid.any():
         return [dict(points=np.zeros((0, 2)), t=np.zeros(0), strength=np.zeros(0), n=int(ns[s]),
@@ -699,13 +704,23 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
     if side_px.min() < 6 or area < 36:
         return _fallback(coarse, "gate too small")
     geo = _Geometry(camera)
-    # Corners must undistort inside the model's valid radius.
+    # Corners must undistort inside the model's valid radius. A gate partly out of the
+    # image often has one corner beyond it (the lens model ends short of the image's left
+    # and right edges): that corner is completed as a parallelogram from the other three
+    # in undistorted pixels (a start for the sampling and the pose, no prior weight) and
+    # keeps its coarse position; the other three are refined.
     xy = camera.undistort_points(coarse)
-    if not np.all(np.isfinite(xy)) or np.any(np.sum(xy ** 2, 1) >= camera.r2_max) \
-            or np.abs(camera.distort_normalized(xy) - coarse).max() > 1e-3:
+    with np.errstate(invalid="ignore"):
+        rt = np.abs(camera.distort_normalized(np.nan_to_num(xy)) - coarse).max(axis=1)
+        in_model = np.all(np.isfinite(xy), axis=1) & (np.sum(xy ** 2, 1) < camera.r2_max) & (rt <= 1e-3)
+    if in_model.sum() < 3:
         return _fallback(coarse, "corners outside the camera model")
     K = camera.K
+    xy = np.nan_to_num(xy)
     coarse_u = np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], 1)
+    if not in_model.all():
+        k = int(np.flatnonzero(~in_model)[0])
+        coarse_u[k] = coarse_u[(k - 1) % 4] + coarse_u[(k + 1) % 4] - coarse_u[(k + 2) % 4]
     samples, side_len = _sample_sides(img, geo, coarse_u, cfg)
     model = _PoseModel(gate_model)
 
@@ -751,7 +766,7 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
         for _ in range(2):  # fit, drop the most inconsistent side, refit
             use = [s for s in range(4) if side_ok[s]]
             pts = [pts_u_all[s][inl[s]] for s in use]
-            prior_w = np.ones(4)
+            prior_w = in_model.astype(float)
             R1, t1, pl, med = _fit_pose(geo, model, R, t, pts, use, coarse_u, prior_w, cfg)
             bad = [s for s in use if med[s] > cfg.consistency_px]
             if not bad:
@@ -846,6 +861,9 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
     for k in range(4):
         s_in, s_out = (k - 1) % 4, k
         l1, l2 = final_lines[s_in], final_lines[s_out]
+        if not in_model[k]:
+            reasons.append("corner outside the camera model")
+            continue
         if l1 is None or l2 is None:
             reasons.append("weak edge evidence")
             continue
