@@ -43,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--no-map", action="store_true", help="skip the map errors")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--modes", nargs="+", default=["edge"], help="refinement modes (edge crop crop+edge)")
     ap.add_argument("--synthetic", action="store_true",
                     help="instead: the ray-cast test scenes of tests/runtime/test_refine.py")
     ap.add_argument("--out", default=None, help="JSON path (default runs/bench/refine[-synthetic].json)")
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "python bench/bench_refine.py " + " ".join(argv if argv is not None else sys.argv[1:])
     rep = evaluate_refinement(flights, models=args.model, imgsizes=args.imgsz or [None],
                               noise_px=args.noise_px, seed=args.seed, max_images=args.max_images,
-                              stride=args.stride, map_errors=not args.no_map, command=cmd)
+                              stride=args.stride, map_errors=not args.no_map, command=cmd, modes=args.modes)
     rep.machine = MACHINE
     md = rep.to_markdown()
     print(md)

@@ -18,6 +18,18 @@ import numpy as np
 JSON_STREAM = None
 
 
+def add_refine_flag(parser, default: str = "none", crop_model: bool = True) -> None:
+    """``--refine`` (the modes of gatepose.runtime.refiners) and ``--crop-model``."""
+    from gatepose.runtime.refiners import REFINE_MODES
+
+    parser.add_argument("--refine", choices=REFINE_MODES, default=default,
+                        help=f"corner refinement on the full-resolution image (default {default}): edge = line "
+                             "fits, crop = the learned crop model, crop+edge = both")
+    if crop_model:
+        parser.add_argument("--crop-model", default=None, metavar="ONNX",
+                            help="crop model of the crop modes (default models/gatepose-corner-crop.onnx)")
+
+
 def add_output_flags(parser) -> None:
     """Add ``--json`` (print the result object as JSON) to a sub-command parser."""
     parser.add_argument("--json", action="store_true", help="print the result as JSON")

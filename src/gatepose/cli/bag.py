@@ -8,7 +8,7 @@ embedded) to an MCAP file. ``gatepose bag info BAG``: the topics of a bag.
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, add_refine_flag, emit
 from gatepose.errors import InputError
 
 
@@ -121,7 +121,7 @@ def register(subparsers) -> None:
                    help="state estimate T_w_b: PoseStamped, Odometry, TransformStamped or any message with "
                         "a 'pose' (default: /drone/pose or the only pose topic)")
     q.add_argument("--mapper", choices=("paper", "track"), default="paper", help="mapper (default paper)")
-    q.add_argument("--refine", choices=("none", "edge"), default="none", help="corner refinement")
+    add_refine_flag(q, crop_model=False)
     q.add_argument("--backend", default=None, help="ort (ONNX Runtime) or openvino (default: by the model file)")
     q.add_argument("--imgsz", type=int, default=None, help="network input size (default: the model's)")
     q.add_argument("--conf", type=float, default=0.25, help="box score threshold (default 0.25)")

@@ -5,7 +5,7 @@ Registered into ``gatepose label`` by :mod:`gatepose.cli.label` (``register_into
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, add_refine_flag, emit
 
 
 def _model(args) -> int:
@@ -30,7 +30,7 @@ def register_into(label_subparsers) -> None:
                     "kept unless --overwrite (resumable).")
     q.add_argument("flight_dir", metavar="FLIGHT_DIR", help="a TII flight folder")
     q.add_argument("--model", metavar="M", required=True, help="exported detector (.onnx or OpenVINO .xml)")
-    q.add_argument("--refine", choices=("edge", "none"), default="edge", help="corner refinement (default edge)")
+    add_refine_flag(q, default="edge", crop_model=False)
     q.add_argument("--out", metavar="DIR", default=None,
                    help="label folder (default: FLIGHT_DIR/labels_<flight>)")
     q.add_argument("--conf", type=float, default=0.25, help="detection score threshold (default 0.25)")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, add_refine_flag, emit
 
 
 def register(subparsers) -> None:
@@ -21,7 +21,7 @@ def register(subparsers) -> None:
     p.add_argument("--mapper", choices=("paper", "track", "both"), default="paper",
                    help="thesis Algorithms 1-2 (paper), SE(3) fusion (track), or both (default: paper)")
     p.add_argument("--imgsz", type=int, default=None, help="detector input size (default: the model's)")
-    p.add_argument("--refine", choices=("none", "edge"), default="none", help="corner refinement before PnP")
+    add_refine_flag(p, crop_model=False)
     p.add_argument("--backend", choices=("ort", "openvino"), default=None, help="detector backend")
     p.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
                    help="MoCap gate poses from the rigid-body columns or the markers")

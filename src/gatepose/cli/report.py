@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, add_refine_flag, emit
 
 
 def register(subparsers) -> None:
@@ -16,7 +16,7 @@ def register(subparsers) -> None:
     p.add_argument("--benchmark", required=True, metavar="DIR", help="benchmark folder (e.g. data/benchmark)")
     p.add_argument("--models-dir", default="models", metavar="DIR", help="exported .onnx models (default: models/)")
     p.add_argument("--flights", nargs="+", default=["06", "09"], help="flight numbers (default: 06 09)")
-    p.add_argument("--refine", choices=("none", "edge"), default="none")
+    add_refine_flag(p, crop_model=False)
     p.add_argument("--max-frames", type=int, default=None, help="quick look: at most N images per flight")
     p.add_argument("--stride", type=int, default=1)
     p.add_argument("--out", default=None, metavar="DIR", help="write report.md, report.json and map plots here")

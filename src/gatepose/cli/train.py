@@ -27,6 +27,20 @@ def register(subparsers) -> None:
     add_output_flags(p)
     p.set_defaults(func=_run)
 
+    c = subparsers.add_parser(
+        "train-crop", help="train the learned corner refiner (full-resolution crops, --refine crop)",
+        description="Train the small crop model of `--refine crop` on the visible corners of a dataset "
+                    "YAML's train split and export it to ONNX (+ a JSON sidecar). Resumes from "
+                    "<out>.run/last.pt.")
+    c.add_argument("--data", required=True, help="dataset YAML (its train split)")
+    c.add_argument("--out", default="models/gatepose-corner-crop.onnx", help="the .onnx to write")
+    c.add_argument("--epochs", type=int, default=None, help="epochs (default 12)")
+    c.add_argument("--max-corners", type=int, default=None, help="corners used (default 24000)")
+    c.add_argument("--batch", type=int, default=None, help="batch size (default 128)")
+    c.add_argument("--seed", type=int, default=None, help="seed (default 0)")
+    add_output_flags(c)
+    c.set_defaults(func=_run_crop)
+
 
 def _run(args) -> int:
     from gatepose.train.curriculum import train_curriculum
@@ -35,5 +49,17 @@ def _run(args) -> int:
                               weights=args.weights, straight=args.straight, data=args.data,
                               model=args.model, out_dir=args.out,
                               epochs_scale=args.epochs_scale, batch=args.batch)
+    emit(result, args)
+    return 0
+
+
+def _run_crop(args) -> int:
+    from dataclasses import replace
+
+    from gatepose.train.crop_model import CropTrainConfig, train_crop_model
+
+    over = {k: v for k, v in (("epochs", args.epochs), ("max_corners", args.max_corners),
+                               ("batch", args.batch), ("seed", args.seed)) if v is not None}
+    result = train_crop_model(args.data, args.out, replace(CropTrainConfig(), **over))
     emit(result, args)
     return 0

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, add_refine_flag, emit
 
 
 def register(subparsers) -> None:
@@ -17,8 +17,7 @@ def register(subparsers) -> None:
                    help="OKS sigma(s): one or 4 (default: the YAML's kpt_oks_sigmas, else 0.025)")
     p.add_argument("--imgsz", type=int, default=None, help="input size (default: the model's)")
     p.add_argument("--split", default="val", help="dataset split (default val)")
-    p.add_argument("--refine", choices=("none", "edge"), default="none",
-                   help="sub-pixel corner refinement before scoring")
+    add_refine_flag(p)
     p.add_argument("--device", default=None, help="Ultralytics device for .pt models")
     p.add_argument("--out", default=None, help="folder for Ultralytics' validator output")
     add_output_flags(p)
@@ -30,6 +29,6 @@ def _run(args) -> int:
 
     sigmas = None if args.sigmas is None else (args.sigmas[0] if len(args.sigmas) == 1 else args.sigmas)
     result = validate(args.model, args.data, sigmas=sigmas, imgsz=args.imgsz, refine=args.refine,
-                      split=args.split, device=args.device, out_dir=args.out)
+                      split=args.split, device=args.device, out_dir=args.out, crop_model=args.crop_model)
     emit(result, args)
     return 0

@@ -5,7 +5,7 @@
   the per-flight breakdown and corner errors from our ``oks.py`` on the model's
   predictions (Ultralytics' predictor, conf 0.001 as its validator).
 - ``.onnx`` / ``.xml`` models: ``gatepose.runtime.detector.GateDetector`` predictions,
-  optionally refined (``refine="edge"``: ``gatepose.runtime.refine.refine_detection``
+  optionally refined (``refine="edge"`` / ``"crop"`` / ``"crop+edge"``: ``gatepose.runtime.refiners``
   with the flight's camera), all scored by ``oks.py``.
 
 ``oks.py`` reproduces Ultralytics' computation exactly on the same predictions (tested),
@@ -22,13 +22,13 @@ from typing import Sequence
 
 import numpy as np
 
-from gatepose.dataset.yolo_yaml import load_yaml_mapping
+from gatepose.dataset.yolo_yaml import dataset_images
+from gatepose.dataset.yolo_yaml import label_path as _label_path
 from gatepose.errors import ConfigError, InputError, MissingDependencyError
 from gatepose.evaluation.oks import corner_errors, evaluate_boxes, evaluate_keypoints
 
 __all__ = ["ValResult", "validate", "dataset_images", "source_of"]
 
-_IMG_EXT = (".jpg", ".jpeg", ".png", ".bmp")
 _SEP = "__"
 DEFAULT_SIGMA = 0.025  # thesis: every gate corner at 0.025
 
@@ -37,49 +37,6 @@ def source_of(image_path: str | Path) -> str:
     """Flight / scene-set name from a dataset image name ``<source>__<stem>`` ('' if none)."""
     stem = Path(image_path).stem
     return stem.split(_SEP, 1)[0] if _SEP in stem else ""
-
-
-def dataset_images(data_yaml: str | Path, split: str = "val") -> tuple[list[Path], dict]:
-    """(image paths of ``split``, the YAML mapping) of an Ultralytics dataset YAML.
-
-    ``split`` entries may be folders, image-list TXT files or lists of them, relative to
-    the YAML's ``path``. Sorted, like Ultralytics.
-    """
-    data_yaml = Path(data_yaml)
-    d = load_yaml_mapping(data_yaml)
-    if d.get(split) in (None, ""):
-        raise InputError(f"{data_yaml}: field '{split}' missing")
-    root = Path(d.get("path") or data_yaml.parent)
-    if not root.is_absolute():
-        root = data_yaml.parent / root
-    entries = d[split] if isinstance(d[split], list) else [d[split]]
-    imgs: list[Path] = []
-    for e in entries:
-        p = Path(e) if Path(e).is_absolute() else root / e
-        if p.is_dir():
-            imgs += [q for q in p.rglob("*") if q.suffix.lower() in _IMG_EXT]
-        elif p.is_file() and p.suffix == ".txt":
-            for line in p.read_text().splitlines():
-                line = line.strip()
-                if line:
-                    q = Path(line.replace("./", str(p.parent) + "/", 1) if line.startswith("./") else line)
-                    imgs.append(q if q.is_absolute() else root / q)
-        elif p.is_file():
-            imgs.append(p)
-        else:
-            raise InputError(f"{data_yaml}: {split} entry {e!r} not found ({p})")
-    if not imgs:
-        raise InputError(f"{data_yaml}: no images in split '{split}'")
-    return sorted(imgs, key=str), d
-
-
-def _label_path(img: Path) -> Path:
-    s = str(img)
-    a, b = "/images/", "/labels/"
-    if a in s:
-        head, tail = s.rsplit(a, 1)
-        s = head + b + tail
-    return Path(s).with_suffix(".txt")
 
 
 def _image_size(path: Path) -> tuple[int, int]:
@@ -155,19 +112,15 @@ def _camera_for(source: str):
 REFINE_MIN_SCORE = 0.1
 
 
-def _refine_all(images: Sequence[Path], preds: list[list],
-                min_score: float = REFINE_MIN_SCORE) -> list[list]:
+def _refine_all(images: Sequence[Path], preds: list[list], mode: str = "edge",
+                min_score: float = REFINE_MIN_SCORE, crop_model=None) -> list[list]:
     import cv2
 
-    try:
-        from gatepose.runtime.refine import refine_detection
-    except ImportError as e:
-        raise MissingDependencyError(
-            f"--refine edge needs gatepose.runtime.refine (not available: {e})") from e
     from gatepose.gate import GateModel
+    from gatepose.runtime.refiners import make_refiner
 
     gate = GateModel()
-    cams: dict = {}
+    refiners: dict = {}
     out = []
     for path, dets in zip(images, preds):
         if not any(d.score >= min_score for d in dets):
@@ -175,9 +128,13 @@ def _refine_all(images: Sequence[Path], preds: list[list],
             continue
         img = cv2.imread(str(path))
         src = source_of(path)
-        cam = cams.setdefault(src, _camera_for(src))
-        out.append([refine_detection(img, d, cam, gate) if d.score >= min_score else d
-                    for d in dets])
+        if src not in refiners:
+            refiners[src] = make_refiner(mode, _camera_for(src), gate, crop_model=crop_model)
+        idx = [i for i, d in enumerate(dets) if d.score >= min_score]
+        new = list(dets)
+        for i, d in zip(idx, refiners[src](img, [dets[i] for i in idx])):
+            new[i] = d
+        out.append(new)
     return out
 
 
@@ -211,7 +168,8 @@ def _metrics(preds, gts, sigmas) -> dict:
 
 def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None = None,
              refine: str = "none", *, split: str = "val", conf: float = 0.001, iou: float = 0.7,
-             device=None, threads: int = 2, out_dir: str | Path | None = None) -> ValResult:
+             device=None, threads: int = 2, out_dir: str | Path | None = None,
+             crop_model: str | Path | None = None) -> ValResult:
     """Evaluate a model on a dataset YAML's split (see module docstring).
 
     Args:
@@ -219,7 +177,9 @@ def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None
         data: Ultralytics dataset YAML (from ``gatepose dataset build``).
         sigmas: OKS sigma(s); None -> the YAML's ``kpt_oks_sigmas``, else 0.025.
         imgsz: network input size (None: the model's own).
-        refine: ``"none"`` or ``"edge"`` (sub-pixel corner refinement before scoring).
+        refine: a mode of :data:`gatepose.runtime.refiners.REFINE_MODES` (``"none"``,
+            ``"edge"``, ``"crop"``, ``"crop+edge"``): corner refinement before scoring.
+        crop_model: the crop model (``.onnx``) of the crop modes (default: the committed one).
         split: dataset split (``val``, ``test``, ``train``).
         conf, iou: detection score threshold and NMS IoU (0.001 / 0.7 as Ultralytics' val).
     """
@@ -229,8 +189,10 @@ def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None
     model, data = Path(model), Path(data)
     if not model.is_file():
         raise InputError(f"{model}: model file not found")
-    if refine not in ("none", "edge"):
-        raise ConfigError(f"--refine must be 'none' or 'edge', got {refine!r}")
+    from gatepose.runtime.refiners import REFINE_MODES
+
+    if refine not in REFINE_MODES:
+        raise ConfigError(f"--refine must be one of {list(REFINE_MODES)}, got {refine!r}")
     images, d = dataset_images(data, split)
     if sigmas is None:
         sigmas = d.get("kpt_oks_sigmas") or DEFAULT_SIGMA
@@ -261,8 +223,8 @@ def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None
         preds = _detector_predictions(model, images, imgsz, conf, iou, threads)
     else:
         raise ConfigError(f"{model}: unsupported model type {suffix!r} (use .pt, .onnx or .xml)")
-    if refine == "edge":
-        preds = _refine_all(images, preds)
+    if refine != "none":
+        preds = _refine_all(images, preds, refine, crop_model=crop_model)
 
     overall = _metrics(preds, gts, s)
     per_flight: dict = {}

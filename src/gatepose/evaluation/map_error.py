@@ -220,7 +220,7 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
             (``detector``, an object with ``detect``, may replace ``model``).
         mappers: names for :func:`gatepose.mapping.make_mapper`; all see the same poses.
         imgsz: detector input size (None: the model's own).
-        refine: ``"none"`` or ``"edge"`` corner refinement before PnP.
+        refine: corner refinement before PnP (:data:`gatepose.runtime.refiners.REFINE_MODES`).
         out_dir: if given, writes ``map_<mapper>.json`` / ``.md``, ``map.png`` (top-down
             plot, all mappers) and, with ``strip_frames > 0``, ``detections.jpg``.
         max_frames, stride: process rows ``0, stride, 2 stride, ...`` up to ``max_frames`` rows.

@@ -42,7 +42,7 @@ class RefineRow:
     flight: str
     source: str            # "model <path>" or "labels + noise <x> px"
     imgsz: int | None
-    refine: str            # "none" | "edge"
+    refine: str            # "none" | "edge" | "crop" | "crop+edge"
     n_images: int
     n_gt: int
     n_pred: int
@@ -205,15 +205,20 @@ class NoisyLabelDetector:
         return _noisy(self._labels[i], np.random.default_rng([self.seed, i]), self.noise_px, proj)
 
 
-def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, name, source, imgsz):
-    """Both rows (refine none / edge) for one flight and one detector."""
+def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, name, source, imgsz,
+              modes=("edge",)):
+    """The rows (refine none, then each of ``modes``) for one flight and one detector."""
     import cv2
 
     from gatepose.evaluation.oks import corner_errors, evaluate_keypoints
-    from gatepose.runtime.refine import refine_detection
+    from gatepose.runtime.refiners import make_refiner
 
-    gts, raw, ref = [], [], []
-    t_ref, n_ref_gates, n_moved, n_corners = 0.0, 0, 0, 0
+    refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine_config) for m in modes}
+    gts, raw = [], []
+    ref = {m: [] for m in modes}
+    t_ref = dict.fromkeys(modes, 0.0)
+    n_moved = dict.fromkeys(modes, 0)
+    n_ref_gates, n_corners = 0, 0
     for r in rows_idx:
         labels = flight.labels[r] if flight.labels is not None else None
         path = flight.image_paths[r] if flight.image_paths else None
@@ -223,20 +228,20 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, na
         if img is None:
             continue
         dets = detect_fn(img, r)
-        t0 = time.perf_counter()
-        rd = [refine_detection(img, d, camera, gate_model, refine_config) for d in dets]
-        t_ref += time.perf_counter() - t0
         n_ref_gates += len(dets)
-        for d in rd:
-            n_moved += int(np.sum(np.nan_to_num(d.corner_quality) > 0))
-            n_corners += 4
+        n_corners += 4 * len(dets)
+        for m, fn in refiners.items():
+            t0 = time.perf_counter()
+            rd = fn(img, dets)
+            t_ref[m] += time.perf_counter() - t0
+            n_moved[m] += sum(int(np.sum(np.nan_to_num(d.corner_quality) > 0)) for d in rd)
+            ref[m].append(rd)
         gts.append(list(labels))
         raw.append(dets)
-        ref.append(rd)
     n_all = sum(len(g) for g in gts)
     n_full = sum(int(np.all(np.asarray(lab.visibility) > 0)) for g in gts for lab in g)
     out = []
-    for mode, preds in (("none", raw), ("edge", ref)):
+    for mode, preds in [("none", raw)] + [(m, ref[m]) for m in modes]:
         a = evaluate_keypoints(preds, gts, sigmas=0.025)
         b = evaluate_keypoints(preds, gts, sigmas=0.25)
         ce = corner_errors(preds, gts)
@@ -246,13 +251,15 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, na
             map50_95_s0025=100 * a.map50_95, map50_s0025=100 * a.map50, map50_95_s025=100 * b.map50_95,
             corner_median_px=ce["median_px"], corner_p90_px=ce["p90_px"],
             corner_under_1px=float(np.mean(e < 1.0)) if len(e) else float("nan"), n_corners=int(len(e)),
-            refined_frac=(n_moved / n_corners if n_corners else float("nan")) if mode == "edge" else 0.0,
-            ms_per_gate=(1e3 * t_ref / n_ref_gates if n_ref_gates else float("nan")) if mode == "edge" else float("nan"),
+            refined_frac=(n_moved[mode] / n_corners if n_corners else float("nan")) if mode != "none" else 0.0,
+            ms_per_gate=(1e3 * t_ref[mode] / n_ref_gates if n_ref_gates else float("nan"))
+            if mode != "none" else float("nan"),
             full_gate_frac=n_full / n_all if n_all else float("nan")))
     return out
 
 
-def _map_rows(flight_dir, name, detector, imgsz, label_done: set, max_frames, stride, label_source):
+def _map_rows(flight_dir, name, detector, imgsz, label_done: set, max_frames, stride, label_source,
+              modes=("edge",)):
     from gatepose.evaluation.map_error import map_flight_all
 
     rows = []
@@ -260,8 +267,9 @@ def _map_rows(flight_dir, name, detector, imgsz, label_done: set, max_frames, st
     if name not in label_done:
         runs.append(("Label", dict(use_labels=True)))
         label_done.add(name)
-    runs += [(f"{label_source}", dict(detector=detector, refine="none")),
-             (f"{label_source} + refinement", dict(detector=detector, refine="edge"))]
+    runs.append((f"{label_source}", dict(detector=detector, refine="none")))
+    runs += [(f"{label_source} + {'refinement' if m == 'edge' else m}", dict(detector=detector, refine=m))
+             for m in modes]
     for src, kw in runs:
         res = map_flight_all(flight_dir, mappers=("paper", "track"), max_frames=max_frames, stride=stride, **kw)
         for m in res:
@@ -274,7 +282,8 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
                         imgsizes: Sequence[int | None] = (None,), noise_px: float | None = None,
                         seed: int = 0, max_images: int | None = None, stride: int = 1,
                         refine_config=None, map_errors: bool = True, gate_model=None,
-                        progress: bool = False, command: str = "") -> RefineReport:
+                        progress: bool = False, command: str = "", modes: Sequence[str] = ("edge",)
+                        ) -> RefineReport:
     """The refinement table (see the module doc).
 
     Args:
@@ -285,6 +294,7 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
             are the predictions (``NoisyLabelDetector``).
         max_images, stride: evaluate rows ``0, stride, ...`` (at most ``max_images``).
         map_errors: also run both mappers (Label / Prediction / Prediction + refinement).
+        modes: the refinement modes compared with none (``edge``, ``crop``, ``crop+edge``).
     """
     from gatepose.dataset.tii import camera_for_flight, read_flight
     from gatepose.gate import GateModel
@@ -314,10 +324,10 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
             def fn(img, r, det=det):
                 return det.detect(img)
 
-            rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name, source, None)
+            rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name, source, None, modes)
             if map_errors:
                 rep.map_rows += _map_rows(fd, flight.name, det, None, label_done, max_images, stride,
-                                          "Labels + noise")
+                                          "Labels + noise", modes)
             continue
         from gatepose.runtime.detector import GateDetector
 
@@ -330,10 +340,10 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
                     return det.detect(img)
 
                 rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name,
-                                      f"model {Path(model).name}", size)
+                                      f"model {Path(model).name}", size, modes)
                 if map_errors:
                     rep.map_rows += _map_rows(fd, flight.name, det, size, label_done, max_images, stride,
-                                              "Prediction")
+                                              "Prediction", modes)
     rep.seconds = time.perf_counter() - t_start
     return rep
 

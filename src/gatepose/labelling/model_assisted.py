@@ -97,19 +97,21 @@ def label_images_with_model(images: Sequence[Path], labels_dir: str | Path, dete
         images: image paths (any size; the camera model must match).
         detector: object with ``detect(image_bgr) -> list[Detection]`` (e.g. GateDetector).
         camera: :class:`gatepose.camera.Camera` of the images (used by refinement).
-        refine: ``"edge"`` or ``"none"``.
+        refine: a mode of :data:`gatepose.runtime.refiners.REFINE_MODES` (``"edge"``,
+            ``"crop"``, ``"crop+edge"`` or ``"none"``).
     """
     import cv2
 
     from gatepose.dataset.labels import write_labels
 
-    if refine not in ("edge", "none"):
-        raise ConfigError(f"refine must be 'edge' or 'none', got {refine!r}")
+    from gatepose.runtime.refiners import REFINE_MODES, make_refiner
+
+    if refine not in REFINE_MODES:
+        raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {refine!r}")
     res = result or ModelLabelResult("", str(labels_dir), "detector", refine)
     labels_dir = Path(labels_dir)
     labels_dir.mkdir(parents=True, exist_ok=True)
-    if refine == "edge":
-        from gatepose.runtime.refine import refine_detection
+    refine_fn = make_refiner(refine, camera, gate_model, edge_config=refine_config) if refine != "none" else None
     it = images
     if progress:
         from tqdm import tqdm
@@ -126,8 +128,8 @@ def label_images_with_model(images: Sequence[Path], labels_dir: str | Path, dete
             res.n_unreadable += 1
             continue
         dets = detector.detect(img)
-        if refine == "edge":
-            dets = [refine_detection(img, d, camera, gate_model, refine_config) for d in dets]
+        if refine_fn is not None:
+            dets = refine_fn(img, dets)
             for d in dets:
                 res.n_corners += 4
                 res.n_corners_refined += int(np.sum(np.nan_to_num(d.corner_quality) > 0))

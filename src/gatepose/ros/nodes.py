@@ -46,7 +46,7 @@ DETECTOR_PARAMS = {
     "iou": 0.7,                        # NMS IoU
     "threads": 2,
     "kpt_conf": 0.5,                   # corner confidence counted visible for PnP
-    "refine": "none",                  # none | edge
+    "refine": "none",                  # none | edge | crop | crop+edge
     "camera": "tii-ellipse-lemniscate",  # preset name or calibration JSON/NPZ file
     "gate_side": 1.524,                # inner gate side (m), thesis
     "image_topic": "/camera/image_raw",

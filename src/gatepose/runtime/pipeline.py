@@ -16,10 +16,11 @@ from gatepose.containers import Detection, GateLabel, GatePose
 from gatepose.errors import ConfigError
 from gatepose.gate import GateModel
 from gatepose.pose import PnPConfig, estimate_gate_pose
+from gatepose.runtime.refiners import REFINE_MODES
 
 __all__ = ["FramePipeline", "FrameResult", "labels_to_detections", "REFINE_MODES"]
 
-REFINE_MODES = ("none", "edge")
+
 
 
 @dataclass(frozen=True)
@@ -56,14 +57,17 @@ class FramePipeline:
         gate_model: gate geometry (inner side for PnP).
         T_b_c: (4, 4) camera pose in the body frame.
         mapper: a :class:`gatepose.mapping.base.Mapper` or None (no mapping).
-        refine: ``"none"`` or ``"edge"`` (:func:`gatepose.runtime.refine.refine_detection`).
+        refine: a mode of :data:`gatepose.runtime.refiners.REFINE_MODES` (``"none"``,
+            ``"edge"``, ``"crop"``, ``"crop+edge"``).
+        crop_model: the crop model's ``.onnx`` for the crop modes (default: the committed one).
         kpt_conf: a corner counts as visible when its confidence is >= this (Ultralytics'
             keypoint-drawing default 0.5).
         pnp_config: thresholds of :func:`gatepose.pose.estimate_gate_pose`.
     """
 
     def __init__(self, detector, camera: Camera, gate_model: GateModel, T_b_c: np.ndarray, mapper=None,
-                 refine: str = "none", kpt_conf: float = 0.5, pnp_config: PnPConfig | None = None):
+                 refine: str = "none", kpt_conf: float = 0.5, pnp_config: PnPConfig | None = None,
+                 crop_model=None):
         if refine not in REFINE_MODES:
             raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {refine!r}")
         T_b_c = np.asarray(T_b_c, dtype=float)
@@ -78,10 +82,10 @@ class FramePipeline:
         self.kpt_conf = float(kpt_conf)
         self.pnp_config = pnp_config
         self._refine_fn = None
-        if refine == "edge":
-            from gatepose.runtime.refine import refine_detection  # lazy: only when asked for
+        if refine != "none":
+            from gatepose.runtime.refiners import make_refiner  # lazy: only when asked for
 
-            self._refine_fn = refine_detection
+            self._refine_fn = make_refiner(refine, camera, gate_model, crop_model=crop_model)
 
     def process(self, image_bgr: np.ndarray, T_w_b: np.ndarray) -> FrameResult:
         """Run the detector on ``image_bgr`` (H, W, 3) uint8, then :meth:`process_detections`."""
@@ -94,7 +98,7 @@ class FramePipeline:
         """Refine (if enabled and an image is given) and PnP every detection."""
         dets = list(detections)
         if self._refine_fn is not None and image_bgr is not None:
-            dets = [self._refine_fn(image_bgr, d, self.camera, self.gate_model) for d in dets]
+            dets = self._refine_fn(image_bgr, dets)
         poses = [estimate_gate_pose(d.corners_px, self.camera, self.gate_model,
                                     visibility=(d.corner_conf >= self.kpt_conf).astype(float),
                                     config=self.pnp_config) for d in dets]

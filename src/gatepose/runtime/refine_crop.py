@@ -1,0 +1,177 @@
+"""Learned corner refinement: a small top-down crop model on the full-resolution image.
+
+The network sees the frame at 224 px, so its corners are ~3 px coarse, and the edge
+refinement (:mod:`gatepose.runtime.refine`) needs clean, straight edges near each corner.
+This stage, the thesis' top-down idea (its labels came from RTMPose on crops), cuts a
+``crop_px`` square of the full-resolution image around every coarse corner and lets a
+small CNN place the corner in it (soft-argmax of a heatmap, so the output is already a
+sub-pixel position). Torch-free: the model is an ONNX file run by ONNX Runtime;
+:mod:`gatepose.train.crop_model` trains and exports it.
+
+Every corner is shown to the network as a top-left corner: the crop of tr is mirrored
+left-right, br both ways, bl top-bottom (the opening then always lies to the lower
+right). The flips are exact, so one network serves all four corners.
+
+Model file contract: input ``crops`` (N, 3, S, S) float32 BGR / 255, output ``corner``
+(N, 3): the corner's (u, v) in crop pixels (pixel centres at integers) and the spread
+(px, the heatmap's standard deviation: small = confident). A JSON sidecar
+``<model>.json`` holds ``crop_px`` and the training record.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gatepose.containers import Detection
+from gatepose.errors import InputError, MissingDependencyError
+
+__all__ = ["CropRefineConfig", "CropRefiner", "corner_crops", "crop_flips", "DEFAULT_CROP_MODEL"]
+
+#: The committed crop model (see models/README.md).
+DEFAULT_CROP_MODEL = Path(__file__).resolve().parents[3] / "models" / "gatepose-corner-crop.onnx"
+
+# (flip x, flip y) per corner tl, tr, br, bl: each looks like a top-left corner after it.
+_FLIPS = np.array([[False, False], [True, False], [True, True], [False, True]])
+
+
+def crop_flips(corner_index: np.ndarray) -> np.ndarray:
+    """(N, 2) bool (flip x, flip y) that shows corner ``corner_index`` (N,) in 0..3 as a tl."""
+    return _FLIPS[np.asarray(corner_index, dtype=int) % 4]
+
+
+def corner_crops(image: np.ndarray, centres_px: np.ndarray, corner_index: np.ndarray,
+                 crop_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """Square crops around points, flipped so each corner looks like a top-left one.
+
+    Args:
+        image: (H, W, 3) uint8 BGR (or (H, W) grey, repeated to 3 channels).
+        centres_px: (N, 2) pixel positions (x, y) the crops are centred on (rounded).
+        corner_index: (N,) 0..3 = tl, tr, br, bl (which flip each crop gets).
+        crop_px: side S of the crops (even).
+
+    Returns:
+        ``crops`` (N, S, S, 3) uint8 (zeros outside the image) and ``origin`` (N, 2) int:
+        the image pixel of crop pixel (0, 0) before flipping. A crop point (u, v) after the
+        flip is image point ``origin + (S - 1 - u if flip x else u, ...)``.
+    """
+    img = np.asarray(image)
+    if img.ndim == 2:
+        img = np.repeat(img[:, :, None], 3, axis=2)
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise ValueError(f"image must be (H, W, 3) or (H, W), got {img.shape}")
+    img = img[:, :, :3]
+    S = int(crop_px)
+    c = np.asarray(centres_px, dtype=float).reshape(-1, 2)
+    n = len(c)
+    H, W = img.shape[:2]
+    origin = np.round(np.nan_to_num(c, nan=-1e6)).astype(np.int64) - S // 2
+    origin = np.clip(origin, -10 * S, np.array([W, H]) + 10 * S)
+    crops = np.zeros((n, S, S, 3), dtype=np.uint8)
+    flips = crop_flips(corner_index)
+    for i in range(n):
+        x0, y0 = int(origin[i, 0]), int(origin[i, 1])
+        xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + S, W), min(y0 + S, H)
+        if xa < xb and ya < yb:
+            crops[i, ya - y0:yb - y0, xa - x0:xb - x0] = img[ya:yb, xa:xb]
+        if flips[i, 0]:
+            crops[i] = crops[i, :, ::-1]
+        if flips[i, 1]:
+            crops[i] = crops[i, ::-1]
+    return crops, origin
+
+
+def uncrop(uv: np.ndarray, origin: np.ndarray, corner_index: np.ndarray, crop_px: int) -> np.ndarray:
+    """Crop coordinates (N, 2) after the flip -> image pixels (N, 2) (inverse of the flip)."""
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    f = crop_flips(corner_index)
+    u = np.where(f[:, 0], crop_px - 1 - uv[:, 0], uv[:, 0])
+    v = np.where(f[:, 1], crop_px - 1 - uv[:, 1], uv[:, 1])
+    return np.stack([u, v], axis=1) + np.asarray(origin, dtype=float)
+
+
+@dataclass(frozen=True)
+class CropRefineConfig:
+    """When the crop model's corner is used.
+
+    Attributes:
+        max_shift_px: a corner moves at most this far from the network's (else coarse kept).
+        max_spread_px: the heatmap's spread must be under this (else coarse kept).
+        min_corner_conf: corners whose pose-head visibility score is below this keep
+            their coarse position (outside the image, occluded).
+    """
+
+    max_shift_px: float = 16.0
+    max_spread_px: float = 6.0
+    min_corner_conf: float = 0.3
+
+
+class CropRefiner:
+    """The crop model behind ONNX Runtime: ``refine(image, detections) -> detections``.
+
+    Args:
+        model: the ``.onnx`` file (default :data:`DEFAULT_CROP_MODEL`).
+        threads: intra-op threads (2: the target machine's cores).
+        config: :class:`CropRefineConfig`.
+    """
+
+    def __init__(self, model: str | Path | None = None, threads: int = 2, config: CropRefineConfig | None = None):
+        try:
+            import onnxruntime as ort
+        except ImportError as e:  # pragma: no cover - a core dependency
+            raise MissingDependencyError("the crop refiner needs onnxruntime") from e
+        path = Path(model) if model is not None else DEFAULT_CROP_MODEL
+        if not path.is_file():
+            raise InputError(f"{path}: crop model not found (train one: gatepose train-crop)")
+        meta_path = path.with_suffix(path.suffix + ".json")
+        self.metadata = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = int(threads)
+        so.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+        inp = self.session.get_inputs()[0]
+        self.input_name = inp.name
+        self.crop_px = int(self.metadata.get("crop_px") or inp.shape[-1])
+        self.path = path
+        self.config = config or CropRefineConfig()
+
+    def predict(self, image: np.ndarray, corners_px: np.ndarray, corner_index: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Crop-model corners for points ``corners_px`` (N, 2) of kinds ``corner_index`` (N,):
+        ``(corners_px (N, 2), spread_px (N,))`` in image pixels."""
+        crops, origin = corner_crops(image, corners_px, corner_index, self.crop_px)
+        if len(crops) == 0:
+            return np.zeros((0, 2)), np.zeros(0)
+        x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
+        out = self.session.run(None, {self.input_name: x})[0]
+        return uncrop(out[:, :2], origin, corner_index, self.crop_px), out[:, 2].astype(float)
+
+    def refine(self, image: np.ndarray, detections) -> list[Detection]:
+        """Each detection with crop-model corners where they pass :class:`CropRefineConfig`
+        (``corner_quality`` in (0, 1]) and its coarse ones elsewhere (quality 0)."""
+        dets = list(detections)
+        if not dets:
+            return []
+        cfg = self.config
+        coarse = np.stack([np.asarray(d.corners_px, float) for d in dets])  # (D, 4, 2)
+        conf = np.stack([np.nan_to_num(np.asarray(d.corner_conf, float), nan=1.0) for d in dets])
+        ok = np.all(np.isfinite(coarse), axis=2) & (conf >= cfg.min_corner_conf)
+        H, W = np.asarray(image).shape[:2]
+        ok &= (coarse[..., 0] >= 0) & (coarse[..., 0] <= W - 1) & (coarse[..., 1] >= 0) & (coarse[..., 1] <= H - 1)
+        di, ki = np.nonzero(ok)
+        new = coarse.copy()
+        quality = np.zeros(coarse.shape[:2])
+        if len(di):
+            pred, spread = self.predict(image, coarse[di, ki], ki)
+            move = np.linalg.norm(pred - coarse[di, ki], axis=1)
+            good = np.isfinite(move) & (move <= cfg.max_shift_px) & (spread < cfg.max_spread_px)
+            new[di[good], ki[good]] = pred[good]
+            quality[di[good], ki[good]] = np.clip(1.0 - spread[good] / cfg.max_spread_px, 1e-3, 1.0)
+        return [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
+
+    def describe(self) -> dict:
+        return {"model": str(self.path), "crop_px": self.crop_px, **{k: v for k, v in self.metadata.items()
+                                                                     if k in ("trained", "metrics")}}

@@ -1,0 +1,155 @@
+"""Learned crop refinement: crop geometry (flips, padding) by hand, the ONNX contract with
+a constant-output model, the refine gating, the mode dispatcher, and the committed model
+on rendered gates (the ray-cast scenes of test_refine.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gatepose.containers import Detection
+from gatepose.errors import ConfigError, InputError
+from gatepose.runtime.refine_crop import (DEFAULT_CROP_MODEL, CropRefineConfig, CropRefiner, corner_crops,
+                                          crop_flips, uncrop)
+from gatepose.runtime.refiners import REFINE_MODES, make_refiner
+
+
+def test_flips_show_every_corner_as_top_left():
+    assert crop_flips([0, 1, 2, 3]).tolist() == [[False, False], [True, False], [True, True], [False, True]]
+    # an L-shaped bright corner drawn as each kind, cropped around it: all four crops equal
+    crops = []
+    for k, (sx, sy) in enumerate([(1, 1), (-1, 1), (-1, -1), (1, -1)]):
+        img = np.zeros((60, 60, 3), np.uint8)
+        c = np.array([30, 30])
+        xs = sorted([c[0], c[0] + sx * 10])
+        ys = sorted([c[1], c[1] + sy * 10])
+        img[c[1], xs[0]:xs[1] + 1] = 255  # the arm along x, from the corner
+        img[ys[0]:ys[1] + 1, c[0]] = 255
+        # a flip maps crop pixel i to 15 - i: centre the crop half a pixel over, so the
+        # corner pixel lands on index 8 of every flipped crop
+        centre = c + [int(sx < 0), int(sy < 0)]
+        cr, origin = corner_crops(img, centre[None].astype(float), [k], 16)
+        crops.append(cr[0])
+        # the corner pixel itself maps back exactly
+        uv = np.array([[8.0, 8.0]]) if k == 0 else None
+        if uv is not None:
+            np.testing.assert_allclose(uncrop(uv, origin, [k], 16), [[30.0, 30.0]])
+    for cr in crops[1:]:
+        np.testing.assert_array_equal(cr, crops[0])
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_uncrop_inverts_the_flip(k):
+    rng = np.random.default_rng(k)
+    img = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    p = np.array([[20.0, 17.0]])
+    crops, origin = corner_crops(img, p, [k], 16)
+    # the image pixel (23, 19) appears in the flipped crop at (u, v): find it and map back
+    q = np.array([23, 19])
+    u, v = q - origin[0]
+    fx, fy = crop_flips([k])[0]
+    u2, v2 = (15 - u if fx else u), (15 - v if fy else v)
+    np.testing.assert_array_equal(crops[0, v2, u2], img[19, 23])
+    np.testing.assert_allclose(uncrop([[u2, v2]], origin, [k], 16), [q])
+
+
+def test_crops_outside_the_image_are_zero_padded():
+    img = np.full((20, 30, 3), 7, np.uint8)
+    crops, origin = corner_crops(img, np.array([[1.0, 1.0], [500.0, 500.0], [np.nan, 3.0]]), [0, 1, 2], 8)
+    assert crops.shape == (3, 8, 8, 3)
+    assert origin[0].tolist() == [-3, -3]
+    assert np.all(crops[0, :3] == 0) and np.all(crops[0, 3:, 3:] == 7)
+    assert np.all(crops[1] == 0) and np.all(crops[2] == 0)
+    grey = corner_crops(img[:, :, 0], np.array([[10.0, 10.0]]), [0], 8)[0]
+    assert grey.shape == (1, 8, 8, 3)
+
+
+def _constant_model(path, u, v, spread, crop_px=16):
+    """An ONNX model that answers (u, v, spread) for every crop (the contract, no learning)."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    x = helper.make_tensor_value_info("crops", TensorProto.FLOAT, ["n", 3, crop_px, crop_px])
+    y = helper.make_tensor_value_info("corner", TensorProto.FLOAT, ["n", 3])
+    const = helper.make_tensor("c", TensorProto.FLOAT, [1, 3], [u, v, spread])
+    nodes = [helper.make_node("ReduceMean", ["crops"], ["m"], axes=[1, 2, 3], keepdims=0),  # (n,)
+             helper.make_node("Unsqueeze", ["m", "ax"], ["m1"]),  # (n, 1)
+             helper.make_node("Mul", ["m1", "zero"], ["z"]),
+             helper.make_node("Add", ["z", "c"], ["corner"])]
+    g = helper.make_graph(nodes, "const", [x], [y], initializer=[
+        const, helper.make_tensor("ax", TensorProto.INT64, [1], [1]), helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])])
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)])
+    m.ir_version = 8
+    onnx.save(m, str(path))
+    return path
+
+
+def test_refiner_maps_model_output_back_per_corner(tmp_path):
+    # the model always says "the corner is 2 px right and 1 px below the crop centre" (as a tl)
+    model = _constant_model(tmp_path / "c.onnx", 8 + 2.0, 8 + 1.0, 1.0)
+    ref = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, max_spread_px=4, min_corner_conf=0.3))
+    img = np.zeros((100, 120, 3), np.uint8)
+    c = np.array([[30.0, 30.0], [80.0, 30.0], [80.0, 70.0], [30.0, 70.0]])
+    det = Detection([20, 20, 90, 80], 0.9, c, np.array([1.0, 1.0, 0.1, 1.0]))
+    out = ref.refine(img, [det])[0]
+    # crops start at round(c) - 8; a flipped axis reads 15 - u. tl: (22 + 10, 22 + 9); tr
+    # (mirrored in x): (72 + 15 - 10, 31); br: kept (low corner conf); bl: (32, 62 + 15 - 9)
+    np.testing.assert_allclose(out.corners_px, [[32, 31], [77, 31], [80, 70], [32, 68]])
+    assert out.corner_quality[2] == 0 and np.all(out.corner_quality[[0, 1, 3]] > 0)
+    assert det.corners_px[0].tolist() == [30.0, 30.0]  # input untouched
+    # too far / too uncertain: everything kept
+    far = CropRefiner(_constant_model(tmp_path / "f.onnx", 15.0, 15.0, 1.0), config=CropRefineConfig(max_shift_px=5))
+    np.testing.assert_array_equal(far.refine(img, [det])[0].corners_px, c)
+    vague = CropRefiner(_constant_model(tmp_path / "v.onnx", 9.0, 9.0, 9.0))
+    assert np.all(vague.refine(img, [det])[0].corner_quality == 0)
+    assert ref.refine(img, []) == []
+
+
+def test_refiner_errors(tmp_path):
+    with pytest.raises(InputError, match="crop model not found"):
+        CropRefiner(tmp_path / "missing.onnx")
+    with pytest.raises(ConfigError, match="refine must be one of"):
+        make_refiner("sharpen", None)
+    assert REFINE_MODES == ("none", "edge", "crop", "crop+edge")
+
+
+def test_crop_then_edge_prefers_clean_edges(tmp_path, monkeypatch):
+    """crop+edge: the edge result where it refined (quality > 0), the crop result elsewhere."""
+    import gatepose.runtime.refine as edge_mod
+
+    model = _constant_model(tmp_path / "c.onnx", 9.0, 8.0, 1.0)  # crop: +1 px in x (as a tl)
+
+    def fake_edge(image, d, camera, gm, cfg=None):  # edge: refines corner 0 only, to (0, 0)
+        c = np.array(d.corners_px, float)
+        c[0] = 0.0
+        return d.with_corners(c, np.array([0.9, 0.0, 0.0, 0.0]))
+
+    monkeypatch.setattr(edge_mod, "refine_detection", fake_edge)
+    fn = make_refiner("crop+edge", camera=None, crop_model=model)
+    img = np.zeros((100, 120, 3), np.uint8)
+    c = np.array([[30.0, 30.0], [80.0, 30.0], [80.0, 70.0], [30.0, 70.0]])
+    out = fn(img, [Detection([20, 20, 90, 80], 0.9, c, np.ones(4))])[0]
+    np.testing.assert_allclose(out.corners_px, [[0, 0], [78, 30], [78, 69], [31, 69]])
+    assert out.corner_quality[0] == pytest.approx(0.9)
+    assert make_refiner("none", None)(img, []) == []
+
+
+@pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")
+def test_committed_crop_model_on_rendered_gates():
+    """The committed crop model (trained on simulated flights and scenes) on the ray-cast
+    test scenes: corners 4 px off come back to a median under 1 px."""
+    from tests.runtime.test_refine import CAM, SCENES, perturb, render_gate, true_corners
+
+    ref = CropRefiner()
+    errs, coarse_errs = [], []
+    for name, T in SCENES.items():
+        img = render_gate(T)
+        gt = true_corners(T)
+        for seed in range(3):
+            c = perturb(gt, seed)
+            out = ref.refine(img, [Detection([0, 0, 10, 10], 0.9, c, np.ones(4))])[0]
+            errs.append(np.linalg.norm(out.corners_px - gt, axis=1))
+            coarse_errs.append(np.linalg.norm(c - gt, axis=1))
+    e, ce = np.concatenate(errs), np.concatenate(coarse_errs)
+    print(f"crop model on ray-cast scenes: coarse median {np.median(ce):.2f} -> {np.median(e):.2f} px")
+    assert np.median(e) < 1.0 < np.median(ce)
