@@ -65,13 +65,33 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int = 1,
     return _run_pool(fn, tasks, int(workers), desc)
 
 
+def _exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
+    """Pool-worker initializer: a daemon thread ends the worker once its parent is gone.
+
+    A parent killed by SIGKILL (or SIGTERM's default action) never shuts its pool down;
+    its spawn workers would otherwise wait on their call queue for ever."""
+    import os
+    import threading
+    import time
+
+    def watch():
+        while True:
+            time.sleep(period_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+
+
 def _run_pool(fn, tasks, workers, desc):
     import multiprocessing as mp
+    import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     results: list = [None] * len(tasks)
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
+                             initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
         futs = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
         try:
             with _bar(len(tasks), desc) as bar:
@@ -81,6 +101,8 @@ def _run_pool(fn, tasks, workers, desc):
         except BaseException:
             for f in futs:
                 f.cancel()
+            for proc in list(getattr(pool, "_processes", {}).values()):  # don't wait for running tasks
+                proc.terminate()
             raise
     return results
 
