@@ -9,7 +9,7 @@ pixel. Steps (all vectorised over the four sides):
 1. Sample each side of the coarse quadrilateral *as a curve*: points interpolated on the
    straight side in undistorted coordinates, distorted back, so the band follows the
    lens' curvature. Along the local normal of each sample, a band of
-   ``clip(0.15 x side, 6, 16)`` px is read by bilinear interpolation (cv2.remap) of a
+   ``clip(0.1 x side, 4, 16)`` px is read by bilinear interpolation (cv2.remap) of a
    float crop of the image around the gate.
 2. Per side pick the colour channel and polarity with the strongest consistent edge;
    per sample take the innermost strong gradient peak (the opening's silhouette lies
@@ -52,8 +52,8 @@ __all__ = ["RefineConfig", "RefineResult", "refine_corners", "refine_corners_ful
 @dataclass(frozen=True)
 class RefineConfig:
     """Edge refinement settings (defaults: the issue-6 prototype, tuned on synthetic gates;
-    band and bound widened for the network's coarse corners, chosen on training flights
-    03a and 10a with the default model: docs/refinement.md).
+    checked on training flights 03a and 10a with the default model: a wider band and
+    bound helped the first, coarser model and hurt the current one, docs/refinement.md).
 
     Attributes:
         band_frac, band_min_px, band_max_px: half-width of the search band along each
@@ -97,8 +97,8 @@ class RefineConfig:
             values are linearised before the gradients. 0 or 1: use the values as they are.
     """
 
-    band_frac: float = 0.15
-    band_min_px: float = 6.0
+    band_frac: float = 0.1
+    band_min_px: float = 4.0
     band_max_px: float = 16.0
     samples_min: int = 8
     samples_max: int = 40
@@ -112,8 +112,8 @@ class RefineConfig:
     min_inlier_frac: float = 0.35
     corner_support: float = 0.3
     near_frac: float = 0.35
-    max_shift_px: float = 12.0
-    max_shift_frac: float = 0.25
+    max_shift_px: float = 8.0
+    max_shift_frac: float = 0.15
     consistency_px: float = 1.0
     prior_sigma_px: float = 4.0
     use_pose: bool = True
