@@ -1,14 +1,16 @@
 """Benchmark: sub-pixel corner refinement on the benchmark's test flights (issue 6 table).
 
 For the test flights 06 (ellipse, low light) and 09 (lemniscate, high blur), per model
-image size, with and without ``refine="edge"``: OKS mAP50-95 at sigma 0.025 and 0.25,
+image size, without refinement and with each of ``--modes`` (``edge``, ``crop``,
+``crop+edge``; default edge): OKS mAP50-95 at sigma 0.025 and 0.25,
 corner error median / p90 (px) against the labels, the refinement's cost per gate (ms)
 and the map error of both mappers (Label baseline, Prediction, Prediction + refinement).
 
 Usage::
 
     .venv/bin/python bench/bench_refine.py --benchmark data/benchmark --model models/gatepose-yolov8n-pose_224.onnx \\
-        [--model other.onnx] [--imgsz 192 --imgsz 224] [--max-images N] [--stride K] [--no-map]
+        [--model other.onnx] [--imgsz 192 --imgsz 224] [--modes edge crop crop+edge] [--crop-backend openvino] \\
+        [--max-images N] [--stride K] [--no-map]
     .venv/bin/python bench/bench_refine.py --benchmark DIR --noise-px 3   # no model yet: labels + noise
     .venv/bin/python bench/bench_refine.py --synthetic   # the unit-test scenes: accuracy and ms / gate
 
@@ -44,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-map", action="store_true", help="skip the map errors")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--modes", nargs="+", default=["edge"], help="refinement modes (edge crop crop+edge)")
+    ap.add_argument("--crop-backend", default=None, help="crop model backend for the table rows: ort | openvino")
     ap.add_argument("--synthetic", action="store_true",
                     help="instead: the ray-cast test scenes of tests/runtime/test_refine.py")
     ap.add_argument("--out", default=None, help="JSON path (default runs/bench/refine[-synthetic].json)")
@@ -66,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "python bench/bench_refine.py " + " ".join(argv if argv is not None else sys.argv[1:])
     rep = evaluate_refinement(flights, models=args.model, imgsizes=args.imgsz or [None],
                               noise_px=args.noise_px, seed=args.seed, max_images=args.max_images,
-                              stride=args.stride, map_errors=not args.no_map, command=cmd, modes=args.modes)
+                              stride=args.stride, map_errors=not args.no_map, command=cmd, modes=args.modes,
+                              crop_backend=args.crop_backend)
     rep.machine = MACHINE
     md = rep.to_markdown()
     print(md)

@@ -153,3 +153,17 @@ def test_committed_crop_model_on_rendered_gates():
     e, ce = np.concatenate(errs), np.concatenate(coarse_errs)
     print(f"crop model on ray-cast scenes: coarse median {np.median(ce):.2f} -> {np.median(e):.2f} px")
     assert np.median(e) < 1.0 < np.median(ce)
+
+
+@pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")
+def test_openvino_backend_agrees_with_onnx_runtime():
+    pytest.importorskip("openvino")
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    pts = rng.uniform(40, 400, (8, 2))
+    kinds = np.arange(8) % 4
+    a, sa = CropRefiner().predict(img, pts, kinds)
+    b, sb = CropRefiner(backend="openvino", precision="f32").predict(img, pts, kinds)
+    np.testing.assert_allclose(b, a, atol=1e-3)
+    c, _ = CropRefiner(backend="openvino").predict(img, pts, kinds)  # bf16 on AMX CPUs
+    assert np.abs(c - a).max() < 0.5

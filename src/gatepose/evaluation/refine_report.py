@@ -206,14 +206,15 @@ class NoisyLabelDetector:
 
 
 def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, name, source, imgsz,
-              modes=("edge",)):
+              modes=("edge",), crop_backend=None):
     """The rows (refine none, then each of ``modes``) for one flight and one detector."""
     import cv2
 
     from gatepose.evaluation.oks import corner_errors, evaluate_keypoints
     from gatepose.runtime.refiners import make_refiner
 
-    refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine_config) for m in modes}
+    refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine_config, crop_backend=crop_backend)
+                for m in modes}
     gts, raw = [], []
     ref = {m: [] for m in modes}
     t_ref = dict.fromkeys(modes, 0.0)
@@ -282,8 +283,8 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
                         imgsizes: Sequence[int | None] = (None,), noise_px: float | None = None,
                         seed: int = 0, max_images: int | None = None, stride: int = 1,
                         refine_config=None, map_errors: bool = True, gate_model=None,
-                        progress: bool = False, command: str = "", modes: Sequence[str] = ("edge",)
-                        ) -> RefineReport:
+                        progress: bool = False, command: str = "", modes: Sequence[str] = ("edge",),
+                        crop_backend: str | None = None) -> RefineReport:
     """The refinement table (see the module doc).
 
     Args:
@@ -295,6 +296,8 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
         max_images, stride: evaluate rows ``0, stride, ...`` (at most ``max_images``).
         map_errors: also run both mappers (Label / Prediction / Prediction + refinement).
         modes: the refinement modes compared with none (``edge``, ``crop``, ``crop+edge``).
+        crop_backend: the crop model's backend in the table rows (``ort`` / ``openvino``);
+            the map rows run the pipeline's default (ONNX Runtime).
     """
     from gatepose.dataset.tii import camera_for_flight, read_flight
     from gatepose.gate import GateModel
@@ -324,7 +327,7 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
             def fn(img, r, det=det):
                 return det.detect(img)
 
-            rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name, source, None, modes)
+            rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name, source, None, modes, crop_backend)
             if map_errors:
                 rep.map_rows += _map_rows(fd, flight.name, det, None, label_done, max_images, stride,
                                           "Labels + noise", modes)
@@ -340,7 +343,7 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
                     return det.detect(img)
 
                 rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name,
-                                      f"model {Path(model).name}", size, modes)
+                                      f"model {Path(model).name}", size, modes, crop_backend)
                 if map_errors:
                     rep.map_rows += _map_rows(fd, flight.name, det, size, label_done, max_images, stride,
                                               "Prediction", modes)

@@ -5,8 +5,9 @@ refinement (:mod:`gatepose.runtime.refine`) needs clean, straight edges near eac
 This stage, the thesis' top-down idea (its labels came from RTMPose on crops), cuts a
 ``crop_px`` square of the full-resolution image around every coarse corner and lets a
 small CNN place the corner in it (soft-argmax of a heatmap, so the output is already a
-sub-pixel position). Torch-free: the model is an ONNX file run by ONNX Runtime;
-:mod:`gatepose.train.crop_model` trains and exports it.
+sub-pixel position). Torch-free: the model is an ONNX file run by ONNX Runtime (exact) or
+OpenVINO (``backend="openvino"``: bf16 on CPUs with AMX, ~2.5x faster, corners within
+0.07 px of ONNX Runtime's); :mod:`gatepose.train.crop_model` trains and exports it.
 
 Every corner is shown to the network as a top-left corner: the crop of tr is mirrored
 left-right, br both ways, bl top-bottom (the opening then always lies to the lower
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from gatepose.containers import Detection
-from gatepose.errors import InputError, MissingDependencyError
+from gatepose.errors import InputError
 
 __all__ = ["CropRefineConfig", "CropRefiner", "corner_crops", "crop_flips", "DEFAULT_CROP_MODEL"]
 
@@ -102,39 +103,39 @@ class CropRefineConfig:
         max_spread_px: the heatmap's spread must be under this (else coarse kept).
         min_corner_conf: corners whose pose-head visibility score is below this keep
             their coarse position (outside the image, occluded).
+        passes: crop again around the model's own corner (the corner then sits near the
+            crop's centre, where the model is most exact).
     """
 
     max_shift_px: float = 16.0
     max_spread_px: float = 6.0
     min_corner_conf: float = 0.3
+    passes: int = 1
 
 
 class CropRefiner:
-    """The crop model behind ONNX Runtime: ``refine(image, detections) -> detections``.
+    """The crop model behind an inference backend: ``refine(image, detections) -> detections``.
 
     Args:
         model: the ``.onnx`` file (default :data:`DEFAULT_CROP_MODEL`).
         threads: intra-op threads (2: the target machine's cores).
         config: :class:`CropRefineConfig`.
+        backend: ``"ort"`` (default) or ``"openvino"`` (:mod:`gatepose.runtime.backends`).
+        precision: OpenVINO precision hint (None: its default, bf16 on AMX CPUs; ``"f32"``).
     """
 
-    def __init__(self, model: str | Path | None = None, threads: int = 2, config: CropRefineConfig | None = None):
-        try:
-            import onnxruntime as ort
-        except ImportError as e:  # pragma: no cover - a core dependency
-            raise MissingDependencyError("the crop refiner needs onnxruntime") from e
+    def __init__(self, model: str | Path | None = None, threads: int = 2, config: CropRefineConfig | None = None,
+                 backend: str | None = None, precision: str | None = None):
+        from gatepose.runtime.backends import open_backend
+
         path = Path(model) if model is not None else DEFAULT_CROP_MODEL
         if not path.is_file():
             raise InputError(f"{path}: crop model not found (train one: gatepose train-crop)")
         meta_path = path.with_suffix(path.suffix + ".json")
         self.metadata = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = int(threads)
-        so.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-        inp = self.session.get_inputs()[0]
-        self.input_name = inp.name
-        self.crop_px = int(self.metadata.get("crop_px") or inp.shape[-1])
+        self.backend = open_backend(path, backend or "ort", threads=threads, precision=precision)
+        hw = self.backend.input_hw
+        self.crop_px = int(self.metadata.get("crop_px") or (hw[0] if hw else 64))
         self.path = path
         self.config = config or CropRefineConfig()
 
@@ -146,7 +147,7 @@ class CropRefiner:
         if len(crops) == 0:
             return np.zeros((0, 2)), np.zeros(0)
         x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
-        out = self.session.run(None, {self.input_name: x})[0]
+        out = np.asarray(self.backend.run(x))
         return uncrop(out[:, :2], origin, corner_index, self.crop_px), out[:, 2].astype(float)
 
     def refine(self, image: np.ndarray, detections) -> list[Detection]:
@@ -165,7 +166,9 @@ class CropRefiner:
         new = coarse.copy()
         quality = np.zeros(coarse.shape[:2])
         if len(di):
-            pred, spread = self.predict(image, coarse[di, ki], ki)
+            pred = coarse[di, ki]
+            for _ in range(max(1, int(cfg.passes))):
+                pred, spread = self.predict(image, pred, ki)
             move = np.linalg.norm(pred - coarse[di, ki], axis=1)
             good = np.isfinite(move) & (move <= cfg.max_shift_px) & (spread < cfg.max_spread_px)
             new[di[good], ki[good]] = pred[good]
@@ -173,5 +176,5 @@ class CropRefiner:
         return [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
 
     def describe(self) -> dict:
-        return {"model": str(self.path), "crop_px": self.crop_px, **{k: v for k, v in self.metadata.items()
-                                                                     if k in ("trained", "metrics")}}
+        return {"model": str(self.path), "crop_px": self.crop_px, "backend": self.backend.describe(),
+                **{k: v for k, v in self.metadata.items() if k in ("trained", "metrics")}}

@@ -32,13 +32,14 @@ Refiner = Callable[[np.ndarray, Sequence[Detection]], list]
 
 def make_refiner(mode: str, camera: Camera, gate_model: GateModel | None = None, *,
                  crop_model: str | Path | None = None, edge_config=None, crop_config=None,
-                 threads: int = 2) -> Refiner:
+                 threads: int = 2, crop_backend: str | None = None) -> Refiner:
     """The refinement step of ``mode`` (:data:`REFINE_MODES`) for images of ``camera``.
 
     Returns ``refine(image_bgr (H, W, 3) uint8, detections) -> list[Detection]`` (new
     objects; ``corner_quality`` (4,) set by the refining modes, 0 where a corner kept
     the position it came with). ``crop_model``: the crop model's ``.onnx`` (default the
-    committed one); it is loaded once, here.
+    committed one); it is loaded once, here, on ``crop_backend`` (``"ort"`` default, or
+    ``"openvino"``: :class:`gatepose.runtime.refine_crop.CropRefiner`).
     """
     if mode not in REFINE_MODES:
         raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {mode!r}")
@@ -54,7 +55,7 @@ def make_refiner(mode: str, camera: Camera, gate_model: GateModel | None = None,
     if "crop" in mode:
         from gatepose.runtime.refine_crop import CropRefiner
 
-        crop = CropRefiner(crop_model, threads=threads, config=crop_config).refine
+        crop = CropRefiner(crop_model, threads=threads, config=crop_config, backend=crop_backend).refine
     if edge is not None and crop is None:
         return edge
     if edge is None:
