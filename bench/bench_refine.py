@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT))
 
-MACHINE = "2-core Sapphire Rapids CPU, shared/contended"
+MACHINE = "2-core Sapphire Rapids CPU"  # say in the README whether it ran alone
 
 
 def main(argv: list[str] | None = None) -> int:
