@@ -246,17 +246,26 @@ def test_postprocess_scale_maps_to_full_pixels(tiny_detector_speed):
     assert np.abs(full[0].corners_px - half[0].corners_px).max() < 8.0
 
 
-def test_refine_stage_is_timed(tiny_detector_speed):
+@pytest.mark.parametrize("refine", [True, "crop"])
+def test_refine_stage_is_timed(tiny_detector_speed, refine):
     pytest.importorskip("gatepose.runtime.refine")
     from gatepose.camera import Camera
     from gatepose.gate import GateModel
+    from gatepose.runtime.refine_crop import DEFAULT_CROP_MODEL
 
+    if refine == "crop" and not DEFAULT_CROP_MODEL.is_file():
+        pytest.skip("no committed crop model")
     cam, gate = Camera.preset("tii-ellipse-lemniscate"), GateModel()
     jpegs, T_w_b, T_b_c = synthetic_frames(3, cam, gate)
-    cfg = SpeedConfig(frames=3, warmup=1, refine=True)
+    cfg = SpeedConfig(frames=3, warmup=1, refine=refine)
+    assert cfg.refine_mode == ("edge" if refine is True else refine)
     row = time_detector_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate, cfg)
     assert "refine" in row.stages and row.fps_overlapped > 0
+    assert "refine" not in time_detector_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate,
+                                                  SpeedConfig(frames=2, warmup=0)).stages
     with pytest.raises(ConfigError):
         SpeedConfig(refine=True, decode_reduce=2)
+    with pytest.raises(ConfigError, match="refine must be one of"):
+        SpeedConfig(refine="sharpen")
     with pytest.raises(ConfigError):
         SpeedConfig(decode_reduce=3)

@@ -14,6 +14,7 @@ def _speed(args) -> int:
 
     config = SpeedConfig(frames=args.frames, warmup=args.warmup, threads=args.threads,
                          precision=args.precision, mapper=args.mapper, refine=args.refine,
+                         crop_backend=args.crop_backend,
                          overlap=not args.no_overlap, conf=args.conf,
                          decode_reduce=args.decode_reduce)
     result = run_speed_benchmark(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend,
@@ -62,7 +63,11 @@ def register(subparsers) -> None:
     s.add_argument("--precision", default=None, metavar="P",
                    help="OpenVINO precision hint f32|bf16|f16 (default: device default, bf16 on AMX)")
     s.add_argument("--mapper", choices=("paper", "track"), default="paper", help="mapper (default paper)")
-    s.add_argument("--refine", action="store_true", help="also time corner refinement")
+    s.add_argument("--refine", nargs="?", const="edge", default="none",
+                   choices=("none", "edge", "crop", "crop+edge"),
+                   help="also time corner refinement (--refine alone: edge)")
+    s.add_argument("--crop-backend", default=None, choices=("ort", "openvino"),
+                   help="backend of the crop model (default ort)")
     s.add_argument("--no-overlap", action="store_true", help="skip the overlapped-decode run")
     s.add_argument("--conf", type=float, default=0.25, help="detection threshold (default 0.25)")
     s.add_argument("--decode-reduce", type=int, default=1, choices=(0, 1, 2, 4, 8),

@@ -56,7 +56,8 @@ class SpeedConfig:
     threads: int = 2
     precision: str | None = None
     mapper: str = "paper"
-    refine: bool = False
+    refine: bool | str = False  # False / "none", True / "edge", "crop", "crop+edge"
+    crop_backend: str | None = None  # the crop model's backend: "ort" (default) or "openvino"
     overlap: bool = True
     jpeg_quality: int = 90
     conf: float = 0.25
@@ -70,8 +71,20 @@ class SpeedConfig:
             raise ConfigError(f"threads must be >= 1, got {self.threads}")
         if self.decode_reduce not in (0, 1, 2, 4, 8):
             raise ConfigError(f"decode_reduce must be 0, 1, 2, 4 or 8, got {self.decode_reduce}")
-        if self.refine and self.decode_reduce != 1:
+        from gatepose.runtime.refiners import REFINE_MODES
+
+        if self.refine_mode not in REFINE_MODES:
+            raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {self.refine!r}")
+        if self.refine_mode != "none" and self.decode_reduce != 1:
             raise ConfigError("refinement needs the full-resolution image: use decode_reduce 1")
+
+
+    @property
+    def refine_mode(self) -> str:
+        """The refinement mode (``refine`` True means ``"edge"``, False ``"none"``)."""
+        if self.refine is True:
+            return "edge"
+        return self.refine or "none"
 
 
 @dataclass(frozen=True)
@@ -335,8 +348,11 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
     from gatepose.runtime.stream import ImageStream, decode_jpeg
 
     refine_fn = None
-    if config.refine:
-        from gatepose.runtime.refine import refine_detection as refine_fn
+    if config.refine_mode != "none":
+        from gatepose.runtime.refiners import make_refiner
+
+        refine_fn = make_refiner(config.refine_mode, camera, gate_model, threads=config.threads,
+                                 crop_backend=config.crop_backend)
     kpt_conf = 0.5  # FramePipeline's default: a corner is visible for PnP at conf >= 0.5
     n_src = len(jpegs)
     if n_src == 0:
@@ -355,7 +371,7 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
         dets = detector.postprocess(raw[0], params, red)
         t4 = pc()
         if refine_fn is not None:
-            dets = [refine_fn(img, d, camera, gate_model) for d in dets]
+            dets = refine_fn(img, dets)
         t5 = pc()
         if not dets and truth_corners_px is not None:
             c = truth_corners_px[i % n_src]
@@ -404,7 +420,7 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
                 raw = detector.infer(x)
                 dets = detector.postprocess(raw[0], params, red)
                 if refine_fn is not None:
-                    dets = [refine_fn(img, d, camera, gate_model) for d in dets]
+                    dets = refine_fn(img, dets)
                 if not dets and truth_corners_px is not None:
                     c = truth_corners_px[i % n_src]
                     dets = [Detection(np.r_[c.min(0), c.max(0)], 1.0, c, np.ones(4))]
@@ -414,7 +430,7 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
                 mapper.update(T_w_b[i % n_src] @ T_b_c, poses)
         fps_overlap = config.frames / (pc() - t0)
 
-    stages = {k: StageStats.of(rec[k]) for k in STAGES if k != "refine" or config.refine}
+    stages = {k: StageStats.of(rec[k]) for k in STAGES if k != "refine" or config.refine_mode != "none"}
     frame = StageStats.of(rec["frame"])
     # share of the frame outside the network, from means (they add up; medians do not)
     net = float(np.mean(rec["inference"]))
