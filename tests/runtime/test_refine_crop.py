@@ -138,7 +138,7 @@ def test_crop_then_edge_prefers_clean_edges(tmp_path, monkeypatch):
 def test_committed_crop_model_on_rendered_gates():
     """The committed crop model (trained on simulated flights and scenes) on the ray-cast
     test scenes: corners 4 px off come back to a median under 1 px."""
-    from tests.runtime.test_refine import CAM, SCENES, perturb, render_gate, true_corners
+    from tests.runtime.test_refine import SCENES, perturb, render_gate, true_corners
 
     ref = CropRefiner()
     errs, coarse_errs = [], []

@@ -30,7 +30,7 @@ import numpy as np
 from gatepose.containers import Detection
 from gatepose.errors import InputError
 
-__all__ = ["CropRefineConfig", "CropRefiner", "corner_crops", "crop_flips", "DEFAULT_CROP_MODEL"]
+__all__ = ["CropRefineConfig", "CropRefiner", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
 
 #: The committed crop model (see models/README.md).
 DEFAULT_CROP_MODEL = Path(__file__).resolve().parents[3] / "models" / "gatepose-corner-crop.onnx"
@@ -85,13 +85,20 @@ def corner_crops(image: np.ndarray, centres_px: np.ndarray, corner_index: np.nda
     return crops, origin
 
 
-def uncrop(uv: np.ndarray, origin: np.ndarray, corner_index: np.ndarray, crop_px: int) -> np.ndarray:
-    """Crop coordinates (N, 2) after the flip -> image pixels (N, 2) (inverse of the flip)."""
+def _flip_uv(uv: np.ndarray, corner_index: np.ndarray, crop_px: int) -> np.ndarray:
+    """Crop coordinates (N, 2) mirrored as corner ``corner_index``'s crop is (its own inverse)."""
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-    f = crop_flips(corner_index)
-    u = np.where(f[:, 0], crop_px - 1 - uv[:, 0], uv[:, 0])
-    v = np.where(f[:, 1], crop_px - 1 - uv[:, 1], uv[:, 1])
-    return np.stack([u, v], axis=1) + np.asarray(origin, dtype=float)
+    return np.where(crop_flips(corner_index), crop_px - 1 - uv, uv)
+
+
+def uncrop(uv: np.ndarray, origin: np.ndarray, corner_index: np.ndarray, crop_px: int) -> np.ndarray:
+    """Crop coordinates (N, 2) after the flip -> image pixels (N, 2) (inverse of :func:`to_crop`)."""
+    return _flip_uv(uv, corner_index, crop_px) + np.asarray(origin, dtype=float)
+
+
+def to_crop(points_px: np.ndarray, origin: np.ndarray, corner_index: np.ndarray, crop_px: int) -> np.ndarray:
+    """Image pixels (N, 2) -> coordinates (N, 2) in the flipped crops of :func:`corner_crops`."""
+    return _flip_uv(np.asarray(points_px, dtype=float) - np.asarray(origin, dtype=float), corner_index, crop_px)
 
 
 @dataclass(frozen=True)
@@ -103,14 +110,11 @@ class CropRefineConfig:
         max_spread_px: the heatmap's spread must be under this (else coarse kept).
         min_corner_conf: corners whose pose-head visibility score is below this keep
             their coarse position (outside the image, occluded).
-        passes: crop again around the model's own corner (the corner then sits near the
-            crop's centre, where the model is most exact).
     """
 
     max_shift_px: float = 16.0
     max_spread_px: float = 6.0
     min_corner_conf: float = 0.3
-    passes: int = 1
 
 
 class CropRefiner:
@@ -166,9 +170,7 @@ class CropRefiner:
         new = coarse.copy()
         quality = np.zeros(coarse.shape[:2])
         if len(di):
-            pred = coarse[di, ki]
-            for _ in range(max(1, int(cfg.passes))):
-                pred, spread = self.predict(image, pred, ki)
+            pred, spread = self.predict(image, coarse[di, ki], ki)
             move = np.linalg.norm(pred - coarse[di, ki], axis=1)
             good = np.isfinite(move) & (move <= cfg.max_shift_px) & (spread < cfg.max_spread_px)
             new[di[good], ki[good]] = pred[good]

@@ -100,7 +100,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px
 
     from gatepose.dataset.labels import read_labels
     from gatepose.dataset.yolo_yaml import dataset_images, label_path
-    from gatepose.runtime.refine_crop import corner_crops, crop_flips
+    from gatepose.runtime.refine_crop import corner_crops, to_crop
 
     images, _ = dataset_images(data_yaml, split)
     order = np.random.default_rng(seed).permutation(len(images))
@@ -126,11 +126,8 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px
             continue
         cs, ks = np.asarray(cs), np.asarray(ks)
         crops, origin = corner_crops(img, cs, ks, patch_px)
-        local = cs - origin
-        f = crop_flips(ks)
-        local = np.where(f, patch_px - 1 - local, local)
         patches.append(crops)
-        uvs.append(local)
+        uvs.append(to_crop(cs, origin, ks, patch_px))
         groups.append(np.full(len(cs), gi))
         n += len(cs)
         if max_corners is not None and n >= max_corners:
