@@ -30,7 +30,7 @@ import numpy as np
 from gatepose.containers import Detection
 from gatepose.errors import InputError
 
-__all__ = ["CropRefineConfig", "CropRefiner", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
+__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
 
 #: The committed crop model (see models/README.md).
 DEFAULT_CROP_MODEL = Path(__file__).resolve().parents[3] / "models" / "gatepose-corner-crop.onnx"
@@ -110,11 +110,29 @@ class CropRefineConfig:
         max_spread_px: the heatmap's spread must be under this (else coarse kept).
         min_corner_conf: corners whose pose-head visibility score is below this keep
             their coarse position (outside the image, occluded).
+        complete: a gate with exactly three placed corners gets its fourth predicted from
+            them (:mod:`gatepose.runtime.complete`, P3P on the gate's square) and the crop
+            model looks again there. Off by default: measured without a net gain on the
+            benchmark (docs/refinement.md); needs the refiner's ``camera``.
+        complete_max_shift_px: the second look may move at most this far from the prediction.
+        complete_fallback: where the second look fails: ``"prediction"`` (the predicted
+            corner, quality :data:`PREDICTED_QUALITY`) or ``"coarse"`` (the network's).
     """
 
     max_shift_px: float = 16.0
     max_spread_px: float = 6.0
     min_corner_conf: float = 0.3
+    complete: bool = False
+    complete_max_shift_px: float = 8.0
+    complete_fallback: str = "prediction"
+
+    def __post_init__(self) -> None:
+        if self.complete_fallback not in ("prediction", "coarse"):
+            raise ValueError(f"complete_fallback must be 'prediction' or 'coarse', got {self.complete_fallback!r}")
+
+
+#: ``corner_quality`` of a corner predicted from the gate's other three (not seen itself).
+PREDICTED_QUALITY = 1e-3
 
 
 class CropRefiner:
@@ -129,7 +147,7 @@ class CropRefiner:
     """
 
     def __init__(self, model: str | Path | None = None, threads: int = 2, config: CropRefineConfig | None = None,
-                 backend: str | None = None, precision: str | None = None):
+                 backend: str | None = None, precision: str | None = None, camera=None, gate_model=None):
         from gatepose.runtime.backends import open_backend
 
         path = Path(model) if model is not None else DEFAULT_CROP_MODEL
@@ -142,6 +160,9 @@ class CropRefiner:
         self.crop_px = int(self.metadata.get("crop_px") or (hw[0] if hw else 64))
         self.path = path
         self.config = config or CropRefineConfig()
+        # completion needs the geometry; without a camera the refiner places corners only
+        self.camera = camera
+        self.gate_model = gate_model
 
     def predict(self, image: np.ndarray, corners_px: np.ndarray, corner_index: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -175,7 +196,49 @@ class CropRefiner:
             good = np.isfinite(move) & (move <= cfg.max_shift_px) & (spread < cfg.max_spread_px)
             new[di[good], ki[good]] = pred[good]
             quality[di[good], ki[good]] = np.clip(1.0 - spread[good] / cfg.max_spread_px, 1e-3, 1.0)
+        if cfg.complete and self.camera is not None:
+            new, quality = self._complete(image, coarse, new, quality)
         return [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
+
+    def _complete(self, image, coarse: np.ndarray, new: np.ndarray, quality: np.ndarray):
+        """Second look at the one missing corner of each three-corner gate: the crop model at
+        every P3P candidate (:func:`gatepose.runtime.complete.corner_candidates`); the
+        candidate whose crop passes with the smallest spread wins."""
+        from gatepose.gate import GateModel
+        from gatepose.runtime.complete import corner_candidates
+
+        cfg = self.config
+        gm = self.gate_model or GateModel()
+        gate, kind, at = [], [], []  # one row per candidate
+        for i in range(len(new)):
+            placed = quality[i] > 0
+            if int(placed.sum()) != 3:
+                continue
+            k = int(np.flatnonzero(~placed)[0])
+            for c in corner_candidates(new[i], k, self.camera, gm, hint_px=coarse[i, k]):
+                if self.camera.in_image(c[None])[0]:
+                    gate.append(i)
+                    kind.append(k)
+                    at.append(c)
+        if not gate:
+            return new, quality
+        gate, kind, at = np.array(gate), np.array(kind), np.array(at)
+        pred, spread = self.predict(image, at, kind)
+        move = np.linalg.norm(pred - at, axis=1)
+        good = np.isfinite(move) & (move <= cfg.complete_max_shift_px) & (spread < cfg.max_spread_px)
+        new, quality = new.copy(), quality.copy()
+        for i in np.unique(gate):
+            rows = np.flatnonzero(gate == i)  # candidates nearest the network's corner first
+            k = kind[rows[0]]
+            ok = rows[good[rows]]
+            if len(ok):
+                j = ok[np.argmin(spread[ok])]
+                new[i, k] = pred[j]
+                quality[i, k] = float(np.clip(1.0 - spread[j] / cfg.max_spread_px, 1e-3, 1.0))
+            elif cfg.complete_fallback == "prediction":
+                new[i, k] = at[rows[0]]
+                quality[i, k] = PREDICTED_QUALITY
+        return new, quality
 
     def describe(self) -> dict:
         return {"model": str(self.path), "crop_px": self.crop_px, "backend": self.backend.describe(),

@@ -55,7 +55,8 @@ def make_refiner(mode: str, camera: Camera, gate_model: GateModel | None = None,
     if "crop" in mode:
         from gatepose.runtime.refine_crop import CropRefiner
 
-        crop = CropRefiner(crop_model, threads=threads, config=crop_config, backend=crop_backend).refine
+        crop = CropRefiner(crop_model, threads=threads, config=crop_config, backend=crop_backend,
+                           camera=camera, gate_model=gm).refine
     if edge is not None and crop is None:
         return edge
     if edge is None:
