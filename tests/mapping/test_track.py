@@ -78,7 +78,7 @@ def test_outlier_rejected_and_single_detection_filtered():
     m.update(T_w_c, [GatePose(invert(T_w_c) @ bad, 0.5)])
     assert m.n_rejected == 1 and len(m.gates) == 1 and m.hits == [10]
     np.testing.assert_allclose(m.gates[0].T_w_g, before)
-    # A lone detection far away is a candidate, not a gate (min_hits = 3).
+    # A lone detection far away is a candidate, not a gate (min_hits = 10).
     far = se3(np.eye(3), [20.0, 0.0, 1.5])
     m.update(T_w_c, [GatePose(invert(T_w_c) @ far, 0.5)])
     assert len(m.gates) == 1 and len(m.candidates) == 2
@@ -86,12 +86,17 @@ def test_outlier_rejected_and_single_detection_filtered():
 
 def test_initial_outlier_removed_by_robust_start():
     m = TrackMapper()
-    obs = views(8, seed=3, both_sides=False, noise_m=0.01)
+    obs = views(12, seed=3, both_sides=False, noise_m=0.01)
     T_w_c = obs[0][0]
     first_bad = se3(T_W_G[:3, :3], T_W_G[:3, 3] + [0.0, 0.0, 1.0])
     m.update(T_w_c, [GatePose(invert(T_w_c) @ first_bad, 0.5)])
+    listed = []
     for T_w_c, pose in obs:
         m.update(T_w_c, [pose])
+        listed.append(len(m.gates))
+    # the robust start at the 10th pose drops the bad one; the gate is listed once 10 fused
+    # poses remain (the 10th good one), never with the bad one in it
+    assert listed == [0] * 9 + [1] * 3
     dt, _ = gate_pose_distance(m.gates[0].T_w_g, T_W_G)
     assert dt < 0.03 and m.n_rejected == 1
 

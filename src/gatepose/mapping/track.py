@@ -34,7 +34,8 @@ What it does differently from the thesis' :class:`~gatepose.mapping.paper.PaperM
   ignored outright.
 - **Minimum hits.** :attr:`TrackMapper.gates` lists only gates with at least
   ``min_hits`` fused observations (a single spurious detection never becomes a gate);
-  :attr:`TrackMapper.candidates` has all of them.
+  :attr:`TrackMapper.candidates` has all of them. The default ``min_hits`` equals
+  ``init_hits`` (10), so a gate is listed only after its robust start.
 - **Merging.** Gates whose centres come closer than ``merge_threshold_m`` are merged
   (their observations pooled), as the thesis' refinement step, but on the fused
   estimates.
@@ -66,8 +67,13 @@ class TrackMapperConfig:
 
     assoc_threshold_m: float = 2.0   # thesis' match threshold
     merge_threshold_m: float = 1.0   # real gates are metres apart
-    min_hits: int = 3
-    init_hits: int = 5
+    # A gate is listed once its robust start (median of the first init_hits poses) is done:
+    # listing it earlier shows the few poor long-range first poses that the start rejects.
+    # Measured on training flights 03a / 10a (crop-refined detections at 224): mean map
+    # error over updates 12.0 -> 9.6 cm on 03a with 10 / 10 instead of 3 / 5 (docs/mapping.md);
+    # 10 poses are 83 ms of a 120 Hz camera.
+    min_hits: int = 10
+    init_hits: int = 10
     outlier_k: float = 4.0
     outlier_floor_m: float = 0.3
     outlier_rot_deg: float = 35.0
