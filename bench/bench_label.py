@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
                            "cpu_median": statistics.median(job_cpu), "projection_s": res.projection_seconds},
         "load_average_1min": load,
         "limit_s": 2.0, "pass": limit_ok,
-        "machine": "2-core Sapphire Rapids CPU, shared/contended", "python": platform.python_version(),
+        "machine": _machine(), "python": platform.python_version(),
         "command": "python bench/bench_label.py " + " ".join(argv if argv is not None else sys.argv[1:]),
     }
     p = Path(args.out)
@@ -99,6 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     p.write_text(json.dumps(out, indent=2))
     print(f"wrote {p}")
     return 0 if limit_ok else 1
+
+
+def _machine() -> str:
+    from gatepose.evaluation.speed import machine_label
+
+    return machine_label()
 
 
 if __name__ == "__main__":

@@ -26,10 +26,10 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+MACHINE = ""  # set in main() from the machine itself
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT))
 
-MACHINE = "2-core Sapphire Rapids CPU"  # say in the README whether it ran alone
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,6 +51,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="instead: the ray-cast test scenes of tests/runtime/test_refine.py")
     ap.add_argument("--out", default=None, help="JSON path (default runs/bench/refine[-synthetic].json)")
     args = ap.parse_args(argv)
+    global MACHINE
+    from gatepose.evaluation.speed import machine_label
+
+    MACHINE = machine_label()  # read off this machine; say in the README whether it ran alone
     if args.out is None:
         args.out = str(ROOT / "runs" / "bench" / ("refine-synthetic.json" if args.synthetic else "refine.json"))
     if args.synthetic:

@@ -165,7 +165,7 @@ def main(argv=None) -> int:
               f"{1000 * r['cpu_s_per_frame_main']:>12.1f} {r['load_avg_1min']:>5.1f}")
     if rows:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"machine": "2-core Sapphire Rapids CPU, shared/contended", "cpu_count": os.cpu_count(),
+    meta = {"machine": _machine(), "cpu_count": os.cpu_count(),
             "python": platform.python_version(), "command": " ".join(sys.argv)}
     sub = None
     if args.subpixel:
@@ -188,6 +188,12 @@ def main(argv=None) -> int:
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     return 0
+
+
+def _machine() -> str:
+    from gatepose.evaluation.speed import machine_label
+
+    return machine_label()
 
 
 if __name__ == "__main__":

@@ -269,3 +269,18 @@ def test_refine_stage_is_timed(tiny_detector_speed, refine):
         SpeedConfig(refine="sharpen")
     with pytest.raises(ConfigError):
         SpeedConfig(decode_reduce=3)
+
+
+def test_machine_label_reads_this_machine():
+    import os
+    from pathlib import Path
+
+    from gatepose.evaluation.speed import machine_label
+
+    label = machine_label()
+    assert label.startswith(f"{os.cpu_count()}-core ")
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        models = [ln.split(":", 1)[1].strip() for ln in cpuinfo.read_text().splitlines() if ln.startswith("model name")]
+        if models:
+            assert models[0] in label

@@ -45,16 +45,17 @@ def test_process_maps_the_gate(mapper_cls):
     mapper = mapper_cls()
     pipe = FramePipeline(det, CAM, GATE, T_B_C, mapper)
     img = np.zeros((480, 640, 3), np.uint8)
-    for k in range(5):
-        T_w_b = se3(rpy_to_matrix([0.0, 0.0, 0.02 * k]), [0.3 * k, 0.0, 1.5])
+    n = 12  # TrackMapper lists a gate after its 10-pose robust start
+    for k in range(n):
+        T_w_b = se3(rpy_to_matrix([0.0, 0.0, 0.01 * k]), [0.12 * k, 0.0, 1.5])
         det.T_w_c = T_w_b @ T_B_C
         res = pipe.process(img, T_w_b)
         np.testing.assert_allclose(res.T_w_c, T_w_b @ T_B_C)
         assert len(res.detections) == 2 and len(res.poses) == 2
         assert res.poses[0].ok and not res.poses[1].ok
         assert res.poses[1].reason == "fewer than 4 visible corners"
-    assert det.calls == 5
-    assert len(mapper.gates) == 1 and mapper.hits == [5]
+    assert det.calls == n
+    assert len(mapper.gates) == 1 and mapper.hits == [n]
     np.testing.assert_allclose(mapper.gates[0].T_w_g, T_W_G, atol=1e-6)
 
 

@@ -330,6 +330,12 @@ def machine_info() -> dict:
             "python": platform.python_version()}
 
 
+def machine_label() -> str:
+    """``"<cores>-core <CPU model>"`` of this machine, for benchmark tables (read, not assumed)."""
+    m = machine_info()
+    return f"{m['cores']}-core {m['cpu'] or platform.machine()}" + (" (AMX)" if m["amx_bf16"] else "")
+
+
 # ---------------------------------------------------------------- timing
 
 def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, T_b_c: np.ndarray,
