@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from gatepose.containers import Detection
-from gatepose.errors import InputError
+from gatepose.errors import ConfigError, InputError
 
 __all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
 
@@ -128,7 +128,7 @@ class CropRefineConfig:
 
     def __post_init__(self) -> None:
         if self.complete_fallback not in ("prediction", "coarse"):
-            raise ValueError(f"complete_fallback must be 'prediction' or 'coarse', got {self.complete_fallback!r}")
+            raise ConfigError(f"complete_fallback must be 'prediction' or 'coarse', got {self.complete_fallback!r}")
 
 
 #: ``corner_quality`` of a corner predicted from the gate's other three (not seen itself).
