@@ -28,6 +28,8 @@ sys.path.insert(0, str(ROOT))
 
 
 def main(argv: list[str] | None = None) -> int:
+    from gatepose.evaluation.speed import machine_label
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=3000)
     ap.add_argument("--gates", type=int, default=4)
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                            "cpu_median": statistics.median(job_cpu), "projection_s": res.projection_seconds},
         "load_average_1min": load,
         "limit_s": 2.0, "pass": limit_ok,
-        "machine": _machine(), "python": platform.python_version(),
+        "machine": machine_label(), "python": platform.python_version(),
         "command": "python bench/bench_label.py " + " ".join(argv if argv is not None else sys.argv[1:]),
     }
     p = Path(args.out)
@@ -99,12 +101,6 @@ def main(argv: list[str] | None = None) -> int:
     p.write_text(json.dumps(out, indent=2))
     print(f"wrote {p}")
     return 0 if limit_ok else 1
-
-
-def _machine() -> str:
-    from gatepose.evaluation.speed import machine_label
-
-    return machine_label()
 
 
 if __name__ == "__main__":

@@ -26,7 +26,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-MACHINE = ""  # set in main() from the machine itself
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT))
 
@@ -51,14 +50,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="instead: the ray-cast test scenes of tests/runtime/test_refine.py")
     ap.add_argument("--out", default=None, help="JSON path (default runs/bench/refine[-synthetic].json)")
     args = ap.parse_args(argv)
-    global MACHINE
     from gatepose.evaluation.speed import machine_label
 
-    MACHINE = machine_label()  # read off this machine; say in the README whether it ran alone
+    machine = machine_label()  # read off this machine; say in the README whether it ran alone
     if args.out is None:
         args.out = str(ROOT / "runs" / "bench" / ("refine-synthetic.json" if args.synthetic else "refine.json"))
     if args.synthetic:
-        return synthetic(args)
+        return synthetic(args, machine)
 
     from gatepose.cli._common import to_jsonable
     from gatepose.evaluation.refine_report import evaluate_refinement, find_test_flights
@@ -75,14 +73,14 @@ def main(argv: list[str] | None = None) -> int:
                               noise_px=args.noise_px, seed=args.seed, max_images=args.max_images,
                               stride=args.stride, map_errors=not args.no_map, command=cmd, modes=args.modes,
                               crop_backend=args.crop_backend)
-    rep.machine = MACHINE
+    rep.machine = machine
     md = rep.to_markdown()
     print(md)
-    print(f"\n{MACHINE}; {rep.seconds:.0f} s; command: {cmd}")
+    print(f"\n{machine}; {rep.seconds:.0f} s; command: {cmd}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     for path, text in ((out, json.dumps(to_jsonable(rep.to_dict()), indent=2)),
-                       (out.with_suffix(".md"), md + f"\n\n{MACHINE}; command: `{cmd}`\n")):
+                       (out.with_suffix(".md"), md + f"\n\n{machine}; command: `{cmd}`\n")):
         tmp = path.with_suffix(path.suffix + ".tmp")
         tmp.write_text(text)
         os.replace(tmp, path)
@@ -90,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def synthetic(args) -> int:
+def synthetic(args, machine: str) -> int:
     """Corner error and cost per gate on the unit tests' ray-cast scenes (exact corners)."""
     import time
 
@@ -128,11 +126,11 @@ def synthetic(args) -> int:
     text = "\n".join(md)
     cmd = "python bench/bench_refine.py --synthetic"
     print(text)
-    print(f"\n{MACHINE}; command: {cmd}")
+    print(f"\n{machine}; command: {cmd}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    for path, body in ((out, json.dumps({"rows": rows, "machine": MACHINE, "command": cmd}, indent=2)),
-                       (out.with_suffix(".md"), text + f"\n\n{MACHINE}; command: `{cmd}`\n")):
+    for path, body in ((out, json.dumps({"rows": rows, "machine": machine, "command": cmd}, indent=2)),
+                       (out.with_suffix(".md"), text + f"\n\n{machine}; command: `{cmd}`\n")):
         tmp = path.with_suffix(path.suffix + ".tmp")
         tmp.write_text(body)
         os.replace(tmp, path)

@@ -170,6 +170,8 @@ def baseline(out: Path) -> None:
 
 
 def main() -> int:
+    from gatepose.evaluation.speed import machine_label
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=1.0, help="flight seconds per setting (120 frames/s)")
     ap.add_argument("--start", type=float, default=3.0, help="seconds into the trajectory (at speed)")
@@ -201,7 +203,7 @@ def main() -> int:
     for r in rows:
         print(f"| {r['trajectory']} | {r['blur']} | {r['workers']} | {r['frames']} | {r['mean_subframes']:.2f} | "
               f"{r['render_fps']:.1f} | {r['end_to_end_fps']:.1f} |")
-    meta = {"machine": _machine(), "cpus": os.cpu_count(),
+    meta = {"machine": machine_label(), "cpus": os.cpu_count(),
             "python": platform.python_version(), "load_avg": os.getloadavg(),
             "command": "bench/bench_synth_flight.py " + " ".join(sys.argv[1:])}
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -210,12 +212,6 @@ def main() -> int:
     if args.grid is not None:
         grid(args.grid, 0.1)
     return 0
-
-
-def _machine() -> str:
-    from gatepose.evaluation.speed import machine_label
-
-    return machine_label()
 
 
 if __name__ == "__main__":

@@ -116,6 +116,8 @@ def subpixel_report() -> list[dict]:
 
 
 def main(argv=None) -> int:
+    from gatepose.evaluation.speed import machine_label
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=60, help="frames per setting")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
@@ -165,7 +167,7 @@ def main(argv=None) -> int:
               f"{1000 * r['cpu_s_per_frame_main']:>12.1f} {r['load_avg_1min']:>5.1f}")
     if rows:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"machine": _machine(), "cpu_count": os.cpu_count(),
+    meta = {"machine": machine_label(), "cpu_count": os.cpu_count(),
             "python": platform.python_version(), "command": " ".join(sys.argv)}
     sub = None
     if args.subpixel:
@@ -188,12 +190,6 @@ def main(argv=None) -> int:
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
     return 0
-
-
-def _machine() -> str:
-    from gatepose.evaluation.speed import machine_label
-
-    return machine_label()
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from gatepose.containers import Detection
+from gatepose.gate import GateModel
 from gatepose.errors import ConfigError, InputError
 
 __all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
@@ -162,7 +163,7 @@ class CropRefiner:
         self.config = config or CropRefineConfig()
         # completion needs the geometry; without a camera the refiner places corners only
         self.camera = camera
-        self.gate_model = gate_model
+        self.gate_model = gate_model or GateModel()
 
     def predict(self, image: np.ndarray, corners_px: np.ndarray, corner_index: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -174,6 +175,16 @@ class CropRefiner:
         x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
         out = np.asarray(self.backend.run(x))
         return uncrop(out[:, :2], origin, corner_index, self.crop_px), out[:, 2].astype(float)
+
+    def _look(self, image: np.ndarray, at_px: np.ndarray, corner_index: np.ndarray, max_move_px: float):
+        """The crop model at ``at_px`` (N, 2): ``(corners_px (N, 2), spread_px (N,), passes (N,)
+        bool, quality (N,))``; a corner passes when it moved at most ``max_move_px`` and its
+        spread is under the config's limit."""
+        pred, spread = self.predict(image, at_px, corner_index)
+        move = np.linalg.norm(pred - at_px, axis=1)
+        passes = np.isfinite(move) & (move <= max_move_px) & (spread < self.config.max_spread_px)
+        quality = np.clip(1.0 - spread / self.config.max_spread_px, 1e-3, 1.0)
+        return pred, spread, passes, quality
 
     def refine(self, image: np.ndarray, detections) -> list[Detection]:
         """Each detection with crop-model corners where they pass :class:`CropRefineConfig`
@@ -191,11 +202,9 @@ class CropRefiner:
         new = coarse.copy()
         quality = np.zeros(coarse.shape[:2])
         if len(di):
-            pred, spread = self.predict(image, coarse[di, ki], ki)
-            move = np.linalg.norm(pred - coarse[di, ki], axis=1)
-            good = np.isfinite(move) & (move <= cfg.max_shift_px) & (spread < cfg.max_spread_px)
+            pred, _, good, q = self._look(image, coarse[di, ki], ki, cfg.max_shift_px)
             new[di[good], ki[good]] = pred[good]
-            quality[di[good], ki[good]] = np.clip(1.0 - spread[good] / cfg.max_spread_px, 1e-3, 1.0)
+            quality[di[good], ki[good]] = q[good]
         if cfg.complete and self.camera is not None:
             new, quality = self._complete(image, coarse, new, quality)
         return [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
@@ -204,28 +213,24 @@ class CropRefiner:
         """Second look at the one missing corner of each three-corner gate: the crop model at
         every P3P candidate (:func:`gatepose.runtime.complete.corner_candidates`); the
         candidate whose crop passes with the smallest spread wins."""
-        from gatepose.gate import GateModel
         from gatepose.runtime.complete import corner_candidates
 
         cfg = self.config
-        gm = self.gate_model or GateModel()
         gate, kind, at = [], [], []  # one row per candidate
         for i in range(len(new)):
             placed = quality[i] > 0
             if int(placed.sum()) != 3:
                 continue
             k = int(np.flatnonzero(~placed)[0])
-            for c in corner_candidates(new[i], k, self.camera, gm, hint_px=coarse[i, k]):
-                if self.camera.in_image(c[None])[0]:
-                    gate.append(i)
-                    kind.append(k)
-                    at.append(c)
+            cands = corner_candidates(new[i], k, self.camera, self.gate_model, hint_px=coarse[i, k])
+            for c in cands[self.camera.in_image(cands)]:
+                gate.append(i)
+                kind.append(k)
+                at.append(c)
         if not gate:
             return new, quality
         gate, kind, at = np.array(gate), np.array(kind), np.array(at)
-        pred, spread = self.predict(image, at, kind)
-        move = np.linalg.norm(pred - at, axis=1)
-        good = np.isfinite(move) & (move <= cfg.complete_max_shift_px) & (spread < cfg.max_spread_px)
+        pred, spread, good, q = self._look(image, at, kind, cfg.complete_max_shift_px)
         new, quality = new.copy(), quality.copy()
         for i in np.unique(gate):
             rows = np.flatnonzero(gate == i)  # candidates nearest the network's corner first
@@ -234,7 +239,7 @@ class CropRefiner:
             if len(ok):
                 j = ok[np.argmin(spread[ok])]
                 new[i, k] = pred[j]
-                quality[i, k] = float(np.clip(1.0 - spread[j] / cfg.max_spread_px, 1e-3, 1.0))
+                quality[i, k] = q[j]
             elif cfg.complete_fallback == "prediction":
                 new[i, k] = at[rows[0]]
                 quality[i, k] = PREDICTED_QUALITY
