@@ -4,6 +4,8 @@ on rendered gates (the ray-cast scenes of test_refine.py)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -64,14 +66,21 @@ def test_crops_outside_the_image_are_zero_padded():
     assert grey.shape == (1, 8, 8, 3)
 
 
-def _constant_model(path, u, v, spread, crop_px=16):
-    """An ONNX model that answers (u, v, spread) for every crop (the contract, no learning)."""
+def _constant_model(path, u, v, spread, crop_px=16, quality=None):
+    """An ONNX model that answers (u, v, spread[, quality]) for every crop (the contract, no
+    learning); with a quality, the sidecar names the fourth output like a trained one's."""
+    import json
+
     import onnx
     from onnx import TensorProto, helper
 
+    vals = [u, v, spread] + ([quality] if quality is not None else [])
     x = helper.make_tensor_value_info("crops", TensorProto.FLOAT, ["n", 3, crop_px, crop_px])
-    y = helper.make_tensor_value_info("corner", TensorProto.FLOAT, ["n", 3])
-    const = helper.make_tensor("c", TensorProto.FLOAT, [1, 3], [u, v, spread])
+    y = helper.make_tensor_value_info("corner", TensorProto.FLOAT, ["n", len(vals)])
+    const = helper.make_tensor("c", TensorProto.FLOAT, [1, len(vals)], vals)
+    if quality is not None:
+        Path(str(path) + ".json").write_text(json.dumps({"crop_px": crop_px,
+                                                         "outputs": ["u", "v", "spread_px", "quality"]}))
     nodes = [helper.make_node("ReduceMean", ["crops"], ["m"], axes=[1, 2, 3], keepdims=0),  # (n,)
              helper.make_node("Unsqueeze", ["m", "ax"], ["m1"]),  # (n, 1)
              helper.make_node("Mul", ["m1", "zero"], ["z"]),
@@ -103,6 +112,26 @@ def test_refiner_maps_model_output_back_per_corner(tmp_path):
     vague = CropRefiner(_constant_model(tmp_path / "v.onnx", 9.0, 9.0, 9.0))
     assert np.all(vague.refine(img, [det])[0].corner_quality == 0)
     assert ref.refine(img, []) == []
+
+
+@pytest.mark.parametrize("quality, moved", [(0.8, True), (0.5, True), (0.3, False)])
+def test_learned_quality_gates_the_corner(tmp_path, quality, moved):
+    """A model with a quality output: a corner moves only where the quality reaches
+    ``min_quality`` (0.5), and the quality becomes its corner_quality."""
+    model = _constant_model(tmp_path / "q.onnx", 8 + 2.0, 8 + 1.0, 1.0, quality=quality)
+    ref = CropRefiner(model)
+    assert ref.has_quality
+    img = np.zeros((100, 120, 3), np.uint8)
+    c = np.array([[30.0, 30.0], [80.0, 30.0], [80.0, 70.0], [30.0, 70.0]])
+    out = ref.refine(img, [Detection([20, 20, 90, 80], 0.9, c, np.ones(4))])[0]
+    if moved:
+        np.testing.assert_allclose(out.corners_px[0], [32, 31])
+        np.testing.assert_allclose(out.corner_quality, quality, rtol=1e-6)
+    else:
+        np.testing.assert_array_equal(out.corners_px, c)
+        assert np.all(out.corner_quality == 0)
+    pred, spread, q = ref.predict(img, np.zeros((0, 2)), np.zeros(0, int))
+    assert pred.shape == (0, 2) and q.shape == (0,)
 
 
 def test_refiner_errors(tmp_path):
@@ -162,8 +191,8 @@ def test_openvino_backend_agrees_with_onnx_runtime():
     img = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
     pts = rng.uniform(40, 400, (8, 2))
     kinds = np.arange(8) % 4
-    a, sa = CropRefiner().predict(img, pts, kinds)
-    b, sb = CropRefiner(backend="openvino", precision="f32").predict(img, pts, kinds)
+    a, sa, _ = CropRefiner().predict(img, pts, kinds)
+    b, sb, _ = CropRefiner(backend="openvino", precision="f32").predict(img, pts, kinds)
     np.testing.assert_allclose(b, a, atol=1e-3)
-    c, _ = CropRefiner(backend="openvino").predict(img, pts, kinds)  # bf16 on AMX CPUs
+    c, _, _ = CropRefiner(backend="openvino").predict(img, pts, kinds)  # bf16 on AMX CPUs
     assert np.abs(c - a).max() < 0.5

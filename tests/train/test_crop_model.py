@@ -5,6 +5,7 @@ CLI command runs."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ import pytest
 pytest.importorskip("torch")
 
 from gatepose.errors import ConfigError  # noqa: E402
-from gatepose.train.crop_model import CropTrainConfig, collect_corner_patches, train_crop_model  # noqa: E402
+from gatepose.train.crop_model import (  # noqa: E402
+    DETECTOR, LABEL, CropTrainConfig, collect_corner_patches, train_crop_model)
 
 TINY = CropTrainConfig(crop_px=32, margin_px=4, epochs=2, batch=16, max_corners=200, val_frac=0.2)
 
@@ -21,18 +23,90 @@ def test_patches_hold_the_corner_as_a_top_left(tiny_dataset):
     from gatepose.dataset.labels import read_labels
     from gatepose.dataset.yolo_yaml import dataset_images, label_path
 
-    patches, uv, groups = collect_corner_patches(tiny_dataset.yaml_path, "train", 24, progress=False)
+    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", 24, progress=False)
     n_corners = sum(int(np.sum(np.asarray(lab.visibility) >= 2))
                     for p in dataset_images(tiny_dataset.yaml_path, "train")[0]
                     for lab in read_labels(label_path(p), 128, 96))
-    assert len(patches) == len(uv) == len(groups) == n_corners
-    assert patches.shape[1:] == (24, 24, 3) and patches.dtype == np.uint8
+    assert len(sm) == len(sm.uv) == len(sm.group) == n_corners
+    assert np.all(sm.source == LABEL) and np.all(sm.visibility == 2)
+    assert sm.patches.shape[1:] == (24, 24, 3) and sm.patches.dtype == np.uint8
     # rounded corner at index 12, or 11 along a flipped axis (i -> 23 - i)
-    assert np.all(np.abs(uv - 11.5) <= 1.0)
+    assert np.all(np.abs(sm.uv - 11.5) <= 1.0)
     # drawn gates are dark frames on brighter noise: the opening's side (lower right of a
     # tl-looking corner) is brighter than the frame's (upper left) on average
-    q = patches.astype(float).mean(axis=(0, 3))
+    q = sm.patches.astype(float).mean(axis=(0, 3))
     assert q[14:20, 14:20].mean() > q[4:10, 4:10].mean()
+
+
+def test_detector_centred_crops_target_the_matched_label(tiny_dataset):
+    """A detector that reports every label shifted by (+5, -3) px plus one box matching
+    nothing: its crops are centred on the shifted corners and target the label's corner
+    (5 px left / 3 px down of the centre, mirrored by the flip), the stray box's have no
+    target."""
+    from gatepose.containers import Detection
+
+    class Shifted:
+        def __init__(self, labels):
+            self.labels = labels
+
+        def detect(self, img):
+            labs = self.labels.pop(0)
+            dets = [Detection(lab.box_xyxy, 0.9, lab.corners_px + [5.0, -3.0], np.ones(4)) for lab in labs]
+            return dets + [Detection([0, 0, 5, 5], 0.5, np.full((4, 2), 2.0), np.ones(4))]
+
+    from gatepose.dataset.labels import read_labels
+    from gatepose.dataset.yolo_yaml import dataset_images, label_path
+
+    order = np.random.default_rng(0).permutation(len(dataset_images(tiny_dataset.yaml_path, "train")[0]))
+    imgs = dataset_images(tiny_dataset.yaml_path, "train")[0]
+    labels = [read_labels(label_path(imgs[i]), 128, 96) for i in order]
+    n_img = len(labels)
+    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", 32, progress=False, detector=Shifted(labels))
+    det = sm.source == DETECTOR
+    n_label = int(np.sum(~det))
+    assert int(det.sum()) == n_label + 4 * n_img  # every label corner (in image) + the stray box
+    has = np.isfinite(sm.uv[:, 0]) & det
+    assert int(has.sum()) == n_label and np.all(sm.visibility[det & ~has] == 0)
+    # the shifted centre is rounded to patch index 16, so the label sits at 16 + (-5, +3)
+    # + (rounding, within 0.5 px) before the flip, at 31 - that along a flipped axis:
+    # 4..5 px from the patch centre 15.5 in x, 3..4 px in y, whatever the flip
+    d = np.abs(sm.uv[has] - 15.5)
+    assert np.all((d[:, 0] >= 4 - 1e-9) & (d[:, 0] <= 5 + 1e-9) & (d[:, 1] >= 3 - 1e-9) & (d[:, 1] <= 4 + 1e-9))
+
+
+def test_quality_head_learns_where_the_corner_is_missing():
+    """On crops that either hold a bright tl-corner or are blank, a short run separates
+    them: quality high on corners, low on blanks (the head's job at run time)."""
+    import torch
+
+    from gatepose.train.crop_model import _build_net, _loss
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    cfg = CropTrainConfig(crop_px=32, margin_px=0, quality_px=3.0)
+    net = _build_net(32)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+
+    def batch(n):
+        x = rng.uniform(0.3, 0.4, (n, 3, 32, 32)).astype(np.float32)
+        y = np.full((n, 2), np.nan, np.float32)
+        for i in range(n // 2):
+            u, v = rng.integers(8, 24, 2)
+            x[i, :, v:, u:] = 0.9
+            y[i] = u - 0.5, v - 0.5
+        return x, y
+
+    for _ in range(150):
+        loss, _ = _loss(net, *batch(32), cfg)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    net.eval()
+    x, y = batch(64)
+    with torch.no_grad():
+        out = net(torch.from_numpy(x)).numpy()
+    assert out.shape == (64, 4) and np.all((out[:, 3] >= 0) & (out[:, 3] <= 1))
+    assert out[:32, 3].mean() > 0.7 > 0.3 > out[32:, 3].mean()
 
 
 def test_train_export_parity_and_resume(tiny_dataset, tmp_path):
@@ -56,7 +130,8 @@ def test_train_export_parity_and_resume(tiny_dataset, tmp_path):
         ref = net(torch.from_numpy(x)).numpy()
     got = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"]).run(None, {"crops": x})[0]
     np.testing.assert_allclose(got, ref, atol=1e-4)
-    assert np.all((got[:, :2] >= 0) & (got[:, :2] <= 31)) and np.all(got[:, 2] > 0)
+    assert got.shape == (5, 4) and np.all((got[:, :2] >= 0) & (got[:, :2] <= 31)) and np.all(got[:, 2] > 0)
+    assert np.all((got[:, 3] >= 0) & (got[:, 3] <= 1)) and meta["outputs"][3] == "quality"
     # a re-run with the same config resumes after the last epoch: same history, same model
     again = train_crop_model(tiny_dataset.yaml_path, out, TINY, progress=False)
     assert again.history == res.history
@@ -70,7 +145,9 @@ def test_deterministic_for_a_seed(tiny_dataset, tmp_path):
     assert a.history == b.history
 
 
-@pytest.mark.parametrize("kwargs, match", [({"crop_px": 30}, "multiple of 8"), ({"epochs": 0}, "epochs")])
+@pytest.mark.parametrize("kwargs, match", [({"crop_px": 30}, "multiple of 8"), ({"epochs": 0}, "epochs"),
+                                           ({"tail_frac": 1.5}, "tail_frac"), ({"min_visibility": 0}, "min_visibility"),
+                                           ({"quality_px": 0.0}, "quality_px")])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         CropTrainConfig(**kwargs)
@@ -81,14 +158,13 @@ def test_cli_train_crop_and_val_with_it(tiny_dataset, tmp_path, capsys):
 
     out = tmp_path / "c.onnx"
     rc = main(["train-crop", "--data", str(tiny_dataset.yaml_path), "--out", str(out), "--epochs", "1",
-               "--max-corners", "100", "--batch", "16", "--json"])
+               "--max-corners", "100", "--batch", "16", "--detector",
+               str(Path(__file__).resolve().parents[1] / "data" / "tiny-pose.onnx"), "--json"])
     assert rc == 0 and out.is_file()
     d = json.loads(capsys.readouterr().out)
     assert d["epochs"] == 1 and d["onnx_path"] == str(out)
     assert main(["train-crop", "--data", str(tiny_dataset.yaml_path), "--out", str(tmp_path / "c.pt")]) == 3
     capsys.readouterr()
-    from pathlib import Path
-
     model = Path(__file__).resolve().parents[1] / "data" / "tiny-pose.onnx"
     rc = main(["val", "--model", str(model), "--data", str(tiny_dataset.yaml_path), "--refine", "crop",
                "--crop-model", str(out), "--json"])

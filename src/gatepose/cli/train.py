@@ -38,6 +38,9 @@ def register(subparsers) -> None:
     c.add_argument("--max-corners", type=int, default=None, help="corners used (default 24000)")
     c.add_argument("--batch", type=int, default=None, help="batch size (default 128)")
     c.add_argument("--seed", type=int, default=None, help="seed (default 0)")
+    c.add_argument("--detector", default=None,
+                   help="a pose .onnx whose corners on the training images are extra crops "
+                        "(the network's real errors; the committed model's recipe)")
     add_output_flags(c)
     c.set_defaults(func=_run_crop)
 
@@ -59,7 +62,8 @@ def _run_crop(args) -> int:
     from gatepose.train.crop_model import CropTrainConfig, train_crop_model
 
     over = {k: v for k, v in (("epochs", args.epochs), ("max_corners", args.max_corners),
-                               ("batch", args.batch), ("seed", args.seed)) if v is not None}
+                               ("batch", args.batch), ("seed", args.seed),
+                               ("detector", args.detector)) if v is not None}
     result = train_crop_model(args.data, args.out, replace(CropTrainConfig(), **over))
     emit(result, args)
     return 0

@@ -14,8 +14,10 @@ left-right, br both ways, bl top-bottom (the opening then always lies to the low
 right). The flips are exact, so one network serves all four corners.
 
 Model file contract: input ``crops`` (N, 3, S, S) float32 BGR / 255, output ``corner``
-(N, 3): the corner's (u, v) in crop pixels (pixel centres at integers) and the spread
-(px, the heatmap's standard deviation: small = confident). A JSON sidecar
+(N, 3) or (N, 4): the corner's (u, v) in crop pixels (pixel centres at integers), the
+spread (px, the heatmap's standard deviation: small = confident) and, from the models of
+2026-12-17 on, a learned quality (the probability that the corner is within ~2 px of the
+truth; trained on crops with no corner and occluded ones too). A JSON sidecar
 ``<model>.json`` holds ``crop_px`` and the training record.
 """
 
@@ -109,6 +111,8 @@ class CropRefineConfig:
     Attributes:
         max_shift_px: a corner moves at most this far from the network's (else coarse kept).
         max_spread_px: the heatmap's spread must be under this (else coarse kept).
+        min_quality: with a model that outputs a learned quality (4 columns), it must be at
+            least this (else coarse kept); it is then the corner's ``corner_quality``.
         min_corner_conf: corners whose pose-head visibility score is below this keep
             their coarse position (outside the image, occluded).
         complete: a gate with exactly three placed corners gets its fourth predicted from
@@ -122,6 +126,7 @@ class CropRefineConfig:
 
     max_shift_px: float = 16.0
     max_spread_px: float = 6.0
+    min_quality: float = 0.5
     min_corner_conf: float = 0.3
     complete: bool = False
     complete_max_shift_px: float = 8.0
@@ -159,6 +164,7 @@ class CropRefiner:
         self.backend = open_backend(path, backend or "ort", threads=threads, precision=precision)
         hw = self.backend.input_hw
         self.crop_px = int(self.metadata.get("crop_px") or (hw[0] if hw else 64))
+        self.has_quality = len(self.metadata.get("outputs", ())) > 3
         self.path = path
         self.config = config or CropRefineConfig()
         # completion needs the geometry; without a camera the refiner places corners only
@@ -166,24 +172,31 @@ class CropRefiner:
         self.gate_model = gate_model or GateModel()
 
     def predict(self, image: np.ndarray, corners_px: np.ndarray, corner_index: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Crop-model corners for points ``corners_px`` (N, 2) of kinds ``corner_index`` (N,):
-        ``(corners_px (N, 2), spread_px (N,))`` in image pixels."""
+        ``(corners_px (N, 2), spread_px (N,), quality (N,) or None)`` in image pixels; the
+        quality is None for a model without a quality output."""
         crops, origin = corner_crops(image, corners_px, corner_index, self.crop_px)
         if len(crops) == 0:
-            return np.zeros((0, 2)), np.zeros(0)
+            return np.zeros((0, 2)), np.zeros(0), (np.zeros(0) if self.has_quality else None)
         x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
         out = np.asarray(self.backend.run(x))
-        return uncrop(out[:, :2], origin, corner_index, self.crop_px), out[:, 2].astype(float)
+        q = out[:, 3].astype(float) if out.shape[1] > 3 else None
+        return uncrop(out[:, :2], origin, corner_index, self.crop_px), out[:, 2].astype(float), q
 
     def _look(self, image: np.ndarray, at_px: np.ndarray, corner_index: np.ndarray, max_move_px: float):
         """The crop model at ``at_px`` (N, 2): ``(corners_px (N, 2), spread_px (N,), passes (N,)
-        bool, quality (N,))``; a corner passes when it moved at most ``max_move_px`` and its
-        spread is under the config's limit."""
-        pred, spread = self.predict(image, at_px, corner_index)
+        bool, quality (N,))``; a corner passes when it moved at most ``max_move_px``, its
+        spread is under the config's limit and its learned quality (where the model has
+        one) is at least ``min_quality``."""
+        pred, spread, learned = self.predict(image, at_px, corner_index)
         move = np.linalg.norm(pred - at_px, axis=1)
         passes = np.isfinite(move) & (move <= max_move_px) & (spread < self.config.max_spread_px)
-        quality = np.clip(1.0 - spread / self.config.max_spread_px, 1e-3, 1.0)
+        if learned is None:
+            quality = np.clip(1.0 - spread / self.config.max_spread_px, 1e-3, 1.0)
+        else:
+            passes &= learned >= self.config.min_quality
+            quality = np.clip(learned, 1e-3, 1.0)
         return pred, spread, passes, quality
 
     def refine(self, image: np.ndarray, detections) -> list[Detection]:

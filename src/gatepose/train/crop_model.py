@@ -1,18 +1,27 @@
 """Training of the learned corner refiner (:mod:`gatepose.runtime.refine_crop`), with torch.
 
-Data: every visible corner (visibility 2) of a dataset YAML's ``train`` split. Around
-each, a ``crop_px + 2 * margin_px`` patch of the full-resolution image is cut once
-(flipped so the corner looks like a top-left one); every epoch a ``crop_px`` window is
-taken from it at a random shift (Gaussian, ``shift_sigma_px``, clipped to ``margin_px``:
-the pose network's corners are ~6 px off at imgsz 224) with brightness, contrast and
-noise jitter, and the network learns the corner's position in the window. A held-out
-fraction of the corners (whole images, seeded) measures the error each epoch.
+Samples: crops of the full-resolution images of a dataset YAML's ``train`` split, each a
+``crop_px + 2 * margin_px`` patch cut once (flipped so its corner looks like a top-left
+one) and shown as a ``crop_px`` window at a fresh random shift every epoch, with
+brightness, contrast and noise jitter. Two kinds of crop centre:
+
+- **label-centred**: every labelled corner with visibility >= ``min_visibility`` (1 also
+  takes occluded corners, whose position is known from MoCap), shifted by a Gaussian
+  (``shift_sigma_px``) or, for a ``tail_frac`` of them, uniformly up to ``margin_px``;
+- **detector-centred** (with ``detector``, a pose ``.onnx``): the corners the network
+  itself reports on the training images, so the crop model sees the network's real
+  errors, its gross ones included, and crops that hold no corner of that kind at all
+  (a false detection, a corner outside the image, a corner outside the window).
+
+The network learns the corner's position in the window (L1, where the corner lies in the
+window) and a **quality** logit: will its position be within ``quality_px`` of the label
+(binary cross-entropy against its own current error)? That is what lets the runtime keep
+the network's corner where the crop holds no corner or an occluded one.
 
 Network: 6 convolutions (two stride-2, then dilated ones: a ~60 px receptive field), a
 1-channel heatmap at 1/4 resolution and a soft-argmax (the expected position under the
-heatmap's softmax, so the corner is sub-pixel and the loss is a plain L1 on pixels). The
-output also carries the heatmap's spread (px) as a confidence. ~60 k parameters,
-~20 MMAC per corner.
+heatmap's softmax, so the corner is sub-pixel), the heatmap's spread (px), and the
+quality head on pooled features. ~60 k parameters, ~20 MMAC per corner.
 
 Deterministic for a seed (CPU), resumable (``last.pt`` after every epoch, atomic), and
 exported to ONNX with a JSON sidecar (crop size, data, seed, epochs, measured errors).
@@ -31,18 +40,31 @@ import numpy as np
 from gatepose.atomic import atomic_path, atomic_write_text
 from gatepose.errors import ConfigError, InputError
 
-__all__ = ["CropTrainConfig", "CropTrainResult", "collect_corner_patches", "train_crop_model"]
+__all__ = ["CropSamples", "CropTrainConfig", "CropTrainResult", "collect_corner_patches", "train_crop_model"]
 
 log = logging.getLogger(__name__)
+
+#: sample source codes in :attr:`CropSamples.source`
+LABEL, DETECTOR = 0, 1
 
 
 @dataclass(frozen=True)
 class CropTrainConfig:
-    """Crop-model training settings (defaults: the committed model, models/README.md)."""
+    """Crop-model training settings (defaults: the committed model, models/README.md).
+
+    ``detector``: a pose ``.onnx`` whose corners on the training images are extra crop
+    centres (None: label-centred crops only, the 2026-12-14 model's recipe).
+    ``quality_px``: the quality head's target is "position error under this".
+    """
 
     crop_px: int = 64
-    margin_px: int = 16
+    margin_px: int = 24
     shift_sigma_px: float = 6.0
+    tail_frac: float = 0.25
+    detector: str | None = None
+    detector_shift_sigma_px: float = 2.0
+    quality_px: float = 2.0
+    quality_weight: float = 1.0
     epochs: int = 12
     batch: int = 128
     lr: float = 2e-3
@@ -51,18 +73,30 @@ class CropTrainConfig:
     val_frac: float = 0.05
     seed: int = 0
     threads: int = 2
-    min_visibility: int = 2
+    min_visibility: int = 1
 
     def __post_init__(self) -> None:
         if self.crop_px % 8 or self.crop_px < 32:
             raise ConfigError(f"crop_px must be a multiple of 8 and >= 32, got {self.crop_px}")
         if self.margin_px < 0 or self.epochs < 1 or self.batch < 1:
             raise ConfigError("margin_px >= 0, epochs >= 1 and batch >= 1 are required")
+        if not 0.0 <= self.tail_frac <= 1.0:
+            raise ConfigError(f"tail_frac must be in [0, 1], got {self.tail_frac}")
+        if self.min_visibility not in (1, 2):
+            raise ConfigError(f"min_visibility must be 1 (occluded corners too) or 2, got {self.min_visibility}")
+        if self.quality_px <= 0:
+            raise ConfigError(f"quality_px must be > 0, got {self.quality_px}")
 
 
 @dataclass
 class CropTrainResult:
-    """What :func:`train_crop_model` trained, wrote and measured."""
+    """What :func:`train_crop_model` trained, wrote and measured.
+
+    ``val_*``: held-out label-centred visible corners (Gaussian start shift).
+    ``det_*``: held-out detector-centred crops: the fraction the quality head accepts,
+    the accepted ones' median error and the fraction of accepted ones > 3 px off or
+    with no corner (NaN without a detector).
+    """
 
     onnx_path: Path
     n_train: int
@@ -72,6 +106,10 @@ class CropTrainResult:
     val_p90_px: float
     val_coarse_median_px: float
     seconds: float
+    n_detector: int = 0
+    det_accept_frac: float = float("nan")
+    det_accepted_median_px: float = float("nan")
+    det_accepted_bad_frac: float = float("nan")
     history: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -80,20 +118,72 @@ class CropTrainResult:
         return d
 
     def summary(self) -> str:
-        return (f"crop model -> {self.onnx_path}: {self.n_train} train / {self.n_val} val corners, "
-                f"{self.epochs} epochs, val corner error median {self.val_median_px:.2f} px, "
-                f"p90 {self.val_p90_px:.2f} px (shifted start: median {self.val_coarse_median_px:.2f} px) "
-                f"[{self.seconds:.0f} s]")
+        s = (f"crop model -> {self.onnx_path}: {self.n_train} train / {self.n_val} val crops, "
+             f"{self.epochs} epochs, val corner error median {self.val_median_px:.2f} px, "
+             f"p90 {self.val_p90_px:.2f} px (shifted start: median {self.val_coarse_median_px:.2f} px)")
+        if self.n_detector:
+            s += (f"; detector crops: {100 * self.det_accept_frac:.0f}% accepted, median "
+                  f"{self.det_accepted_median_px:.2f} px, {100 * self.det_accepted_bad_frac:.1f}% of them bad")
+        return s + f" [{self.seconds:.0f} s]"
+
+
+@dataclass
+class CropSamples:
+    """Training crops: ``patches`` (N, P, P, 3) uint8 flipped to look like tl corners,
+    ``uv`` (N, 2) the labelled corner in patch pixels (NaN: no corner of that kind),
+    ``visibility`` (N,) its label visibility (0 with no corner), ``source`` (N,)
+    :data:`LABEL` or :data:`DETECTOR`, ``group`` (N,) the image index."""
+
+    patches: np.ndarray
+    uv: np.ndarray
+    visibility: np.ndarray
+    source: np.ndarray
+    group: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.patches)
+        if self.patches.ndim != 4 or self.uv.shape != (n, 2) or not (
+                len(self.visibility) == len(self.source) == len(self.group) == n):
+            raise ValueError("CropSamples: patches (N, P, P, 3), uv (N, 2) and (N,) visibility, source, group")
+
+    def __len__(self) -> int:
+        return len(self.patches)
+
+
+def _match_detections(det_boxes: np.ndarray, gt_boxes: np.ndarray, min_iou: float = 0.5) -> np.ndarray:
+    """Greedy box matching: (D,) index of each detection's label (-1: none), best IoU first."""
+    D, G = len(det_boxes), len(gt_boxes)
+    out = np.full(D, -1)
+    if not D or not G:
+        return out
+    a, b = det_boxes[:, None], gt_boxes[None]
+    iw = np.clip(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0, None)
+    ih = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0, None)
+    inter = iw * ih
+    area = lambda x: (x[..., 2] - x[..., 0]) * (x[..., 3] - x[..., 1])  # noqa: E731
+    iou = inter / np.maximum(area(a) + area(b) - inter, 1e-9)
+    taken = np.zeros(G, bool)
+    for d, g in zip(*np.unravel_index(np.argsort(-iou, axis=None), iou.shape)):
+        if iou[d, g] < min_iou:
+            break
+        if out[d] < 0 and not taken[g]:
+            out[d], taken[g] = g, True
+    return out
 
 
 def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px: int = 96,
                            max_corners: int | None = None, min_visibility: int = 2, seed: int = 0,
-                           progress: bool = True):
-    """Patches around the labelled corners of a dataset split.
+                           progress: bool = True, detector=None, min_corner_conf: float = 0.3) -> CropSamples:
+    """Crops around the labelled corners of a dataset split (and the detector's corners).
 
-    Returns ``patches`` (N, P, P, 3) uint8 (each flipped to look like a tl corner),
-    ``uv`` (N, 2) the corner in patch pixels, ``group`` (N,) the image index (for a split
-    by image). With ``max_corners`` a seeded random subset of the images is used.
+    Label-centred samples: every corner with visibility >= ``min_visibility``, the patch
+    centred on its rounded position. With ``detector`` (a
+    :class:`gatepose.runtime.detector.GateDetector`): one more sample per in-image corner
+    of each detection whose corner confidence is at least ``min_corner_conf`` (the
+    runtime's rule), centred on the detected corner; its target is the same corner of
+    the label the detection's box matches (IoU >= 0.5), NaN where there is none or that
+    corner lies outside the image. With ``max_corners`` a seeded random subset of the
+    images is used (label-centred samples counted).
     """
     import cv2
     from tqdm import tqdm
@@ -104,7 +194,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px
 
     images, _ = dataset_images(data_yaml, split)
     order = np.random.default_rng(seed).permutation(len(images))
-    patches, uvs, groups = [], [], []
+    parts: list[tuple] = []
     n = 0
     for gi in tqdm(order, desc="corner patches", unit="img", disable=not progress or None, leave=False):
         path = images[gi]
@@ -115,26 +205,44 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px
         if img is None:
             raise InputError(f"{path}: cannot read image")
         H, W = img.shape[:2]
-        cs, ks = [], []
-        for lab in read_labels(lp, W, H):
+        labels = read_labels(lp, W, H)
+        centres, targets, kinds, vis, src = [], [], [], [], []
+        for lab in labels:
             c = np.asarray(lab.corners_px, float)
             for k in range(4):
                 if int(lab.visibility[k]) >= min_visibility:
-                    cs.append(c[k])
-                    ks.append(k)
-        if not cs:
-            continue
-        cs, ks = np.asarray(cs), np.asarray(ks)
-        crops, origin = corner_crops(img, cs, ks, patch_px)
-        patches.append(crops)
-        uvs.append(to_crop(cs, origin, ks, patch_px))
-        groups.append(np.full(len(cs), gi))
-        n += len(cs)
+                    centres.append(c[k])
+                    targets.append(c[k])
+                    kinds.append(k)
+                    vis.append(int(lab.visibility[k]))
+                    src.append(LABEL)
+        n += len(centres)
+        if detector is not None:
+            dets = detector.detect(img)
+            gt_boxes = np.array([np.asarray(lab.box_xyxy, float) for lab in labels]).reshape(-1, 4)
+            match = _match_detections(np.array([d.box_xyxy for d in dets]).reshape(-1, 4), gt_boxes)
+            for d, g in zip(dets, match):
+                for k in range(4):
+                    p = np.asarray(d.corners_px[k], float)
+                    if not (np.all(np.isfinite(p)) and 0 <= p[0] <= W - 1 and 0 <= p[1] <= H - 1
+                            and float(d.corner_conf[k]) >= min_corner_conf):
+                        continue
+                    v = int(labels[g].visibility[k]) if g >= 0 else 0
+                    centres.append(p)
+                    targets.append(np.asarray(labels[g].corners_px[k], float) if v > 0 else np.full(2, np.nan))
+                    kinds.append(k)
+                    vis.append(v)
+                    src.append(DETECTOR)
+        if centres:
+            cs, ks = np.asarray(centres), np.asarray(kinds)
+            crops, origin = corner_crops(img, cs, ks, patch_px)
+            parts.append((crops, to_crop(np.asarray(targets), origin, ks, patch_px), np.asarray(vis),
+                          np.asarray(src), np.full(len(cs), gi)))
         if max_corners is not None and n >= max_corners:
             break
-    if not patches:
+    if not parts or n == 0:
         raise InputError(f"{data_yaml}: no corners with visibility >= {min_visibility} in split '{split}'")
-    return np.concatenate(patches), np.concatenate(uvs), np.concatenate(groups)
+    return CropSamples(*(np.concatenate([p[i] for p in parts]) for i in range(5)))
 
 
 def _build_net(crop_px: int):
@@ -146,13 +254,17 @@ def _build_net(crop_px: int):
                              nn.BatchNorm2d(co), nn.ReLU(inplace=True))
 
     class CornerNet(nn.Module):
-        """(N, 3, S, S) in [0, 1] -> (N, 3): corner (u, v) in crop pixels and spread (px)."""
+        """(N, 3, S, S) in [0, 1] -> (N, 4): corner (u, v) in crop pixels, spread (px) and
+        quality (probability that the corner is within ``quality_px``)."""
 
         def __init__(self, s: int):
             super().__init__()
             self.body = nn.Sequential(block(3, 16, 2), block(16, 32), block(32, 32, 2), block(32, 64),
                                       block(64, 64, dil=2), block(64, 64, dil=4))
             self.head = nn.Conv2d(64, 1, 1)
+            self.qfeat = nn.Sequential(nn.Conv2d(64, 16, 1), nn.ReLU(inplace=True))
+            # pooled features (mean, max), the log spread and the heatmap's peak -> logit
+            self.qhead = nn.Linear(34, 1)
             h = s // 4
             # heatmap cell centres in crop pixels (pixel centres at integers): cell j covers
             # pixels 4j .. 4j + 3, centre 4j + 1.5
@@ -160,24 +272,48 @@ def _build_net(crop_px: int):
             self.register_buffer("cx", c.view(1, 1, h))
             self.register_buffer("cy", c.view(1, h, 1))
 
-        def forward(self, x):
-            z = self.head(self.body(x - 0.5))[:, 0]  # (N, h, h)
+        def forward_logit(self, x):
+            f = self.body(x - 0.5)
+            z = self.head(f)[:, 0]  # (N, h, h)
             n, h, w = z.shape
-            p = torch.softmax(z.reshape(n, -1), dim=1).reshape(n, h, w)
+            p = torch.softmax(z.reshape(n, -1), dim=1)
+            peak = p.max(dim=1, keepdim=True).values
+            p = p.reshape(n, h, w)
             u = (p * self.cx).sum(dim=(1, 2))
             v = (p * self.cy).sum(dim=(1, 2))
             var = (p * ((self.cx - u.view(n, 1, 1)) ** 2 + (self.cy - v.view(n, 1, 1)) ** 2)).sum(dim=(1, 2))
-            return torch.stack([u, v, torch.sqrt(var + 1e-6)], dim=1)
+            spread = torch.sqrt(var + 1e-6)
+            q = self.qfeat(f)
+            qin = torch.cat([q.mean(dim=(2, 3)), q.amax(dim=(2, 3)), torch.log(spread).view(n, 1), peak], dim=1)
+            return torch.stack([u, v, spread], dim=1), self.qhead(qin)[:, 0]
+
+        def forward(self, x):
+            out, logit = self.forward_logit(x)
+            return torch.cat([out, torch.sigmoid(logit).view(-1, 1)], dim=1)
 
     return CornerNet(crop_px)
 
 
-def _windows(patches, uv, cfg: CropTrainConfig, rng: np.random.Generator, augment: bool):
-    """Random-shift windows (N, S, S, 3) uint8 -> float (N, 3, S, S) and targets (N, 2)."""
+def _shifts(source: np.ndarray, cfg: CropTrainConfig, rng: np.random.Generator) -> np.ndarray:
+    """(N, 2) int window shifts: label crops Gaussian or (``tail_frac``) uniform, detector
+    crops a small Gaussian (their centre already carries the network's error)."""
+    n, m = len(source), cfg.margin_px
+    if not m:
+        return np.zeros((n, 2), int)
+    g = rng.normal(0, cfg.shift_sigma_px, (n, 2))
+    tail = rng.random(n) < cfg.tail_frac
+    uni = rng.uniform(-m, m, (n, 2))
+    det = rng.normal(0, cfg.detector_shift_sigma_px, (n, 2))
+    sh = np.where((source == DETECTOR)[:, None], det, np.where(tail[:, None], uni, g))
+    return np.clip(np.round(sh), -m, m).astype(int)
+
+
+def _windows(patches, uv, shifts, cfg: CropTrainConfig, rng: np.random.Generator, augment: bool):
+    """Windows of ``patches`` (N, P, P, 3) at ``shifts`` (N, 2) -> float (N, 3, S, S) and
+    targets (N, 2) in window pixels (NaN where there is no corner)."""
     S, m = cfg.crop_px, cfg.margin_px
     n = len(patches)
-    sh = np.clip(np.round(rng.normal(0, cfg.shift_sigma_px, (n, 2))), -m, m).astype(int) if m else np.zeros((n, 2), int)
-    o = m + sh  # window origin in the patch (the patch centre is the corner)
+    o = m + shifts  # window origin in the patch (the patch centre is the crop centre)
     idx = np.arange(S)
     rows = (o[:, 1, None] + idx[None])[:, :, None]
     cols = (o[:, 0, None] + idx[None])[:, None, :]
@@ -188,6 +324,25 @@ def _windows(patches, uv, cfg: CropTrainConfig, rng: np.random.Generator, augmen
         noise = rng.uniform(0.0, 0.02, (n, 1, 1, 1)).astype(np.float32)
         win = np.clip(win * gain + bias + noise * rng.standard_normal(win.shape).astype(np.float32), 0.0, 1.0)
     return np.ascontiguousarray(win.transpose(0, 3, 1, 2)), (uv - o).astype(np.float32)
+
+
+def _in_window(y: np.ndarray, crop_px: int) -> np.ndarray:
+    """(N,) bool: target (N, 2) exists and lies in the window."""
+    return np.all(np.isfinite(y) & (y >= 0) & (y <= crop_px - 1), axis=1)
+
+
+def _loss(net, x, y, cfg: CropTrainConfig):
+    import torch
+    import torch.nn.functional as F
+
+    out, logit = net.forward_logit(torch.from_numpy(x))
+    has = torch.from_numpy(_in_window(y, cfg.crop_px))
+    yt = torch.from_numpy(np.nan_to_num(y))
+    err = torch.linalg.norm(out[:, :2] - yt, dim=1)
+    l_pos = F.l1_loss(out[has, :2], yt[has]) if bool(has.any()) else out.sum() * 0.0
+    good = (has & (err.detach() < cfg.quality_px)).float()
+    l_q = F.binary_cross_entropy_with_logits(logit, good)
+    return l_pos + cfg.quality_weight * l_q, float(l_pos.detach())
 
 
 def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig | None = None,
@@ -203,22 +358,38 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
     out = Path(out)
     if out.suffix != ".onnx":
         raise ConfigError(f"{out}: the crop model is written as .onnx")
+    detector = None
+    if cfg.detector is not None:
+        from gatepose.runtime.detector import GateDetector
+
+        if not Path(cfg.detector).is_file():
+            raise InputError(f"{cfg.detector}: detector model not found")
+        detector = GateDetector(cfg.detector, threads=cfg.threads)
     run_dir = out.with_suffix(".run")
     run_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     P = cfg.crop_px + 2 * cfg.margin_px
-    patches, uv, groups = collect_corner_patches(data, "train", P, cfg.max_corners, cfg.min_visibility,
-                                                 cfg.seed, progress)
+    sm = collect_corner_patches(data, "train", P, cfg.max_corners, cfg.min_visibility, cfg.seed, progress,
+                                detector=detector)
     rng = np.random.default_rng(cfg.seed)
-    ug = np.unique(groups)
-    val_g = set(rng.choice(ug, max(1, int(round(cfg.val_frac * len(ug)))), replace=False).tolist())
-    is_val = np.array([g in val_g for g in groups])
+    ug = np.unique(sm.group)
+    val_g = rng.choice(ug, max(1, int(round(cfg.val_frac * len(ug)))), replace=False)
+    is_val = np.isin(sm.group, val_g)
     tr, va = np.flatnonzero(~is_val), np.flatnonzero(is_val)
-    log.info("crop model: %d train / %d val corners", len(tr), len(va))
-    # a fixed validation set: one seeded shift per corner, no jitter
-    xv, yv = _windows(patches[va], uv[va], cfg, np.random.default_rng(cfg.seed + 1), augment=False)
+    log.info("crop model: %d train / %d val crops (%d detector-centred)", len(tr), len(va),
+             int(np.sum(sm.source == DETECTOR)))
+    # fixed validation sets, no jitter: visible label corners at a Gaussian shift (the
+    # 2026-12-14 model's measure), and the detector's crops as they come
+    vrng = np.random.default_rng(cfg.seed + 1)
+    vl = va[(sm.source[va] == LABEL) & (sm.visibility[va] == 2)]
+    if len(vl) == 0:
+        raise InputError(f"{data}: no visible corners in the held-out images")
+    gauss = CropTrainConfig(**{**asdict(cfg), "tail_frac": 0.0})
+    xv, yv = _windows(sm.patches[vl], sm.uv[vl], _shifts(sm.source[vl], gauss, vrng), cfg, vrng, augment=False)
+    vd = va[sm.source[va] == DETECTOR]
+    xd, yd = _windows(sm.patches[vd], sm.uv[vd], np.zeros((len(vd), 2), int), cfg, vrng, augment=False)
     net = _build_net(cfg.crop_px)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = int(np.ceil(len(tr) / cfg.batch))
@@ -246,36 +417,42 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
                    leave=False)
         for b in bar:
             ib = perm[b * cfg.batch:(b + 1) * cfg.batch]
-            x, y = _windows(patches[ib], uv[ib], cfg, erng, augment=True)
-            pred = net(torch.from_numpy(x))
-            loss = torch.nn.functional.l1_loss(pred[:, :2], torch.from_numpy(y))
+            x, y = _windows(sm.patches[ib], sm.uv[ib], _shifts(sm.source[ib], cfg, erng), cfg, erng, augment=True)
+            loss, l_pos = _loss(net, x, y, cfg)
             opt.zero_grad()
             loss.backward()
             opt.step()
             sched.step()
-            tot += float(loss.detach()) * len(ib)
+            tot += l_pos * len(ib)
             cnt += len(ib)
-        err = _evaluate(net, xv, yv)
+        err = _evaluate(net, xv, yv)[0]
         history.append({"epoch": epoch + 1, "train_l1_px": tot / max(cnt, 1), "val_median_px": float(np.median(err)),
-                        "val_p90_px": float(np.percentile(err, 90))})
+                        "val_p90_px": float(np.percentile(err, 90)), **_detector_stats(net, xd, yd, cfg)})
         log.info("crop epoch %d: %s", epoch + 1, history[-1])
         with atomic_path(ckpt) as tmp:
             torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
                         "epoch": epoch + 1, "history": history, "config": asdict(cfg)}, tmp)
-    err = _evaluate(net, xv, yv)
+    err = _evaluate(net, xv, yv)[0]
     coarse = np.linalg.norm(yv - (cfg.crop_px // 2), axis=1)  # the window's centre = the shifted start
+    ds = _detector_stats(net, xd, yd, cfg)
     _export(net, cfg.crop_px, out)
     res = CropTrainResult(out, len(tr), len(va), cfg.epochs, float(np.median(err)), float(np.percentile(err, 90)),
-                          float(np.median(coarse)), time.perf_counter() - t0, history)
-    meta = {"crop_px": cfg.crop_px, "config": asdict(cfg), "data": str(data), "trained": time.strftime("%Y-%m-%d"),
+                          float(np.median(coarse)), time.perf_counter() - t0, n_detector=int(np.sum(sm.source == DETECTOR)),
+                          det_accept_frac=ds.get("det_accept_frac", float("nan")),
+                          det_accepted_median_px=ds.get("det_accepted_median_px", float("nan")),
+                          det_accepted_bad_frac=ds.get("det_accepted_bad_frac", float("nan")), history=history)
+    meta = {"crop_px": cfg.crop_px, "outputs": ["u", "v", "spread_px", "quality"], "config": asdict(cfg),
+            "data": str(data), "trained": time.strftime("%Y-%m-%d"),
             "metrics": {"val_median_px": res.val_median_px, "val_p90_px": res.val_p90_px,
                         "val_shifted_start_median_px": res.val_coarse_median_px,
-                        "n_train": len(tr), "n_val": len(va)}, "history": history}
+                        "n_train": len(tr), "n_val": len(va), "n_detector": res.n_detector, **ds},
+            "history": history}
     atomic_write_text(out.with_suffix(out.suffix + ".json"), json.dumps(meta, indent=2) + "\n")
     return res
 
 
-def _evaluate(net, x: np.ndarray, y: np.ndarray, batch: int = 512) -> np.ndarray:
+def _evaluate(net, x: np.ndarray, y: np.ndarray, batch: int = 512) -> tuple[np.ndarray, np.ndarray]:
+    """(position error (N,) px (NaN where no target), quality (N,)) on windows ``x``."""
     import torch
 
     net.eval()
@@ -283,8 +460,23 @@ def _evaluate(net, x: np.ndarray, y: np.ndarray, batch: int = 512) -> np.ndarray
     with torch.no_grad():
         for i in range(0, len(x), batch):
             outs.append(net(torch.from_numpy(x[i:i + batch])).numpy())
-    p = np.concatenate(outs) if outs else np.zeros((0, 3))
-    return np.linalg.norm(p[:, :2] - y, axis=1)
+    p = np.concatenate(outs) if outs else np.zeros((0, 4))
+    return np.linalg.norm(p[:, :2] - y, axis=1), p[:, 3]
+
+
+def _detector_stats(net, x: np.ndarray, y: np.ndarray, cfg: CropTrainConfig) -> dict:
+    """Held-out detector crops: accepted fraction (quality >= 0.5), the accepted ones'
+    median error and their fraction > 3 px off or with no corner; start median error."""
+    if len(x) == 0:
+        return {}
+    err, q = _evaluate(net, x, y)
+    acc = q >= 0.5
+    bad = ~np.isfinite(err) | (err > 3.0)
+    start = np.linalg.norm(y - (cfg.crop_px // 2), axis=1)
+    return {"det_accept_frac": float(acc.mean()),
+            "det_accepted_median_px": float(np.nanmedian(err[acc])) if acc.any() else float("nan"),
+            "det_accepted_bad_frac": float(bad[acc].mean()) if acc.any() else float("nan"),
+            "det_start_median_px": float(np.nanmedian(start)) if np.isfinite(start).any() else float("nan")}
 
 
 def _export(net, crop_px: int, out: Path) -> None:
