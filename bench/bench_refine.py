@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-map", action="store_true", help="skip the map errors")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--modes", nargs="+", default=["edge"], help="refinement modes (edge crop crop+edge)")
+    ap.add_argument("--crop-model", default=None, help="crop model .onnx of the crop modes (default: the committed one)")
     ap.add_argument("--crop-backend", default=None, help="crop model backend for the table rows: ort | openvino")
     ap.add_argument("--synthetic", action="store_true",
                     help="instead: the ray-cast test scenes of tests/runtime/test_refine.py")
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     rep = evaluate_refinement(flights, models=args.model, imgsizes=args.imgsz or [None],
                               noise_px=args.noise_px, seed=args.seed, max_images=args.max_images,
                               stride=args.stride, map_errors=not args.no_map, command=cmd, modes=args.modes,
-                              crop_backend=args.crop_backend)
+                              crop_backend=args.crop_backend, crop_model=args.crop_model)
     rep.machine = machine
     md = rep.to_markdown()
     print(md)

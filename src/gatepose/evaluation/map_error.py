@@ -209,7 +209,7 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
                    gate_source: str = "rigid-body", conf: float = 0.25, kpt_conf: float = 0.5,
                    max_match_m: float = 2.0, gate_model: GateModel | None = None, camera=None,
                    T_b_c: np.ndarray | None = None, strip_frames: int = 0, backend: str | None = None,
-                   progress: bool = False, detector=None) -> list[MapResult]:
+                   progress: bool = False, detector=None, crop_model: str | Path | None = None) -> list[MapResult]:
     """Run detection (or the flight's labels), PnP and each mapper over one flight.
 
     Args:
@@ -221,6 +221,7 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
         mappers: names for :func:`gatepose.mapping.make_mapper`; all see the same poses.
         imgsz: detector input size (None: the model's own).
         refine: corner refinement before PnP (:data:`gatepose.runtime.refiners.REFINE_MODES`).
+        crop_model: the crop model of the crop modes (None: the committed one).
         out_dir: if given, writes ``map_<mapper>.json`` / ``.md``, ``map.png`` (top-down
             plot, all mappers) and, with ``strip_frames > 0``, ``detections.jpg``.
         max_frames, stride: process rows ``0, stride, 2 stride, ...`` up to ``max_frames`` rows.
@@ -258,7 +259,7 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
             if isinstance(imgsz, (list, tuple)):
                 imgsz = imgsz[0]
     pipe = FramePipeline(detector if not use_labels else None, camera, gm, T_b_c, None, refine=refine,
-                         kpt_conf=kpt_conf)
+                         kpt_conf=kpt_conf, crop_model=crop_model)
     maps = {name: make_mapper(name) for name in mappers}
     trackers = {name: MapErrorTracker(T_true, flight.gate_ids, max_match_m) for name in mappers}
     rows = list(range(0, len(flight), stride))

@@ -206,15 +206,15 @@ class NoisyLabelDetector:
 
 
 def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, name, source, imgsz,
-              modes=("edge",), crop_backend=None):
+              modes=("edge",), crop_backend=None, crop_model=None):
     """The rows (refine none, then each of ``modes``) for one flight and one detector."""
     import cv2
 
     from gatepose.evaluation.oks import corner_errors, evaluate_keypoints
     from gatepose.runtime.refiners import make_refiner
 
-    refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine_config, crop_backend=crop_backend)
-                for m in modes}
+    refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine_config, crop_backend=crop_backend,
+                                crop_model=crop_model) for m in modes}
     gts, raw = [], []
     ref = {m: [] for m in modes}
     t_ref = dict.fromkeys(modes, 0.0)
@@ -260,7 +260,7 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, na
 
 
 def _map_rows(flight_dir, name, detector, imgsz, label_done: set, max_frames, stride, label_source,
-              modes=("edge",)):
+              modes=("edge",), crop_model=None):
     from gatepose.evaluation.map_error import map_flight_all
 
     rows = []
@@ -272,7 +272,8 @@ def _map_rows(flight_dir, name, detector, imgsz, label_done: set, max_frames, st
     runs += [(f"{label_source} + {'refinement' if m == 'edge' else m}", dict(detector=detector, refine=m))
              for m in modes]
     for src, kw in runs:
-        res = map_flight_all(flight_dir, mappers=("paper", "track"), max_frames=max_frames, stride=stride, **kw)
+        res = map_flight_all(flight_dir, mappers=("paper", "track"), max_frames=max_frames, stride=stride,
+                             crop_model=crop_model, **kw)
         for m in res:
             rows.append(MapRow(name, m.mapper, src, None if src == "Label" else imgsz, m.mean_t_cm, m.std_t_cm,
                                m.final_mean_t_cm, m.final_mean_r_deg, m.n_poses, len(m.missed), int(m.spurious)))
@@ -284,7 +285,7 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
                         seed: int = 0, max_images: int | None = None, stride: int = 1,
                         refine_config=None, map_errors: bool = True, gate_model=None,
                         progress: bool = False, command: str = "", modes: Sequence[str] = ("edge",),
-                        crop_backend: str | None = None) -> RefineReport:
+                        crop_backend: str | None = None, crop_model: str | Path | None = None) -> RefineReport:
     """The refinement table (see the module doc).
 
     Args:
@@ -298,6 +299,7 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
         modes: the refinement modes compared with none (``edge``, ``crop``, ``crop+edge``).
         crop_backend: the crop model's backend in the table rows (``ort`` / ``openvino``);
             the map rows run the pipeline's default (ONNX Runtime).
+        crop_model: the crop model of the crop modes (None: the committed one).
     """
     from gatepose.dataset.tii import camera_for_flight, read_flight
     from gatepose.gate import GateModel
@@ -327,10 +329,11 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
             def fn(img, r, det=det):
                 return det.detect(img)
 
-            rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name, source, None, modes, crop_backend)
+            rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name, source, None, modes, crop_backend,
+                                  crop_model)
             if map_errors:
                 rep.map_rows += _map_rows(fd, flight.name, det, None, label_done, max_images, stride,
-                                          "Labels + noise", modes)
+                                          "Labels + noise", modes, crop_model)
             continue
         from gatepose.runtime.detector import GateDetector
 
@@ -343,10 +346,10 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
                     return det.detect(img)
 
                 rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name,
-                                      f"model {Path(model).name}", size, modes, crop_backend)
+                                      f"model {Path(model).name}", size, modes, crop_backend, crop_model)
                 if map_errors:
                     rep.map_rows += _map_rows(fd, flight.name, det, size, label_done, max_images, stride,
-                                              "Prediction", modes)
+                                              "Prediction", modes, crop_model)
     rep.seconds = time.perf_counter() - t_start
     return rep
 
