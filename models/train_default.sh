@@ -30,8 +30,10 @@ $G train --config configs/default-model-stage23.yaml --data runs/dataset-phase2/
 $G train --config configs/default-model-phase3.yaml --data runs/dataset-phase2/data.yaml \
   --imgsz 224 --weights runs/train/default-phase2/s3-sigma0.025/weights/best.pt \
   --out runs/train/default-phase3
-# 3c. the learned corner refiner of --refine crop (on phase 2's training data)
-$G train-crop --data runs/dataset-phase2/data.yaml --out models/gatepose-corner-crop.onnx
+# 3c. the learned corner refiner of --refine crop (on phase 2's training data, with the
+#     crops the exported 224 model's own corners give: step 4's export first)
+$G train-crop --data runs/dataset-phase2/data.yaml --out models/gatepose-corner-crop.onnx \
+  --detector models/gatepose-yolov8n-pose_224.onnx
 # 4. evaluate on all frames of the test flights, export
 $G dataset build --flights data/benchmark/autonomous --scenes data/scenes \
   --val flight-06a-ellipse,flight-09a-lemniscate --out runs/dataset-full

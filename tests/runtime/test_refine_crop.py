@@ -114,12 +114,15 @@ def test_refiner_maps_model_output_back_per_corner(tmp_path):
     assert ref.refine(img, []) == []
 
 
-@pytest.mark.parametrize("quality, moved", [(0.8, True), (0.5, True), (0.3, False)])
-def test_learned_quality_gates_the_corner(tmp_path, quality, moved):
+@pytest.mark.parametrize("quality, min_quality, moved", [(0.8, 0.5, True), (0.5, 0.5, True), (0.3, 0.5, False),
+                                                         (0.06, None, True), (0.04, None, False)])
+def test_learned_quality_gates_the_corner(tmp_path, quality, min_quality, moved):
     """A model with a quality output: a corner moves only where the quality reaches
-    ``min_quality`` (0.5), and the quality becomes its corner_quality."""
-    model = _constant_model(tmp_path / "q.onnx", 8 + 2.0, 8 + 1.0, 1.0, quality=quality)
-    ref = CropRefiner(model)
+    ``min_quality`` (default 0.05), whatever the spread (9 px here, over the 6 px limit of
+    models without a quality), and the quality becomes its corner_quality."""
+    model = _constant_model(tmp_path / "q.onnx", 8 + 2.0, 8 + 1.0, 9.0, quality=quality)
+    cfg = CropRefineConfig() if min_quality is None else CropRefineConfig(min_quality=min_quality)
+    ref = CropRefiner(model, config=cfg)
     assert ref.has_quality
     img = np.zeros((100, 120, 3), np.uint8)
     c = np.array([[30.0, 30.0], [80.0, 30.0], [80.0, 70.0], [30.0, 70.0]])

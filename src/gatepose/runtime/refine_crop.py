@@ -109,10 +109,15 @@ class CropRefineConfig:
     """When the crop model's corner is used.
 
     Attributes:
-        max_shift_px: a corner moves at most this far from the network's (else coarse kept).
-        max_spread_px: the heatmap's spread must be under this (else coarse kept).
-        min_quality: with a model that outputs a learned quality (4 columns), it must be at
-            least this (else coarse kept); it is then the corner's ``corner_quality``.
+        max_shift_px: a corner moves at most this far from the network's (else coarse kept);
+            32 = half the crop: the models trained on the network's own corners bring
+            back corners the network put 20-30 px off (16 for the 2026-12-14 model).
+        max_spread_px: for a model without a learned quality (3 outputs, the 2026-12-14
+            model): the heatmap's spread must be under this (else coarse kept).
+        min_quality: for a model with a learned quality (4 outputs): it must be at least
+            this (else coarse kept); it is then the corner's ``corner_quality``. Low,
+            because a corner the model doubts is still nearer than the network's on
+            average (training flight 03a: 0.05 gave mAP50-95 64.6, 0.3 62.8, 0.5 61.3).
         min_corner_conf: corners whose pose-head visibility score is below this keep
             their coarse position (outside the image, occluded).
         complete: a gate with exactly three placed corners gets its fourth predicted from
@@ -124,9 +129,9 @@ class CropRefineConfig:
             corner, quality :data:`PREDICTED_QUALITY`) or ``"coarse"`` (the network's).
     """
 
-    max_shift_px: float = 16.0
+    max_shift_px: float = 32.0
     max_spread_px: float = 6.0
-    min_quality: float = 0.5
+    min_quality: float = 0.05
     min_corner_conf: float = 0.3
     complete: bool = False
     complete_max_shift_px: float = 8.0
@@ -186,13 +191,14 @@ class CropRefiner:
 
     def _look(self, image: np.ndarray, at_px: np.ndarray, corner_index: np.ndarray, max_move_px: float):
         """The crop model at ``at_px`` (N, 2): ``(corners_px (N, 2), spread_px (N,), passes (N,)
-        bool, quality (N,))``; a corner passes when it moved at most ``max_move_px``, its
-        spread is under the config's limit and its learned quality (where the model has
-        one) is at least ``min_quality``."""
+        bool, quality (N,))``; a corner passes when it moved at most ``max_move_px`` and its
+        learned quality is at least ``min_quality`` (a model without one: its spread is
+        under ``max_spread_px``)."""
         pred, spread, learned = self.predict(image, at_px, corner_index)
         move = np.linalg.norm(pred - at_px, axis=1)
-        passes = np.isfinite(move) & (move <= max_move_px) & (spread < self.config.max_spread_px)
+        passes = np.isfinite(move) & (move <= max_move_px)
         if learned is None:
+            passes &= spread < self.config.max_spread_px
             quality = np.clip(1.0 - spread / self.config.max_spread_px, 1e-3, 1.0)
         else:
             passes &= learned >= self.config.min_quality
