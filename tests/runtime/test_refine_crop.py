@@ -188,6 +188,28 @@ def test_committed_crop_model_on_rendered_gates():
 
 
 @pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")
+def test_committed_crop_model_knows_when_no_corner_is_there():
+    """Its learned quality (never trained on these ray-cast scenes): high at the gate's
+    corners (4 px off), low on crops of the opening's middle and of a blank image, where
+    the refiner then keeps the coarse corners."""
+    from tests.runtime.test_refine import SCENES, perturb, render_gate, true_corners
+
+    ref = CropRefiner()
+    assert ref.has_quality
+    for name, T in SCENES.items():
+        img = render_gate(T)
+        gt = true_corners(T)
+        c = perturb(gt, 0)
+        _, _, q_corner = ref.predict(img, c, np.arange(4))
+        _, _, q_middle = ref.predict(img, np.repeat(gt.mean(0, keepdims=True), 4, 0), np.arange(4))
+        _, _, q_blank = ref.predict(np.zeros_like(img), c, np.arange(4))
+        assert np.all(q_corner > 0.5), name
+        assert np.all(q_middle < ref.config.min_quality) and np.all(q_blank < ref.config.min_quality), name
+        blank = ref.refine(np.zeros_like(img), [Detection([0, 0, 10, 10], 0.9, c, np.ones(4))])[0]
+        np.testing.assert_array_equal(blank.corners_px, c)
+
+
+@pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")
 def test_openvino_backend_agrees_with_onnx_runtime():
     pytest.importorskip("openvino")
     rng = np.random.default_rng(0)

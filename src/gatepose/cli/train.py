@@ -34,8 +34,8 @@ def register(subparsers) -> None:
                     "<out>.run/last.pt.")
     c.add_argument("--data", required=True, help="dataset YAML (its train split)")
     c.add_argument("--out", default="models/gatepose-corner-crop.onnx", help="the .onnx to write")
-    c.add_argument("--epochs", type=int, default=None, help="epochs (default 12)")
-    c.add_argument("--max-corners", type=int, default=None, help="corners used (default 24000)")
+    c.add_argument("--epochs", type=int, default=None, help="epochs (default 16)")
+    c.add_argument("--max-corners", type=int, default=None, help="label corners used (default 100000: all)")
     c.add_argument("--batch", type=int, default=None, help="batch size (default 128)")
     c.add_argument("--seed", type=int, default=None, help="seed (default 0)")
     c.add_argument("--detector", default=None,

@@ -65,11 +65,11 @@ class CropTrainConfig:
     detector_shift_sigma_px: float = 2.0
     quality_px: float = 2.0
     quality_weight: float = 1.0
-    epochs: int = 12
+    epochs: int = 16
     batch: int = 128
     lr: float = 2e-3
     weight_decay: float = 1e-4
-    max_corners: int = 24000
+    max_corners: int = 100000  # more than phase 2's train split holds: all of them
     val_frac: float = 0.05
     seed: int = 0
     threads: int = 2
