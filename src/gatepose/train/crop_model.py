@@ -32,7 +32,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -152,17 +152,13 @@ class CropSamples:
 
 def _match_detections(det_boxes: np.ndarray, gt_boxes: np.ndarray, min_iou: float = 0.5) -> np.ndarray:
     """Greedy box matching: (D,) index of each detection's label (-1: none), best IoU first."""
-    D, G = len(det_boxes), len(gt_boxes)
-    out = np.full(D, -1)
-    if not D or not G:
+    from gatepose.evaluation.oks import box_iou_matrix
+
+    out = np.full(len(det_boxes), -1)
+    if not len(det_boxes) or not len(gt_boxes):
         return out
-    a, b = det_boxes[:, None], gt_boxes[None]
-    iw = np.clip(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0, None)
-    ih = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0, None)
-    inter = iw * ih
-    area = lambda x: (x[..., 2] - x[..., 0]) * (x[..., 3] - x[..., 1])  # noqa: E731
-    iou = inter / np.maximum(area(a) + area(b) - inter, 1e-9)
-    taken = np.zeros(G, bool)
+    iou = box_iou_matrix(det_boxes, gt_boxes)
+    taken = np.zeros(len(gt_boxes), bool)
     for d, g in zip(*np.unravel_index(np.argsort(-iou, axis=None), iou.shape)):
         if iou[d, g] < min_iou:
             break
@@ -386,7 +382,7 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
     vl = va[(sm.source[va] == LABEL) & (sm.visibility[va] == 2)]
     if len(vl) == 0:
         raise InputError(f"{data}: no visible corners in the held-out images")
-    gauss = CropTrainConfig(**{**asdict(cfg), "tail_frac": 0.0})
+    gauss = replace(cfg, tail_frac=0.0)
     xv, yv = _windows(sm.patches[vl], sm.uv[vl], _shifts(sm.source[vl], gauss, vrng), cfg, vrng, augment=False)
     vd = va[sm.source[va] == DETECTOR]
     xd, yd = _windows(sm.patches[vd], sm.uv[vd], np.zeros((len(vd), 2), int), cfg, vrng, augment=False)
@@ -432,11 +428,11 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
         with atomic_path(ckpt) as tmp:
             torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
                         "epoch": epoch + 1, "history": history, "config": asdict(cfg)}, tmp)
-    err = _evaluate(net, xv, yv)[0]
+    last = history[-1]  # the final weights' held-out numbers (measured after the last epoch)
     coarse = np.linalg.norm(yv - (cfg.crop_px // 2), axis=1)  # the window's centre = the shifted start
-    ds = _detector_stats(net, xd, yd, cfg)
+    ds = {k: v for k, v in last.items() if k.startswith("det_")}
     _export(net, cfg.crop_px, out)
-    res = CropTrainResult(out, len(tr), len(va), cfg.epochs, float(np.median(err)), float(np.percentile(err, 90)),
+    res = CropTrainResult(out, len(tr), len(va), cfg.epochs, last["val_median_px"], last["val_p90_px"],
                           float(np.median(coarse)), time.perf_counter() - t0, n_detector=int(np.sum(sm.source == DETECTOR)),
                           det_accept_frac=ds.get("det_accept_frac", float("nan")),
                           det_accepted_median_px=ds.get("det_accepted_median_px", float("nan")),
