@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main(argv: list[str] | None = None) -> int:
     from gatepose.evaluation.speed import SpeedConfig, find_models, run_speed_benchmark
-    from gatepose.runtime.export import build_untrained_pose_pt
+    from gatepose.train.export import build_untrained_pose_pt, export_sizes
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model-dir", type=Path, default=ROOT / "models")
@@ -48,8 +48,14 @@ def main(argv: list[str] | None = None) -> int:
         model_dir.mkdir(parents=True, exist_ok=True)
     cfg = SpeedConfig(frames=args.frames, warmup=args.warmup, threads=args.threads,
                       precision=args.precision)
+    extra = None
+    if missing:
+        _, missing = find_models(model_dir, args.imgsz, args.backend)
+        formats = ("onnx", "openvino") if "openvino" in args.backend else ("onnx",)
+        sizes = sorted({int(m.split("/")[0]) for m in missing})
+        extra = export_sizes(src, sizes, formats, args.out / "models")
     res = run_speed_benchmark(model_dir, imgsz=args.imgsz, backends=args.backend, config=cfg,
-                              out_dir=args.out, export_from=src if missing else None)
+                              out_dir=args.out, extra_model_dir=extra)
     print(res.summary())
     return 0
 

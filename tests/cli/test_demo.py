@@ -22,7 +22,7 @@ def test_demo_on_tiny_flight(tmp_path, capsys):
 
 
 def test_demo_falls_back_to_labels_without_model(tmp_path, capsys, monkeypatch):
-    import gatepose.evaluation.report as report
+    import gatepose.app.demo as report
 
     monkeypatch.setattr(report, "default_model", lambda models_dir=None: None)
     flight = write_labelled(tmp_path / "f", "flight-06a-ellipse", n=30)

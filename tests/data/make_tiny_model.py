@@ -170,7 +170,7 @@ def build(out_dir: Path, epochs: int = EPOCHS) -> dict:
 
     # export through the library path so the sidecar is the real one
     sys.path.insert(0, str(HERE.parents[1] / "src"))
-    from gatepose.runtime.export import export_model
+    from gatepose.train.export import export_model
 
     res = export_model(pt, imgsz=IMGSZ, format="onnx", out=out_dir / "tiny-pose.onnx")
     return {"pt": str(pt), "onnx": str(res.model_path), "metadata": str(res.metadata_path)}

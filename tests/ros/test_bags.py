@@ -42,7 +42,7 @@ def _direct(flight_dir: Path, detector, mapper="paper", refine="none"):
 
     from gatepose.dataset.tii import camera_for_flight, load_T_b_c, read_flight
     from gatepose.gate import GateModel
-    from gatepose.mapping.base import make_mapper
+    from gatepose.mapping import make_mapper
     from gatepose.runtime.pipeline import FramePipeline
 
     flight = read_flight(flight_dir, read_labels=False)

@@ -82,6 +82,6 @@ def tiny_detector(tiny_onnx):
 @pytest.fixture(scope="session")
 def yolo_offline_env(tmp_path_factory):
     """Ultralytics with a private config dir and font (no network); returns the dir."""
-    from gatepose.runtime.export import prepare_ultralytics_offline
+    from gatepose.train.offline import prepare_offline
 
-    return prepare_ultralytics_offline(tmp_path_factory.mktemp("yolo_config"))
+    return prepare_offline(tmp_path_factory.mktemp("yolo_config"))

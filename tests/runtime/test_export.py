@@ -1,4 +1,4 @@
-"""export_model / `gatepose export`: files, sidecar, and exported models that agree with Ultralytics."""
+"""train.export.export_model / `gatepose export` and runtime.metadata: files, sidecar, and exported models that agree with Ultralytics."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from gatepose.errors import ConfigError, InputError, MissingDependencyError
-from gatepose.runtime.export import (default_export_path, export_model, metadata_path_for,
-                                     read_metadata)
+from gatepose.runtime.metadata import (default_export_path, metadata_path_for, model_input_size,
+                                       read_metadata)
+from gatepose.train.export import export_model
 
 pytest.importorskip("ultralytics")
 
@@ -38,6 +39,8 @@ def test_onnx_export_files_and_sidecar(exported_96, tiny_pt):
     assert list(y.shape) == side["output_shape"] == [1, 17, 189]
     meta = read_metadata(res.model_path)
     assert meta["imgsz"] == [96, 96] and meta["names"] == {0: "gate"}
+    assert model_input_size(res.model_path) == model_input_size(meta) == 96
+    assert model_input_size({"imgsz": [96, 128]}) is None and model_input_size({}) is None
     # no stray files from Ultralytics next to the output
     assert sorted(p.name for p in res.model_path.parent.iterdir()) == ["tiny_96.onnx", "tiny_96.onnx.json"]
 

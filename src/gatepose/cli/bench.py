@@ -9,6 +9,24 @@ from __future__ import annotations
 from gatepose.cli._common import add_output_flags, emit
 
 
+def _export_missing(args) -> str | None:
+    """With ``--export-from``: export the sizes ``--model-dir`` lacks into ``<out>/models``."""
+    if args.export_from is None or args.model:
+        return None
+    from pathlib import Path
+
+    from gatepose.evaluation.speed import find_models
+    from gatepose.train.export import export_sizes
+
+    _, missing = find_models(args.model_dir, args.imgsz, args.backend)
+    sizes = sorted({int(m.split("/")[0]) for m in missing})
+    if not sizes:
+        return None
+    formats = ("onnx", "openvino") if "openvino" in args.backend else ("onnx",)
+    cache = Path(args.out if args.out is not None else args.model_dir) / "models"
+    return str(export_sizes(args.export_from, sizes, formats, cache))
+
+
 def _speed(args) -> int:
     from gatepose.evaluation.speed import SpeedConfig, run_speed_benchmark
 
@@ -20,7 +38,7 @@ def _speed(args) -> int:
     result = run_speed_benchmark(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend,
                                  config=config, models=args.model, images=args.images,
                                  out_dir=args.out, progress=not args.json,
-                                 export_from=args.export_from)
+                                 extra_model_dir=_export_missing(args))
     emit(result, args)
     return 0
 

@@ -10,7 +10,7 @@ from gatepose.cli._common import add_output_flags, emit
 
 
 def _run(args) -> int:
-    from gatepose.runtime.export import export_model
+    from gatepose.train.export import export_model
 
     imgsz = args.imgsz[0] if len(args.imgsz) == 1 else tuple(args.imgsz)
     result = export_model(args.model, imgsz=imgsz, format=args.format, half=args.half,

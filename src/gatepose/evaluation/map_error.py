@@ -232,7 +232,7 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
         One :class:`MapResult` per mapper, in the order of ``mappers``.
     """
     from gatepose.dataset.tii import camera_for_flight, gate_poses, load_T_b_c, read_flight
-    from gatepose.mapping.base import make_mapper
+    from gatepose.mapping import make_mapper
     from gatepose.runtime.pipeline import FramePipeline, labels_to_detections
 
     if (model is None and detector is None) == (not use_labels):

@@ -251,21 +251,13 @@ def truth_corners(T_w_b: np.ndarray, T_b_c: np.ndarray, camera, gate_model) -> n
     return np.array(out)
 
 
-def _image_size_of(meta: dict) -> int | None:
-    sz = meta.get("imgsz")
-    if not sz:
-        return None
-    h, w = (sz, sz) if isinstance(sz, int) else sz
-    return int(h) if int(h) == int(w) else None
-
-
 def find_models(model_dir: str | Path, sizes: Sequence[int], backends: Sequence[str]
                 ) -> tuple[dict[tuple[int, str], Path], list[str]]:
     """Map (imgsz, backend) -> model path found under ``model_dir`` (see module docstring).
 
     Returns ``(found, missing)`` where ``missing`` lists "imgsz/backend" pairs without a model.
     """
-    from gatepose.runtime.export import read_metadata
+    from gatepose.runtime.metadata import model_input_size, read_metadata
 
     root = Path(model_dir)
     if not root.is_dir():
@@ -282,7 +274,7 @@ def find_models(model_dir: str | Path, sizes: Sequence[int], backends: Sequence[
 
     def rank(c) -> tuple:
         p, _, meta = c
-        size = _image_size_of(meta)
+        size = model_input_size(meta)
         prec = meta.get("precision", "fp32")
         name = p.name
         tagged = f"_{size}" in name or f"-{size}" in name
@@ -291,8 +283,8 @@ def find_models(model_dir: str | Path, sizes: Sequence[int], backends: Sequence[
     found: dict[tuple[int, str], Path] = {}
     missing: list[str] = []
     for s in sizes:
-        onnx = sorted((c for c in candidates if c[1] == "onnx" and _image_size_of(c[2]) == s), key=rank)
-        ir = sorted((c for c in candidates if c[1] == "ir" and _image_size_of(c[2]) == s), key=rank)
+        onnx = sorted((c for c in candidates if c[1] == "onnx" and model_input_size(c[2]) == s), key=rank)
+        ir = sorted((c for c in candidates if c[1] == "ir" and model_input_size(c[2]) == s), key=rank)
         for b in backends:
             if b == "ort":
                 pick = onnx[0][0] if onnx else None
@@ -349,7 +341,7 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
     frames is reported as ``pose_from_truth_share``.
     """
     from gatepose.containers import Detection
-    from gatepose.mapping.base import make_mapper
+    from gatepose.mapping import make_mapper
     from gatepose.pose import estimate_gate_pose
     from gatepose.runtime.stream import ImageStream, decode_jpeg
 
@@ -499,7 +491,7 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
                         backends: Sequence[str] = DEFAULT_BACKENDS, config: SpeedConfig = SpeedConfig(),
                         models: Sequence[str | Path] | None = None, images: Sequence[str | Path] | None = None,
                         out_dir: str | Path | None = None, progress: bool = True,
-                        export_from: str | Path | None = None) -> SpeedResult:
+                        extra_model_dir: str | Path | None = None) -> SpeedResult:
     """Run the speed benchmark over sizes x backends and write JSON + plot to ``out_dir``.
 
     Args:
@@ -510,9 +502,8 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
         models: explicit model files instead of a folder (each timed with every backend).
         images: JPEG files to use instead of the synthetic frames (T_w_b = identity).
         out_dir: where ``speed.json`` and ``speed.png`` go (None: nothing written).
-        export_from: a ``.pt``; sizes without a model in ``model_dir`` are exported from it
-            (ONNX, fp32, speed only) into ``<out_dir or model_dir>/models/`` first. Needs
-            the ``train`` extra (torch, Ultralytics).
+        extra_model_dir: a second folder searched for the sizes ``model_dir`` lacks (where
+            ``gatepose.train.export.export_sizes`` put models exported for speed only).
     """
     from gatepose.camera import Camera
     from gatepose.gate import GateModel
@@ -528,17 +519,8 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
         if model_dir is None:
             raise ConfigError("give --model-dir or --model")
         found, missing = find_models(model_dir, list(imgsz), backends)
-        if missing and export_from is not None:
-            from gatepose.runtime.export import default_export_path, export_model
-
-            cache = Path(out_dir if out_dir is not None else model_dir) / "models"
-            cache.mkdir(parents=True, exist_ok=True)
-            for s in sorted({int(m.split("/")[0]) for m in missing}):
-                for fmt in ("onnx", "openvino") if "openvino" in backends else ("onnx",):
-                    dest = default_export_path(cache / Path(export_from).name, s, fmt)
-                    if not dest.exists():
-                        export_model(export_from, imgsz=s, format=fmt, out=dest)
-            extra, missing = find_models(cache, list(imgsz), backends)
+        if missing and extra_model_dir is not None and Path(extra_model_dir).is_dir():
+            extra, missing = find_models(extra_model_dir, list(imgsz), backends)
             found = {**extra, **found}
             missing = [m for m in missing if tuple((int(m.split("/")[0]), m.split("/")[1])) not in found]
         skipped += [f"{m}: no model of that size in {model_dir}" for m in missing]

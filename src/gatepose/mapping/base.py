@@ -16,10 +16,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from gatepose.containers import GatePose, MapGate
-from gatepose.errors import ConfigError
 from gatepose.geometry import upright_gate
 
-__all__ = ["Mapper", "make_mapper", "MAPPERS", "world_gate_poses"]
+__all__ = ["Mapper", "MAPPERS", "world_gate_poses"]
 
 MAPPERS = ("paper", "track")
 
@@ -59,16 +58,3 @@ class Mapper(ABC):
     @abstractmethod
     def reset(self) -> None:
         """Forget the map."""
-
-
-def make_mapper(name: str, **kwargs) -> Mapper:
-    """A fresh mapper by name: ``"paper"`` or ``"track"`` (kwargs go to its constructor)."""
-    if name == "paper":
-        from gatepose.mapping.paper import PaperMapper
-
-        return PaperMapper(**kwargs)
-    if name == "track":
-        from gatepose.mapping.track import TrackMapper
-
-        return TrackMapper(**kwargs)
-    raise ConfigError(f"unknown mapper '{name}'; choose from {list(MAPPERS)}")

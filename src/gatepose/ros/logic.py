@@ -190,7 +190,7 @@ class MapperLogic:
     def from_kind(cls, kind: str, T_b_c: np.ndarray, sync: SyncConfig | None = None,
                   **mapper_kwargs) -> "MapperLogic":
         """With a fresh mapper by name (``"paper"`` or ``"track"``, kwargs to its constructor)."""
-        from gatepose.mapping.base import make_mapper
+        from gatepose.mapping import make_mapper
 
         return cls(make_mapper(kind, **mapper_kwargs), T_b_c, sync)
 

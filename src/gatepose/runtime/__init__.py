@@ -1,7 +1,7 @@
 """gatepose.runtime: the part that flies.
 
-- :mod:`~gatepose.runtime.export`: ``.pt`` -> ONNX / OpenVINO / TensorRT + metadata sidecar
-  (the only torch/Ultralytics use in this package, inside functions).
+- :mod:`~gatepose.runtime.metadata`: the exported model's sidecar, file names and input
+  size (the export itself, which needs torch, is :mod:`gatepose.train.export`).
 - :mod:`~gatepose.runtime.detector`: ``GateDetector`` (torch-free; ONNX Runtime or OpenVINO).
 - :mod:`~gatepose.runtime.backends`, :mod:`~gatepose.runtime.letterbox`: its pieces.
 - :mod:`~gatepose.runtime.stream`: decode frames in a background thread during inference.

@@ -25,7 +25,7 @@ import numpy as np
 from gatepose.containers import Detection
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.backends import open_backend, resolve_backend, resolve_model_file
-from gatepose.runtime.export import read_metadata
+from gatepose.runtime.metadata import read_metadata
 from gatepose.runtime.letterbox import (LetterboxParams, boxes_to_original, letterbox,
                                         letterbox_params, points_to_original, to_input_tensor)
 

@@ -1,42 +1,36 @@
 """Export a trained Ultralytics pose ``.pt`` to ONNX / OpenVINO / TensorRT with a metadata sidecar.
 
-This is the only place in ``gatepose.runtime`` that touches torch and Ultralytics, and it
-imports them inside :func:`export_model`. Everything downstream (``GateDetector``) reads
-the exported file plus its sidecar and never needs torch.
-
-Naming convention (what ``gatepose bench speed`` and ``GateDetector`` look for)::
-
-    <dir>/<stem>_<imgsz>[_fp16|_int8].onnx
-    <dir>/<stem>_<imgsz>[_fp16|_int8]_openvino_model/<stem>_<imgsz>[_fp16|_int8].xml (+ .bin)
-    <dir>/<stem>_<imgsz>[_fp16].engine
-
-and next to every model file its sidecar ``<model file>.json`` (e.g. ``gate_224.onnx.json``,
-``gate_224_openvino_model/gate_224.xml.json``) holding input size, keypoint shape, class
-names, the training OKS sigmas when the ``.pt`` knows them, the source ``.pt``'s SHA-256
-and the export time. The sidecar schema is ``gatepose.model-metadata/1``.
+The torch half of ``gatepose export``: it needs torch and Ultralytics (the ``train``
+extra) and imports them inside the functions. What it writes (file names, the sidecar
+schema) is defined torch-free in :mod:`gatepose.runtime.metadata`, which the runtime
+reads.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import shutil
-import sys
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from gatepose.atomic import atomic_path
 from gatepose.errors import ConfigError, InputError, MissingDependencyError
+from gatepose.runtime.metadata import (FORMATS, METADATA_SCHEMA, default_export_path,
+                                       metadata_path_for, write_metadata)
 
-__all__ = ["ExportResult", "export_model", "metadata_path_for", "read_metadata",
-           "write_metadata", "default_export_path", "build_untrained_pose_pt", "FORMATS",
-           "METADATA_SCHEMA", "prepare_ultralytics_offline"]
+__all__ = ["ExportResult", "export_model", "export_sizes", "build_untrained_pose_pt"]
 
-FORMATS = ("onnx", "openvino", "engine")
-METADATA_SCHEMA = "gatepose.model-metadata/1"
+
+def _offline() -> None:
+    """Ultralytics without the network, its settings in a private temp folder."""
+    from gatepose.train.offline import prepare_offline
+
+    prepare_offline(Path(tempfile.gettempdir()) / f"gatepose-yolo-{os.getuid()}")
 
 
 @dataclass(frozen=True)
@@ -59,93 +53,6 @@ class ExportResult:
     def summary(self) -> str:
         return (f"exported {self.format} ({self.precision}, imgsz {self.imgsz[0]}x{self.imgsz[1]}) "
                 f"in {self.seconds:.1f} s -> {self.model_path}\nmetadata -> {self.metadata_path}")
-
-
-# ---------------------------------------------------------------- metadata sidecar
-
-def metadata_path_for(model_path: str | Path) -> Path:
-    """The sidecar of a model: ``<file>.json``; for an OpenVINO folder, that of its ``.xml``."""
-    p = Path(model_path)
-    if p.is_dir():
-        xmls = sorted(p.glob("*.xml"))
-        if not xmls:
-            raise InputError(f"{p}: no .xml model in this OpenVINO folder")
-        p = xmls[0]
-    return p.with_name(p.name + ".json")
-
-
-def write_metadata(model_path: str | Path, metadata: dict) -> Path:
-    """Write ``metadata`` as the sidecar of ``model_path`` atomically; returns the sidecar path."""
-    out = metadata_path_for(model_path)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, out)
-    return out
-
-
-def _parse_literal(value: str) -> Any:
-    import ast
-
-    try:
-        return ast.literal_eval(value)
-    except (ValueError, SyntaxError):
-        return value
-
-
-def _embedded_metadata(model_path: Path) -> dict:
-    """Ultralytics' own metadata: ONNX ``metadata_props`` or OpenVINO ``metadata.yaml``."""
-    if model_path.suffix == ".onnx":
-        try:
-            import onnxruntime as ort
-
-            sess_opts = ort.SessionOptions()
-            sess_opts.log_severity_level = 3
-            meta = ort.InferenceSession(str(model_path), sess_opts,
-                                        providers=["CPUExecutionProvider"]).get_modelmeta()
-            return {k: _parse_literal(v) for k, v in meta.custom_metadata_map.items()}
-        except Exception:  # a broken file is reported by the backend when it loads it
-            return {}
-    yaml_path = model_path.parent / "metadata.yaml"
-    if yaml_path.exists():
-        import yaml
-
-        return yaml.safe_load(yaml_path.read_text()) or {}
-    return {}
-
-
-def read_metadata(model_path: str | Path) -> dict:
-    """Model metadata: the gatepose sidecar if present, else Ultralytics' embedded metadata.
-
-    Always has ``imgsz`` [h, w], ``kpt_shape`` [K, D], ``names`` {int: str}, ``stride``;
-    ``kpt_oks_sigmas`` when known (else absent or None).
-    """
-    p = Path(model_path)
-    if not p.exists():
-        raise InputError(f"{p}: model file not found")
-    model_file = p
-    if p.is_dir():
-        xmls = sorted(p.glob("*.xml"))
-        if not xmls:
-            raise InputError(f"{p}: no .xml model in this OpenVINO folder")
-        model_file = xmls[0]
-    side = model_file.with_name(model_file.name + ".json")
-    meta: dict = {}
-    if side.exists():
-        try:
-            meta = json.loads(side.read_text())
-        except json.JSONDecodeError as e:
-            raise InputError(f"{side}: line {e.lineno}: invalid JSON ({e.msg})") from None
-    else:
-        meta = dict(_embedded_metadata(model_file))
-    # normalise the fields everyone relies on
-    if "imgsz" in meta and meta["imgsz"] is not None:
-        sz = meta["imgsz"]
-        meta["imgsz"] = [int(sz), int(sz)] if isinstance(sz, (int, float)) else [int(v) for v in sz]
-    if isinstance(meta.get("names"), dict):
-        meta["names"] = {int(k): v for k, v in meta["names"].items()}
-    if meta.get("kpt_shape") is not None:
-        meta["kpt_shape"] = [int(v) for v in meta["kpt_shape"]]
-    return meta
 
 
 def _sha256(path: Path) -> str:
@@ -180,55 +87,12 @@ def _training_sigmas(yolo_model) -> tuple[list[float] | None, str]:
     return None, "unknown"
 
 
-# ---------------------------------------------------------------- Ultralytics offline
-
-def prepare_ultralytics_offline(config_dir: str | Path | None = None) -> Path:
-    """Make Ultralytics work offline: private ``YOLO_CONFIG_DIR`` with a font, no sync.
-
-    Must run before ``import ultralytics`` for the config dir to apply; once imported, the
-    font is still copied into Ultralytics' own config dir so ``check_font`` never
-    downloads. Returns the config dir in use.
-    """
-    import matplotlib
-
-    os.environ.setdefault("YOLO_OFFLINE", "1")
-    if "ultralytics" not in sys.modules and not os.environ.get("YOLO_CONFIG_DIR"):
-        base = Path(config_dir) if config_dir else Path(tempfile.gettempdir()) / f"gatepose-yolo-{os.getuid()}"
-        os.environ["YOLO_CONFIG_DIR"] = str(base)
-    from ultralytics.utils import SETTINGS, USER_CONFIG_DIR
-
-    font = USER_CONFIG_DIR / "Arial.ttf"
-    if not font.exists():
-        USER_CONFIG_DIR.mkdir(parents=True, exist_ok=True)
-        shutil.copy(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf", font)
-    off = {"sync": False, "clearml": False, "comet": False, "dvc": False, "mlflow": False, "raytune": False, "vscode_msg": False, "openvino_msg": False}
-    if any(SETTINGS.get(k) != v for k, v in off.items()):
-        SETTINGS.update(off)
-    return Path(USER_CONFIG_DIR)
-
-
 # ---------------------------------------------------------------- export
 
 def _precision(half: bool, int8: bool) -> str:
     if half and int8:
         raise ConfigError("--half and --int8 exclude each other")
     return "int8" if int8 else "fp16" if half else "fp32"
-
-
-def default_export_path(model_pt: str | Path, imgsz: int | tuple[int, int], format: str = "onnx",
-                        precision: str = "fp32") -> Path:
-    """Where :func:`export_model` writes by default (the naming convention of this module)."""
-    pt = Path(model_pt)
-    h, w = (imgsz, imgsz) if isinstance(imgsz, int) else imgsz
-    size = f"{h}" if h == w else f"{h}x{w}"
-    name = f"{pt.stem}_{size}" + ("" if precision == "fp32" else f"_{precision}")
-    if format == "onnx":
-        return pt.with_name(name + ".onnx")
-    if format == "openvino":
-        return pt.with_name(name + "_openvino_model")
-    if format == "engine":
-        return pt.with_name(name + ".engine")
-    raise ConfigError(f"format must be one of {FORMATS}, got {format!r}")
 
 
 def _check_engine_possible() -> None:
@@ -299,7 +163,7 @@ def export_model(model_pt: str | Path, imgsz: int | tuple[int, int] = 224, forma
         raise ConfigError(f"--out for openvino is a folder name, got {dest}")
     dest.parent.mkdir(parents=True, exist_ok=True)
 
-    prepare_ultralytics_offline()
+    _offline()
     from ultralytics import YOLO
 
     # Export inside a private folder so Ultralytics' own names never clash with or
@@ -383,7 +247,7 @@ def build_untrained_pose_pt(out: str | Path, model_yaml: str = "yolov8n-pose.yam
     For speed measurements only: latency does not depend on the weights, so every input
     size can be timed before a trained model exists. Its detections are meaningless.
     """
-    prepare_ultralytics_offline()
+    _offline()
     import torch
     from ultralytics.nn.tasks import PoseModel
 
@@ -393,8 +257,21 @@ def build_untrained_pose_pt(out: str | Path, model_yaml: str = "yolov8n-pose.yam
     args = {"task": "pose", "imgsz": 640, "model": model_yaml, "data": None}
     model.args = args
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    torch.save({"model": model.half(), "train_args": args, "untrained": True}, tmp)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        torch.save({"model": model.half(), "train_args": args, "untrained": True}, tmp)
     return out
+
+
+def export_sizes(model_pt: str | Path, sizes: Sequence[int], formats: Sequence[str],
+                 out_dir: str | Path) -> Path:
+    """Export ``model_pt`` (fp32) at every size in every format into ``out_dir``, named by
+    :func:`~gatepose.runtime.metadata.default_export_path`; files already there are kept
+    (a cache for the speed bench). Returns ``out_dir``."""
+    cache = Path(out_dir)
+    cache.mkdir(parents=True, exist_ok=True)
+    for s in sorted(set(int(v) for v in sizes)):
+        for fmt in formats:
+            dest = default_export_path(cache / Path(model_pt).name, s, fmt)
+            if not dest.exists():
+                export_model(model_pt, imgsz=s, format=fmt, out=dest)
+    return cache
