@@ -1,44 +1,92 @@
-"""``gatepose label model FLIGHT_DIR --model M [--refine edge] [--out DIR]``: model-assisted labels.
+"""``gatepose label model SRC --model M [--refine crop] [--out REVIEW]``: auto-labels for review.
 
-Registered into ``gatepose label`` by :mod:`gatepose.cli.label` (``register_into``).
+SRC is a TII flight folder or any folder of images (no calibration needed). Registered
+into ``gatepose label`` by :mod:`gatepose.cli.label` (``register_into``).
 """
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, add_refine_flag, emit
+from pathlib import Path
+
+from gatepose.cli._common import add_output_flags, emit
+from gatepose.errors import ConfigError
+
+
+def _number(value: str | None, flag: str, kind=float):
+    """A flag's text -> number; a bad one is a ConfigError (exit code 3), not argparse's 2."""
+    if value is None:
+        return None
+    try:
+        v = kind(value)
+    except ValueError:
+        raise ConfigError(f"{flag}: not {'an integer' if kind is int else 'a number'}: {value!r}") from None
+    return v
+
+
+def _default_out(src: str) -> Path:
+    return Path("runs") / "label" / (Path(src).resolve().name or "images")
 
 
 def _model(args) -> int:
-    from gatepose.camera import Camera
-    from gatepose.labelling.model_assisted import label_flight_with_model
+    from gatepose.labelling.model_assisted import ModelLabelConfig, label_with_model
+    from gatepose.labelling.review import ReviewConfig
 
-    camera = Camera.from_file(args.camera) if args.camera else None
-    result = label_flight_with_model(args.flight_dir, args.model, refine=args.refine, out_dir=args.out,
-                                     conf=args.conf, kpt_conf=args.kpt_conf, imgsz=args.imgsz,
-                                     overwrite=args.overwrite, camera=camera, progress=not args.json)
+    review = ReviewConfig(doubt_threshold=_number(args.doubt_threshold, "--doubt-threshold"))
+    exclude = () if args.exclude == ["none"] else (tuple(args.exclude) if args.exclude else None)
+    kw = {} if exclude is None else {"exclude": exclude}
+    cfg = ModelLabelConfig(conf=_number(args.conf, "--conf"), kpt_conf=_number(args.kpt_conf, "--kpt-conf"),
+                           imgsz=_number(args.imgsz, "--imgsz", int), refine=args.refine,
+                           crop_model=args.crop_model, camera=args.camera,
+                           sheet=_number(args.sheet, "--sheet", int), overwrite=args.overwrite,
+                           recursive=not args.no_recursive, allow_in_src=args.allow_in_src,
+                           threads=_number(args.threads, "--threads", int), review=review, **kw)
+    out = args.out if args.out is not None else _default_out(args.src)
+    result = label_with_model(args.src, out, args.model, cfg, progress=not args.json)
     emit(result, args)
     return 0
 
 
 def register_into(label_subparsers) -> None:
     """Add ``model`` to the sub-parsers of ``gatepose label``."""
+    from gatepose.runtime.refiners import REFINE_MODES
+
     q = label_subparsers.add_parser(
-        "model", help="label a flight's images with the detector (+ edge refinement)",
-        description="Run the exported detector over every image of a flight, refine each gate's "
-                    "corners on the full-resolution image (--refine edge) and write one YOLO-pose "
-                    "TXT per image. For real images without good labels. Existing label files are "
-                    "kept unless --overwrite (resumable).")
-    q.add_argument("flight_dir", metavar="FLIGHT_DIR", help="a TII flight folder")
+        "model", help="auto-label images with the detector (+ refinement) for review",
+        description="Run the exported detector over every image of SRC (a TII flight folder, or any "
+                    "folder of .jpg/.png images, searched recursively; no calibration needed), refine "
+                    "the corners on the full-resolution image and write a review folder: labels/<stem>.txt "
+                    "(YOLO-pose), annotations.coco.json and annotations.cvat.xml (import into CVAT or "
+                    "Label Studio, correct, and bring back with 'gatepose dataset import'), review.csv "
+                    "(gates most doubtful first), contact_sheet.png (the most doubtful gates) and "
+                    "summary.json. Images already labelled in REVIEW are skipped unless --overwrite "
+                    "(resumable). Without a camera model everything stays in pixels (no PnP). "
+                    "See docs/real-images.md.")
+    q.add_argument("src", metavar="SRC", help="a TII flight folder or a folder of images")
     q.add_argument("--model", metavar="M", required=True, help="exported detector (.onnx or OpenVINO .xml)")
-    add_refine_flag(q, default="edge", crop_model=False)
-    q.add_argument("--out", metavar="DIR", default=None,
-                   help="label folder (default: FLIGHT_DIR/labels_<flight>)")
-    q.add_argument("--conf", type=float, default=0.25, help="detection score threshold (default 0.25)")
-    q.add_argument("--kpt-conf", type=float, default=0.5,
+    q.add_argument("--refine", default="crop", metavar="MODE",
+                   help=f"corner refinement: {', '.join(REFINE_MODES)} (default crop: the learned crop model; "
+                        "edge = line fits, which need a camera model: an ideal pinhole when none is known)")
+    q.add_argument("--crop-model", default=None, metavar="ONNX",
+                   help="crop model of the crop modes (default models/gatepose-corner-crop.onnx)")
+    q.add_argument("--out", metavar="REVIEW", default=None,
+                   help="review folder (default runs/label/<SRC name>); never SRC's own label folder")
+    q.add_argument("--conf", default="0.25", metavar="X", help="detection score threshold (default 0.25)")
+    q.add_argument("--kpt-conf", default="0.5", metavar="X",
                    help="corner confidence for visibility 2, else 1 (default 0.5)")
-    q.add_argument("--imgsz", type=int, default=None, help="detector input size (default: the model's)")
+    q.add_argument("--imgsz", default=None, metavar="N", help="detector input size (default: the model's)")
     q.add_argument("--camera", metavar="FILE", default=None,
-                   help="calibration JSON/NPZ (default: the built-in one matching the flight name)")
-    q.add_argument("--overwrite", action="store_true", help="rewrite existing label files")
+                   help="calibration JSON/NPZ of the images (default: a TII flight's built-in one; none "
+                        "for a plain folder)")
+    q.add_argument("--sheet", default="24", metavar="N",
+                   help="gates on the contact sheet, most doubtful first (default 24; 0: no sheet)")
+    q.add_argument("--doubt-threshold", default="0.5", metavar="X",
+                   help="a gate with doubt >= X counts as doubtful (default 0.5)")
+    q.add_argument("--exclude", action="append", metavar="GLOB", default=None,
+                   help="skip image files whose name matches (repeatable; default 'mask*' and '*_mask.*'; "
+                        "'none' skips nothing)")
+    q.add_argument("--no-recursive", action="store_true", help="do not search SRC's sub-folders")
+    q.add_argument("--allow-in-src", action="store_true", help="allow a review folder inside SRC")
+    q.add_argument("--threads", default="2", metavar="N", help="inference threads (default 2)")
+    q.add_argument("--overwrite", action="store_true", help="label images again that REVIEW has already")
     add_output_flags(q)
     q.set_defaults(func=_model)

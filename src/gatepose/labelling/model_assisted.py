@@ -1,10 +1,26 @@
-"""Model-assisted labels: run the detector (+ edge refinement) over a flight's images.
+"""Model-assisted labels: run the detector (+ refinement) over images, for review.
 
-For real images without good labels (no MoCap, a bad time offset, a gate that moved),
-the trained network finds the gates and :func:`gatepose.runtime.refine.refine_detection`
-puts its corners on the image's edges at full resolution; the result is written as the
-dataset's YOLO-pose TXT labels (``gatepose.dataset.labels.write_labels``), one per image,
-same stem. Resumable (existing TXTs are kept unless ``overwrite``), atomic writes.
+Two entry points:
+
+- :func:`label_with_model` (``gatepose label model SRC --model M --out REVIEW``): SRC is a
+  TII flight folder (images in ``camera_<flight>/``, the flight's built-in calibration)
+  or **any folder of images** (``.jpg``/``.jpeg``/``.png``, searched recursively unless
+  ``recursive=False``; hidden entries, the output folder and names matching ``exclude``
+  (default ``mask*`` and ``*_mask.*``: segmentation masks) are skipped). No calibration is
+  needed: the detector and the crop refinement work in pixels; without a camera model
+  the edge refinement uses an ideal pinhole of each image's size (:func:`pinhole_camera`)
+  and no PnP is done (said once in the result's ``notes`` and the log). It writes into
+  REVIEW (never into SRC unless ``allow_in_src``; SRC's own truth-label folder is
+  refused): ``labels/<stem>.txt`` (YOLO-pose, :func:`gatepose.dataset.labels.write_labels`;
+  for a plain folder the sub-folders of SRC are kept: ``labels/<sub>/<stem>.txt``),
+  ``detections/<stem>.json`` (every gate's detection, what a resumed run reads back),
+  ``annotations.coco.json``, ``annotations.cvat.xml``, ``review.csv``,
+  ``contact_sheet.png`` and ``summary.json`` (:mod:`gatepose.labelling.review` defines the
+  doubt value and the export conventions). Resumable: images with a detections file are
+  not run again unless ``overwrite``; the exports are rebuilt from all of them. Every file
+  is written atomically. An unreadable image is reported by name and skipped.
+- :func:`label_flight_with_model` (library only, kept for existing callers): a TII flight's
+  images into one TXT per image (default ``labels_<flight>/``), nothing else.
 
 Visibility of a corner: 0 outside the image, 2 when the network's corner confidence is
 at least ``kpt_conf``, else 1 (the pose head's visibility score says "occluded").
@@ -12,8 +28,13 @@ at least ``kpt_conf``, else 1 (the pose head's visibility score says "occluded")
 
 from __future__ import annotations
 
+import fnmatch
+import hashlib
+import json
+import logging
+import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
 
@@ -21,11 +42,21 @@ import numpy as np
 
 from gatepose.containers import Detection, GateLabel
 from gatepose.errors import ConfigError, InputError
+from gatepose.labelling.review import ReviewConfig
 
 __all__ = ["ModelLabelResult", "detections_to_labels", "label_images_with_model", "label_flight_with_model",
-           "IMAGE_SUFFIXES"]
+           "IMAGE_SUFFIXES", "ModelLabelConfig", "ModelReviewResult", "label_with_model", "list_images",
+           "pinhole_camera", "DEFAULT_EXCLUDE", "REVIEW_FILES"]
+
+log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+#: File-name patterns a plain image folder skips by default (segmentation masks next to images).
+DEFAULT_EXCLUDE = ("mask*", "*_mask.*")
+#: What :func:`label_with_model` writes into the review folder (besides labels/ and detections/).
+REVIEW_FILES = {"coco": "annotations.coco.json", "cvat": "annotations.cvat.xml", "review": "review.csv",
+                "sheet": "contact_sheet.png", "summary": "summary.json"}
+_TOOL = "gatepose label model"
 
 
 @dataclass
@@ -186,4 +217,443 @@ def label_flight_with_model(flight_dir: str | Path, model: str | Path | None = N
     label_images_with_model(images, labels_dir, detector, camera, gate_model, refine, kpt_conf, overwrite,
                             progress=progress, result=res)
     res.seconds = time.perf_counter() - t0
+    return res
+
+
+# =========================================================================== review folder
+@dataclass(frozen=True)
+class ModelLabelConfig:
+    """Settings of :func:`label_with_model` (``gatepose label model``).
+
+    Attributes:
+        conf: detector score threshold (0.25: Ultralytics' predict default).
+        kpt_conf: corner confidence for visibility 2, else 1 (0.5, as before).
+        imgsz: detector input size (None: the model's).
+        refine: ``none``, ``edge``, ``crop`` (default: the learned crop model, the best
+            measured refinement, README; needs no camera) or ``crop+edge``.
+        crop_model: the crop model's ``.onnx`` (None: the committed one).
+        camera: calibration file (JSON/NPZ) of the images; None: a TII flight's built-in
+            one, none for a plain folder (pixel space, :func:`pinhole_camera` for the
+            edge fit).
+        sheet: gates on the contact sheet (the most doubtful ones; 0: no sheet).
+        overwrite: run images again that have outputs already (default: skip them).
+        recursive: search a plain folder's sub-folders too.
+        exclude: file-name patterns (case-insensitive ``fnmatch``) a plain folder skips.
+        allow_in_src: allow an output folder inside SRC.
+        threads: inference threads of the detector and the crop model.
+        review: doubt thresholds (:class:`gatepose.labelling.review.ReviewConfig`).
+    """
+
+    conf: float = 0.25
+    kpt_conf: float = 0.5
+    imgsz: int | None = None
+    refine: str = "crop"
+    crop_model: str | None = None
+    camera: str | None = None
+    sheet: int = 24
+    overwrite: bool = False
+    recursive: bool = True
+    exclude: tuple = DEFAULT_EXCLUDE
+    allow_in_src: bool = False
+    threads: int = 2
+    review: ReviewConfig = ReviewConfig()
+
+    def __post_init__(self) -> None:
+        from gatepose.runtime.refiners import REFINE_MODES
+
+        for name in ("conf", "kpt_conf"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise ConfigError(f"{name} must be in [0, 1], got {v!r}")
+        if self.refine not in REFINE_MODES:
+            raise ConfigError(f"refine must be one of {', '.join(REFINE_MODES)}, got {self.refine!r}")
+        if self.imgsz is not None and (int(self.imgsz) != self.imgsz or self.imgsz < 32):
+            raise ConfigError(f"imgsz must be an integer >= 32, got {self.imgsz!r}")
+        if int(self.sheet) != self.sheet or self.sheet < 0:
+            raise ConfigError(f"sheet must be an integer >= 0, got {self.sheet!r}")
+        if int(self.threads) != self.threads or self.threads < 1:
+            raise ConfigError(f"threads must be an integer >= 1, got {self.threads!r}")
+        if isinstance(self.exclude, str):
+            object.__setattr__(self, "exclude", (self.exclude,))
+        object.__setattr__(self, "exclude", tuple(str(p) for p in self.exclude if str(p)))
+
+    def detection_key(self, model: str) -> str:
+        """Short hash of what the detections depend on (a resumed run with other settings is told)."""
+        d = {"model": str(model), "conf": self.conf, "kpt_conf": self.kpt_conf, "imgsz": self.imgsz,
+             "refine": self.refine, "crop_model": self.crop_model if "crop" in self.refine else None,
+             "camera": self.camera}
+        return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["exclude"] = list(self.exclude)
+        return d
+
+
+@dataclass
+class ModelReviewResult:
+    """What :func:`label_with_model` did (``to_dict`` / ``summary``).
+
+    Counts: ``n_images`` listed, ``n_written`` run now, ``n_skipped`` kept from an earlier
+    run, ``n_unreadable`` (named in ``unreadable``), ``n_gates`` in all images,
+    ``n_doubtful`` with doubt >= ``doubt_threshold``. ``review``: the rows of review.csv
+    (most doubtful first). ``notes``: things said once (no camera model, stale outputs).
+    """
+
+    src: str
+    out: str
+    source_kind: str
+    model: str
+    refine: str
+    crop_model: str | None
+    camera: str
+    n_images: int = 0
+    n_written: int = 0
+    n_skipped: int = 0
+    n_unreadable: int = 0
+    n_gates: int = 0
+    n_doubtful: int = 0
+    doubt_threshold: float = 0.5
+    n_corners: int = 0
+    n_corners_refined: int = 0
+    n_stale: int = 0
+    seconds: float = 0.0
+    unreadable: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    files: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+    review: list = field(default_factory=list)
+
+    def counts(self) -> dict:
+        keys = ("n_images", "n_written", "n_skipped", "n_unreadable", "n_gates", "n_doubtful", "n_corners",
+                "n_corners_refined", "n_stale")
+        return {k: getattr(self, k) for k in keys}
+
+    def to_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["seconds"] = round(self.seconds, 3)
+        return d
+
+    def summary(self) -> str:
+        ref = (f", {self.n_corners_refined}/{self.n_corners} corners refined" if self.refine != "none" else "")
+        lines = [f"{self.out}: {self.n_images} images ({self.n_written} labelled now, {self.n_skipped} kept, "
+                 f"{self.n_unreadable} unreadable), {self.n_gates} gates, {self.n_doubtful} doubtful "
+                 f"(doubt >= {self.doubt_threshold:g}){ref}; refine {self.refine}, {self.seconds:.1f} s"]
+        if self.unreadable:
+            more = f" and {len(self.unreadable) - 5} more" if len(self.unreadable) > 5 else ""
+            lines.append("unreadable: " + ", ".join(self.unreadable[:5]) + more)
+        lines += [f"note: {n}" for n in self.notes]
+        for row in self.review[:5]:
+            lines.append(f"  {row['rank']:>3}. {row['image']} #{row['gate']}: doubt {row['doubt']:.2f} "
+                         f"({'; '.join(row['reasons']) or 'no reason above the thresholds'})")
+        if self.files:
+            lines.append("wrote " + ", ".join(Path(p).name for k, p in self.files.items() if k not in ("labels", "detections")))
+        return "\n".join(lines)
+
+
+def pinhole_camera(width: int, height: int):
+    """An ideal pinhole :class:`gatepose.camera.Camera` of a ``width`` x ``height`` image.
+
+    For images without a calibration: focal = W px, principal point at the image centre
+    ((W - 1) / 2, (H - 1) / 2: OpenCV pixel centres), no distortion, the same camera as
+    ``Camera.pixel`` where that exists (so ``val`` and ``label model`` refine alike).
+    Without distortion the edge fit works in pixels; a pose from it is not metric, so
+    nothing runs PnP with it.
+    """
+    from gatepose.camera import Camera
+
+    if hasattr(Camera, "pixel"):
+        return Camera.pixel(int(width), int(height))
+    w, h = int(width), int(height)
+    K = np.array([[float(w), 0.0, (w - 1) / 2.0], [0.0, float(w), (h - 1) / 2.0], [0.0, 0.0, 1.0]])
+    return Camera(K, np.zeros(5), w, h, name="pixel")
+
+
+def _is_hidden(rel: Path) -> bool:
+    return any(part.startswith(".") for part in rel.parts)
+
+
+def list_images(folder: str | Path, recursive: bool = True, exclude: Sequence[str] = DEFAULT_EXCLUDE,
+                skip: Sequence[str | Path] = ()) -> list[Path]:
+    """Images (:data:`IMAGE_SUFFIXES`, any case) under ``folder``, sorted by relative path.
+
+    Hidden files and folders, names matching an ``exclude`` pattern (case-insensitive
+    ``fnmatch`` on the file name) and anything under a ``skip`` folder are left out.
+    """
+    folder = Path(folder)
+    skip_r = [Path(p).resolve() for p in skip]
+    pats = [p.lower() for p in exclude]
+    it = folder.rglob("*") if recursive else folder.iterdir()
+    out = []
+    for p in it:
+        if p.suffix.lower() not in IMAGE_SUFFIXES or not p.is_file():
+            continue
+        rel = p.relative_to(folder)
+        if _is_hidden(rel) or any(fnmatch.fnmatch(p.name.lower(), pat) for pat in pats):
+            continue
+        if skip_r and any(s == p.resolve().parent or s in p.resolve().parents for s in skip_r):
+            continue
+        out.append(p)
+    return sorted(out, key=lambda q: q.relative_to(folder).as_posix())
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def _truth_label_dirs(src: Path, tii_layout) -> list[Path]:
+    """Folders that hold SRC's own (truth) labels by the conventions gatepose reads."""
+    dirs = []
+    if tii_layout is not None:
+        dirs.append(tii_layout.labels_dir.resolve())
+    parts = src.parts
+    if "images" in parts:  # Ultralytics: .../images/<split> -> .../labels/<split>
+        i = len(parts) - 1 - parts[::-1].index("images")
+        dirs.append(Path(*parts[:i], "labels", *parts[i + 1:]))
+    dirs.append(src / "labels")
+    return dirs
+
+
+def _read_summary(out: Path) -> dict | None:
+    p = out / REVIEW_FILES["summary"]
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return d if isinstance(d, dict) and d.get("tool") == _TOOL else None
+
+
+def _check_out(src: Path, out: Path, tii_layout, allow_in_src: bool) -> None:
+    src_r, out_r = src.resolve(), out.resolve()
+    for truth in _truth_label_dirs(src_r, tii_layout):
+        if out_r == truth or out_r / "labels" == truth:
+            raise ConfigError(f"--out {out}: that is where {src}'s own labels live ({truth}); "
+                              f"choose a separate review folder (e.g. runs/label/{src_r.name})")
+    if _inside(out_r, src_r) and not allow_in_src:
+        raise ConfigError(f"--out {out} is inside the source folder {src}; choose a folder outside it "
+                          "(or pass --allow-in-src)")
+    labels = out / "labels"
+    if labels.is_dir() and _read_summary(out) is None and any(labels.rglob("*.txt")):
+        raise ConfigError(f"--out {out}: {labels} holds label files that {_TOOL} did not write "
+                          "(no summary.json of it); choose another folder")
+
+
+def _load_record(path: Path, key: str):
+    """A detections file -> ``(width, height, [Detection], key)``; None if unreadable."""
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+        dets = []
+        for g in d["gates"]:
+            q = [np.nan if v is None else float(v) for v in g["corner_quality"]]
+            dets.append(Detection(g["box_xyxy"], g["score"], g["corners_px"], g["corner_conf"], q,
+                                  int(g.get("class_id", 0))))
+        return int(d["width"]), int(d["height"]), dets, str(d.get("settings", ""))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _keep_in_image(dets: Sequence[Detection], width: int, height: int) -> list[Detection]:
+    """Detections whose box overlaps the image (what :func:`detections_to_labels` keeps)."""
+    out = []
+    for d in dets:
+        x1, y1, x2, y2 = np.asarray(d.box_xyxy, float)
+        x1, x2 = np.clip([x1, x2], 0, width)
+        y1, y2 = np.clip([y1, y2], 0, height)
+        if x2 > x1 and y2 > y1:
+            out.append(d)
+    return out
+
+
+def label_with_model(src: str | Path, out_dir: str | Path, model: str | Path | None = None,
+                     config: ModelLabelConfig | None = None, *, detector=None, progress: bool = False
+                     ) -> ModelReviewResult:
+    """Auto-label every image of ``src`` into the review folder ``out_dir`` (module docstring).
+
+    Args:
+        src: a TII flight folder or any folder of images.
+        out_dir: the review folder (created; must not be SRC's label folder).
+        model: exported detector (``.onnx`` / OpenVINO ``.xml``) for
+            :class:`gatepose.runtime.detector.GateDetector`, or pass ``detector`` (an
+            object with ``detect(image_bgr) -> list[Detection]``).
+        config: :class:`ModelLabelConfig`.
+
+    Returns:
+        :class:`ModelReviewResult`. Raises InputError for a missing folder, model or
+        crop model, or a folder without images; ConfigError for bad settings or a
+        refused output folder.
+    """
+    import cv2
+
+    from gatepose.dataset.labels import write_labels
+    from gatepose.dataset.tii import FlightLayout
+    from gatepose.labelling.review import (GateRecord, contact_sheet, review_rows, write_coco_review,
+                                           write_contact_sheet, write_cvat_xml, write_review_csv)
+    from gatepose.runtime.refiners import make_refiner
+
+    t0 = time.perf_counter()
+    cfg = config or ModelLabelConfig()
+    src, out = Path(src), Path(out_dir)
+    if not src.is_dir():
+        raise InputError(f"{src}: not a folder")
+    layout = FlightLayout.from_dir(src)
+    tii = layout.camera_dir.is_dir()
+    img_root = layout.camera_dir if tii else src
+    _check_out(src, out, layout if tii else None, cfg.allow_in_src)
+    if tii:
+        images = list_images(img_root, recursive=False, exclude=(), skip=[out])
+    else:
+        images = list_images(src, cfg.recursive, cfg.exclude, skip=[out])
+    if not images:
+        how = "" if tii else (" (recursive)" if cfg.recursive else " (not recursive)")
+        raise InputError(f"{img_root}: no images ({', '.join(IMAGE_SUFFIXES)}){how}")
+    stems: dict[str, Path] = {}
+    for p in images:
+        k = p.relative_to(img_root).with_suffix("").as_posix()
+        if k in stems:
+            raise InputError(f"{p}: same name as {stems[k]} but another suffix; their label files would clash")
+        stems[k] = p
+    if (model is None) == (detector is None):
+        raise ConfigError("give exactly one of a model path or a detector")
+    if detector is None:
+        if not Path(model).exists():
+            raise InputError(f"{model}: model file not found")
+    crop_model = None
+    if "crop" in cfg.refine:
+        from gatepose.runtime.refine_crop import DEFAULT_CROP_MODEL
+
+        crop_model = Path(cfg.crop_model) if cfg.crop_model else DEFAULT_CROP_MODEL
+        if not crop_model.is_file():
+            raise InputError(f"{crop_model}: crop model not found")
+    camera = None
+    if cfg.camera:
+        from gatepose.camera import Camera, CameraError
+
+        try:
+            camera = Camera.from_file(cfg.camera)
+        except CameraError as e:
+            raise InputError(str(e)) from None
+    elif tii:
+        from gatepose.dataset.tii import camera_for_flight
+
+        try:
+            camera = camera_for_flight(layout.name)
+        except ConfigError:
+            camera = None
+    if detector is None:
+        from gatepose.runtime.detector import GateDetector
+
+        kw = {"conf": cfg.conf, "threads": cfg.threads}
+        if cfg.imgsz:
+            kw["imgsz"] = int(cfg.imgsz)
+        detector = GateDetector(model, **kw)
+    model_name = str(model) if model is not None else type(detector).__name__
+    key = cfg.detection_key(model_name)
+    res = ModelReviewResult(str(src), str(out), "tii-flight" if tii else "folder", model_name, cfg.refine,
+                            str(crop_model) if crop_model else None,
+                            camera.name if camera is not None else "none (pixel space)",
+                            doubt_threshold=cfg.review.doubt_threshold, settings=cfg.to_dict())
+    if camera is None:
+        note = "no camera model given: corners stay in image pixels and no PnP is done"
+        if "edge" in cfg.refine:
+            note += "; the edge refinement uses an ideal pinhole of each image's size (focal = width, no distortion)"
+        res.notes.append(note)
+        log.info(note)
+    out.mkdir(parents=True, exist_ok=True)
+    summary_path = out / REVIEW_FILES["summary"]
+    from gatepose.atomic import atomic_write_text
+
+    def write_summary(state: str) -> None:
+        d = {"tool": _TOOL, "state": state, "src": str(src), "out": str(out), "source_kind": res.source_kind,
+             "model": model_name, "refine": cfg.refine, "crop_model": res.crop_model, "camera": res.camera,
+             "settings": cfg.to_dict(), "detection_key": key, **res.counts(), "unreadable": res.unreadable,
+             "notes": res.notes, "seconds": round(time.perf_counter() - t0, 3), "files": res.files}
+        atomic_write_text(summary_path, json.dumps(d, indent=2) + "\n")
+
+    write_summary("running")  # marks the folder as ours before the first label lands
+
+    refiners: dict = {}
+
+    def refiner_for(w: int, h: int):
+        if cfg.refine == "none":
+            return None
+        if camera is not None and (camera.width, camera.height) != (w, h):
+            raise InputError(f"{cfg.camera or layout.name}: camera model is {camera.width}x{camera.height}, "
+                             f"an image is {w}x{h}; give the images' own calibration (--camera)")
+        k = (w, h) if "edge" in cfg.refine else None
+        if k not in refiners:
+            cam = camera or pinhole_camera(w, h)
+            refiners[k] = make_refiner(cfg.refine, cam, crop_model=crop_model, threads=cfg.threads)
+        return refiners[k]
+
+    labels_dir, det_dir = out / "labels", out / "detections"
+    records: list = []
+    sizes: dict[str, tuple[int, int]] = {}
+    it = images
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(images, desc="label model", unit="img")
+    for path in it:
+        res.n_images += 1
+        stem = path.relative_to(img_root).with_suffix("").as_posix()
+        name = path.relative_to(src).as_posix()
+        txt, rec_path = labels_dir / f"{stem}.txt", det_dir / f"{stem}.json"
+        loaded = None if cfg.overwrite or not rec_path.is_file() else _load_record(rec_path, key)
+        if loaded is not None:
+            w, h, dets, old_key = loaded
+            res.n_skipped += 1
+            res.n_stale += int(old_key != key)
+            if not txt.is_file():
+                write_labels(txt, detections_to_labels(dets, w, h, cfg.kpt_conf), w, h)
+        else:
+            img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if img is None:
+                res.n_unreadable += 1
+                res.unreadable.append(name)
+                log.warning("%s: unreadable image, skipped", path)
+                continue
+            h, w = img.shape[:2]
+            dets = detector.detect(img)
+            ref = refiner_for(w, h)
+            if ref is not None:
+                dets = ref(img, dets)
+            dets = _keep_in_image(dets, w, h)
+            rec = {"image": name, "width": w, "height": h, "settings": key, "refine": cfg.refine,
+                   "gates": [{**d.to_dict(), "class_id": int(d.class_id)} for d in dets]}
+            atomic_write_text(rec_path, json.dumps(rec) + "\n")
+            write_labels(txt, detections_to_labels(dets, w, h, cfg.kpt_conf), w, h)
+            res.n_written += 1
+        sizes[name] = (w, h)
+        labels = detections_to_labels(dets, w, h, cfg.kpt_conf)
+        for g, (d, lb) in enumerate(zip(dets, labels)):
+            records.append(GateRecord(name, g, w, h, d, lb, cfg.refine != "none"))
+            if cfg.refine != "none":
+                res.n_corners += 4
+                res.n_corners_refined += int(np.sum(np.nan_to_num(d.corner_quality) > 0))
+    if res.n_stale:
+        res.notes.append(f"{res.n_stale} images kept from a run with other settings (model, thresholds or "
+                         "refinement); pass --overwrite to label them again")
+    res.n_gates = len(records)
+    rows = review_rows(records, cfg.review)
+    res.n_doubtful = sum(r.doubt >= cfg.review.doubt_threshold for r in rows)
+    res.review = [r.to_dict() for r in rows]
+    im_list = [{"file_name": n, "width": sizes[n][0], "height": sizes[n][1]} for n in sorted(sizes)]
+    res.files = {"labels": str(labels_dir), "detections": str(det_dir)}
+    res.files["coco"] = str(write_coco_review(out / REVIEW_FILES["coco"], im_list, records, rows))
+    res.files["cvat"] = str(write_cvat_xml(out / REVIEW_FILES["cvat"], im_list, records,
+                                           task_name=f"{src.resolve().name} (gatepose auto labels)"))
+    res.files["review"] = str(write_review_csv(out / REVIEW_FILES["review"], rows))
+    sheet_path = out / REVIEW_FILES["sheet"]
+
+    def read_image(n: str):
+        return cv2.imread(str(src / n), cv2.IMREAD_COLOR)
+
+    sheet = contact_sheet(rows, records, read_image, n=cfg.sheet) if cfg.sheet > 0 else None
+    if sheet is not None:
+        res.files["sheet"] = str(write_contact_sheet(sheet_path, sheet))
+    elif sheet_path.exists():
+        os.unlink(sheet_path)  # a sheet from an earlier run would show gates that are no longer listed
+    res.files["summary"] = str(summary_path)
+    res.seconds = time.perf_counter() - t0
+    write_summary("done")
     return res
