@@ -295,6 +295,7 @@ def test_coco_round_trip(tmp_path, names, order):
     (lambda d: d["annotations"][1]["keypoints"].__setitem__(5, 3), r"annotation id 2: field keypoints\[5\]: visib"),
     (lambda d: d["annotations"][0].update(keypoints=[1, 2, 2]), r"annotation id 1: field keypoints: expected 12"),
     (lambda d: d["images"][0].update(width=640), r"image id 11: declares 640x100 px"),
+    (lambda d: d["annotations"][0].update(image_id="a"), r"annotation id 1: field image_id: not an integer"),
 ])
 def test_coco_errors(tmp_path, edit, msg):
     make_set(tmp_path / "src", GATES)
@@ -400,7 +401,7 @@ def test_shared_real_images(tmp_path):
     r = import_dataset(REAL / "corners.csv", tmp_path / "ds", ImportConfig())
     assert sum(r.n_images.values()) == 156 and sum(r.n_gates.values()) == 359
     assert r.n_corners_out_of_image == 2  # x = -2 (img_54) and y = 360 in a 360-px image (img_243)
-    assert sum(r.boxes.values()) == 359 and r.boxes["mask"] > 100
+    assert r.boxes == {"mask": 149, "shared": 210}  # 86 images hold touching gates
     assert [(s["first"], s["last"], s["n_images"]) for s in r.sequences] == [(6, 74, 58), (232, 331, 98)]
     # mask boxes of gates not cut by the image edge agree with the 1.40 rule
     ratios = []
@@ -414,4 +415,33 @@ def test_shared_real_images(tmp_path):
             rule = corner_box_xyxy(c, 10 ** 6, 10 ** 6)
             ratios.append(((x2 - x1) / (rule[2] - rule[0]), (y2 - y1) / (rule[3] - rule[1])))
     a = np.array(ratios)
-    assert len(a) > 100 and np.all(np.abs(a - 1) <= 0.10, axis=1).mean() >= 0.9
+    assert len(a) == 137 and np.all(np.abs(a - 1) <= 0.10, axis=1).mean() >= 0.9  # all 137 are
+
+
+def test_coco_label_studio_style(tmp_path):
+    """Label Studio: categories without keypoint names (model_index order), parent boxes
+    without keypoints, upload names with an 8-hex prefix."""
+    ref = csv_reference(tmp_path)
+    d = coco_dict()
+    d["categories"] = [{"id": 3, "name": "gate"}]
+    for im in d["images"]:
+        im["file_name"] = "images/1a2b3c4d-" + im["file_name"].split("/")[-1]
+    d["annotations"].append({"id": 99, "image_id": 11, "category_id": 3, "bbox": [1, 1, 5, 5]})
+    (tmp_path / "src" / "ls.json").write_text(json.dumps(d))
+    import_dataset(tmp_path / "src" / "ls.json", tmp_path / "ds", ImportConfig(format="coco"))
+    assert labels_of(tmp_path / "ds") == ref
+
+
+def test_yolo_bare_label_folder_with_images(tmp_path):
+    """``gatepose label model`` layout: labels/<stem>.txt beside nothing, images elsewhere."""
+    ref = csv_reference(tmp_path)
+    labels = tmp_path / "review" / "labels"
+    labels.mkdir(parents=True)
+    for name, text in ref.items():
+        (labels / name.split("__", 1)[1]).write_text(text)
+    r = import_dataset(labels, tmp_path / "ds", ImportConfig(format="yolo", images_dir=str(tmp_path / "src")))
+    assert labels_of(tmp_path / "ds") == ref and r.boxes == {"label": 4}
+    bad = labels / "img_2.txt"
+    bad.write_text("0 0.5 0.5 0.2 0.2 0.1 0.1 2 0.2 0.1 2 0.2 0.2 2 0.1 x 2\n")
+    with pytest.raises(InputError, match=r"img_2\.txt:1: field 16 \(bl_y\): not a number"):
+        import_dataset(labels, tmp_path / "ds2", ImportConfig(format="yolo", images_dir=str(tmp_path / "src")))

@@ -19,11 +19,14 @@ Overlapping gates merge into one mask component, and a component whose band is c
 by several gates is no one gate's box: those gates fall back to the corners
 (``box_source = "shared"``).
 
-Measured on the 359 gates of ``washington-ob-race`` (``gatepose dataset import
-... --format corners-csv``): 268 boxes from the mask, 56 fell back because their
-component is shared, 35 because no component was accepted; of the 160 mask boxes of
-gates not cut by the image edge, 91 % are within 10 % of the 1.40 rule in both width and
-height (median width/height ratio mask/rule 1.00 / 1.01; median IoU 0.93).
+Measured on the 359 gates of ``../shared/data/real/washington-ob-race`` (masks
+``mask_N.png``): 149 boxes from the mask, 210 fall back because their component is shared
+(gates seen behind or beside another whose frame touches theirs: 86 of the 156 images),
+none for want of a component. The 137 mask boxes not cut by the image edge all lie within
+10 % of the 1.40 rule in width and in height (mask/rule median 1.00 / 1.01, 10-90 %
+0.99-1.03 / 0.99-1.04, median IoU 0.95), and the 12 cut by the edge have IoU 0.89-0.99
+with the clipped rule box. On this venue the rule is as good as the mask; masks matter
+for gates with another outer/inner ratio (or pass ``--box-scale``).
 """
 
 from __future__ import annotations

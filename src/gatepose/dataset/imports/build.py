@@ -139,7 +139,7 @@ def read_source(src: str | Path, config: ImportConfig) -> list[RawImage]:
     if config.format == "yolo":
         from gatepose.dataset.imports.yolo import read_yolo
 
-        return read_yolo(src)
+        return read_yolo(src, config.images_dir)
     suffix = {"corners-csv": ".csv", "coco": ".json", "cvat": ".xml"}[config.format]
     if src.is_dir():
         files = sorted(p for p in src.iterdir() if p.suffix.lower() == suffix)
@@ -344,6 +344,8 @@ def import_dataset(src: str | Path, out_dir: str | Path, config: ImportConfig | 
 
     config = config or ImportConfig()
     src, out = Path(src), Path(out_dir)
+    if config.masks not in ("auto", "none") and not Path(config.masks).is_dir():
+        raise ConfigError(f"--masks: folder {config.masks} not found (or say auto / none)")
     _check_out(out, src, overwrite=config.overwrite)
     images = read_source(src, config)
     _check_out(out, src, images, config.overwrite)

@@ -3,7 +3,10 @@
 A gate category has 4 keypoints. Their names map to tl, tr, br, bl case-insensitively
 (``tl``, ``top_left``, ``Top-Left``, ``upper_left`` ...), else the keypoints are taken in
 file order. The category named like ``label`` (default ``gate``) is used if there is
-one, else every category with 4 keypoints. ``keypoints`` is ``[x, y, v] * 4`` in pixels
+one, else every category with 4 keypoints. Label Studio (``KeyPointLabels`` inside a
+parent ``RectangleLabels``, each label with a ``model_index``) writes categories without
+keypoint names: then the keypoints are taken in ``model_index`` order, i.e. tl, tr, br,
+bl must be model_index 0-3; its annotations without keypoints are skipped. ``keypoints`` is ``[x, y, v] * 4`` in pixels
 with COCO visibility (0 not labelled, 1 labelled but occluded, 2 visible). ``bbox`` is
 not used (CVAT writes the keypoints' extent there, not the outer frame). Images listed
 without an annotation are imported as background images.
@@ -36,16 +39,26 @@ def _load(path: Path) -> dict:
     return d
 
 
+def _int(value, where: str, field: str) -> int:
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: field {field}: not an integer: {value!r}") from None
+
+
 def _categories(path: Path, d: dict, label: str) -> dict[int, list[int]]:
-    """category id -> corner index of each of its 4 keypoints."""
-    cats = [c for c in d.get("categories", []) if isinstance(c, dict)
-            and len(c.get("keypoints") or []) == 4]
-    named = [c for c in cats if str(c.get("name", "")).lower() == label.lower()]
-    cats = named or cats
-    if not cats:
+    """category id -> corner index of each of its 4 keypoints (file order without names)."""
+    cats = [c for c in d.get("categories", []) if isinstance(c, dict) and "id" in c]
+    with_kps = [c for c in cats if len(c.get("keypoints") or []) == 4]
+    if not with_kps:  # Label Studio: no keypoint names, the order is the labels' model_index
+        with_kps = [c for c in cats if not c.get("keypoints")]
+    named = [c for c in with_kps if str(c.get("name", "")).lower() == label.lower()]
+    use = named or with_kps
+    if not use:
         raise InputError(f"{path}: field categories: no category with 4 keypoints "
                          f"(a gate has tl, tr, br, bl)")
-    return {int(c["id"]): corner_order(c["keypoints"]) for c in cats}
+    return {_int(c["id"], f"{path}: category", "id"): corner_order(c.get("keypoints") or [])
+            for c in use}
 
 
 def _gate(ann: dict, order: list[int], where: str) -> RawGate:
@@ -72,25 +85,30 @@ def read_coco(path: str | Path, images_dir: str | Path | None = None, label: str
     path = Path(path)
     d = _load(path)
     cats = _categories(path, d, label)
+    unnamed = not any(c.get("keypoints") for c in d.get("categories", []) if isinstance(c, dict))
     finder = ImageFinder(path.parent, images_dir)
     images: dict[int, dict] = {}
     for i, im in enumerate(d["images"]):
         if not isinstance(im, dict) or "id" not in im or "file_name" not in im:
             raise InputError(f"{path}: images[{i}]: needs 'id' and 'file_name'")
-        images[int(im["id"])] = im
+        images[_int(im["id"], f"{path}: images[{i}]", "id")] = im
     gates: dict[int, list[RawGate]] = {k: [] for k in images}
     for i, ann in enumerate(d.get("annotations", [])):
+        if not isinstance(ann, dict):
+            raise InputError(f"{path}: annotations[{i}]: not an object")
         where = f"{path}: annotation id {ann.get('id', f'#{i}')}"
-        if int(ann.get("category_id", -1)) not in cats:
-            continue
-        img_id = int(ann.get("image_id", -1))
+        cat = _int(ann.get("category_id", -1), where, "category_id")
+        if cat not in cats or ("keypoints" not in ann and unnamed):
+            continue  # another category, or a Label Studio parent box without keypoints
+        img_id = _int(ann.get("image_id", -1), where, "image_id")
         if img_id not in images:
             raise InputError(f"{where}: field image_id: image id {img_id} not in 'images'")
-        gates[img_id].append(_gate(ann, cats[int(ann["category_id"])], where))
+        gates[img_id].append(_gate(ann, cats[cat], where))
     out = []
     for img_id, im in images.items():
         where = f"{path}: image id {img_id}"
         p = finder.require(str(im["file_name"]), where)
-        w, h = check_size(p, (int(im.get("width") or 0), int(im.get("height") or 0)), where)
+        declared = (_int(im.get("width") or 0, where, "width"), _int(im.get("height") or 0, where, "height"))
+        w, h = check_size(p, declared, where)
         out.append(RawImage(p, w, h, tuple(gates[img_id]), where))
     return out

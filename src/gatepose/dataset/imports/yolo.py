@@ -6,7 +6,8 @@ all visible). Unlike :func:`gatepose.dataset.labels.read_labels` the reader is l
 about coordinates outside [0, 1]: such corners become "out of image" in the import. The
 boxes of the labels are kept. An image without a label file (or with an empty one) is a
 background image. The images of every split of a data.yaml are pooled and re-split by
-sequence.
+sequence. With ``--images DIR``, SRC is a bare folder of label files mirroring DIR (the
+``labels/`` that ``gatepose label model`` writes).
 """
 
 from __future__ import annotations
@@ -59,19 +60,35 @@ def _line(tokens: list[str], w: int, h: int, where: str) -> RawGate:
     return RawGate(kp[:, :2] * np.array([w, h], dtype=float), vis, where, box)
 
 
+def _pairs(src: Path, images_dir: str | Path | None) -> list[tuple[Path, Path]]:
+    """(image, label file) pairs: by the dataset layout, or ``src/<relative path>.txt`` for
+    each image under ``images_dir`` (e.g. the ``labels/`` of ``gatepose label model``)."""
+    if images_dir is None:
+        return [(img, label_path(img)) for img in yolo_images(src)]
+    root = Path(images_dir)
+    if not root.is_dir():
+        raise InputError(f"{root}: --images folder not found")
+    if not src.is_dir():
+        raise InputError(f"{src}: with --images, SRC is the folder of label TXT files")
+    imgs = sorted((p for p in root.rglob("*") if p.suffix.lower() in IMG_EXT and p.is_file()
+                   and not is_mask_name(p) and not any(q.startswith(".") for q in p.relative_to(root).parts)),
+                  key=str)
+    return [(img, (src / img.relative_to(root)).with_suffix(".txt")) for img in imgs]
+
+
 def read_yolo(src: str | Path, images_dir: str | Path | None = None) -> list[RawImage]:
     """Images and gates (pixels) of a YOLO-pose folder or data.yaml (see module docstring).
 
-    ``images_dir`` is not used (a YOLO dataset names its own images). Raises InputError
-    "file:line: field ..." for a malformed label line.
+    With ``images_dir``, ``src`` is a folder of label files mirroring the image folder
+    (``src/a/b.txt`` for ``images_dir/a/b.jpg``). Raises InputError "file:line: field ..."
+    for a malformed label line.
     """
     src = Path(src)
     if not src.exists():
         raise InputError(f"{src}: YOLO dataset not found")
     out = []
-    for img in yolo_images(src):
+    for img, lab in _pairs(src, images_dir):
         w, h = check_size(img, None, str(img))
-        lab = label_path(img)
         gates = []
         if lab.is_file():
             for lineno, line in enumerate(lab.read_text(encoding="utf-8").splitlines(), start=1):
