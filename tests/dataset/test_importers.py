@@ -363,9 +363,11 @@ def test_yolo_round_trip_keeps_labels(tmp_path):
     ref = csv_reference(tmp_path)
     r = import_dataset(tmp_path / "ref" / "data.yaml", tmp_path / "ds", ImportConfig(format="yolo"))
     assert r.boxes == {"label": 4}
-    # names now carry two prefixes (seq of the re-import, then the old one): compare contents
+    # images/train and images/val are two groups: sequence names carry the name pattern,
+    # and the old <sequence>__ prefix is replaced by the new one
+    assert [s["name"] for s in r.sequences] == ["seq-img-001-002", "seq-img-030-030"]
     got = labels_of(tmp_path / "ds")
-    assert sorted(got.values()) == sorted(ref.values()) and len(got) == len(ref)
+    assert got == {n.replace("seq-", "seq-img-", 1): t for n, t in ref.items()}
 
 
 # --- CLI ----------------------------------------------------------------------------------
@@ -445,3 +447,21 @@ def test_yolo_bare_label_folder_with_images(tmp_path):
     bad.write_text("0 0.5 0.5 0.2 0.2 0.1 0.1 2 0.2 0.1 2 0.2 0.2 2 0.1 x 2\n")
     with pytest.raises(InputError, match=r"img_2\.txt:1: field 16 \(bl_y\): not a number"):
         import_dataset(labels, tmp_path / "ds2", ImportConfig(format="yolo", images_dir=str(tmp_path / "src")))
+
+
+def test_failure_while_writing_keeps_the_old_dataset(tmp_path):
+    """Two folders with an img_1.png each: fine with sequence prefixes, a name clash
+    without; the failed --overwrite import leaves the earlier dataset untouched."""
+    for sub in ("a", "b"):
+        make_set(tmp_path / "src" / sub, {1: [square(40, 50, 15)], 2: [square(41, 50, 15)]})
+    csv = tmp_path / "src" / "all.csv"
+    csv.write_text("".join(f"{sub}/" + line + "\n" for sub in ("a", "b")
+                           for line in (tmp_path / "src" / sub / "corners.csv").read_text().split()))
+    out = tmp_path / "ds"
+    r = import_dataset(csv, out, ImportConfig())
+    assert [s["name"] for s in r.sequences] == ["seq-img-001-002", "seq-img-001-002-2"]
+    before = labels_of(out)
+    with pytest.raises(ConfigError, match="would both be named img_1.png"):
+        import_dataset(csv, out, ImportConfig(prefix=False, overwrite=True))
+    assert labels_of(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "src"]

@@ -269,9 +269,11 @@ def _plan(images: list[RawImage], config: ImportConfig, result: ImportResult) ->
 
 
 def _dataset_name(im: RawImage, seq: str, prefix: bool) -> str:
+    """``<seq>__<name>``; an earlier ``<source>__`` prefix (a re-imported dataset) is replaced."""
     from gatepose.train.dataset_yaml import SEP
 
-    return f"{seq}{SEP}{im.path.name}" if prefix else im.path.name
+    name = im.path.name
+    return f"{seq}{SEP}{name.split(SEP, 1)[1] if SEP in name else name}" if prefix else name
 
 
 def _check_out(out: Path, src: Path, images: Sequence[RawImage] = (), overwrite: bool = False) -> None:

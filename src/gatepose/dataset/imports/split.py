@@ -5,7 +5,8 @@ Images are grouped by folder and by the stem with that number taken out (``img_#
 within a group, sorted by number, a new sequence starts wherever the number jumps by
 more than ``seq_gap``. Images without a number form one sequence per folder. A
 sequence is named ``seq-<first>-<last>`` (3-digit numbers; with several groups
-``seq-<group>-<first>-<last>``), the ``<source>`` of ``<source>__<image>`` names.
+``seq-<group>-<first>-<last>``, ``-2``, ``-3`` ... where names repeat), the ``<source>``
+of ``<source>__<image>`` names.
 
 Val: a list of sequence indices (0-based, in the order above) or names; ``"none"`` (all
 train); or ``"auto"``: the shortest run of last sequences holding at least
@@ -78,7 +79,8 @@ def find_sequences(paths: Sequence[Path], seq_gap: int = 10) -> list[FrameSequen
         groups.setdefault(_group_key(Path(p)), []).append(i)
     seqs: list[FrameSequence] = []
     for (folder, template), idx in sorted(groups.items()):
-        tag = "seq" if len(groups) == 1 else f"seq-{_slug(template.replace('#', ''))}"
+        base = template.split("__", 1)[-1]  # an earlier import's <sequence>__ prefix
+        tag = "seq" if len(groups) == 1 else f"seq-{_slug(base.replace('#', ''))}"
         if template == "?":
             seqs.append(FrameSequence(f"{tag}-{_slug(Path(folder).name)}-unnumbered", -1, -1,
                                       tuple(sorted(idx, key=lambda i: str(paths[i])))))
