@@ -25,14 +25,13 @@ ALLOWED = {
     # train must not import evaluation: crop-model training matches boxes with
     # evaluation.oks.box_iou_matrix (train/crop_model.py).
     ("gatepose.train.crop_model", "gatepose.evaluation.oks"),
+    # train must not import evaluation: fine-tuning scores its result with
+    # evaluation.keypoint_val.validate (train/finetune.py); let the caller (cli/app) do it.
+    ("gatepose.train.finetune", "gatepose.evaluation.keypoint_val"),
 }
 
-# Import cycles in files another engineer is changing, as sorted module lists.
-ALLOWED_CYCLES = [
-    # synth/domain_textures.py imports textures._value_noise, textures.py imports
-    # domain_textures lazily: the shared noise belongs in one of them (or a third module).
-    ["gatepose.synth.domain_textures", "gatepose.synth.textures"],
-]
+# Import cycles in files another engineer is changing, as sorted module lists (none now).
+ALLOWED_CYCLES: list[list[str]] = []
 
 
 def _in(name: str, *prefixes: str) -> bool:

@@ -10,10 +10,10 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from gatepose.errors import InputError
+from gatepose.errors import ConfigError, InputError
 from gatepose.evaluation.report import find_models
 
-__all__ = ["DemoResult", "run_demo", "default_model", "simulate_demo_flight"]
+__all__ = ["DemoResult", "run_demo", "default_model", "simulate_demo_flight", "DEMO_FLIGHT"]
 
 
 @dataclass
@@ -43,39 +43,41 @@ class DemoResult:
 
 
 def default_model(models_dir: str | Path | None = None) -> Path | None:
-    """The shipped default detector: ``models/*.onnx`` (224 preferred), in ``models_dir``, the
-    working directory or the source checkout; None if there is none."""
-    cands = [Path(models_dir)] if models_dir else [Path("models"), Path(__file__).resolve().parents[3] / "models"]
-    for d in cands:
-        found = find_models(d)
-        if found:
-            return found.get(224) or found[sorted(found)[0]]
-    return None
+    """The default detector: the 224 (else the smallest) ``.onnx`` in ``models_dir``, else
+    the shipped one (:func:`gatepose.runtime.metadata.shipped_model`); None if there is none."""
+    from gatepose.runtime.metadata import DETECTOR_MODEL, shipped_model
+
+    if models_dir is not None:
+        found = find_models(Path(models_dir))
+        return (found.get(224) or found[sorted(found)[0]]) if found else None
+    try:
+        return shipped_model(DETECTOR_MODEL)
+    except InputError:
+        return None
 
 
-def simulate_demo_flight(out_root: Path, duration_s: float, seed: int, progress: bool = False) -> Path:
-    """A short simulated test flight (H3's ``simulate_flight``) under ``out_root``; its folder."""
+#: The demo flight: flight 06's conditions (ellipse, low light, normal blur). The fast
+#: blur: one render per frame (``max_subframes=1``) with the whole exposure's image motion
+#: as a line kernel along it, instead of several sub-frame renders averaged.
+DEMO_FLIGHT = {"name": "flight-demo-ellipse", "trajectory": "ellipse", "lighting": "low",
+               "blur": "normal", "max_subframes": 1, "write_500hz": False}
+
+
+def simulate_demo_flight(out_root: Path, duration_s: float, seed: int, progress: bool = False,
+                         **options) -> Path:
+    """A short simulated test flight under ``out_root`` (:data:`DEMO_FLIGHT`, ``options``
+    override it); its folder. An option that ``FlightSimConfig`` lacks is a ConfigError."""
     import dataclasses as dc
 
     try:
         from gatepose.synth.flight import FlightSimConfig, simulate_flight
     except ImportError as e:
         raise InputError(f"the flight simulator is not available ({e}); pass --flight DIR") from None
-    names = {f.name for f in dc.fields(FlightSimConfig)}
-    # Flight 06's conditions (ellipse, low light, normal blur); the fast depth-warp blur.
-    wanted = {"duration_s": duration_s, "seed": seed, "name": "flight-demo-ellipse", "trajectory": "ellipse",
-              "lighting": "low", "blur": "normal", "blur_method": "warp", "write_500hz": False,
-              "progress": progress}
-    cfg = FlightSimConfig(**{k: v for k, v in wanted.items() if k in names})
-    res = simulate_flight(out_root, cfg)
-    for attr in ("flight_dir", "dir", "path"):
-        p = getattr(res, attr, None)
-        if p is not None:
-            return Path(p)
-    layout = getattr(res, "layout", None)
-    if layout is not None:
-        return Path(layout.dir)
-    raise InputError(f"simulate_flight returned no flight folder ({type(res).__name__})")
+    wanted = {**DEMO_FLIGHT, "duration_s": duration_s, "seed": seed, "progress": progress, **options}
+    unknown = sorted(set(wanted) - {f.name for f in dc.fields(FlightSimConfig)})
+    if unknown:
+        raise ConfigError(f"demo flight: unknown simulator option(s) {', '.join(unknown)}")
+    return Path(simulate_flight(out_root, FlightSimConfig(**wanted)).flight_dir)
 
 
 def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = None,

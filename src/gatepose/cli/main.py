@@ -17,7 +17,7 @@ from gatepose.errors import GateposeError
 
 # Order of the groups in --help.
 GROUPS = ("label", "synth", "dataset", "train", "val", "export", "map", "bench", "report",
-          "refine", "bag", "demo")
+          "bag", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,13 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for group in GROUPS:
-        try:
-            module = importlib.import_module(f"gatepose.cli.{group}")
-        except ModuleNotFoundError as e:
-            if e.name == f"gatepose.cli.{group}":
-                continue  # group not built yet
-            raise
-        module.register(sub)
+        importlib.import_module(f"gatepose.cli.{group}").register(sub)
     return parser
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -28,10 +29,37 @@ from gatepose.atomic import atomic_write_text
 from gatepose.errors import ConfigError, InputError
 
 __all__ = ["FORMATS", "METADATA_SCHEMA", "metadata_path_for", "read_metadata", "write_metadata",
-           "default_export_path", "model_input_size"]
+           "default_export_path", "model_input_size", "MODEL_DIR_ENV", "PACKAGE_MODEL_DIR",
+           "model_search_path", "shipped_model", "DETECTOR_MODEL", "CROP_MODEL"]
 
 FORMATS = ("onnx", "openvino", "engine")
 METADATA_SCHEMA = "gatepose.model-metadata/1"
+
+#: Folders (``os.pathsep``-separated) searched for the shipped models before the package's own.
+MODEL_DIR_ENV = "GATEPOSE_MODEL_DIR"
+#: The shipped models as package data (``gatepose/data/models`` is the repository's
+#: ``models/`` folder, so an editable checkout and a wheel find the same files).
+PACKAGE_MODEL_DIR = Path(__file__).resolve().parents[1] / "data" / "models"
+#: File names of the shipped default detector and crop model (models/README.md).
+DETECTOR_MODEL = "gatepose-yolov8n-pose_224.onnx"
+CROP_MODEL = "gatepose-corner-crop.onnx"
+
+
+def model_search_path() -> list[Path]:
+    """Where shipped models are looked for, in order: ``$GATEPOSE_MODEL_DIR``, then the
+    package data."""
+    env = os.environ.get(MODEL_DIR_ENV, "")
+    return [Path(p).expanduser() for p in env.split(os.pathsep) if p] + [PACKAGE_MODEL_DIR]
+
+
+def shipped_model(name: str) -> Path:
+    """The first ``name`` on :func:`model_search_path`; InputError naming every folder tried."""
+    dirs = model_search_path()
+    for d in dirs:
+        if (d / name).exists():
+            return d / name
+    raise InputError(f"{name}: shipped model not found in {', '.join(str(d) for d in dirs)}; "
+                     f"set {MODEL_DIR_ENV} to the folder that holds it or pass its path")
 
 
 def _model_file(model_path: str | Path) -> Path:

@@ -32,11 +32,13 @@ import numpy as np
 from gatepose.containers import Detection
 from gatepose.gate import GateModel
 from gatepose.errors import ConfigError, InputError
+from gatepose.runtime.metadata import CROP_MODEL, PACKAGE_MODEL_DIR, shipped_model
 
 __all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
 
-#: The committed crop model (see models/README.md).
-DEFAULT_CROP_MODEL = Path(__file__).resolve().parents[3] / "models" / "gatepose-corner-crop.onnx"
+#: The committed crop model as package data (models/README.md); :class:`CropRefiner`
+#: looks it up with :func:`gatepose.runtime.metadata.shipped_model` (``$GATEPOSE_MODEL_DIR`` first).
+DEFAULT_CROP_MODEL = PACKAGE_MODEL_DIR / CROP_MODEL
 
 # (flip x, flip y) per corner tl, tr, br, bl: each looks like a top-left corner after it.
 _FLIPS = np.array([[False, False], [True, False], [True, True], [False, True]])
@@ -150,7 +152,7 @@ class CropRefiner:
     """The crop model behind an inference backend: ``refine(image, detections) -> detections``.
 
     Args:
-        model: the ``.onnx`` file (default :data:`DEFAULT_CROP_MODEL`).
+        model: the ``.onnx`` file (default: the shipped one, ``shipped_model(CROP_MODEL)``).
         threads: intra-op threads (2: the target machine's cores).
         config: :class:`CropRefineConfig`.
         backend: ``"ort"`` (default) or ``"openvino"`` (:mod:`gatepose.runtime.backends`).
@@ -161,7 +163,7 @@ class CropRefiner:
                  backend: str | None = None, precision: str | None = None, camera=None, gate_model=None):
         from gatepose.runtime.backends import open_backend
 
-        path = Path(model) if model is not None else DEFAULT_CROP_MODEL
+        path = Path(model) if model is not None else shipped_model(CROP_MODEL)
         if not path.is_file():
             raise InputError(f"{path}: crop model not found (train one: gatepose train-crop)")
         meta_path = path.with_suffix(path.suffix + ".json")
