@@ -1,7 +1,8 @@
 """``gatepose synth``: synthetic data.
 
-``gatepose synth scenes --out DIR --n N --seed S [--workers W] [--scheduler ADDRESS]``
-renders random labelled gate scenes (thesis 3.4.1). The flight simulator adds
+``gatepose synth scenes --out DIR --n N --seed S [--workers W] [--scheduler ADDRESS]
+[--domain tii|random]`` renders random labelled gate scenes (thesis 3.4.1; ``random``:
+domain-randomised scenes, ``gatepose.synth.domain``). The flight simulator adds
 ``flight`` and ``benchmark`` from ``gatepose.cli.synth_flight`` when that module exists.
 """
 
@@ -30,12 +31,24 @@ def _scenes(args) -> int:
             raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 1], got {v}")
     if not 0.25 <= args.pinhole_scale <= 2.0:
         raise ConfigError(f"--pinhole-scale must be in [0.25, 2], got {args.pinhole_scale}")
+    domain_config = None
+    if args.domain_config is not None:
+        from gatepose.synth.domain import load_domain_config
+
+        if args.domain != "random":
+            raise ConfigError("--domain-config needs --domain random")
+        domain_config = load_domain_config(args.domain_config)
     cfg = replace(ScenesConfig(), camera=args.camera, supersample=args.supersample, msaa=args.msaa,
-                  pinhole_scale=args.pinhole_scale)
+                  pinhole_scale=args.pinhole_scale, domain=args.domain, domain_config=domain_config)
     if args.physical_blur is not None:
         cfg = replace(cfg, physical_blur_prob=args.physical_blur)
     if args.kernel_blur is not None:
         cfg = replace(cfg, kernel_blur_prob=args.kernel_blur)
+        if args.domain == "random":
+            from gatepose.synth.domain import DomainConfig
+
+            cfg = replace(cfg, domain_config=replace(cfg.domain_config or DomainConfig(),
+                                                     kernel_blur_prob=args.kernel_blur))
     result = generate_scenes(args.out, args.n, seed=args.seed, workers=args.workers,
                              scheduler=args.scheduler, config=cfg)
     emit(result, args)
@@ -72,7 +85,13 @@ def register(subparsers) -> None:
     q.add_argument("--physical-blur", type=float, default=None, metavar="P",
                    help="fraction of frames with camera-motion blur (default 0.1)")
     q.add_argument("--kernel-blur", type=float, default=None, metavar="P",
-                   help="fraction of frames with a thesis 3x3/5x5/7x7 kernel (default 0.5)")
+                   help="fraction of frames with a thesis 3x3/5x5/7x7 kernel (default 0.5; --domain random 0.35)")
+    q.add_argument("--domain", choices=("tii", "random"), default="tii",
+                   help="scene generator: tii (thesis/TII-style scenes, default) or random (domain "
+                        "randomisation: gate prints, stands, halls with lamps, markers, trusses, "
+                        "image effects; docs/synthesis.md)")
+    q.add_argument("--domain-config", metavar="YAML", default=None,
+                   help="DomainConfig fields for --domain random (ranges as lists)")
     add_output_flags(q)
     q.set_defaults(func=_scenes)
 

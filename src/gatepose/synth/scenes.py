@@ -44,13 +44,16 @@ from gatepose.geometry import axis_angle_to_matrix, invert, rpy_to_matrix, se3, 
 from gatepose.labelling.projection import image_corner_order
 from gatepose.synth.materials import (random_gate_material, random_stand_material,
                                       random_surface_material)
+from gatepose.synth.placement import inside_solids as _inside_solids
 from gatepose.synth.render import (Arena, Box, Light, RenderResult, Renderer, Scene, SceneGate, Sensor,
                                    encode_jpeg, look_at)
 
-__all__ = ["ScenesConfig", "ScenesResult", "SceneInfo", "sample_scene", "labels_from_render", "subframes_for_travel",
+__all__ = ["DOMAINS", "ScenesConfig", "ScenesResult", "SceneInfo", "sample_scene", "labels_from_render", "subframes_for_travel",
            "corner_visibility", "render_scene_item", "generate_scenes", "item_paths",
            "save_npz_deterministic"]
 
+#: Scene generators: the thesis/TII-style scenes and the domain-randomised ones.
+DOMAINS = ("tii", "random")
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,13 @@ class ScenesConfig:
         jpeg_quality: range of JPEG qualities.
         min_frame_px: a gate gets a label when at least this many pixels of its frame are
             seen, or at least one corner is in the image.
+        domain: ``"tii"`` (the thesis-style scenes above, the default: same bytes for a
+            seed as before the option existed) or ``"random"``: domain-randomised scenes
+            (:mod:`gatepose.synth.domain`; physical blur, camera motion, anti-aliasing
+            and the labelling rule are taken from this config, the rest from
+            ``domain_config``).
+        domain_config: a :class:`gatepose.synth.domain.DomainConfig` for ``"random"``
+            (None: its defaults).
     """
 
     camera: str = "tii-ellipse-lemniscate"
@@ -94,9 +104,14 @@ class ScenesConfig:
     pinhole_scale: float = 1.0
     jpeg_quality: tuple = (75, 95)
     min_frame_px: int = 20
+    domain: str = "tii"
+    domain_config: object = None
 
     def __post_init__(self) -> None:
         from gatepose.errors import ConfigError
+
+        if self.domain not in DOMAINS:
+            raise ConfigError(f"ScenesConfig.domain must be one of {DOMAINS}, got {self.domain!r}")
 
         if self.n_gates < 1 or self.n_lights < 0:
             raise ConfigError("ScenesConfig: n_gates must be >= 1 and n_lights >= 0")
@@ -111,14 +126,18 @@ class ScenesConfig:
 @dataclass(frozen=True)
 class SceneInfo:
     """What :func:`sample_scene` chose besides the :class:`Scene`: the target gate, the
-    blur and the JPEG quality, and the camera motion for physical blur."""
+    blur and the JPEG quality, and the camera motion for physical blur; for the
+    ``random`` domain also the image effects (:class:`gatepose.synth.effects.ImageEffects`,
+    applied to the 8-bit frame) and extra NPZ arrays (``extra``)."""
 
     target: int
-    blur: str  # "none" | "kernel" | "physical"
+    blur: str  # "none" | "kernel" | "physical" | "defocus" (random domain)
     jpeg_quality: int
     velocity_w: tuple = (0.0, 0.0, 0.0)
     omega_c: tuple = (0.0, 0.0, 0.0)
     exposure_s: float = 0.0
+    effects: object = None
+    extra: dict = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------- sampling
@@ -136,25 +155,20 @@ def _gate_pose(rng, model: GateModel, xy, arena: bool) -> np.ndarray:
     return se3(rpy_to_matrix(rpy), [xy[0], xy[1], z])
 
 
-def _inside_solids(p_w: np.ndarray, gates, boxes, margin: float) -> bool:
-    for g in gates:
-        pg = transform_points(invert(g.T_w_g), p_w[None])[0]
-        bx, _ = g.model.boxes()
-        if np.any(np.all((pg >= bx[:, 0] - margin) & (pg <= bx[:, 1] + margin), axis=1)):
-            return True
-    for b in boxes:
-        po = transform_points(invert(b.T_w_o), p_w[None])[0]
-        if np.all(np.abs(po) <= np.asarray(b.size_xyz) / 2 + margin):
-            return True
-    return False
-
-
 def sample_scene(rng: np.random.Generator, config: ScenesConfig = ScenesConfig(),
                  texture_bank: list[str] | None = None) -> tuple[Scene, SceneInfo]:
-    """Draw one random scene (no rendering). Pure function of ``rng``'s state."""
+    """Draw one random scene (no rendering). Pure function of ``rng``'s state.
+
+    ``config.domain == "random"`` hands over to :func:`gatepose.synth.domain.sample_domain_scene`.
+    """
     from gatepose.synth.blur import random_blur_kernel
     from gatepose.synth.textures import texture_keys
 
+    if config.domain == "random":
+        from gatepose.synth.domain import DomainConfig, sample_domain_scene
+
+        scene, info = sample_domain_scene(rng, config, config.domain_config or DomainConfig(), texture_bank)
+        return scene, SceneInfo(**info)
     bank = texture_bank or texture_keys()
     arena_mode = rng.random() < config.arena_prob
     if arena_mode:
@@ -435,7 +449,12 @@ def render_scene_item(task: tuple) -> dict:
     else:
         result = renderer.render(scene)
     labels, arr = labels_from_render(scene, result, cam, config.min_frame_px)
-    jpg = encode_jpeg(result.image_bgr, info.jpeg_quality)
+    image = result.image_bgr
+    if info.effects is not None:  # random domain: camera/image effects (no edge moves)
+        from gatepose.synth.effects import apply_effects
+
+        image = apply_effects(image, info.effects)
+    jpg = encode_jpeg(image, info.jpeg_quality)
     for p in paths.values():
         p.parent.mkdir(parents=True, exist_ok=True)
     from gatepose.dataset.labels import format_label_line
@@ -464,6 +483,7 @@ def render_scene_item(task: tuple) -> dict:
         exposure_s=np.array(info.exposure_s), n_subframes=np.array(n_sub),
         seed=np.array([int(seed), int(index)]),
         **arr,
+        **info.extra,
     )
     return {"index": index, "skipped": False, "n_labels": len(labels), "seconds": time.perf_counter() - t0}
 

@@ -7,7 +7,9 @@ small, picklable description and the same key always gives the same pixels:
 - ``"skimage:<name>"``, a scikit-image sample (``astronaut``, ``coffee``, ``brick``...),
   see :data:`SKIMAGE_SAMPLES`;
 - ``"checker:<seed>"``, ``"stripes:<seed>"``, ``"noise:<seed>"``, ``"bricks:<seed>"``,
-  ``"blobs:<seed>"``, procedural patterns drawn from ``seed`` (int).
+  ``"blobs:<seed>"``, procedural patterns drawn from ``seed`` (int);
+- the domain-randomisation kinds (gate prints, markers, hall floors/walls/ceilings,
+  banners, backgrounds) of :mod:`gatepose.synth.domain_textures`.
 
 :func:`get_texture` returns a (S, S, 3) uint8 sRGB image (S = :data:`TEXTURE_SIZE`).
 """
@@ -17,6 +19,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+
+from gatepose.synth.noise import value_noise as _value_noise
 
 __all__ = ["TEXTURE_SIZE", "SKIMAGE_SAMPLES", "PROCEDURAL_KINDS", "get_texture", "texture_keys",
            "random_texture_key"]
@@ -46,25 +50,6 @@ def _resize(img: np.ndarray, size: int) -> np.ndarray:
                       interpolation=cv2.INTER_AREA)
 
 
-def _value_noise(rng: np.random.Generator, size: int, octaves: int = 5) -> np.ndarray:
-    """Fractal value noise (size, size) in [0, 1], tileable (wrap-around upsampling)."""
-    import cv2
-
-    out = np.zeros((size, size), np.float32)
-    amp, total = 1.0, 0.0
-    for o in range(octaves):
-        n = 2 ** (o + 2)
-        grid = rng.random((n, n)).astype(np.float32)
-        grid = np.pad(grid, 1, mode="wrap")
-        up = cv2.resize(grid, ((n + 2) * size // n, (n + 2) * size // n), interpolation=cv2.INTER_CUBIC)
-        off = size // n
-        out += amp * up[off:off + size, off:off + size]
-        total += amp
-        amp *= 0.55
-    out /= total
-    return (out - out.min()) / max(float(np.ptp(out)), 1e-6)
-
-
 def _procedural(kind: str, seed: int, size: int) -> np.ndarray:
     rng = np.random.default_rng([seed, PROCEDURAL_KINDS.index(kind)])
     c0, c1 = rng.integers(0, 256, 3), rng.integers(0, 256, 3)
@@ -91,6 +76,12 @@ def _procedural(kind: str, seed: int, size: int) -> np.ndarray:
     return np.clip(img + grain, 0, 255).astype(np.uint8)
 
 
+def _domain_kinds() -> tuple:
+    from gatepose.synth.domain_textures import DOMAIN_KINDS
+
+    return DOMAIN_KINDS
+
+
 @lru_cache(maxsize=128)
 def get_texture(key: str, size: int = TEXTURE_SIZE) -> np.ndarray:
     """The texture named ``key`` as a read-only (size, size, 3) uint8 sRGB array.
@@ -110,8 +101,13 @@ def get_texture(key: str, size: int = TEXTURE_SIZE) -> np.ndarray:
         except ValueError:
             raise ValueError(f"texture key '{key}' needs an integer seed after ':'") from None
         img = _procedural(kind, seed, size)
+    elif kind in _domain_kinds():
+        from gatepose.synth.domain_textures import domain_texture
+
+        img = domain_texture(kind, arg, size)
     else:
-        raise ValueError(f"unknown texture key '{key}' (kinds: skimage, {', '.join(PROCEDURAL_KINDS)})")
+        raise ValueError(f"unknown texture key '{key}' (kinds: skimage, "
+                         f"{', '.join(PROCEDURAL_KINDS + _domain_kinds())})")
     img = np.ascontiguousarray(img, dtype=np.uint8)
     img.setflags(write=False)
     return img
