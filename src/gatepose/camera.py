@@ -129,6 +129,16 @@ class Camera:
             cam = cls.from_file(p)
         return cls(cam.K, cam.dist, cam.width, cam.height, name=name)
 
+    @classmethod
+    def pixel(cls, width: int, height: int) -> "Camera":
+        """An ideal pinhole of the image size, no distortion (focal = width, centre in the
+        middle): for images without a calibration. Refinement then works in pixel space
+        (the edge fit does not depend on the focal without distortion); poses from it are
+        not metric, so nothing runs PnP with it (``name`` is ``"pixel"``)."""
+        w, h = int(width), int(height)
+        K = np.array([[float(w), 0.0, (w - 1) / 2.0], [0.0, float(w), (h - 1) / 2.0], [0.0, 0.0, 1.0]])
+        return cls(K, np.zeros(5), w, h, name="pixel")
+
     def to_dict(self) -> dict:
         """JSON-ready dict in the dataset's calibration layout plus the image size."""
         return {"mtx": self.K.tolist(), "dist": [self.dist.tolist()], "width": self.width,

@@ -43,6 +43,38 @@ def register(subparsers) -> None:
                         "(the network's real errors; the committed model's recipe)")
     add_output_flags(c)
     c.set_defaults(func=_run_crop)
+    _register_finetune(subparsers)
+
+
+def _register_finetune(subparsers) -> None:
+    f = subparsers.add_parser(
+        "finetune", help="fine-tune the detector and the crop model on a few labelled real images",
+        description="Few-shot fine-tuning (thesis 3.4): start from the shipped weights, fine-tune the "
+                    "detector through a short sigma schedule and the crop model on the real corners, "
+                    "within a time budget; write RUN/detector.onnx (+ sidecar) and RUN/crop.onnx, "
+                    "score the val split. Re-run the same command to resume. See docs/real-images.md.")
+    f.add_argument("--data", required=True, help="dataset YAML (e.g. from `gatepose dataset import`)")
+    f.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    f.add_argument("--config", default=None, help="fine-tuning YAML (keys of FinetuneConfig; default: built in)")
+    f.add_argument("--budget-min", type=float, default=None,
+                   help="wall-time cap in minutes (default 30: 2 CPU cores)")
+    f.add_argument("--imgsz", type=int, default=None, help="detector input size (default 224)")
+    f.add_argument("--weights", default=None, help="detector .pt to start from (default: the shipped one)")
+    f.add_argument("--crop-model", default=None, metavar="ONNX",
+                   help="crop model to start from (default: the shipped one)")
+    f.add_argument("--seed", type=int, default=None, help="seed (default 0)")
+    add_output_flags(f)
+    f.set_defaults(func=_run_finetune)
+
+
+def _run_finetune(args) -> int:
+    from gatepose.train.finetune import finetune, load_finetune_config
+
+    cfg = load_finetune_config(args.config, budget_min=args.budget_min, imgsz=args.imgsz,
+                               weights=args.weights, crop_init=args.crop_model, seed=args.seed)
+    result = finetune(args.data, args.out, cfg, progress=not args.json)
+    emit(result, args)
+    return 0
 
 
 def _run(args) -> int:

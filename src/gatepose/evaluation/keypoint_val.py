@@ -94,17 +94,21 @@ class ValResult:
         return "\n".join(lines)
 
 
-def _camera_for(source: str):
+def _camera_for(source: str, width: int, height: int):
+    """The calibration of a TII flight named ``source``; for any other image an ideal
+    pixel-space camera of its size (no calibration known: refinement in pixels)."""
     from gatepose.camera import Camera
 
     if source.startswith("flight-"):
         try:
             from gatepose.dataset.tii import camera_for_flight
 
-            return camera_for_flight(source)
+            cam = camera_for_flight(source)
+            if (cam.width, cam.height) == (width, height):
+                return cam
         except (ImportError, ConfigError):
             pass
-    return Camera.preset("tii-ellipse-lemniscate")
+    return Camera.pixel(width, height)
 
 
 #: Predictions below this score are scored unrefined: mAP needs conf 0.001, i.e. ~20
@@ -127,12 +131,14 @@ def _refine_all(images: Sequence[Path], preds: list[list], mode: str = "edge",
             out.append(dets)
             continue
         img = cv2.imread(str(path))
-        src = source_of(path)
-        if src not in refiners:
-            refiners[src] = make_refiner(mode, _camera_for(src), gate, crop_model=crop_model)
+        if img is None:
+            raise InputError(f"{path}: cannot read image")
+        key = (source_of(path), img.shape[1], img.shape[0])
+        if key not in refiners:
+            refiners[key] = make_refiner(mode, _camera_for(*key), gate, crop_model=crop_model)
         idx = [i for i, d in enumerate(dets) if d.score >= min_score]
         new = list(dets)
-        for i, d in zip(idx, refiners[src](img, [dets[i] for i in idx])):
+        for i, d in zip(idx, refiners[key](img, [dets[i] for i in idx])):
             new[i] = d
         out.append(new)
     return out

@@ -55,6 +55,8 @@ class CropTrainConfig:
     ``detector``: a pose ``.onnx`` whose corners on the training images are extra crop
     centres (None: label-centred crops only, the 2026-12-14 model's recipe).
     ``quality_px``: the quality head's target is "position error under this".
+    ``init``: a crop-model ``.onnx`` to start from (fine-tuning; its BatchNorms stay
+    frozen, :mod:`gatepose.train.crop_init`); None trains from scratch.
     """
 
     crop_px: int = 64
@@ -74,6 +76,7 @@ class CropTrainConfig:
     seed: int = 0
     threads: int = 2
     min_visibility: int = 1
+    init: str | None = None
 
     def __post_init__(self) -> None:
         if self.crop_px % 8 or self.crop_px < 32:
@@ -387,6 +390,10 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
     vd = va[sm.source[va] == DETECTOR]
     xd, yd = _windows(sm.patches[vd], sm.uv[vd], np.zeros((len(vd), 2), int), cfg, vrng, augment=False)
     net = _build_net(cfg.crop_px)
+    if cfg.init is not None:
+        from gatepose.train.crop_init import load_onnx_weights
+
+        load_onnx_weights(net, cfg.init)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = int(np.ceil(len(tr) / cfg.batch))
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
@@ -408,6 +415,10 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
         erng = np.random.default_rng([cfg.seed, epoch])
         perm = erng.permutation(tr)
         net.train()
+        if cfg.init is not None:
+            from gatepose.train.crop_init import freeze_batchnorm
+
+            freeze_batchnorm(net)
         tot, cnt = 0.0, 0
         bar = tqdm(range(steps_per_epoch), desc=f"crop epoch {epoch + 1}/{cfg.epochs}", disable=not progress or None,
                    leave=False)

@@ -1,0 +1,304 @@
+"""Few-shot fine-tuning on a new venue's labelled images (thesis 3.4: synthetic
+pre-training, then a few real images): the detector and the crop model, in one budget.
+
+``finetune(data, out)`` runs four resumable steps into ``out``:
+
+1. **detector**: the shipped weights fine-tuned through a short sigma schedule
+   (:attr:`FinetuneConfig.sigmas`, each stage from the previous one's weights) with
+   :func:`gatepose.train.curriculum.train_curriculum`. Each stage's epochs are planned in
+   images seen (``stage_samples``), so 10 and 300 images cost about the same; a stage
+   stops early when its share of ``budget_min`` runs out. The final weights are the
+   last epoch's (no selection on the val split, which stays a clean measure);
+2. **export**: ``detector.onnx`` at ``imgsz`` with its sidecar;
+3. **crop model**: the shipped crop model fine-tuned on the real corners
+   (:mod:`gatepose.train.crop_model`, ``init``), with crops centred on the new
+   detector's own corners too, written as ``crop.onnx``;
+4. **evaluation**: the val split scored with the new detector alone and with crop
+   refinement (:func:`gatepose.evaluation.keypoint_val.validate`, sigma 0.025).
+
+Every step leaves a marker; re-running the same command skips finished steps and resumes
+an interrupted detector stage (Ultralytics' own resume). Deterministic for a seed on CPU.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+from gatepose.atomic import atomic_write_text
+from gatepose.errors import ConfigError, InputError
+
+__all__ = ["FinetuneConfig", "FinetuneResult", "finetune", "load_finetune_config"]
+
+_REPO_MODELS = Path(__file__).resolve().parents[3] / "models"
+#: The shipped detector weights fine-tuning starts from (models/README.md).
+DEFAULT_WEIGHTS = _REPO_MODELS / "gatepose-yolov8n-pose.pt"
+
+#: Ultralytics augmentation of the detector stages. Stronger than the simulator's
+#: recipe (scale 0.5, translate 0.2, a little rotation): a few hundred real images are
+#: few, and mosaic in the first stage shows them in new contexts.
+FINETUNE_AUGMENT = {
+    "optimizer": "AdamW", "cos_lr": False, "lrf": 0.05, "scale": 0.5, "translate": 0.2,
+    "hsv_h": 0.015, "hsv_s": 0.7, "hsv_v": 0.4, "fliplr": 0.5, "flipud": 0.0, "degrees": 5.0,
+    "mosaic": 1.0, "close_mosaic": 0, "patience": 1000, "warmup_epochs": 1.0,
+}
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Fine-tuning settings (defaults: the measured recipe of docs/real-images.md).
+
+    ``sigmas`` / ``stage_samples`` / ``lr0``: one detector stage each (OKS sigma of the
+    loss, images seen, initial learning rate); later stages run without mosaic.
+    ``budget_min``: wall-time cap of the whole run; ``detector_share`` of it goes to the
+    detector stages (split by ``stage_samples``), the rest to the crop model and scoring.
+    ``weights`` / ``crop_init``: what to start from (None: the shipped models).
+    ``freeze``: Ultralytics ``freeze`` (first N layers fixed; 0 trains all).
+    """
+
+    weights: str | None = None
+    crop_init: str | None = None
+    imgsz: int = 224
+    batch: int = 16
+    sigmas: tuple = (0.05, 0.025)
+    stage_samples: tuple = (3000, 2000)
+    lr0: tuple = (0.002, 0.0005)
+    min_epochs: int = 5
+    max_epochs: int = 300
+    freeze: int = 0
+    augment: dict = field(default_factory=lambda: dict(FINETUNE_AUGMENT))
+    budget_min: float = 30.0
+    detector_share: float = 0.8
+    crop_epochs: int = 30
+    crop_lr: float = 5e-4
+    seed: int = 0
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        n = len(self.sigmas)
+        if n < 1 or len(self.stage_samples) != n or len(self.lr0) != n:
+            raise ConfigError("finetune: sigmas, stage_samples and lr0 need one value per stage")
+        if not all(s > 0 for s in self.sigmas) or not all(int(k) > 0 for k in self.stage_samples):
+            raise ConfigError("finetune: sigmas and stage_samples must be > 0")
+        if self.imgsz % 32 or self.imgsz < 64:
+            raise ConfigError(f"--imgsz must be a multiple of 32 and >= 64, got {self.imgsz}")
+        if not self.budget_min > 0:
+            raise ConfigError(f"--budget-min must be > 0, got {self.budget_min}")
+        if not 0 < self.detector_share < 1:
+            raise ConfigError(f"detector_share must be in (0, 1), got {self.detector_share}")
+        if self.batch < 1 or self.crop_epochs < 1 or self.min_epochs < 1 or self.max_epochs < self.min_epochs:
+            raise ConfigError("finetune: batch, crop_epochs, min_epochs >= 1 and max_epochs >= min_epochs")
+
+
+def load_finetune_config(path: str | Path | None = None, **overrides) -> FinetuneConfig:
+    """A :class:`FinetuneConfig` from a YAML mapping (None: defaults) with ``overrides``
+    (None values ignored); unknown keys are a ConfigError naming the file and key."""
+    from gatepose.dataset.yolo_yaml import load_yaml_mapping
+
+    values: dict = {}
+    if path is not None:
+        values = load_yaml_mapping(path)
+    names = {f.name for f in fields(FinetuneConfig)}
+    for k in values:
+        if k not in names:
+            raise ConfigError(f"{path}: unknown key {k!r} (known: {', '.join(sorted(names))})")
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    for k in ("sigmas", "stage_samples", "lr0"):
+        if k in values:
+            v = values[k]
+            values[k] = tuple(v) if isinstance(v, (list, tuple)) else (v,)
+    if "augment" in values:
+        values["augment"] = {**FINETUNE_AUGMENT, **dict(values["augment"])}
+    return FinetuneConfig(**values)
+
+
+@dataclass
+class FinetuneResult:
+    """What :func:`finetune` wrote and measured (mAP as fractions; errors in pixels)."""
+
+    out_dir: str
+    detector: str
+    crop_model: str
+    n_train_images: int
+    n_val_images: int
+    stages: list = field(default_factory=list)
+    crop: dict = field(default_factory=dict)
+    val: dict = field(default_factory=dict)  # {"none": {...}, "crop": {...}}
+    seconds: float = 0.0  # wall time of all steps, summed over resumed runs
+    config: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def summary(self) -> str:
+        lines = [f"fine-tuned on {self.n_train_images} images -> {self.detector}, {self.crop_model} "
+                 f"({self.seconds / 60:.1f} min)"]
+        for mode, m in self.val.items():
+            lines.append(f"  val ({self.n_val_images} images) refine {mode:<5}: pose mAP50-95 "
+                         f"{100 * m['pose_map50_95']:.1f} @0.025, box mAP50 {100 * m['box_map50']:.1f}, "
+                         f"corner median {m['corner_median_px']:.2f} px, {m['n_matched']}/{m['n_gt']} gates")
+        return "\n".join(lines)
+
+
+def _split_sizes(data: Path) -> tuple[int, int]:
+    from gatepose.dataset.yolo_yaml import dataset_images
+
+    train, _ = dataset_images(data, "train")
+    try:
+        val = len(dataset_images(data, "val")[0])
+    except InputError:
+        val = 0
+    return len(train), val
+
+
+def _curriculum(cfg: FinetuneConfig, n_train: int):
+    """The detector stages as a CurriculumConfig (epochs from images seen)."""
+    from gatepose.train.config import CurriculumConfig, StageConfig
+
+    stages = []
+    for i, (sigma, samples, lr0) in enumerate(zip(cfg.sigmas, cfg.stage_samples, cfg.lr0)):
+        epochs = int(min(cfg.max_epochs, max(cfg.min_epochs, math.ceil(int(samples) / max(n_train, 1)))))
+        args = {} if i == 0 else {"mosaic": 0.0, "warmup_bias_lr": 0.0, "warmup_epochs": 0.0}
+        # no per-epoch validation: the val split is the measure, not a model selector
+        args.update(val=False, plots=False, freeze=int(cfg.freeze) or None)
+        stages.append(StageConfig(name=f"stage{i + 1}-sigma{sigma:g}", sigma=float(sigma), epochs=epochs,
+                                  lr0=float(lr0), args=args))
+    return CurriculumConfig(model="yolov8n-pose.yaml", imgsz=cfg.imgsz, batch=cfg.batch, seed=cfg.seed,
+                            threads=cfg.threads, common=dict(cfg.augment), stages=tuple(stages),
+                            straight=stages[-1])
+
+
+def _deadline_callback(cfg: FinetuneConfig, curriculum):
+    """Ultralytics callback: stop a stage when its share of the budget is spent."""
+    total = sum(int(k) for k in cfg.stage_samples)
+    share = {s.name: cfg.budget_min * 60 * cfg.detector_share * int(k) / total
+             for s, k in zip(curriculum.stages, cfg.stage_samples)}
+    started: dict = {}
+
+    def on_fit_epoch_end(trainer):
+        name = Path(str(trainer.save_dir)).name
+        t0 = started.setdefault(name, getattr(trainer, "train_time_start", time.time()))
+        if time.time() - t0 > share.get(name, math.inf):
+            trainer.stop = True
+
+    return {"on_fit_epoch_end": [on_fit_epoch_end]}
+
+
+def _step(out: Path, name: str, fn) -> dict:
+    """Run ``fn() -> dict`` once: its result is kept in ``out/steps/<name>.json``."""
+    marker = out / "steps" / f"{name}.json"
+    if marker.is_file():
+        return json.loads(marker.read_text())
+    t0 = time.time()
+    res = fn()
+    res["seconds"] = time.time() - t0
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(marker, json.dumps(res, indent=2, default=str))
+    return res
+
+
+def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = None,
+             progress: bool = True) -> FinetuneResult:
+    """Fine-tune the detector and the crop model on ``data`` (a pose dataset YAML, e.g.
+    from ``gatepose dataset import``) into the run folder ``out`` (see module docstring).
+
+    Writes ``out/detector.onnx`` (+ ``.json`` sidecar), ``out/crop.onnx`` (+ sidecar) and
+    ``out/finetune.json``; returns a :class:`FinetuneResult`.
+    """
+    cfg = config or FinetuneConfig()
+    data, out = Path(data), Path(out)
+    n_train, n_val = _split_sizes(data)
+    weights = Path(cfg.weights) if cfg.weights else DEFAULT_WEIGHTS
+    if not weights.is_file():
+        raise InputError(f"{weights}: detector weights to start from not found")
+    crop_init = Path(cfg.crop_init) if cfg.crop_init else None
+    if crop_init is None:
+        from gatepose.runtime.refine_crop import DEFAULT_CROP_MODEL
+
+        crop_init = DEFAULT_CROP_MODEL
+    if not crop_init.is_file():
+        raise InputError(f"{crop_init}: crop model to start from not found")
+    out.mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    bar = tqdm(total=4, desc="finetune", unit="step", disable=not progress or None)
+    det_pt = _step(out, "detector", lambda: _train_detector(cfg, data, out, weights, n_train))
+    bar.update()
+    detector = out / "detector.onnx"
+    _step(out, "export", lambda: _export(det_pt["best"], cfg.imgsz, detector))
+    bar.update()
+    crop_path = out / "crop.onnx"
+    crop = _step(out, "crop", lambda: _train_crop(cfg, data, crop_path, crop_init, detector, progress))
+    bar.update()
+    val = _step(out, "val", lambda: _evaluate(detector, crop_path, data, cfg)) if n_val else {}
+    bar.update()
+    bar.close()
+    val.pop("seconds", None)
+    total = sum(float(s.get("seconds", 0.0)) for s in (det_pt, crop)) + float(
+        json.loads((out / "steps" / "export.json").read_text()).get("seconds", 0.0))
+    if n_val:
+        total += float(json.loads((out / "steps" / "val.json").read_text()).get("seconds", 0.0))
+    res = FinetuneResult(out_dir=str(out), detector=str(detector), crop_model=str(crop_path),
+                         n_train_images=n_train, n_val_images=n_val, stages=det_pt["stages"], crop=crop,
+                         val=val, seconds=total, config=_jsonable_config(cfg))
+    atomic_write_text(out / "finetune.json", json.dumps(res.to_dict(), indent=2, default=str) + "\n")
+    return res
+
+
+def _jsonable_config(cfg: FinetuneConfig) -> dict:
+    d = asdict(cfg)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def _train_detector(cfg: FinetuneConfig, data: Path, out: Path, weights: Path, n_train: int) -> dict:
+    from gatepose.train.curriculum import train_curriculum
+
+    curriculum = _curriculum(cfg, n_train)
+    res = train_curriculum(curriculum, data=data, weights=weights, out_dir=out / "detector-train",
+                           device="cpu" if _cpu_only() else None,
+                           callbacks=_deadline_callback(cfg, curriculum))
+    # the last epoch's weights: no model selection on the val split
+    last = res.stages[-1].last if res.stages[-1].last.is_file() else res.best
+    return {"best": str(last), "stages": [s.to_dict() for s in res.stages]}
+
+
+def _cpu_only() -> bool:
+    import torch
+
+    return not torch.cuda.is_available()
+
+
+def _export(weights: str, imgsz: int, target: Path) -> dict:
+    from gatepose.train.export import export_model
+
+    r = export_model(weights, imgsz=imgsz, format="onnx", out=target)
+    return {"model": str(r.model_path) if hasattr(r, "model_path") else str(target)}
+
+
+def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path, detector: Path, progress: bool) -> dict:
+    from gatepose.train.crop_model import CropTrainConfig, train_crop_model
+
+    ccfg = replace(CropTrainConfig(), init=str(init), detector=str(detector), epochs=cfg.crop_epochs,
+                   lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads, batch=64)
+    r = train_crop_model(data, target, ccfg, progress=progress)
+    d = r.to_dict()
+    d.pop("history", None)
+    return d
+
+
+def _evaluate(detector: Path, crop_model: Path, data: Path, cfg: FinetuneConfig) -> dict:
+    from gatepose.evaluation.keypoint_val import validate
+
+    keys = ("pose_map50_95", "pose_map50", "box_map50_95", "box_map50", "corner_median_px",
+            "corner_p90_px", "n_matched", "n_gt", "n_images")
+    out = {}
+    for mode in ("none", "crop"):
+        r = validate(detector, data, sigmas=0.025, refine=mode, crop_model=crop_model, threads=cfg.threads)
+        out[mode] = {k: getattr(r, k) for k in keys}
+    # the coarse measure too (sigma 0.25: "is the gate found, roughly right")
+    r = validate(detector, data, sigmas=0.25, refine="none", threads=cfg.threads)
+    out["none"]["pose_map50_95_sigma0.25"] = r.pose_map50_95
+    return out

@@ -1,0 +1,83 @@
+"""Few-shot fine-tuning: detector + crop model in one resumable run (tiny data, tiny budget)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("ultralytics")
+
+from gatepose.errors import ConfigError  # noqa: E402
+from gatepose.train.finetune import FinetuneConfig, _curriculum, finetune, load_finetune_config  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+TINY = dict(weights=str(DATA / "tiny-pose.pt"), imgsz=64, batch=4, sigmas=(0.05,), stage_samples=(8,),
+            lr0=(0.001,), min_epochs=1, max_epochs=1, crop_epochs=1, budget_min=5.0)
+
+
+def test_epochs_are_planned_in_images_seen():
+    cfg = FinetuneConfig(stage_samples=(3000, 2000), min_epochs=5, max_epochs=300)
+    few, many = _curriculum(cfg, 10), _curriculum(cfg, 1000)
+    assert [s.epochs for s in few.stages] == [300, 200]
+    assert [s.epochs for s in many.stages] == [5, 5]
+    assert [s.sigma for s in few.stages] == [0.05, 0.025]
+    # later stages without mosaic; no stage selects weights on the val split
+    assert few.stages[1].args["mosaic"] == 0.0 and all(s.args["val"] is False for s in few.stages)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"sigmas": (0.05,), "stage_samples": (1, 2)}, "one value per stage"),
+    ({"imgsz": 100}, "multiple of 32"), ({"budget_min": 0}, "budget-min"),
+    ({"detector_share": 1.0}, "detector_share"), ({"sigmas": (0.0, 0.025)}, "> 0"),
+])
+def test_bad_config(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        FinetuneConfig(**kwargs)
+
+
+def test_yaml_config_and_overrides(tmp_path):
+    p = tmp_path / "ft.yaml"
+    p.write_text("sigmas: [0.25, 0.05, 0.025]\nstage_samples: [10, 10, 10]\nlr0: [0.002, 0.001, 0.0005]\n"
+                 "augment: {mosaic: 0.0}\n")
+    cfg = load_finetune_config(p, budget_min=12.0, seed=None)
+    assert cfg.sigmas == (0.25, 0.05, 0.025) and cfg.budget_min == 12.0 and cfg.seed == 0
+    assert cfg.augment["mosaic"] == 0.0 and cfg.augment["scale"] == 0.5  # merged with the defaults
+    p.write_text("sigma: 0.05\n")
+    with pytest.raises(ConfigError, match="unknown key 'sigma'"):
+        load_finetune_config(p)
+
+
+def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, no_network):
+    import onnxruntime as ort
+
+    out = tmp_path / "run"
+    res = finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
+    for name in ("detector.onnx", "detector.onnx.json", "crop.onnx", "crop.onnx.json", "finetune.json"):
+        assert (out / name).is_file(), name
+    sess = ort.InferenceSession(str(out / "detector.onnx"), providers=["CPUExecutionProvider"])
+    assert list(sess.get_inputs()[0].shape)[-2:] == [64, 64]
+    crop_meta = json.loads((out / "crop.onnx.json").read_text())
+    assert crop_meta["config"]["init"].endswith("gatepose-corner-crop.onnx")
+    assert crop_meta["config"]["detector"] == str(out / "detector.onnx")
+    assert set(res.val) == {"none", "crop"} and res.val["none"]["n_gt"] > 0
+    assert res.n_train_images == tiny_dataset.n_images["train"] and res.n_val_images == tiny_dataset.n_images["val"]
+    assert json.loads((out / "finetune.json").read_text())["val"] == json.loads(json.dumps(res.val))
+    # a second call finds every step done and trains nothing
+    mtime = (out / "detector.onnx").stat().st_mtime_ns
+    again = finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
+    assert (out / "detector.onnx").stat().st_mtime_ns == mtime and again.val == res.val
+
+
+def test_cli_errors(tiny_dataset, tmp_path, capsys):
+    from gatepose.cli.main import main
+
+    assert main(["finetune", "--data", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "r")]) == 2
+    assert main(["finetune", "--data", str(tiny_dataset.yaml_path), "--out", str(tmp_path / "r"),
+                 "--budget-min", "0"]) == 3
+    assert main(["finetune", "--data", str(tiny_dataset.yaml_path), "--out", str(tmp_path / "r"),
+                 "--weights", str(tmp_path / "none.pt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(line.startswith("gatepose finetune: error:") for line in err)
