@@ -309,3 +309,16 @@ def test_exports_read_back_by_dataset_import(tmp_path, scene):
             (g,) = im.gates
             assert g.visibility.tolist() == lab.visibility.tolist() == [2, 2, 2, 1]
             np.testing.assert_allclose(g.corners_px, lab.corners_px, atol=2e-3)
+
+
+def test_cli_no_recursive_and_exclude(tmp_path, capsys):
+    src, n = _cli_folder(tmp_path)  # 3 images at the top, 2 in seq/, a broken.jpg and a mask
+    base = ["label", "model", str(src), "--model", str(TINY_ONNX), "--refine", "none", "--sheet", "0",
+            "--threads", "1", "--json"]
+    assert main(base + ["--out", str(tmp_path / "r1"), "--no-recursive", "--exclude", "broken*"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["n_images"] == 4 and res["n_unreadable"] == 0  # img_0, img_2, img_4 and the mask
+    assert not (tmp_path / "r1" / "contact_sheet.png").exists()
+    assert main(base + ["--out", str(tmp_path / "r2"), "--exclude", "none"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["n_images"] == n + 2 and res["unreadable"] == ["broken.jpg"]

@@ -438,7 +438,7 @@ def _check_out(src: Path, out: Path, tii_layout, allow_in_src: bool) -> None:
                           "(no summary.json of it); choose another folder")
 
 
-def _load_record(path: Path, key: str):
+def _load_record(path: Path):
     """A detections file -> ``(width, height, [Detection], key)``; None if unreadable."""
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
@@ -598,7 +598,7 @@ def label_with_model(src: str | Path, out_dir: str | Path, model: str | Path | N
         stem = path.relative_to(img_root).with_suffix("").as_posix()
         name = path.relative_to(src).as_posix()
         txt, rec_path = labels_dir / f"{stem}.txt", det_dir / f"{stem}.json"
-        loaded = None if cfg.overwrite or not rec_path.is_file() else _load_record(rec_path, key)
+        loaded = None if cfg.overwrite or not rec_path.is_file() else _load_record(rec_path)
         if loaded is not None:
             w, h, dets, old_key = loaded
             res.n_skipped += 1
