@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.synthetic:
         return synthetic(args, machine)
 
-    from gatepose.cli._common import to_jsonable
+    from gatepose.jsonio import to_jsonable
     from gatepose.evaluation.refine_report import evaluate_refinement, find_test_flights
 
     flights = find_test_flights(args.benchmark, args.flights)

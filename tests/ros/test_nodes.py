@@ -223,3 +223,15 @@ def test_nodes_wiring_with_fake_ros(fake_ros, monkeypatch):
     (g,) = ref.gates
     np.testing.assert_allclose(M.T_from_pose(pa.poses[0]), g.T_w_g, atol=1e-9)
     assert pa.header.frame_id == "world" and len(mk.markers) == 2 and len(mk.markers[1].points) == 5
+
+
+def test_node_topics_are_the_bag_topics():
+    from gatepose.ros import bags, nodes
+    from gatepose.ros.topics import FRAMES, TOPICS
+
+    assert bags.TOPICS is TOPICS and bags.FRAMES is FRAMES
+    d, m = nodes.DETECTOR_PARAMS, nodes.MAPPER_PARAMS
+    assert (d["image_topic"], d["detections_topic"], d["gate_poses_topic"]) == (
+        TOPICS["image"], TOPICS["detections"], TOPICS["gate_poses"])
+    assert (m["state_topic"], m["map_topic"], m["markers_topic"], m["world_frame"]) == (
+        TOPICS["drone_pose"], TOPICS["map"], TOPICS["markers"], FRAMES["world"])

@@ -6,7 +6,6 @@ with the runtime, the mappers and the evaluation.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -94,8 +93,8 @@ def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = 
     """
     import time
 
-    from gatepose.atomic import atomic_write_bytes
-    from gatepose.evaluation.map_error import _jsonable, map_flight_all
+    from gatepose.evaluation.map_error import map_flight_all
+    from gatepose.jsonio import write_json
 
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -118,5 +117,5 @@ def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = 
     res.files.pop("markdown", None)
     res.files["json"] = str(out / "demo.json")
     res.seconds = time.perf_counter() - t0
-    atomic_write_bytes(out / "demo.json", json.dumps(_jsonable(res.to_dict()), indent=2).encode())
+    write_json(out / "demo.json", res.to_dict())
     return res

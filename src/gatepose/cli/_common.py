@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import math
 import sys
-from pathlib import Path
 from typing import Any
 
-import numpy as np
+from gatepose.jsonio import to_jsonable  # noqa: F401  (re-exported for the commands)
 
 
 #: Where ``--json`` output goes. With ``--json`` the CLI points ``sys.stdout`` at stderr
@@ -33,28 +30,6 @@ def add_refine_flag(parser, default: str = "none", crop_model: bool = True) -> N
 def add_output_flags(parser) -> None:
     """Add ``--json`` (print the result object as JSON) to a sub-command parser."""
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Turn result objects (dataclasses, numpy, paths) into JSON-ready values."""
-    if hasattr(obj, "to_dict") and callable(obj.to_dict):
-        return to_jsonable(obj.to_dict())
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)
-                if not f.name.startswith("_")}
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def emit(result: Any, args, text: str | None = None) -> None:

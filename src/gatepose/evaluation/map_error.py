@@ -26,7 +26,6 @@ Definitions used throughout:
 
 from __future__ import annotations
 
-import json
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -255,9 +254,9 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
             kw["backend"] = backend
         detector = GateDetector(model, **kw)
         if imgsz is None:
-            imgsz = (getattr(detector, "metadata", {}) or {}).get("imgsz")
-            if isinstance(imgsz, (list, tuple)):
-                imgsz = imgsz[0]
+            from gatepose.runtime.metadata import model_input_size
+
+            imgsz = model_input_size(getattr(detector, "metadata", None) or {})
     pipe = FramePipeline(detector if not use_labels else None, camera, gm, T_b_c, None, refine=refine,
                          kpt_conf=kpt_conf, crop_model=crop_model)
     maps = {name: make_mapper(name) for name in mappers}
@@ -334,6 +333,7 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
 
 def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, strip: list) -> None:
     from gatepose.atomic import atomic_write_bytes
+    from gatepose.jsonio import write_json
     from gatepose.evaluation.plots import image_strip, plot_map_top_down
 
     out.mkdir(parents=True, exist_ok=True)
@@ -354,26 +354,8 @@ def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, s
         r.files["json"] = str(out / f"map_{r.mapper}.json")
         r.files["markdown"] = str(out / f"map_{r.mapper}.md")
     for r in results:
-        atomic_write_bytes(r.files["json"], json.dumps(_jsonable(r.to_dict()), indent=2).encode())
+        write_json(r.files["json"], r.to_dict())
         atomic_write_bytes(r.files["markdown"], (r.to_markdown() + "\n").encode())
-
-
-def _jsonable(obj):
-    import math
-
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def map_flight(flight_dir: str | Path, model: str | Path | None = None, use_labels: bool = False,

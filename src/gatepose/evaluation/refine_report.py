@@ -355,7 +355,6 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
 
 
 def _model_size(det) -> int | None:
-    s = (getattr(det, "metadata", None) or {}).get("imgsz")
-    if isinstance(s, (list, tuple)):
-        s = s[0]
-    return int(s) if s else getattr(det, "imgsz", None)
+    from gatepose.runtime.metadata import model_input_size
+
+    return model_input_size(getattr(det, "metadata", None) or {}) or getattr(det, "imgsz", None)

@@ -9,7 +9,6 @@ thesis' own numbers.
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -134,6 +133,7 @@ def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", o
     """
     from gatepose.evaluation.map_error import map_flight_all
     from gatepose.atomic import atomic_write_bytes
+    from gatepose.jsonio import write_json
 
     bdir = Path(benchmark_dir)
     if not bdir.is_dir():
@@ -168,11 +168,5 @@ def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", o
         md = atomic_write_bytes(out / "report.md", (result.to_markdown() + "\n").encode())
         js = out / "report.json"
         result.files = {"markdown": str(md), "json": str(js)}
-        atomic_write_bytes(js, json.dumps(_clean(result.to_dict()), indent=2).encode())
+        write_json(js, result.to_dict())
     return result
-
-
-def _clean(obj):
-    from gatepose.evaluation.map_error import _jsonable
-
-    return _jsonable(obj)

@@ -25,7 +25,6 @@ runs the ``.onnx`` through OpenVINO (same network, OpenVINO's own compilation).
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -35,7 +34,9 @@ from typing import Sequence
 
 import numpy as np
 
+from gatepose.atomic import atomic_path
 from gatepose.errors import ConfigError, InputError
+from gatepose.jsonio import write_json
 
 __all__ = ["SpeedConfig", "StageStats", "SpeedRow", "SpeedResult", "synthetic_frames",
            "find_models", "time_detector_pipeline", "run_speed_benchmark", "plot_speed",
@@ -479,11 +480,9 @@ def plot_speed(result: SpeedResult, path: str | Path) -> Path:
                  f"{result.config.threads} threads (load {m.get('loadavg_1m')})", fontsize=9)
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
@@ -561,9 +560,7 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
         result.json_path = out / "speed.json"
     result.seconds = time.perf_counter() - t_start
     if result.json_path is not None:
-        tmp = result.json_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
-        os.replace(tmp, result.json_path)
+        write_json(result.json_path, result.to_dict())
     return result
 
 
@@ -668,7 +665,5 @@ def precision_check(model: str | Path, data: str | Path,
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         res.json_path = out / "precision.json"
-        tmp = res.json_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(res.to_dict(), indent=2) + "\n")
-        os.replace(tmp, res.json_path)
+        write_json(res.json_path, res.to_dict())
     return res

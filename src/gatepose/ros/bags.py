@@ -14,7 +14,7 @@
 Output is atomic: everything is written under a temporary name next to the target
 and renamed at the end, so an interrupted run leaves no partial bag.
 
-Topics, types and frames: :data:`TOPICS`, :data:`FRAMES` and ``docs/ros2.md``.
+Topics, types and frames: :data:`~gatepose.ros.topics.TOPICS`, :data:`~gatepose.ros.topics.FRAMES` and ``docs/ros2.md``.
 """
 
 from __future__ import annotations
@@ -32,31 +32,13 @@ import numpy as np
 
 from gatepose.errors import ConfigError, InputError
 from gatepose.ros import msgs as M
+from gatepose.ros.topics import FRAMES, TOPICS
 
 __all__ = ["TOPICS", "FRAMES", "STORAGE_FORMATS", "ExportBagResult", "ProcessBagResult",
            "export_bag", "process_bag", "read_bag_messages", "bag_topics", "open_bag"]
 
 log = logging.getLogger(__name__)
 
-#: Default topic names (``{i}`` = the gate id of the CSV's ``gate{i}_*`` columns).
-TOPICS = {
-    "image": "/camera/image_raw",
-    "compressed_image": "/camera/image_raw/compressed",
-    "camera_info": "/camera/camera_info",
-    "imu": "/imu",
-    "drone_pose": "/drone/pose",
-    "gate_pose": "/gates/gate{i}/pose",
-    "tf": "/tf",
-    "tf_static": "/tf_static",
-    "detections": "/gatepose/detections",
-    "gate_poses": "/gatepose/gate_poses",
-    "map": "/gatepose/map",
-    "gate_map": "/gatepose/gate_map",
-    "markers": "/gatepose/map_markers",
-    "image_markers": "/gatepose/image_markers",
-}
-#: Frame ids: world (MoCap), body (FLU at the IMU), camera (optical: x right, y down, z forward).
-FRAMES = {"world": "world", "body": "base_link", "camera": "camera", "gate": "gate{i}"}
 STORAGE_FORMATS = ("mcap", "sqlite3")
 _IMAGE_TYPES = (M.TYPES["image"], M.TYPES["compressed_image"])
 _POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped",

@@ -34,6 +34,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from gatepose.ros.topics import FRAMES, TOPICS
+
 __all__ = ["RclpyFactory", "DetectorNode", "MapperNode", "write_msgs_package", "main",
            "DETECTOR_PARAMS", "MAPPER_PARAMS"]
 
@@ -49,11 +51,11 @@ DETECTOR_PARAMS = {
     "refine": "none",                  # none | edge | crop | crop+edge
     "camera": "tii-ellipse-lemniscate",  # preset name or calibration JSON/NPZ file
     "gate_side": 1.524,                # inner gate side (m), thesis
-    "image_topic": "/camera/image_raw",
-    "compressed_topic": "/camera/image_raw/compressed",
-    "detections_topic": "/gatepose/detections",
-    "gate_poses_topic": "/gatepose/gate_poses",
-    "image_markers_topic": "/gatepose/image_markers",  # "" = do not publish the overlay
+    "image_topic": TOPICS["image"],
+    "compressed_topic": TOPICS["compressed_image"],
+    "detections_topic": TOPICS["detections"],
+    "gate_poses_topic": TOPICS["gate_poses"],
+    "image_markers_topic": TOPICS["image_markers"],  # "" = do not publish the overlay
 }
 #: Mapper node parameters and defaults.
 MAPPER_PARAMS = {
@@ -66,13 +68,13 @@ MAPPER_PARAMS = {
     "sync_tolerance_ms": 20.0,
     "sync_max_wait_ms": 250.0,
     "gate_side": 1.524,
-    "detections_topic": "/gatepose/detections",
-    "state_topic": "/drone/pose",
+    "detections_topic": TOPICS["detections"],
+    "state_topic": TOPICS["drone_pose"],
     "state_type": "geometry_msgs/msg/PoseStamped",  # or Odometry, PoseWithCovarianceStamped, ...
-    "world_frame": "world",
-    "map_topic": "/gatepose/map",
-    "gate_map_topic": "/gatepose/gate_map",
-    "markers_topic": "/gatepose/map_markers",
+    "world_frame": FRAMES["world"],
+    "map_topic": TOPICS["map"],
+    "gate_map_topic": TOPICS["gate_map"],
+    "markers_topic": TOPICS["markers"],
 }
 
 _TYPECODES = {"uint8": "B", "int8": "b", "uint16": "H", "int16": "h", "uint32": "I", "int32": "i",
