@@ -256,3 +256,16 @@ def test_cli_domain_flags(tmp_path, capsys):
         assert main(["synth", "scenes", "--out", str(tmp_path / "d"), "--n", "1"] + extra) == 3
         err = capsys.readouterr().err
         assert err.startswith("gatepose synth: error:") and err.count("\n") == 1
+
+
+def test_contact_sheet_grid(random_set, tmp_path):
+    import cv2
+
+    from gatepose.synth.contact import contact_sheet
+
+    p = contact_sheet(random_set, tmp_path / "s.png", range(N), cols=2, tile_wh=(64, 48), colour_bits=5)
+    img = cv2.imread(str(p))
+    assert img.shape == (96, 128, 3)  # 3 tiles + 1 blank in a 2 x 2 grid
+    assert img[48:, 64:].max() == 0 and img[:48, :64].max() > 0
+    with pytest.raises(FileNotFoundError):
+        contact_sheet(random_set, tmp_path / "t.png", [N + 5])
