@@ -33,9 +33,8 @@ from gatepose.errors import ConfigError, InputError
 
 __all__ = ["FinetuneConfig", "FinetuneResult", "finetune", "load_finetune_config"]
 
-_REPO_MODELS = Path(__file__).resolve().parents[3] / "models"
 #: The shipped detector weights fine-tuning starts from (models/README.md).
-DEFAULT_WEIGHTS = _REPO_MODELS / "gatepose-yolov8n-pose.pt"
+DEFAULT_WEIGHTS = "gatepose-yolov8n-pose.pt"
 
 #: Ultralytics augmentation of the detector stages. Stronger than the simulator's
 #: recipe (scale 0.5, translate 0.2, a little rotation): a few hundred real images are
@@ -211,14 +210,12 @@ def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = 
     cfg = config or FinetuneConfig()
     data, out = Path(data), Path(out)
     n_train, n_val = _split_sizes(data)
-    weights = Path(cfg.weights) if cfg.weights else DEFAULT_WEIGHTS
+    from gatepose.runtime.metadata import CROP_MODEL, shipped_model
+
+    weights = Path(cfg.weights) if cfg.weights else shipped_model(DEFAULT_WEIGHTS)
     if not weights.is_file():
         raise InputError(f"{weights}: detector weights to start from not found")
-    crop_init = Path(cfg.crop_init) if cfg.crop_init else None
-    if crop_init is None:
-        from gatepose.runtime.refine_crop import DEFAULT_CROP_MODEL
-
-        crop_init = DEFAULT_CROP_MODEL
+    crop_init = Path(cfg.crop_init) if cfg.crop_init else shipped_model(CROP_MODEL)
     if not crop_init.is_file():
         raise InputError(f"{crop_init}: crop model to start from not found")
     out.mkdir(parents=True, exist_ok=True)
