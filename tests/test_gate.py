@@ -43,3 +43,11 @@ def test_ray_hits_hand_cases():
     # the stand, straight below the centre
     below = np.array([[-5.0, 0, -1.6]])
     assert g.ray_hits(below, np.array([[1.0, 0, 0]]), 10.0).tolist() == [True]
+
+
+def test_corner_names_and_their_mirror():
+    from gatepose.gate import CORNER_NAMES, FLIP_LR
+
+    mirror = {"l": "r", "r": "l"}
+    assert CORNER_NAMES == ("tl", "tr", "br", "bl")
+    assert list(FLIP_LR) == [CORNER_NAMES.index(n[0] + mirror[n[1]]) for n in CORNER_NAMES]

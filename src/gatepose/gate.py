@@ -15,9 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GateModel", "PART_FRAME", "PART_STAND", "PART_BASE"]
+__all__ = ["GateModel", "PART_FRAME", "PART_STAND", "PART_BASE", "CORNER_NAMES", "FLIP_LR"]
 
 PART_FRAME, PART_STAND, PART_BASE = 0, 1, 2
+
+#: The keypoint order of the inner corners: top-left, top-right, bottom-right, bottom-left.
+CORNER_NAMES = ("tl", "tr", "br", "bl")
+#: Corner index permutation of a left-right mirror (tl<->tr, br<->bl): Ultralytics'
+#: ``flip_idx``, and the names of a gate seen from behind.
+FLIP_LR = (1, 0, 3, 2)
 
 # Unit cube corners and its 12 triangles (outward, counter-clockwise seen from outside).
 _CUBE_V = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float)

@@ -25,13 +25,14 @@ import numpy as np
 from gatepose.atomic import atomic_write_text
 from gatepose.containers import GateLabel
 from gatepose.errors import InputError
+from gatepose.gate import CORNER_NAMES, FLIP_LR
 
 __all__ = ["FIELD_NAMES", "N_FIELDS", "FLIP_IDX", "KEYPOINT_NAMES", "read_labels", "parse_label_line",
            "format_label_line", "write_labels", "atomic_write_text"]
 
-KEYPOINT_NAMES = ("tl", "tr", "br", "bl")
+KEYPOINT_NAMES = CORNER_NAMES
 #: Keypoint permutation of a horizontal image flip (Ultralytics ``flip_idx``).
-FLIP_IDX = (1, 0, 3, 2)
+FLIP_IDX = FLIP_LR
 #: Field names of one label line, in file order.
 FIELD_NAMES = ("class", "cx", "cy", "w", "h") + tuple(
     f"{k}_{c}" for k in KEYPOINT_NAMES for c in ("x", "y", "v"))

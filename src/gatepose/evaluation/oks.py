@@ -27,6 +27,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from gatepose.errors import MissingDependencyError
+from gatepose.gate import CORNER_NAMES
 
 __all__ = ["OKSResult", "oks_matrix", "box_iou_matrix", "evaluate_keypoints", "evaluate_boxes",
            "evaluate_with_pycocotools", "corner_errors", "THRESHOLDS", "AREA_SCALE"]
@@ -264,7 +265,7 @@ def evaluate_with_pycocotools(pred_per_image: Sequence[Sequence], gt_per_image: 
     gt = COCO()
     gt.dataset = {"images": images, "annotations": anns,
                   "categories": [{"id": 1, "name": "gate",
-                                  "keypoints": ["tl", "tr", "br", "bl"], "skeleton": []}]}
+                                  "keypoints": list(CORNER_NAMES), "skeleton": []}]}
     with contextlib.redirect_stdout(io.StringIO()):
         gt.createIndex()
         dt = gt.loadRes(dets)

@@ -33,7 +33,7 @@ from gatepose import geometry as geo
 from gatepose.camera import Camera
 from gatepose.containers import Flight, GateLabel
 from gatepose.errors import ConfigError, InputError
-from gatepose.gate import GateModel
+from gatepose.gate import FLIP_LR, GateModel
 from gatepose.labelling.occlusion import corners_occluded
 
 __all__ = ["project_labels", "project_flight", "ProjectedFlight", "label_flight", "LabelResult",
@@ -42,7 +42,7 @@ __all__ = ["project_labels", "project_flight", "ProjectedFlight", "label_flight"
 log = logging.getLogger(__name__)
 
 #: Gate-frame corner index of each image corner (tl, tr, br, bl) for a gate seen from behind.
-BEHIND_PERM = np.array([1, 0, 3, 2])
+BEHIND_PERM = np.array(FLIP_LR)
 #: ``"image"``: names turn with the gate's roll in the image (default, learnable from the
 #: gate's look); ``"upright"``: names follow the gate's own up (only the behind swap).
 CORNER_ORDERS = ("image", "upright")

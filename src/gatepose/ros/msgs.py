@@ -29,6 +29,7 @@ import numpy as np
 
 from gatepose.containers import Detection, GatePose, MapGate
 from gatepose.errors import InputError, MissingDependencyError
+from gatepose.gate import CORNER_NAMES as _GATE_CORNER_NAMES
 from gatepose.geometry import (matrix_to_axis_angle, matrix_to_quat_wxyz, quat_wxyz_to_matrix, se3,
                                axis_angle_to_matrix)
 
@@ -66,7 +67,7 @@ TYPES = {
 }
 
 #: Class ids of the four corner hypotheses in a Detection2D (after the gate's own).
-CORNER_NAMES = ("tl", "tr", "br", "bl")
+CORNER_NAMES = _GATE_CORNER_NAMES
 GATE_CLASS = "gate"
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from gatepose.containers import Detection
-from gatepose.gate import GateModel
+from gatepose.gate import CORNER_NAMES, GateModel
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.metadata import CROP_MODEL, PACKAGE_MODEL_DIR, shipped_model
 
@@ -41,7 +41,7 @@ __all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops
 DEFAULT_CROP_MODEL = PACKAGE_MODEL_DIR / CROP_MODEL
 
 # (flip x, flip y) per corner tl, tr, br, bl: each looks like a top-left corner after it.
-_FLIPS = np.array([[False, False], [True, False], [True, True], [False, True]])
+_FLIPS = np.array([[name[1] == "r", name[0] == "b"] for name in CORNER_NAMES])
 
 
 def crop_flips(corner_index: np.ndarray) -> np.ndarray:

@@ -28,13 +28,14 @@ from typing import Iterable, Sequence
 from gatepose.atomic import atomic_write_text
 from gatepose.dataset.yolo_yaml import load_yaml_mapping
 from gatepose.errors import ConfigError, InputError
+from gatepose.gate import CORNER_NAMES, FLIP_LR
 
 __all__ = ["KPT_NAMES", "FLIP_IDX", "SEP", "DatasetBuildResult", "build_dataset",
            "dataset_dict", "write_dataset_yaml", "with_sigmas", "read_dataset_yaml",
            "source_of", "find_flights", "find_scene_sets", "THESIS_VAL_FLIGHTS"]
 
-KPT_NAMES = ("tl", "tr", "br", "bl")  # inner corners as seen in the image
-FLIP_IDX = (1, 0, 3, 2)  # a left-right flip swaps tl<->tr and br<->bl
+KPT_NAMES = CORNER_NAMES  # inner corners as seen in the image
+FLIP_IDX = FLIP_LR  # a left-right flip swaps tl<->tr and br<->bl
 SEP = "__"  # <source>__<stem>
 THESIS_VAL_FLIGHTS = ("flight-06a-ellipse", "flight-09a-lemniscate")
 IMG_EXT = (".jpg", ".jpeg", ".png", ".bmp")
