@@ -22,12 +22,6 @@ ALLOWED = {
     # evaluation must not reach into train: the .pt branch of `gatepose val` belongs in
     # train/ (evaluation/keypoint_val.py -> train/ultralytics_val.py).
     ("gatepose.evaluation.keypoint_val", "gatepose.train.ultralytics_val"),
-    # train must not import evaluation: crop-model training matches boxes with
-    # evaluation.oks.box_iou_matrix (train/crop_model.py).
-    ("gatepose.train.crop_model", "gatepose.evaluation.oks"),
-    # train must not import evaluation: fine-tuning scores its result with
-    # evaluation.keypoint_val.validate (train/finetune.py); let the caller (cli/app) do it.
-    ("gatepose.train.finetune", "gatepose.evaluation.keypoint_val"),
 }
 
 # Import cycles in files another engineer is changing, as sorted module lists (none now).

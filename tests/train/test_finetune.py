@@ -11,7 +11,8 @@ pytest.importorskip("torch")
 pytest.importorskip("ultralytics")
 
 from gatepose.errors import ConfigError  # noqa: E402
-from gatepose.train.finetune import FinetuneConfig, _curriculum, finetune, load_finetune_config  # noqa: E402
+from gatepose.app.finetune import run_finetune  # noqa: E402
+from gatepose.train.finetune import FinetuneConfig, _curriculum, load_finetune_config  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 TINY = dict(weights=str(DATA / "tiny-pose.pt"), imgsz=64, batch=4, sigmas=(0.05,), stage_samples=(8,),
@@ -54,7 +55,7 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
     import onnxruntime as ort
 
     out = tmp_path / "run"
-    res = finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
+    res = run_finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
     for name in ("detector.onnx", "detector.onnx.json", "crop.onnx", "crop.onnx.json", "finetune.json"):
         assert (out / name).is_file(), name
     sess = ort.InferenceSession(str(out / "detector.onnx"), providers=["CPUExecutionProvider"])
@@ -67,7 +68,7 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
     assert json.loads((out / "finetune.json").read_text())["val"] == json.loads(json.dumps(res.val))
     # a second call finds every step done and trains nothing
     mtime = (out / "detector.onnx").stat().st_mtime_ns
-    again = finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
+    again = run_finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
     assert (out / "detector.onnx").stat().st_mtime_ns == mtime and again.val == res.val
 
 

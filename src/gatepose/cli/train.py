@@ -68,11 +68,12 @@ def _register_finetune(subparsers) -> None:
 
 
 def _run_finetune(args) -> int:
-    from gatepose.train.finetune import finetune, load_finetune_config
+    from gatepose.app.finetune import run_finetune
+    from gatepose.train.finetune import load_finetune_config
 
     cfg = load_finetune_config(args.config, budget_min=args.budget_min, imgsz=args.imgsz,
                                weights=args.weights, crop_init=args.crop_model, seed=args.seed)
-    result = finetune(args.data, args.out, cfg, progress=not args.json)
+    result = run_finetune(args.data, args.out, cfg, progress=not args.json)
     emit(result, args)
     return 0
 

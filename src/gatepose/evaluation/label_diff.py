@@ -61,20 +61,10 @@ class LabelDiff:
 
 
 def match_gates(machine_xyxy: np.ndarray, truth_xyxy: np.ndarray, min_iou: float = 0.5) -> np.ndarray:
-    """Greedy one-to-one box matching, best IoU first: (M,) truth index per machine gate (-1: none)."""
-    from gatepose.evaluation.oks import box_iou_matrix
+    """(M,) truth index per machine gate (-1: none): :func:`gatepose.boxes.match_boxes`."""
+    from gatepose.boxes import match_boxes
 
-    out = np.full(len(machine_xyxy), -1)
-    if not len(machine_xyxy) or not len(truth_xyxy):
-        return out
-    iou = box_iou_matrix(np.asarray(machine_xyxy, float), np.asarray(truth_xyxy, float))
-    taken = np.zeros(len(truth_xyxy), bool)
-    for m, t in zip(*np.unravel_index(np.argsort(-iou, axis=None), iou.shape)):
-        if iou[m, t] < min_iou:
-            break
-        if out[m] < 0 and not taken[t]:
-            out[m], taken[t] = t, True
-    return out
+    return match_boxes(machine_xyxy, truth_xyxy, min_iou)
 
 
 def _image_diff(machine: list, truth: list, tol_px: float, min_iou: float):

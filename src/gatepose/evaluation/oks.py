@@ -26,6 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from gatepose.boxes import box_iou_matrix  # noqa: F401  (re-exported: scoring uses it)
+
 from gatepose.errors import MissingDependencyError
 from gatepose.gate import CORNER_NAMES
 
@@ -118,16 +120,6 @@ def oks_matrix(gt_corners: np.ndarray, gt_vis: np.ndarray, gt_area: np.ndarray,
     e = d2 / ((2 * s) ** 2 * (gt_area[:, None, None] + eps) * 2)
     mask = (gt_vis != 0)[:, None, :]
     return (np.exp(-e) * mask).sum(-1) / (mask.sum(-1) + eps)
-
-
-def box_iou_matrix(a_xyxy: np.ndarray, b_xyxy: np.ndarray, eps: float = 1e-7) -> np.ndarray:
-    """IoU (N, M) of boxes (N, 4) and (M, 4) in xyxy pixels."""
-    lt = np.maximum(a_xyxy[:, None, :2], b_xyxy[None, :, :2])
-    rb = np.minimum(a_xyxy[:, None, 2:], b_xyxy[None, :, 2:])
-    inter = np.clip(rb - lt, 0, None).prod(-1)
-    area_a = (a_xyxy[:, 2:] - a_xyxy[:, :2]).prod(-1)
-    area_b = (b_xyxy[:, 2:] - b_xyxy[:, :2]).prod(-1)
-    return inter / (area_a[:, None] + area_b[None] - inter + eps)
 
 
 def _match(sim: np.ndarray) -> np.ndarray:

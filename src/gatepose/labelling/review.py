@@ -191,7 +191,7 @@ def gate_doubt(record: GateRecord, max_iou: float = 0.0, config: ReviewConfig | 
 
 def _max_iou_per_gate(boxes: np.ndarray) -> np.ndarray:
     """(N,) largest IoU of each box (N, 4) xyxy with another one."""
-    from gatepose.evaluation.oks import box_iou_matrix
+    from gatepose.boxes import box_iou_matrix
 
     if len(boxes) < 2:
         return np.zeros(len(boxes))

@@ -153,23 +153,6 @@ class CropSamples:
         return len(self.patches)
 
 
-def _match_detections(det_boxes: np.ndarray, gt_boxes: np.ndarray, min_iou: float = 0.5) -> np.ndarray:
-    """Greedy box matching: (D,) index of each detection's label (-1: none), best IoU first."""
-    from gatepose.evaluation.oks import box_iou_matrix
-
-    out = np.full(len(det_boxes), -1)
-    if not len(det_boxes) or not len(gt_boxes):
-        return out
-    iou = box_iou_matrix(det_boxes, gt_boxes)
-    taken = np.zeros(len(gt_boxes), bool)
-    for d, g in zip(*np.unravel_index(np.argsort(-iou, axis=None), iou.shape)):
-        if iou[d, g] < min_iou:
-            break
-        if out[d] < 0 and not taken[g]:
-            out[d], taken[g] = g, True
-    return out
-
-
 def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px: int = 96,
                            max_corners: int | None = None, min_visibility: int = 2, seed: int = 0,
                            progress: bool = True, detector=None, min_corner_conf: float = 0.3) -> CropSamples:
@@ -187,6 +170,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px
     import cv2
     from tqdm import tqdm
 
+    from gatepose.boxes import match_boxes
     from gatepose.dataset.labels import read_labels
     from gatepose.dataset.yolo_yaml import dataset_images, label_path
     from gatepose.runtime.refine_crop import corner_crops, to_crop
@@ -219,7 +203,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px
         if detector is not None:
             dets = detector.detect(img)
             gt_boxes = np.array([np.asarray(lab.box_xyxy, float) for lab in labels]).reshape(-1, 4)
-            match = _match_detections(np.array([d.box_xyxy for d in dets]).reshape(-1, 4), gt_boxes)
+            match = match_boxes(np.array([d.box_xyxy for d in dets]).reshape(-1, 4), gt_boxes)
             for d, g in zip(dets, match):
                 for k in range(4):
                     p = np.asarray(d.corners_px[k], float)

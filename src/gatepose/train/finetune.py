@@ -13,8 +13,9 @@ pre-training, then a few real images): the detector and the crop model, in one b
 3. **crop model**: the shipped crop model fine-tuned on the real corners
    (:mod:`gatepose.train.crop_model`, ``init``), with crops centred on the new
    detector's own corners too, written as ``crop.onnx``;
-4. **evaluation**: the val split scored with the new detector alone and with crop
-   refinement (:func:`gatepose.evaluation.keypoint_val.validate`, sigma 0.025).
+4. **scoring** (with ``score``, e.g. :func:`gatepose.app.finetune.score_on_val`, which
+   ``gatepose finetune`` passes: training never imports the evaluation itself): the val
+   split scored with the new detector alone and with crop refinement.
 
 Every step leaves a marker; re-running the same command skips finished steps and resumes
 an interrupted detector stage (Ultralytics' own resume). Deterministic for a seed on CPU.
@@ -27,6 +28,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import Callable
 
 from gatepose.atomic import atomic_write_text
 from gatepose.errors import ConfigError, InputError
@@ -200,12 +202,13 @@ def _step(out: Path, name: str, fn) -> dict:
 
 
 def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = None,
-             progress: bool = True) -> FinetuneResult:
+             progress: bool = True, score: Callable[[Path, Path, Path], dict] | None = None) -> FinetuneResult:
     """Fine-tune the detector and the crop model on ``data`` (a pose dataset YAML, e.g.
     from ``gatepose dataset import``) into the run folder ``out`` (see module docstring).
 
     Writes ``out/detector.onnx`` (+ ``.json`` sidecar), ``out/crop.onnx`` (+ sidecar) and
-    ``out/finetune.json``; returns a :class:`FinetuneResult`.
+    ``out/finetune.json``; returns a :class:`FinetuneResult`. ``score(detector, crop_model,
+    data) -> {mode: metrics}`` fills :attr:`FinetuneResult.val` when the data has a val split.
     """
     cfg = config or FinetuneConfig()
     data, out = Path(data), Path(out)
@@ -230,13 +233,14 @@ def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = 
     crop_path = out / "crop.onnx"
     crop = _step(out, "crop", lambda: _train_crop(cfg, data, crop_path, crop_init, detector, progress))
     bar.update()
-    val = _step(out, "val", lambda: _evaluate(detector, crop_path, data, cfg)) if n_val else {}
+    scored = bool(n_val and score is not None)
+    val = _step(out, "val", lambda: score(detector, crop_path, data)) if scored else {}
     bar.update()
     bar.close()
     val.pop("seconds", None)
     total = sum(float(s.get("seconds", 0.0)) for s in (det_pt, crop)) + float(
         json.loads((out / "steps" / "export.json").read_text()).get("seconds", 0.0))
-    if n_val:
+    if scored:
         total += float(json.loads((out / "steps" / "val.json").read_text()).get("seconds", 0.0))
     res = FinetuneResult(out_dir=str(out), detector=str(detector), crop_model=str(crop_path),
                          n_train_images=n_train, n_val_images=n_val, stages=det_pt["stages"], crop=crop,
@@ -284,18 +288,3 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path, detec
     d = r.to_dict()
     d.pop("history", None)
     return d
-
-
-def _evaluate(detector: Path, crop_model: Path, data: Path, cfg: FinetuneConfig) -> dict:
-    from gatepose.evaluation.keypoint_val import validate
-
-    keys = ("pose_map50_95", "pose_map50", "box_map50_95", "box_map50", "corner_median_px",
-            "corner_p90_px", "n_matched", "n_gt", "n_images")
-    out = {}
-    for mode in ("none", "crop"):
-        r = validate(detector, data, sigmas=0.025, refine=mode, crop_model=crop_model, threads=cfg.threads)
-        out[mode] = {k: getattr(r, k) for k in keys}
-    # the coarse measure too (sigma 0.25: "is the gate found, roughly right")
-    r = validate(detector, data, sigmas=0.25, refine="none", threads=cfg.threads)
-    out["none"]["pose_map50_95_sigma0.25"] = r.pose_map50_95
-    return out
