@@ -17,18 +17,9 @@ _IMG_EXT = (".jpg", ".jpeg", ".png", ".bmp")
 
 def load_yaml_mapping(path: str | Path) -> dict:
     """The YAML file at ``path`` as a dict; InputError naming the file if missing or not a mapping."""
-    import yaml
+    from gatepose.config import read_yaml_mapping
 
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: dataset YAML not found")
-    try:
-        d = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise InputError(f"{path}: invalid YAML: {e}") from None
-    if not isinstance(d, dict):
-        raise InputError(f"{path}: not a dataset YAML mapping")
-    return d
+    return read_yaml_mapping(path, "dataset YAML", InputError, allow_empty=False)
 
 
 def dataset_images(data_yaml: str | Path, split: str = "val") -> tuple[list[Path], dict]:

@@ -162,17 +162,10 @@ def load_curriculum(path: str | Path | None) -> CurriculumConfig:
     """
     if path is None:
         return default_curriculum()
-    import yaml
+    from gatepose.config import read_yaml_mapping
 
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: config file not found")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: invalid YAML: {e}") from None
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: top level must be a mapping")
+    raw = read_yaml_mapping(path)
     known = {f.name for f in dataclasses.fields(CurriculumConfig)} - {"source"}
     unknown = set(raw) - known
     if unknown:
