@@ -60,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         return synthetic(args, machine)
 
     from gatepose.jsonio import to_jsonable
-    from gatepose.evaluation.refine_report import evaluate_refinement, find_test_flights
+    from gatepose.evaluation.refine_report import RefineReportOptions, evaluate_refinement, find_test_flights
+    from gatepose.runtime.config import PipelineConfig, RefinementConfig
 
     flights = find_test_flights(args.benchmark, args.flights)
     if not flights:
@@ -70,10 +71,11 @@ def main(argv: list[str] | None = None) -> int:
         print("give --model M (or --noise-px X for the labels + noise stand-in)", file=sys.stderr)
         return 2
     cmd = "python bench/bench_refine.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    rep = evaluate_refinement(flights, models=args.model, imgsizes=args.imgsz or [None],
-                              noise_px=args.noise_px, seed=args.seed, max_images=args.max_images,
-                              stride=args.stride, map_errors=not args.no_map, command=cmd, modes=args.modes,
-                              crop_backend=args.crop_backend, crop_model=args.crop_model)
+    config = PipelineConfig(refine=RefinementConfig(crop_model=args.crop_model, crop_backend=args.crop_backend))
+    options = RefineReportOptions(imgsizes=tuple(args.imgsz or [None]), noise_px=args.noise_px, seed=args.seed,
+                                  max_images=args.max_images, stride=args.stride, map_errors=not args.no_map,
+                                  modes=tuple(args.modes))
+    rep = evaluate_refinement(flights, models=args.model, config=config, options=options, command=cmd)
     rep.machine = machine
     md = rep.to_markdown()
     print(md)

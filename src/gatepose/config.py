@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 from gatepose.errors import ConfigError, GateposeError
 
-__all__ = ["read_yaml_mapping", "load_config"]
+__all__ = ["read_yaml_mapping", "load_config", "config_to_dict", "dump_config"]
 
 T = TypeVar("T")
 
@@ -74,6 +74,29 @@ def _merge(base: dict, extra: dict) -> dict:
     return out
 
 
+def _type_ok(value: Any, hint: Any) -> bool:
+    """Whether a YAML value fits a field's annotation (scalars, ``X | None``, tuples); other
+    annotations are left to the dataclass."""
+    if hint is Any:
+        return True
+    args = typing.get_args(hint)
+    if type(hint).__name__ == "UnionType" or typing.get_origin(hint) is typing.Union:
+        return any(_type_ok(value, a) for a in args)
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    if typing.get_origin(hint) is tuple or hint is tuple:
+        return isinstance(value, (list, tuple))
+    return True
+
+
 def _build(cls: type[T], raw: dict, where: str) -> T:
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(raw) - set(fields))
@@ -86,11 +109,19 @@ def _build(cls: type[T], raw: dict, where: str) -> T:
         sub = hints.get(name)
         if dataclasses.is_dataclass(sub) and isinstance(value, dict):
             value = _build(sub, value, f"{where}: {name}")
+        elif sub is not None and not dataclasses.is_dataclass(sub) and not _type_ok(value, sub):
+            raise ConfigError(f"{where}: {name} must be {_type_name(sub)}, got {value!r}")
+        if isinstance(value, list) and (sub is tuple or typing.get_origin(sub) is tuple):
+            value = tuple(value)
         kwargs[name] = value
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where}: {e}") from None
+
+
+def _type_name(hint: Any) -> str:
+    return getattr(hint, "__name__", None) or str(hint).replace("NoneType", "None")
 
 
 def load_config(cls: type[T], path: str | os.PathLike | None = None, **overrides: Any) -> T:
@@ -105,3 +136,26 @@ def load_config(cls: type[T], path: str | os.PathLike | None = None, **overrides
     raw = read_yaml_mapping(path) if path is not None else {}
     where = str(path) if path is not None else cls.__name__
     return _build(cls, _merge(raw, _nested(overrides)), where)
+
+
+def config_to_dict(config: Any) -> dict:
+    """A config dataclass as plain YAML-able data (nested sections as mappings, tuples as lists);
+    ``load_config(type(config), file of this)`` gives ``config`` back."""
+    def plain(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v) if f.init}
+        if isinstance(v, (tuple, list)):
+            return [plain(x) for x in v]
+        return v
+
+    return plain(config)
+
+
+def dump_config(config: Any, path: str | os.PathLike) -> Path:
+    """Write ``config`` as YAML to ``path`` (atomic), readable by :func:`load_config`."""
+    import yaml
+
+    from gatepose.atomic import atomic_write_bytes
+
+    text = yaml.safe_dump(config_to_dict(config), sort_keys=False)
+    return Path(atomic_write_bytes(path, text.encode("utf-8")))

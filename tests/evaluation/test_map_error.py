@@ -13,7 +13,7 @@ from gatepose.containers import GateLabel, MapGate
 from gatepose.errors import ConfigError, InputError
 from gatepose.gate import GateModel
 from gatepose.geometry import GATE_FLIP, invert, rpy_to_matrix, se3
-from gatepose.evaluation.map_error import MapErrorTracker, map_flight, map_flight_all, match_map
+from gatepose.evaluation.map_error import MapErrorTracker, MapOptions, map_flight, map_flight_all, match_map
 
 CAM = Camera.preset("tii-ellipse-lemniscate")
 GATE = GateModel()
@@ -85,7 +85,7 @@ def test_tracker_pooled_definition():
 
 
 def test_label_baseline_exact_labels_tiny_error(flight_dir, tmp_path):
-    results = map_flight_all(flight_dir, use_labels=True, out_dir=tmp_path / "out")
+    results = map_flight_all(flight_dir, use_labels=True, mappers=("paper", "track"), options=MapOptions(out_dir=tmp_path / "out"))
     paper, track = results
     for r in results:
         assert r.missed == [] and r.spurious == 0
@@ -103,7 +103,7 @@ def test_label_baseline_exact_labels_tiny_error(flight_dir, tmp_path):
 
 
 def test_map_flight_single_and_max_frames(flight_dir):
-    r = map_flight(flight_dir, use_labels=True, mapper="track", max_frames=50, stride=2)
+    r = map_flight(flight_dir, use_labels=True, mapper="track", options=MapOptions(max_frames=50, stride=2))
     assert r.mapper == "track" and r.n_images == 50
 
 
@@ -115,7 +115,7 @@ def test_camera_extrinsics_error_shows(flight_dir):
     bad = T_b_c.copy()
     bad[:3, :3] = T_b_c[:3, :3] @ rpy_to_matrix([0.0, np.deg2rad(5), 0.0])
     good = map_flight(flight_dir, use_labels=True, mapper="track")
-    worse = map_flight(flight_dir, use_labels=True, mapper="track", T_b_c=bad)
+    worse = map_flight(flight_dir, use_labels=True, mapper="track", options=MapOptions(T_b_c=bad))
     assert worse.final_mean_t_cm > good.final_mean_t_cm + 10
 
 
@@ -138,7 +138,8 @@ def test_model_path_runs_detector(tmp_path):
     if not model.exists():
         pytest.skip("tests/data/tiny-pose.onnx not built")
     fdir = make_flight_dir(tmp_path, name="flight-06a-ellipse", n_frames=6, with_images=True)
-    paper, track = map_flight_all(fdir, model=model, max_frames=4, strip_frames=2, out_dir=tmp_path / "o")
+    paper, track = map_flight_all(fdir, model=model, mappers=("paper", "track"),
+                                  options=MapOptions(max_frames=4, strip_frames=2, out_dir=tmp_path / "o"))
     assert paper.n_images == 4 and paper.n_valid_images == 4
     assert paper.source == str(model) and paper.imgsz is not None
     assert (tmp_path / "o" / "detections.jpg").exists()

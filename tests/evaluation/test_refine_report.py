@@ -10,7 +10,8 @@ from gatepose.containers import GateLabel
 from gatepose.dataset.labels import write_labels
 from gatepose.dataset.tii import FlightLayout, read_flight
 from gatepose.errors import InputError
-from gatepose.evaluation.refine_report import NoisyLabelDetector, evaluate_refinement, find_test_flights
+from gatepose.evaluation.refine_report import (NoisyLabelDetector, RefineReportOptions, evaluate_refinement,
+                                               find_test_flights)
 from tests.factories import make_flight_dir
 from tests.runtime.test_refine import SCENES, render_gate, true_corners
 
@@ -32,7 +33,7 @@ def flight_dir(tmp_path_factory):
 
 
 def test_refinement_improves_the_table(flight_dir):
-    rep = evaluate_refinement([flight_dir], noise_px=3.0, map_errors=False)
+    rep = evaluate_refinement([flight_dir], options=RefineReportOptions(noise_px=3.0, map_errors=False))
     none, edge = rep.rows
     assert (none.refine, edge.refine) == ("none", "edge")
     assert none.n_images == edge.n_images == 4 and none.n_gt == 4

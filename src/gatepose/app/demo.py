@@ -93,7 +93,8 @@ def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = 
     """
     import time
 
-    from gatepose.evaluation.map_error import map_flight_all
+    from gatepose.evaluation.map_error import MapOptions, map_flight_all
+    from gatepose.runtime.config import DetectorConfig, PipelineConfig
     from gatepose.jsonio import write_json
 
     t0 = time.perf_counter()
@@ -108,9 +109,10 @@ def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = 
             use_labels = True
             notes.append("no shipped model (models/*.onnx) found: using the flight's labels (Label baseline)")
     source = "labels" if use_labels else f"model {model}"
-    results = map_flight_all(flight_dir, model=None if use_labels else model, use_labels=use_labels,
-                             mappers=("paper", "track"), imgsz=imgsz, out_dir=out, max_frames=max_frames,
-                             stride=stride, strip_frames=strip_frames, progress=progress)
+    config = PipelineConfig(detector=DetectorConfig(imgsz=imgsz))
+    options = MapOptions(max_frames=max_frames, stride=stride, strip_frames=strip_frames, out_dir=out)
+    results = map_flight_all(flight_dir, config, model=None if use_labels else model, use_labels=use_labels,
+                             mappers=("paper", "track"), options=options, progress=progress)
     res = DemoResult(str(flight_dir), source, results, str(out), 0.0, notes)
     res.files = dict(results[0].files)
     res.files.pop("json", None)

@@ -27,6 +27,62 @@ def add_refine_flag(parser, default: str = "none", crop_model: bool = True) -> N
                             help="crop model of the crop modes (default models/gatepose-corner-crop.onnx)")
 
 
+#: ``args`` attribute -> dotted :class:`~gatepose.runtime.config.PipelineConfig` field of the
+#: shared pipeline flags (:func:`add_pipeline_flags`).
+PIPELINE_FLAGS = {"conf": "detector.conf", "iou": "detector.iou", "kpt_conf": "detector.kpt_conf",
+                  "imgsz": "detector.imgsz", "backend": "detector.backend", "threads": "detector.threads",
+                  "refine": "refine.mode", "crop_model": "refine.crop_model",
+                  "crop_backend": "refine.crop_backend", "mapper": "mapper.kind"}
+
+
+def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None = None) -> None:
+    """The pipeline settings of every command that runs the pipeline, as one argument group:
+    ``-c/--config YAML`` (a :class:`~gatepose.runtime.config.PipelineConfig` file) and
+    ``--conf --iou --kpt-conf --imgsz --backend --threads --refine --crop-model --crop-backend
+    --mapper`` on top of it (``skip``: flags the command defines its own way). Flags default
+    to None, so the YAML file's value (else the dataclass default) holds unless given;
+    :func:`pipeline_config` builds the config from the parsed arguments."""
+    from gatepose.runtime.config import (BACKENDS, MAPPERS, REFINE_MODES, DetectorConfig, MapperConfig,
+                                         RefinementConfig)
+
+    d, r = DetectorConfig, RefinementConfig
+    g = parser.add_argument_group("pipeline settings (override -c/--config)")
+    g.add_argument("-c", "--config", default=None, metavar="YAML",
+                   help="pipeline config file (sections detector, refine, pnp, mapper)")
+    flags = {
+        "conf": dict(type=float, metavar="X", help=f"box score threshold (default {d.conf})"),
+        "iou": dict(type=float, metavar="X", help=f"NMS IoU threshold (default {d.iou})"),
+        "kpt_conf": dict(type=float, metavar="X",
+                         help=f"corner confidence counted as visible for PnP (default {d.kpt_conf})"),
+        "imgsz": dict(type=int, metavar="N", help="detector input size (default: the model's)"),
+        "backend": dict(choices=BACKENDS, help="detector backend (default: by the model file, .onnx -> ort)"),
+        "threads": dict(type=int, metavar="N", help=f"inference threads (default {d.threads})"),
+        "refine": dict(choices=REFINE_MODES,
+                       help=f"corner refinement on the full-resolution image (default {r.mode}): edge = line "
+                            "fits, crop = the learned crop model, crop+edge = both"),
+        "crop_model": dict(metavar="ONNX", help="crop model of the crop modes (default: the shipped one)"),
+        "crop_backend": dict(choices=BACKENDS, help="backend of the crop model (default ort)"),
+        "mapper": dict(choices=mapper_choices or MAPPERS,
+                       help=f"paper = thesis Algorithms 1-2, track = SE(3) fusion (default {MapperConfig.kind})"),
+    }
+    for name, kw in flags.items():
+        if name not in skip:
+            g.add_argument("--" + name.replace("_", "-"), dest=name, default=None, **kw)
+
+
+def pipeline_config(args, **extra):
+    """The :class:`~gatepose.runtime.config.PipelineConfig` of ``-c/--config`` with the given
+    pipeline flags (and ``extra`` dotted overrides) on top; ConfigError naming the field."""
+    from gatepose.runtime.config import MAPPERS, load_pipeline_config
+
+    overrides = {field: getattr(args, name) for name, field in PIPELINE_FLAGS.items()
+                 if getattr(args, name, None) is not None}
+    if overrides.get("mapper.kind") not in (None, *MAPPERS):  # e.g. map's "both": not a config value
+        del overrides["mapper.kind"]
+    overrides.update(extra)
+    return load_pipeline_config(getattr(args, "config", None), **overrides)
+
+
 def add_output_flags(parser) -> None:
     """Add ``--json`` (print the result object as JSON) to a sub-command parser."""
     parser.add_argument("--json", action="store_true", help="print the result as JSON")

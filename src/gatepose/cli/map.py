@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_output_flags, add_refine_flag, emit
+from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, pipeline_config
 
 
 def register(subparsers) -> None:
@@ -18,11 +18,7 @@ def register(subparsers) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--model", metavar="M", help="exported detector (.onnx or OpenVINO .xml)")
     src.add_argument("--labels", action="store_true", help="use the flight's label TXTs (Label baseline)")
-    p.add_argument("--mapper", choices=("paper", "track", "both"), default="paper",
-                   help="thesis Algorithms 1-2 (paper), SE(3) fusion (track), or both (default: paper)")
-    p.add_argument("--imgsz", type=int, default=None, help="detector input size (default: the model's)")
-    add_refine_flag(p, crop_model=False)
-    p.add_argument("--backend", choices=("ort", "openvino"), default=None, help="detector backend")
+    add_pipeline_flags(p, mapper_choices=("paper", "track", "both"))
     p.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
                    help="MoCap gate poses from the rigid-body columns or the markers")
     p.add_argument("--max-frames", type=int, default=None, help="process at most N images")
@@ -34,13 +30,14 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gatepose.evaluation.map_error import map_flight_all
+    from gatepose.evaluation.map_error import MapOptions, map_flight_all
 
-    mappers = ("paper", "track") if args.mapper == "both" else (args.mapper,)
-    results = map_flight_all(args.flight_dir, model=args.model, use_labels=args.labels, mappers=mappers,
-                             imgsz=args.imgsz, refine=args.refine, out_dir=args.out,
-                             max_frames=args.max_frames, stride=args.stride, gate_source=args.gate_source,
-                             strip_frames=args.strip, backend=args.backend, progress=not args.json)
+    config = pipeline_config(args)
+    mappers = ("paper", "track") if args.mapper == "both" else None
+    options = MapOptions(max_frames=args.max_frames, stride=args.stride, gate_source=args.gate_source,
+                         strip_frames=args.strip, out_dir=args.out)
+    results = map_flight_all(args.flight_dir, config, model=args.model, use_labels=args.labels, mappers=mappers,
+                             options=options, progress=not args.json)
     if len(results) == 1:
         emit(results[0], args)
     else:

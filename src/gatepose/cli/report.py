@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_output_flags, add_refine_flag, emit
+from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, pipeline_config
 
 
 def register(subparsers) -> None:
@@ -16,7 +16,7 @@ def register(subparsers) -> None:
     p.add_argument("--benchmark", required=True, metavar="DIR", help="benchmark folder (e.g. data/benchmark)")
     p.add_argument("--models-dir", default="models", metavar="DIR", help="exported .onnx models (default: models/)")
     p.add_argument("--flights", nargs="+", default=["06", "09"], help="flight numbers (default: 06 09)")
-    add_refine_flag(p, crop_model=False)
+    add_pipeline_flags(p, skip=("imgsz", "mapper"))
     p.add_argument("--max-frames", type=int, default=None, help="quick look: at most N images per flight")
     p.add_argument("--stride", type=int, default=1)
     p.add_argument("--out", default=None, metavar="DIR", help="write report.md, report.json and map plots here")
@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from gatepose.evaluation.report import build_report
 
     res = build_report(args.benchmark, models_dir=args.models_dir, out_dir=args.out, flights=args.flights,
-                       max_frames=args.max_frames, stride=args.stride, refine=args.refine,
+                       config=pipeline_config(args), max_frames=args.max_frames, stride=args.stride,
                        progress=not args.json)
     emit(res, args)
     return 0

@@ -39,7 +39,7 @@ from gatepose.errors import ConfigError, InputError
 from gatepose.gate import GateModel
 from gatepose.geometry import gate_pose_distance
 
-__all__ = ["match_map", "MapErrorTracker", "GateError", "MapResult", "map_flight", "map_flight_all"]
+__all__ = ["match_map", "MapErrorTracker", "GateError", "MapResult", "MapOptions", "map_flight", "map_flight_all"]
 
 
 def match_map(map_T_w_g: np.ndarray, true_T_w_g: np.ndarray, max_match_m: float = 2.0
@@ -202,102 +202,143 @@ def _load_image(path) -> np.ndarray | None:
     return img
 
 
-def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_labels: bool = False,
-                   mappers: Sequence[str] = ("paper", "track"), imgsz: int | None = None, refine: str = "none",
-                   *, out_dir: str | Path | None = None, max_frames: int | None = None, stride: int = 1,
-                   gate_source: str = "rigid-body", conf: float = 0.25, kpt_conf: float = 0.5,
-                   max_match_m: float = 2.0, gate_model: GateModel | None = None, camera=None,
-                   T_b_c: np.ndarray | None = None, strip_frames: int = 0, backend: str | None = None,
-                   progress: bool = False, detector=None, crop_model: str | Path | None = None) -> list[MapResult]:
+@dataclass(frozen=True)
+class MapOptions:
+    """How a flight is mapped and scored, besides the pipeline settings.
+
+    Attributes:
+        max_frames, stride: process rows ``0, stride, 2 stride, ...`` up to ``max_frames`` rows.
+        gate_source: MoCap gate poses from the ``"rigid-body"`` columns or the ``"markers"``.
+        max_match_m: map and MoCap gates farther apart are no match (the thesis' 2 m).
+        strip_frames: with ``out_dir``, an image strip of this many overlays (``detections.jpg``).
+        out_dir: if given, ``map_<mapper>.json`` / ``.md`` and ``map.png`` (all mappers) go here.
+        camera, T_b_c, gate_model: override the flight's camera preset, extrinsics and gate.
+    """
+
+    max_frames: int | None = None
+    stride: int = 1
+    gate_source: str = "rigid-body"
+    max_match_m: float = 2.0
+    strip_frames: int = 0
+    out_dir: str | Path | None = None
+    camera: object = None
+    T_b_c: object = None
+    gate_model: GateModel | None = None
+
+    def __post_init__(self) -> None:
+        if self.stride < 1 or (self.max_frames is not None and self.max_frames < 1):
+            raise ConfigError("stride and max_frames must be >= 1")
+
+
+@dataclass
+class _Tally:
+    """Counters of one run over a flight's rows."""
+
+    n_rows: int = 0
+    n_valid: int = 0
+    n_det: int = 0
+    n_pose: int = 0
+    rejections: Counter = field(default_factory=Counter)
+    strip: list = field(default_factory=list)
+
+
+def map_flight_all(flight_dir: str | Path, config=None, *, model=None, use_labels: bool = False,
+                   mappers: Sequence[str] | None = None, options: MapOptions | None = None,
+                   progress: bool = False) -> list[MapResult]:
     """Run detection (or the flight's labels), PnP and each mapper over one flight.
 
     Args:
         flight_dir: a TII flight folder (``read_flight``).
-        model: an exported detector (``.onnx`` / OpenVINO ``.xml``) for
-            :class:`gatepose.runtime.detector.GateDetector`; or ``use_labels=True`` for the
-            flight's label TXTs (the thesis' "Label" baseline). Exactly one of the two
-            (``detector``, an object with ``detect``, may replace ``model``).
-        mappers: names for :func:`gatepose.mapping.make_mapper`; all see the same poses.
-        imgsz: detector input size (None: the model's own).
-        refine: corner refinement before PnP (:data:`gatepose.runtime.refiners.REFINE_MODES`).
-        crop_model: the crop model of the crop modes (None: the committed one).
-        out_dir: if given, writes ``map_<mapper>.json`` / ``.md``, ``map.png`` (top-down
-            plot, all mappers) and, with ``strip_frames > 0``, ``detections.jpg``.
-        max_frames, stride: process rows ``0, stride, 2 stride, ...`` up to ``max_frames`` rows.
-        gate_source: MoCap gate poses from the ``"rigid-body"`` columns or the ``"markers"``.
-        camera, T_b_c, gate_model: override the flight's camera preset, extrinsics, gate.
+        config: a :class:`gatepose.runtime.config.PipelineConfig` (None: the defaults):
+            detector settings, refinement (its image size is the model's when None), PnP, mapper.
+        model: an exported detector (``.onnx`` / OpenVINO ``.xml``) or an object with
+            ``detect(image) -> list[Detection]``; or ``use_labels=True`` for the flight's
+            label TXTs (the thesis' "Label" baseline). Exactly one of the two.
+        mappers: mapper names; all see the same poses (None: ``config.mapper.kind``).
+        options: :class:`MapOptions` (rows, matching, outputs, camera / extrinsics overrides).
 
     Returns:
         One :class:`MapResult` per mapper, in the order of ``mappers``.
     """
-    from gatepose.dataset.tii import camera_for_flight, gate_poses, load_T_b_c, read_flight
-    from gatepose.mapping import make_mapper
-    from gatepose.runtime.pipeline import FramePipeline, labels_to_detections
+    from gatepose.runtime.config import PipelineConfig
+    from gatepose.runtime.pipeline import FramePipeline
 
-    if (model is None and detector is None) == (not use_labels):
+    config = config or PipelineConfig()
+    opt = options or MapOptions()
+    if (model is None) == (not use_labels):
         raise ConfigError("give exactly one of --model M or --labels")
-    if stride < 1 or (max_frames is not None and max_frames < 1):
-        raise ConfigError("stride and max_frames must be >= 1")
     t0 = time.perf_counter()
+    flight, camera, T_b_c, gm, T_true = _open_flight(flight_dir, use_labels, opt)
+    detector, imgsz = (None, None) if use_labels else _detector(model, config)
+    pipe = FramePipeline.from_config(config, camera, gm, T_b_c, detector=detector, mapper=False)
+    mappers = tuple(mappers) if mappers else (config.mapper.kind,)
+    maps = {name: config.mapper.make(name) for name in mappers}
+    trackers = {name: MapErrorTracker(T_true, flight.gate_ids, opt.max_match_m) for name in mappers}
+    tally = _run_rows(flight, pipe, use_labels, maps, trackers, opt, progress)
+    if tally.n_valid == 0:
+        raise InputError(f"{flight_dir}: no usable rows (valid MoCap with an image"
+                         f"{' and labels' if use_labels else ''})")
+    source = "labels" if use_labels else (str(model) if isinstance(model, (str, Path)) else "detector")
+    results = [_result(flight.name, name, m, trackers[name], tally, source, imgsz, config.refine.mode, T_true,
+                       time.perf_counter() - t0) for name, m in maps.items()]
+    if opt.out_dir is not None:
+        _write_outputs(Path(opt.out_dir), results, flight, gm, tally.strip)
+    return results
+
+
+def _open_flight(flight_dir, use_labels: bool, opt: MapOptions):
+    """``(flight, camera, T_b_c, gate_model, T_w_g_true)`` of a flight folder and the overrides."""
+    from gatepose.dataset.tii import camera_for_flight, gate_poses, load_T_b_c, read_flight
+
     flight = read_flight(flight_dir, read_labels=use_labels)
     if len(flight) == 0:
         raise InputError(f"{flight_dir}: flight has no rows")
-    camera = camera or camera_for_flight(flight.name)
-    T_b_c = load_T_b_c(flight_name=flight.name) if T_b_c is None else np.asarray(T_b_c, float)
-    gm = gate_model or GateModel()
-    T_true = gate_poses(flight, source=gate_source)
-    if model is not None and detector is None:
-        from gatepose.runtime.detector import GateDetector
-
-        kw = {"imgsz": imgsz, "conf": conf}
-        if backend:
-            kw["backend"] = backend
-        detector = GateDetector(model, **kw)
-        if imgsz is None:
-            from gatepose.runtime.metadata import model_input_size
-
-            imgsz = model_input_size(getattr(detector, "metadata", None) or {})
-    pipe = FramePipeline(detector if not use_labels else None, camera, gm, T_b_c, None, refine=refine,
-                         kpt_conf=kpt_conf, crop_model=crop_model)
-    maps = {name: make_mapper(name) for name in mappers}
-    trackers = {name: MapErrorTracker(T_true, flight.gate_ids, max_match_m) for name in mappers}
-    rows = list(range(0, len(flight), stride))
-    if max_frames is not None:
-        rows = rows[:max_frames]
-    strip_rows = set(np.linspace(0, len(rows) - 1, strip_frames).round().astype(int).tolist()) \
-        if strip_frames > 0 and rows else set()
-    need_image = not use_labels or refine != "none"  # labels alone need no pixels
-    rejections: Counter = Counter()
-    n_det = n_pose = n_valid = 0
-    strip: list[np.ndarray] = []
     if use_labels and flight.labels is None:
         raise InputError(f"{flight_dir}: no labels read")
-    iterator = rows
+    camera = opt.camera or camera_for_flight(flight.name)
+    T_b_c = load_T_b_c(flight_name=flight.name) if opt.T_b_c is None else np.asarray(opt.T_b_c, float)
+    return flight, camera, T_b_c, opt.gate_model or GateModel(), gate_poses(flight, source=opt.gate_source)
+
+
+def _detector(model, config) -> tuple:
+    """``(detector, imgsz)``: ``model`` itself when it has ``detect``, else a GateDetector on it."""
+    if hasattr(model, "detect"):
+        return model, config.detector.imgsz
+    from gatepose.runtime.metadata import model_input_size
+
+    detector = config.detector.make_detector(model)
+    return detector, config.detector.imgsz or model_input_size(getattr(detector, "metadata", None) or {})
+
+
+def _run_rows(flight, pipe, use_labels: bool, maps: dict, trackers: dict, opt: MapOptions,
+              progress: bool) -> _Tally:
+    """Feed the flight's rows through ``pipe`` and every mapper; record the samples."""
+    from gatepose.runtime.pipeline import labels_to_detections
+
+    rows = list(range(0, len(flight), opt.stride))[:opt.max_frames]
+    strip_rows = set(np.linspace(0, len(rows) - 1, opt.strip_frames).round().astype(int).tolist()) \
+        if opt.strip_frames > 0 and rows else set()
+    need_image = not use_labels or pipe.refine != "none"  # labels alone need no pixels
+    tally = _Tally(n_rows=len(rows))
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(rows, desc=f"map {flight.name}", unit="img")
-    for k, r in enumerate(iterator):
+        rows = tqdm(rows, desc=f"map {flight.name}", unit="img")
+    for k, r in enumerate(rows):
         if not flight.valid[r]:
             continue
         img_path = flight.image_paths[r] if flight.image_paths else None
         image = _load_image(img_path) if (need_image or k in strip_rows) else None
-        if use_labels:
-            labels = flight.labels[r]
-            if labels is None:
-                continue
-            dets = labels_to_detections(labels)
-        else:
-            if image is None:
-                continue
-            dets = detector.detect(image)
-        n_valid += 1
+        if use_labels and flight.labels[r] is None or not use_labels and image is None:
+            continue
+        dets = labels_to_detections(flight.labels[r]) if use_labels else pipe.detector.detect(image)
+        tally.n_valid += 1
         dets, poses = pipe.estimate_poses(dets, image)
         T_w_c = pipe.camera_pose(flight.T_w_b[r])
-        n_det += len(dets)
         accepted = [p for p in poses if p.ok]
-        n_pose += len(accepted)
-        rejections.update(p.reason for p in poses if not p.ok)
+        tally.n_det += len(dets)
+        tally.n_pose += len(accepted)
+        tally.rejections.update(p.reason for p in poses if not p.ok)
         for name, m in maps.items():
             m.update(T_w_c, poses)
             if accepted:
@@ -305,30 +346,26 @@ def map_flight_all(flight_dir: str | Path, model: str | Path | None = None, use_
         if k in strip_rows and image is not None:
             from gatepose.evaluation.plots import draw_detections
 
-            strip.append(draw_detections(image, dets, poses, text=f"{flight.name} #{r}"))
-    if n_valid == 0:
-        raise InputError(f"{flight_dir}: no usable rows (valid MoCap with an image"
-                         f"{' and labels' if use_labels else ''})")
-    seconds = time.perf_counter() - t0
-    results = []
-    for name, m in maps.items():
-        gates = m.gates
-        per_gate, spurious, missed = trackers[name].finalize(gates)
-        mean, std, n = trackers[name].pooled()
-        matched = [g for g in per_gate if g.matched]
-        results.append(MapResult(
-            flight=flight.name, mapper=name, source="labels" if use_labels else str(model or "detector"),
-            imgsz=None if use_labels else (int(imgsz) if imgsz else None), refine=refine,
-            n_images=len(rows), n_valid_images=n_valid, n_detections=n_det, n_poses=n_pose,
-            rejections=dict(rejections), mean_t_cm=mean, std_t_cm=std, n_samples=n,
-            final_mean_t_cm=float(np.mean([g.final_t_cm for g in matched])) if matched else float("nan"),
-            final_mean_r_deg=float(np.mean([g.final_r_deg for g in matched])) if matched else float("nan"),
-            missed=missed, spurious=spurious, gates=per_gate,
-            map_T_w_g=[g.T_w_g.tolist() for g in gates], map_hits=[g.hits for g in gates],
-            mocap_T_w_g=T_true.tolist(), seconds=seconds))
-    if out_dir is not None:
-        _write_outputs(Path(out_dir), results, flight, gm, strip)
-    return results
+            tally.strip.append(draw_detections(image, dets, poses, text=f"{flight.name} #{r}"))
+    return tally
+
+
+def _result(flight_name: str, name: str, mapper, tracker: MapErrorTracker, tally: _Tally, source: str,
+            imgsz, refine: str, T_true: np.ndarray, seconds: float) -> MapResult:
+    gates = mapper.gates
+    per_gate, spurious, missed = tracker.finalize(gates)
+    mean, std, n = tracker.pooled()
+    matched = [g for g in per_gate if g.matched]
+    return MapResult(
+        flight=flight_name, mapper=name, source=source,
+        imgsz=None if source == "labels" else (int(imgsz) if imgsz else None), refine=refine,
+        n_images=tally.n_rows, n_valid_images=tally.n_valid, n_detections=tally.n_det, n_poses=tally.n_pose,
+        rejections=dict(tally.rejections), mean_t_cm=mean, std_t_cm=std, n_samples=n,
+        final_mean_t_cm=float(np.mean([g.final_t_cm for g in matched])) if matched else float("nan"),
+        final_mean_r_deg=float(np.mean([g.final_r_deg for g in matched])) if matched else float("nan"),
+        missed=missed, spurious=spurious, gates=per_gate,
+        map_T_w_g=[g.T_w_g.tolist() for g in gates], map_hits=[g.hits for g in gates],
+        mocap_T_w_g=T_true.tolist(), seconds=seconds)
 
 
 def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, strip: list) -> None:
@@ -358,8 +395,6 @@ def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, s
         atomic_write_bytes(r.files["markdown"], (r.to_markdown() + "\n").encode())
 
 
-def map_flight(flight_dir: str | Path, model: str | Path | None = None, use_labels: bool = False,
-               mapper: str = "paper", imgsz: int | None = None, refine: str = "none", **kwargs) -> MapResult:
-    """:func:`map_flight_all` with one mapper (``"paper"`` or ``"track"``); same keyword options."""
-    return map_flight_all(flight_dir, model=model, use_labels=use_labels, mappers=(mapper,), imgsz=imgsz,
-                          refine=refine, **kwargs)[0]
+def map_flight(flight_dir: str | Path, config=None, mapper: str | None = None, **kwargs) -> MapResult:
+    """:func:`map_flight_all` with one mapper (default ``config.mapper.kind``); same keyword options."""
+    return map_flight_all(flight_dir, config, mappers=(mapper,) if mapper else None, **kwargs)[0]

@@ -30,8 +30,9 @@ import numpy as np
 
 from gatepose.containers import Detection
 from gatepose.errors import InputError
+from gatepose.evaluation.map_error import MapOptions
 
-__all__ = ["RefineRow", "MapRow", "RefineReport", "NoisyLabelDetector", "evaluate_refinement",
+__all__ = ["RefineRow", "MapRow", "RefineReport", "RefineReportOptions", "NoisyLabelDetector", "evaluate_refinement",
            "find_test_flights", "mocap_corners"]
 
 
@@ -205,16 +206,17 @@ class NoisyLabelDetector:
         return _noisy(self._labels[i], np.random.default_rng([self.seed, i]), self.noise_px, proj)
 
 
-def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, name, source, imgsz,
-              modes=("edge",), crop_backend=None, crop_model=None):
-    """The rows (refine none, then each of ``modes``) for one flight and one detector."""
+def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine, name, source, imgsz,
+              modes=("edge",)):
+    """The rows (refine none, then each of ``modes``) for one flight and one detector; ``refine``:
+    the :class:`~gatepose.runtime.config.RefinementConfig` whose settings the modes use."""
     import cv2
 
     from gatepose.evaluation.oks import corner_errors, evaluate_keypoints
     from gatepose.runtime.refiners import make_refiner
 
-    refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine_config, crop_backend=crop_backend,
-                                crop_model=crop_model) for m in modes}
+    refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine.edge, crop_config=refine.crop,
+                                crop_backend=refine.crop_backend, crop_model=refine.crop_model) for m in modes}
     gts, raw = [], []
     ref = {m: [] for m in modes}
     t_ref = dict.fromkeys(modes, 0.0)
@@ -259,52 +261,73 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine_config, na
     return out
 
 
-def _map_rows(flight_dir, name, detector, imgsz, label_done: set, max_frames, stride, label_source,
-              modes=("edge",), crop_model=None):
+def _map_rows(flight_dir, name, detector, imgsz, label_done: set, config, options, label_source: str,
+              modes=("edge",)):
+    from dataclasses import replace
+
     from gatepose.evaluation.map_error import map_flight_all
 
     rows = []
     runs = []
     if name not in label_done:
-        runs.append(("Label", dict(use_labels=True)))
+        runs.append(("Label", "none", dict(use_labels=True)))
         label_done.add(name)
-    runs.append((f"{label_source}", dict(detector=detector, refine="none")))
-    runs += [(f"{label_source} + {'refinement' if m == 'edge' else m}", dict(detector=detector, refine=m))
-             for m in modes]
-    for src, kw in runs:
-        res = map_flight_all(flight_dir, mappers=("paper", "track"), max_frames=max_frames, stride=stride,
-                             crop_model=crop_model, **kw)
+    runs.append((f"{label_source}", "none", dict(model=detector)))
+    runs += [(f"{label_source} + {'refinement' if m == 'edge' else m}", m, dict(model=detector)) for m in modes]
+    for src, mode, kw in runs:
+        # the map rows run the crop model on the pipeline's default backend (ONNX Runtime)
+        cfg = replace(config, refine=replace(config.refine, mode=mode, crop_backend=None))
+        res = map_flight_all(flight_dir, cfg, mappers=("paper", "track"), options=options, **kw)
         for m in res:
             rows.append(MapRow(name, m.mapper, src, None if src == "Label" else imgsz, m.mean_t_cm, m.std_t_cm,
                                m.final_mean_t_cm, m.final_mean_r_deg, m.n_poses, len(m.missed), int(m.spurious)))
     return rows
 
 
-def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str | Path] = (),
-                        imgsizes: Sequence[int | None] = (None,), noise_px: float | None = None,
-                        seed: int = 0, max_images: int | None = None, stride: int = 1,
-                        refine_config=None, map_errors: bool = True, gate_model=None,
-                        progress: bool = False, command: str = "", modes: Sequence[str] = ("edge",),
-                        crop_backend: str | None = None, crop_model: str | Path | None = None) -> RefineReport:
+@dataclass(frozen=True)
+class RefineReportOptions:
+    """What :func:`evaluate_refinement` compares and on which rows.
+
+    Attributes:
+        imgsizes: each model runs at every size (None: the model's own size).
+        noise_px, seed: without models, the labels + noise of this median radial error (px)
+            are the predictions (:class:`NoisyLabelDetector`, seeded).
+        max_images, stride: evaluate rows ``0, stride, ...`` (at most ``max_images``).
+        map_errors: also run both mappers (Label / Prediction / Prediction + refinement).
+        modes: the refinement modes compared with none (``edge``, ``crop``, ``crop+edge``).
+    """
+
+    imgsizes: tuple = (None,)
+    noise_px: float | None = None
+    seed: int = 0
+    max_images: int | None = None
+    stride: int = 1
+    map_errors: bool = True
+    modes: tuple = ("edge",)
+
+
+def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str | Path] = (), config=None,
+                        options: RefineReportOptions | None = None, gate_model=None, progress: bool = False,
+                        command: str = "") -> RefineReport:
     """The refinement table (see the module doc).
 
     Args:
         flight_dirs: TII flight folders with images and label TXTs.
-        models: exported detectors (``.onnx`` / ``.xml``); each is run at every size of
-            ``imgsizes`` (None: the model's own size).
-        noise_px: without models, the labels + noise of this median radial error (px)
-            are the predictions (``NoisyLabelDetector``).
-        max_images, stride: evaluate rows ``0, stride, ...`` (at most ``max_images``).
-        map_errors: also run both mappers (Label / Prediction / Prediction + refinement).
-        modes: the refinement modes compared with none (``edge``, ``crop``, ``crop+edge``).
-        crop_backend: the crop model's backend in the table rows (``ort`` / ``openvino``);
-            the map rows run the pipeline's default (ONNX Runtime).
-        crop_model: the crop model of the crop modes (None: the committed one).
+        models: exported detectors (``.onnx`` / ``.xml``), run with ``config.detector``'s
+            settings at every size of ``options.imgsizes``.
+        config: a :class:`gatepose.runtime.config.PipelineConfig`: its refinement's edge and
+            crop settings, crop model and crop backend (the table rows; the map rows run the
+            crop model on ONNX Runtime) and its detector settings. The modes compared are
+            ``options.modes``.
+        options: :class:`RefineReportOptions` (sizes, the labels + noise stand-in, rows, modes).
     """
     from gatepose.dataset.tii import camera_for_flight, read_flight
     from gatepose.gate import GateModel
+    from gatepose.runtime.config import PipelineConfig
 
-    if not models and noise_px is None:
+    config = config or PipelineConfig()
+    opt = options or RefineReportOptions()
+    if not models and opt.noise_px is None:
         raise InputError("give a model (--model) or --noise-px for the labels + noise stand-in")
     t_start = time.perf_counter()
     gm = gate_model or GateModel()
@@ -314,44 +337,37 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
     for fd in flight_dirs:
         flight = read_flight(fd, read_labels=True)
         camera = camera_for_flight(flight.name)
-        idx = list(range(0, len(flight), stride))
-        if max_images is not None:
-            idx = idx[:max_images]
-        if not models:
-            imgs = [flight.image_paths[r] if flight.image_paths else None for r in range(len(flight))]
-            try:
-                proj = mocap_corners(flight, camera, gm)
-            except Exception:  # no usable MoCap gate poses: outside corners stay unknown
-                proj = None
-            det = NoisyLabelDetector(imgs, flight.labels or [None] * len(flight), noise_px, seed, proj)
-            source = f"labels + noise {noise_px:g} px"
-
+        idx = list(range(0, len(flight), opt.stride))[:opt.max_images]
+        for det, size, source, label_source in _detectors(flight, camera, gm, models, config, opt):
             def fn(img, r, det=det):
                 return det.detect(img)
 
-            rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name, source, None, modes, crop_backend,
-                                  crop_model)
-            if map_errors:
-                rep.map_rows += _map_rows(fd, flight.name, det, None, label_done, max_images, stride,
-                                          "Labels + noise", modes, crop_model)
-            continue
-        from gatepose.runtime.detector import GateDetector
-
-        for model in models:
-            for s in imgsizes:
-                det = GateDetector(model, imgsz=s) if s else GateDetector(model)
-                size = s or _model_size(det)
-
-                def fn(img, r, det=det):
-                    return det.detect(img)
-
-                rep.rows += _rows_for(flight, idx, fn, camera, gm, refine_config, flight.name,
-                                      f"model {Path(model).name}", size, modes, crop_backend, crop_model)
-                if map_errors:
-                    rep.map_rows += _map_rows(fd, flight.name, det, size, label_done, max_images, stride,
-                                              "Prediction", modes, crop_model)
+            rep.rows += _rows_for(flight, idx, fn, camera, gm, config.refine, flight.name, source, size, opt.modes)
+            if opt.map_errors:
+                map_opt = MapOptions(max_frames=opt.max_images, stride=opt.stride)
+                rep.map_rows += _map_rows(fd, flight.name, det, size, label_done, config, map_opt, label_source,
+                                          opt.modes)
     rep.seconds = time.perf_counter() - t_start
     return rep
+
+
+def _detectors(flight, camera, gm, models, config, opt: RefineReportOptions):
+    """``(detector, imgsz, table source, map-row source)`` per model and size, or the noisy labels."""
+    from dataclasses import replace
+
+    if not models:
+        imgs = [flight.image_paths[r] if flight.image_paths else None for r in range(len(flight))]
+        try:
+            proj = mocap_corners(flight, camera, gm)
+        except Exception:  # no usable MoCap gate poses: outside corners stay unknown
+            proj = None
+        det = NoisyLabelDetector(imgs, flight.labels or [None] * len(flight), opt.noise_px, opt.seed, proj)
+        yield det, None, f"labels + noise {opt.noise_px:g} px", "Labels + noise"
+        return
+    for model in models:
+        for s in opt.imgsizes:
+            det = replace(config.detector, imgsz=s or config.detector.imgsz).make_detector(model)
+            yield det, s or _model_size(det), f"model {Path(model).name}", "Prediction"
 
 
 def _model_size(det) -> int | None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -118,9 +118,8 @@ class ReportResult:
 
 
 def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", out_dir: str | Path | None = None,
-                 flights: Sequence[str] = ("06", "09"), mappers: Sequence[str] = ("paper", "track"),
-                 *, max_frames: int | None = None, stride: int = 1, refine: str = "none",
-                 progress: bool = False) -> ReportResult:
+                 flights: Sequence[str] = ("06", "09"), *, config=None, max_frames: int | None = None,
+                 stride: int = 1, progress: bool = False) -> ReportResult:
     """Tables 4.2/4.3 for the benchmark's test flights (see the module docstring).
 
     Args:
@@ -129,9 +128,12 @@ def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", o
         models_dir: exported ``.onnx`` models; the image size comes from the metadata
             sidecar, else from a 3-4 digit number in the file name.
         out_dir: writes ``report.md`` and ``report.json`` (and each run's map files).
+        config: the :class:`gatepose.runtime.config.PipelineConfig` of the prediction runs (its
+            refinement also for the label runs); each model runs at its own size. Both mappers.
         max_frames, stride: subsample the flights (quick looks; the tables use all images).
     """
-    from gatepose.evaluation.map_error import map_flight_all
+    from gatepose.evaluation.map_error import MapOptions, map_flight_all
+    from gatepose.runtime.config import PipelineConfig
     from gatepose.atomic import atomic_write_bytes
     from gatepose.jsonio import write_json
 
@@ -150,15 +152,21 @@ def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", o
             result.notes.append(f"flight {num} not found under {bdir}")
             continue
         found += 1
-        kw = dict(mappers=mappers, max_frames=max_frames, stride=stride, refine=refine, progress=progress)
-        lab = map_flight_all(fdir, use_labels=True, out_dir=out / f"{fdir.name}-labels" if out else None, **kw)
+        config = config or PipelineConfig()
+        mappers = ("paper", "track")
+
+        def opts(name: str) -> MapOptions:
+            return MapOptions(max_frames=max_frames, stride=stride, out_dir=out / name if out else None)
+
+        lab = map_flight_all(fdir, config, use_labels=True, mappers=mappers, options=opts(f"{fdir.name}-labels"),
+                             progress=progress)
         entry = {"name": fdir.name, "dir": str(fdir), "label": {r.mapper: _ms(r) for r in lab},
                  "label_final_cm": {r.mapper: (round(r.final_mean_t_cm, 2) if np.isfinite(r.final_mean_t_cm)
                                                else None) for r in lab},
                  "prediction": {}}
         for sz, mpath in sorted(models.items(), reverse=True):
-            pr = map_flight_all(fdir, model=mpath, imgsz=sz,
-                                out_dir=out / f"{fdir.name}-{sz}" if out else None, **kw)
+            pr = map_flight_all(fdir, replace(config, detector=replace(config.detector, imgsz=sz)), model=mpath,
+                                mappers=mappers, options=opts(f"{fdir.name}-{sz}"), progress=progress)
             entry["prediction"][str(sz)] = {r.mapper: _ms(r) for r in pr}
         result.flights[num] = entry
     if found == 0:

@@ -14,6 +14,7 @@ _EXPORTS = {
     "Mapper": "gatepose.mapping.base",
     "MAPPERS": "gatepose.mapping.base",
     "PaperMapper": "gatepose.mapping.paper",
+    "PaperMapperConfig": "gatepose.mapping.paper",
     "TrackMapper": "gatepose.mapping.track",
     "TrackMapperConfig": "gatepose.mapping.track",
 }

@@ -59,6 +59,7 @@ Where the printed algorithms are ambiguous, and what this implementation does:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -67,7 +68,7 @@ from gatepose.errors import ConfigError
 from gatepose.geometry import project_to_so3
 from gatepose.mapping.base import Mapper, world_gate_poses
 
-__all__ = ["PaperMapper", "closest_gate"]
+__all__ = ["PaperMapper", "PaperMapperConfig", "closest_gate"]
 
 
 def closest_gate(map_T: Sequence[np.ndarray], T: np.ndarray, thr: float) -> int | None:
@@ -77,6 +78,23 @@ def closest_gate(map_T: Sequence[np.ndarray], T: np.ndarray, thr: float) -> int 
     d = np.linalg.norm(np.asarray(map_T)[:, :3, 3] - np.asarray(T)[:3, 3], axis=1)
     k = int(np.argmin(d))
     return k if d[k] < thr else None
+
+
+@dataclass(frozen=True)
+class PaperMapperConfig:
+    """Settings of :class:`PaperMapper` (the thesis' values)."""
+
+    alpha: float = 0.7          # thesis Algorithm 1: weight of the existing map entry
+    threshold_m: float = 2.0    # thesis: match and merge threshold
+    refinement_bounds: str = "all"
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ConfigError(f"PaperMapper alpha must be in [0, 1], got {self.alpha}")
+        if not self.threshold_m > 0:
+            raise ConfigError(f"PaperMapper threshold_m must be positive, got {self.threshold_m}")
+        if self.refinement_bounds not in ("all", "literal"):
+            raise ConfigError(f"refinement_bounds must be 'all' or 'literal', got {self.refinement_bounds!r}")
 
 
 class PaperMapper(Mapper):
@@ -91,16 +109,12 @@ class PaperMapper(Mapper):
 
     name = "paper"
 
-    def __init__(self, alpha: float = 0.7, threshold_m: float = 2.0, refinement_bounds: str = "all"):
-        if not 0.0 <= alpha <= 1.0:
-            raise ConfigError(f"PaperMapper alpha must be in [0, 1], got {alpha}")
-        if threshold_m <= 0:
-            raise ConfigError(f"PaperMapper threshold_m must be positive, got {threshold_m}")
-        if refinement_bounds not in ("all", "literal"):
-            raise ConfigError(f"refinement_bounds must be 'all' or 'literal', got {refinement_bounds!r}")
-        self.alpha = float(alpha)
-        self.threshold_m = float(threshold_m)
-        self.refinement_bounds = refinement_bounds
+    def __init__(self, alpha: float = PaperMapperConfig.alpha, threshold_m: float = PaperMapperConfig.threshold_m,
+                 refinement_bounds: str = PaperMapperConfig.refinement_bounds):
+        cfg = PaperMapperConfig(alpha, threshold_m, refinement_bounds)  # checks the values
+        self.alpha = float(cfg.alpha)
+        self.threshold_m = float(cfg.threshold_m)
+        self.refinement_bounds = cfg.refinement_bounds
         self._map: list[np.ndarray] = []
         self._hits: list[int] = []
 

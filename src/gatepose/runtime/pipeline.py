@@ -16,11 +16,10 @@ from gatepose.containers import Detection, GateLabel, GatePose
 from gatepose.errors import ConfigError
 from gatepose.gate import GateModel
 from gatepose.pose import PnPConfig, estimate_gate_pose
+from gatepose.runtime.config import DetectorConfig, PipelineConfig, RefinementConfig
 from gatepose.runtime.refiners import REFINE_MODES
 
-__all__ = ["FramePipeline", "FrameResult", "labels_to_detections", "REFINE_MODES"]
-
-
+__all__ = ["FramePipeline", "FrameResult", "labels_to_detections", "REFINE_MODES", "PipelineConfig"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +49,8 @@ def labels_to_detections(labels: Sequence[GateLabel], min_visibility: int = 1) -
 class FramePipeline:
     """Detection, optional corner refinement, PnP and mapping for one frame at a time.
 
+    :meth:`from_config` builds one from a :class:`~gatepose.runtime.config.PipelineConfig`.
+
     Args:
         detector: object with ``detect(image_bgr (H, W, 3) uint8) -> list[Detection]``
             (may be None when only :meth:`process_detections` is used).
@@ -58,18 +59,21 @@ class FramePipeline:
         T_b_c: (4, 4) camera pose in the body frame.
         mapper: a :class:`gatepose.mapping.base.Mapper` or None (no mapping).
         refine: a mode of :data:`gatepose.runtime.refiners.REFINE_MODES` (``"none"``,
-            ``"edge"``, ``"crop"``, ``"crop+edge"``).
-        crop_model: the crop model's ``.onnx`` for the crop modes (default: the committed one).
-        kpt_conf: a corner counts as visible when its confidence is >= this (Ultralytics'
-            keypoint-drawing default 0.5).
+            ``"edge"``, ``"crop"``, ``"crop+edge"``) or a
+            :class:`~gatepose.runtime.config.RefinementConfig` (mode, crop model and backend,
+            crop and edge settings).
+        kpt_conf: a corner counts as visible when its confidence is >= this
+            (default :attr:`DetectorConfig.kpt_conf <gatepose.runtime.config.DetectorConfig>`).
         pnp_config: thresholds of :func:`gatepose.pose.estimate_gate_pose`.
     """
 
     def __init__(self, detector, camera: Camera, gate_model: GateModel, T_b_c: np.ndarray, mapper=None,
-                 refine: str = "none", kpt_conf: float = 0.5, pnp_config: PnPConfig | None = None,
-                 crop_model=None):
-        if refine not in REFINE_MODES:
-            raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {refine!r}")
+                 refine: str | RefinementConfig = "none", kpt_conf: float = DetectorConfig.kpt_conf,
+                 pnp_config: PnPConfig | None = None):
+        if isinstance(refine, str):
+            if refine not in REFINE_MODES:
+                raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {refine!r}")
+            refine = RefinementConfig(mode=refine)
         T_b_c = np.asarray(T_b_c, dtype=float)
         if T_b_c.shape != (4, 4) or not np.all(np.isfinite(T_b_c)):
             raise ConfigError("T_b_c must be a finite (4, 4) transform")
@@ -78,14 +82,27 @@ class FramePipeline:
         self.gate_model = gate_model
         self.T_b_c = T_b_c
         self.mapper = mapper
-        self.refine = refine
+        self.refine = refine.mode
         self.kpt_conf = float(kpt_conf)
         self.pnp_config = pnp_config
         self._refine_fn = None
-        if refine != "none":
+        if refine.mode != "none":
             from gatepose.runtime.refiners import make_refiner  # lazy: only when asked for
 
-            self._refine_fn = make_refiner(refine, camera, gate_model, crop_model=crop_model)
+            self._refine_fn = make_refiner(refine.mode, camera, gate_model, crop_model=refine.crop_model,
+                                           edge_config=refine.edge, crop_config=refine.crop,
+                                           crop_backend=refine.crop_backend)
+
+    @classmethod
+    def from_config(cls, config: PipelineConfig, camera: Camera, gate_model: GateModel, T_b_c: np.ndarray, *,
+                    detector=None, model=None, mapper: bool = True) -> "FramePipeline":
+        """The pipeline of ``config``: the detector is ``detector`` (an object with ``detect``)
+        or a ``GateDetector`` on the exported ``model`` with ``config.detector``'s settings (or
+        none); the mapper ``config.mapper.make()`` unless ``mapper`` is False."""
+        if detector is None and model is not None:
+            detector = config.detector.make_detector(model)
+        return cls(detector, camera, gate_model, T_b_c, config.mapper.make() if mapper else None,
+                   refine=config.refine, kpt_conf=config.detector.kpt_conf, pnp_config=config.pnp)
 
     def process(self, image_bgr: np.ndarray, T_w_b: np.ndarray) -> FrameResult:
         """Run the detector on ``image_bgr`` (H, W, 3) uint8, then :meth:`process_detections`."""

@@ -1,0 +1,141 @@
+"""The pipeline's settings: one small frozen dataclass per stage and :class:`PipelineConfig`.
+
+Every default is written here once; the CLI flags (``cli/_common.add_pipeline_flags``),
+the ROS node parameters, ``gatepose map``/``bag process``/``bench speed`` and the
+refinement report read them from these classes. A YAML file holds the same sections::
+
+    detector: {conf: 0.25, iou: 0.7, kpt_conf: 0.5, imgsz: null, backend: null, threads: 2}
+    refine: {mode: none, crop_model: null, crop_backend: null, crop: {...}, edge: {...}}
+    pnp: {min_corner_distance_px: 1.0, ...}
+    mapper: {kind: paper, paper: {alpha: 0.7, ...}, track: {...}}
+
+and ``load_pipeline_config(path, **{"detector.conf": 0.3})`` (or
+:func:`gatepose.config.load_config`) reads it with dotted overrides.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+
+from gatepose.errors import ConfigError
+from gatepose.mapping.base import MAPPERS
+from gatepose.mapping.paper import PaperMapperConfig
+from gatepose.mapping.track import TrackMapperConfig
+from gatepose.pose import PnPConfig
+from gatepose.runtime.backends import BACKENDS
+from gatepose.runtime.refine import RefineConfig as EdgeRefineConfig
+from gatepose.runtime.refine_crop import CropRefineConfig
+from gatepose.runtime.refiners import REFINE_MODES
+
+__all__ = ["DetectorConfig", "RefinementConfig", "MapperConfig", "PipelineConfig", "PnPConfig",
+           "CropRefineConfig", "EdgeRefineConfig", "load_pipeline_config", "BACKENDS", "REFINE_MODES",
+           "MAPPERS"]
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """The gate detector (:class:`gatepose.runtime.detector.GateDetector`).
+
+    Attributes:
+        conf: minimum gate score (Ultralytics' predict default 0.25).
+        iou: NMS IoU threshold (Ultralytics' default 0.7).
+        kpt_conf: a corner counts as visible for PnP at this confidence (Ultralytics'
+            keypoint-drawing default 0.5).
+        imgsz: network input size (None: the model's own, from its metadata).
+        backend: ``"ort"`` or ``"openvino"`` (None: by the model file, .onnx -> ort).
+        threads: inference threads (2: the target machine's cores).
+    """
+
+    conf: float = 0.25
+    iou: float = 0.7
+    kpt_conf: float = 0.5
+    imgsz: int | None = None
+    backend: str | None = None
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("conf", "iou", "kpt_conf"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"detector.{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.imgsz is not None and (self.imgsz < 32 or self.imgsz % 32):
+            raise ConfigError(f"detector.imgsz must be a multiple of 32 (>= 32), got {self.imgsz}")
+        if self.backend is not None and self.backend not in BACKENDS:
+            raise ConfigError(f"detector.backend must be one of {list(BACKENDS)}, got {self.backend!r}")
+        if self.threads < 1:
+            raise ConfigError(f"detector.threads must be >= 1, got {self.threads}")
+
+    def make_detector(self, model: str | os.PathLike):
+        """A :class:`~gatepose.runtime.detector.GateDetector` on ``model`` with these settings."""
+        from gatepose.runtime.detector import GateDetector
+
+        return GateDetector(model, backend=self.backend, imgsz=self.imgsz, conf=self.conf, iou=self.iou,
+                            threads=self.threads)
+
+
+@dataclass(frozen=True)
+class RefinementConfig:
+    """Corner refinement before PnP (:func:`gatepose.runtime.refiners.make_refiner`).
+
+    Attributes:
+        mode: one of :data:`REFINE_MODES` (``none``, ``edge``, ``crop``, ``crop+edge``).
+        crop_model: the crop model's ``.onnx`` (None: the shipped one).
+        crop_backend: the crop model's backend (None: ``ort``).
+        crop: when the crop model's corner is used (:class:`CropRefineConfig`).
+        edge: the edge fit's settings (:class:`EdgeRefineConfig`).
+    """
+
+    mode: str = "none"
+    crop_model: str | None = None
+    crop_backend: str | None = None
+    crop: CropRefineConfig = field(default_factory=CropRefineConfig)
+    edge: EdgeRefineConfig = field(default_factory=EdgeRefineConfig)
+
+    def __post_init__(self) -> None:
+        if self.mode not in REFINE_MODES:
+            raise ConfigError(f"refine.mode must be one of {list(REFINE_MODES)}, got {self.mode!r}")
+        if self.crop_backend is not None and self.crop_backend not in BACKENDS:
+            raise ConfigError(f"refine.crop_backend must be one of {list(BACKENDS)}, got {self.crop_backend!r}")
+        if self.crop_model is not None:
+            object.__setattr__(self, "crop_model", str(self.crop_model))
+
+
+@dataclass(frozen=True)
+class MapperConfig:
+    """The track mapper: ``kind`` (``paper``: thesis Algorithms 1-2, ``track``: SE(3) fusion)
+    and each kind's settings."""
+
+    kind: str = "paper"
+    paper: PaperMapperConfig = field(default_factory=PaperMapperConfig)
+    track: TrackMapperConfig = field(default_factory=TrackMapperConfig)
+
+    def __post_init__(self) -> None:
+        if self.kind not in MAPPERS:
+            raise ConfigError(f"mapper.kind must be one of {list(MAPPERS)}, got {self.kind!r}")
+
+    def make(self, kind: str | None = None):
+        """A fresh mapper of ``kind`` (default :attr:`kind`) with that kind's settings."""
+        from gatepose.mapping import make_mapper
+
+        kind = kind or self.kind
+        if kind == "track":
+            return make_mapper("track", config=self.track)
+        return make_mapper(kind, **asdict(self.paper)) if kind == "paper" else make_mapper(kind)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Everything :meth:`gatepose.runtime.pipeline.FramePipeline.from_config` needs besides
+    the camera, gate and extrinsics: detector, refinement, PnP and mapper settings."""
+
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    refine: RefinementConfig = field(default_factory=RefinementConfig)
+    pnp: PnPConfig = field(default_factory=PnPConfig)
+    mapper: MapperConfig = field(default_factory=MapperConfig)
+
+
+def load_pipeline_config(path: str | os.PathLike | None = None, **overrides) -> PipelineConfig:
+    """:class:`PipelineConfig` from a YAML file (None: defaults) with dotted overrides."""
+    from gatepose.config import load_config
+
+    return load_config(PipelineConfig, path, **overrides)
