@@ -13,7 +13,13 @@ from gatepose.errors import InputError
 from gatepose.ros import bags
 from gatepose.ros import msgs as M
 
+from gatepose.runtime.config import load_pipeline_config
+
 from .conftest import TINY_ONNX
+
+
+def _config(mapper="paper", refine="none"):
+    return load_pipeline_config(**{"mapper.kind": mapper, "refine.mode": refine})
 
 F32 = dict(rtol=1e-6, atol=1e-4)  # float32 round-trip of pixel / metre values
 
@@ -114,8 +120,7 @@ def test_export_then_process_equals_direct_pipeline_fake_detector(gate_flight, t
     assert (bag / "metadata.yaml").exists()
     assert res.n_images == 40 and res.topics[bags.TOPICS["drone_pose"]] == 40
     out = tmp_path / "out.mcap"
-    pr = bags.process_bag(bag, None, out, detector=HashDetector(), mapper=mapper, refine=refine,
-                          progress=False)
+    pr = bags.process_bag(bag, HashDetector(), out, _config(mapper, refine), progress=False)
     assert out.is_file() and pr.n_images == 40 and pr.n_unsynced == 0
     flight, results, final_map = _direct(gate_flight, HashDetector(), mapper, refine)
     assert _compare(out, flight, results, final_map) == pr.n_detections > 10
@@ -128,7 +133,7 @@ def test_export_then_process_equals_direct_pipeline_tiny_model(gate_flight, tmp_
     bag = tmp_path / "flight.mcap"
     bags.export_bag(gate_flight, bag, progress=False)
     out = tmp_path / "processed.mcap"
-    pr = bags.process_bag(bag, TINY_ONNX, out, conf=0.1, progress=False)
+    pr = bags.process_bag(bag, TINY_ONNX, out, load_pipeline_config(**{"detector.conf": 0.1}), progress=False)
     detector = GateDetector(TINY_ONNX, conf=0.1)
     flight, results, final_map = _direct(gate_flight, detector)
     n = _compare(out, flight, results, final_map)
@@ -185,9 +190,8 @@ def test_dropout_rows_have_no_drone_pose(tmp_path):
     tf = [m for _, _, m in bags.read_bag_messages(bag, [bags.TOPICS["tf"]])]
     assert [len(m.transforms) for m in tf] == [2, 2, 2, 1, 2, 2, 2, 2]
     out = tmp_path / "o.mcap"
-    pr = bags.process_bag(bag, None, out, detector=HashDetector(), progress=False,
-                          sync=__import__("gatepose.ros.logic", fromlist=["SyncConfig"]).SyncConfig(
-                              mode="nearest", tolerance_s=0.001))
+    pr = bags.process_bag(bag, HashDetector(), out, progress=False, options=bags.BagOptions(
+        sync=__import__("gatepose.ros.logic", fromlist=["SyncConfig"]).SyncConfig(mode="nearest", tolerance_s=0.001)))
     assert pr.n_images == 8 and pr.n_unsynced == 1 and pr.n_map_updates == 7
     # reference: the direct pipeline leaving out the dropout row, as `gatepose map` does
     import cv2
@@ -213,15 +217,15 @@ def test_missing_topic_lists_the_bags_topics(gate_flight, tmp_path):
     bags.export_bag(gate_flight, bag, progress=False)
     out = tmp_path / "o.mcap"
     with pytest.raises(InputError) as e:
-        bags.process_bag(bag, None, out, image_topic="/cam0/image", detector=HashDetector(), progress=False)
+        bags.process_bag(bag, HashDetector(), out, options=bags.BagOptions(image_topic="/cam0/image"), progress=False)
     msg = str(e.value)
     assert "no topic '/cam0/image'" in msg
     for t in ("/camera/image_raw (sensor_msgs/msg/Image, 40 msgs)", "/drone/pose", "/tf_static", "/imu"):
         assert t in msg
     with pytest.raises(InputError, match="no topic '/vicon/drone'.*the bag has: .*/gates/gate1/pose"):
-        bags.process_bag(bag, None, out, pose_topic="/vicon/drone", detector=HashDetector(), progress=False)
+        bags.process_bag(bag, HashDetector(), out, options=bags.BagOptions(pose_topic="/vicon/drone"), progress=False)
     with pytest.raises(InputError, match="not an image"):
-        bags.process_bag(bag, None, out, image_topic="/imu", detector=HashDetector(), progress=False)
+        bags.process_bag(bag, HashDetector(), out, options=bags.BagOptions(image_topic="/imu"), progress=False)
     assert not out.exists() and list(tmp_path.glob(".o.mcap*")) == []
 
 
@@ -240,16 +244,16 @@ def test_interrupted_processing_leaves_no_output(gate_flight, tmp_path):
 
     out = tmp_path / "o.mcap"
     with pytest.raises(KeyboardInterrupt):
-        bags.process_bag(bag, None, out, detector=Interrupting(), progress=False)
+        bags.process_bag(bag, Interrupting(), out, progress=False)
     assert list(tmp_path.iterdir()) == [bag]
     # an existing output survives a failed run untouched
     out.write_bytes(b"old")
     Interrupting.n = 0
     with pytest.raises(KeyboardInterrupt):
-        bags.process_bag(bag, None, out, detector=Interrupting(), progress=False, overwrite=True)
+        bags.process_bag(bag, Interrupting(), out, options=bags.BagOptions(overwrite=True), progress=False)
     assert out.read_bytes() == b"old"
     with pytest.raises(InputError, match="exists already"):
-        bags.process_bag(bag, None, out, detector=HashDetector(), progress=False)
+        bags.process_bag(bag, HashDetector(), out, progress=False)
 
 
 def test_dataset_style_bag_with_custom_messages(tmp_path):
@@ -333,7 +337,7 @@ def test_500hz_state_stream_is_interpolated_to_the_images(tmp_path):
     stamps = [t for _, t, _ in bags.read_bag_messages(bag)]
     assert stamps == sorted(stamps)
     out = tmp_path / "o.mcap"
-    pr = bags.process_bag(bag, None, out, detector=HashDetector(), progress=False)
+    pr = bags.process_bag(bag, HashDetector(), out, progress=False)
     assert pr.n_map_updates == 40 and pr.n_unsynced == 0
     _, results, final_map = _direct(fd, HashDetector())
     assert pr.n_detections == sum(len(r.detections) for r in results) > 10
@@ -352,7 +356,7 @@ def test_copy_inputs_makes_a_complete_scene(gate_flight, tmp_path):
     bag = tmp_path / "b"
     bags.export_bag(gate_flight, bag, compressed=True, progress=False)
     out = tmp_path / "o.mcap"
-    bags.process_bag(bag, None, out, detector=HashDetector(), copy_inputs=True, max_images=5, progress=False)
+    bags.process_bag(bag, HashDetector(), out, options=bags.BagOptions(copy_inputs=True, max_frames=5), progress=False)
     with bags.open_bag(out) as (reader, _):
         topics = bags.bag_topics(reader)
         qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
@@ -369,14 +373,14 @@ def test_copy_inputs_makes_a_complete_scene(gate_flight, tmp_path):
 def test_pose_from_tf_equals_pose_topic_and_wrong_pose_type_fails_early(gate_flight, tmp_path):
     bag = tmp_path / "b.mcap"
     bags.export_bag(gate_flight, bag, progress=False)
-    a = bags.process_bag(bag, None, tmp_path / "a.mcap", detector=HashDetector(), progress=False)
-    b = bags.process_bag(bag, None, tmp_path / "b_tf.mcap", pose_topic="/tf", detector=HashDetector(),
+    a = bags.process_bag(bag, HashDetector(), tmp_path / "a.mcap", progress=False)
+    b = bags.process_bag(bag, HashDetector(), tmp_path / "b_tf.mcap", options=bags.BagOptions(pose_topic="/tf"),
                          progress=False)
     assert b.pose_topic == "/tf" and b.n_map_updates == a.n_map_updates == 40
     assert [g.hits for g in a.final_map] == [g.hits for g in b.final_map]
     for g, h in zip(a.final_map, b.final_map):
         np.testing.assert_allclose(g.T_w_g, h.T_w_g, atol=1e-12)
     with pytest.raises(InputError, match="carries no geometry_msgs/Pose"):
-        bags.process_bag(bag, None, tmp_path / "c.mcap", pose_topic="/imu", detector=HashDetector(),
+        bags.process_bag(bag, HashDetector(), tmp_path / "c.mcap", options=bags.BagOptions(pose_topic="/imu"),
                          progress=False)
     assert not (tmp_path / "c.mcap").exists()

@@ -8,7 +8,7 @@ embedded) to an MCAP file. ``gatepose bag info BAG``: the topics of a bag.
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, add_refine_flag, emit
+from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, pipeline_config
 from gatepose.errors import InputError
 
 
@@ -37,18 +37,17 @@ def _export(args) -> int:
 
 
 def _process(args) -> int:
-    from gatepose.ros.bags import process_bag
+    from gatepose.ros.bags import BagOptions, process_bag
     from gatepose.ros.logic import SyncConfig
 
     sync = SyncConfig(mode=args.sync, tolerance_s=args.sync_tolerance_ms / 1000.0)
-    result = process_bag(
-        args.bag, args.model, args.out, image_topic=args.image_topic, pose_topic=args.pose_topic,
-        mapper=args.mapper, refine=args.refine, backend=args.backend, imgsz=args.imgsz,
-        conf=args.conf, iou=args.iou, kpt_conf=args.kpt_conf, camera=_camera(args.camera),
-        extrinsics=args.extrinsics, extrinsics_key=args.extrinsics_key,
-        gate_side_m=args.gate_side, sync=sync, msg_dirs=args.msg_dir or (), distro=args.distro,
-        copy_inputs=args.copy_inputs, overwrite=args.overwrite, max_images=args.max_images,
-        progress=not args.json)
+    options = BagOptions(image_topic=args.image_topic, pose_topic=args.pose_topic, sync=sync,
+                         msg_dirs=tuple(args.msg_dir or ()), distro=args.distro, camera=_camera(args.camera),
+                         extrinsics=args.extrinsics, extrinsics_key=args.extrinsics_key,
+                         gate_side_m=args.gate_side, copy_inputs=args.copy_inputs, overwrite=args.overwrite,
+                         max_frames=args.max_images)
+    result = process_bag(args.bag, args.model, args.out, pipeline_config(args), options=options,
+                         progress=not args.json)
     emit(result, args)
     return 0
 
@@ -120,14 +119,7 @@ def register(subparsers) -> None:
     q.add_argument("--pose-topic", metavar="P", default=None,
                    help="state estimate T_w_b: PoseStamped, Odometry, TransformStamped or any message with "
                         "a 'pose' (default: /drone/pose or the only pose topic)")
-    q.add_argument("--mapper", choices=("paper", "track"), default="paper", help="mapper (default paper)")
-    add_refine_flag(q, crop_model=False)
-    q.add_argument("--backend", default=None, help="ort (ONNX Runtime) or openvino (default: by the model file)")
-    q.add_argument("--imgsz", type=int, default=None, help="network input size (default: the model's)")
-    q.add_argument("--conf", type=float, default=0.25, help="box score threshold (default 0.25)")
-    q.add_argument("--iou", type=float, default=0.7, help="NMS IoU threshold (default 0.7)")
-    q.add_argument("--kpt-conf", type=float, default=0.5,
-                   help="corner confidence counted as visible for PnP (default 0.5)")
+    add_pipeline_flags(q)
     q.add_argument("--camera", metavar="FILE|PRESET", default=None,
                    help="calibration (default: the bag's /camera/camera_info, else from the bag's name)")
     q.add_argument("--extrinsics", metavar="FILE", default=None, help="drone_to_camera.json for T_b_c")

@@ -34,7 +34,7 @@ from gatepose.errors import ConfigError, InputError
 from gatepose.ros import msgs as M
 from gatepose.ros.topics import FRAMES, TOPICS
 
-__all__ = ["TOPICS", "FRAMES", "STORAGE_FORMATS", "ExportBagResult", "ProcessBagResult",
+__all__ = ["TOPICS", "FRAMES", "STORAGE_FORMATS", "ExportBagResult", "ProcessBagResult", "BagOptions",
            "export_bag", "process_bag", "read_bag_messages", "bag_topics", "open_bag"]
 
 log = logging.getLogger(__name__)
@@ -397,40 +397,70 @@ def _static_T_b_c(messages: Iterable[Any], body: str, camera_frame: str) -> np.n
     return None
 
 
-def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
-                image_topic: str | None = None, pose_topic: str | None = None,
-                mapper: str = "paper", mapper_kwargs: dict | None = None, refine: str = "none",
-                backend: str | None = None, imgsz: int | None = None, conf: float = 0.25,
-                iou: float = 0.7, threads: int = 2, kpt_conf: float = 0.5, camera: Any = None,
-                T_b_c: np.ndarray | None = None, extrinsics: str | Path | None = None,
-                extrinsics_key: str | None = None, gate_side_m: float | None = None,
-                sync: Any = None, msg_dirs: Iterable[str | Path] = (), distro: str = "humble",
-                copy_inputs: bool = False, overwrite: bool = False, max_images: int | None = None,
-                progress: bool = True, detector: Any = None) -> ProcessBagResult:
-    """Replay a bag through the detector, PnP and mapper; write the results to ``out``.
+@dataclass(frozen=True)
+class BagOptions:
+    """Where :func:`process_bag` reads its inputs and how it writes, besides the pipeline settings.
 
-    Args:
-        bag: input bag (directory, ``.mcap`` or ``.db3``).
-        model: detector model file (ONNX / OpenVINO) for ``GateDetector``.
-        out: output ``.mcap`` file (or a bag directory).
+    Attributes:
         image_topic: ``sensor_msgs/Image`` or ``CompressedImage`` topic; default
             ``/camera/image_raw``, ``.../compressed`` or the only image topic.
         pose_topic: state estimate ``T_w_b`` (``PoseStamped``, ``Odometry``, ... or any
             message with a ``pose``; or ``/tf``: its ``world -> base_link`` transforms);
             default ``/drone/pose`` or the only pose topic.
-        mapper / mapper_kwargs: ``"paper"`` or ``"track"`` and its constructor options.
-        refine: ``"none"`` or ``"edge"``; kpt_conf: corner confidence for PnP visibility.
+        sync: :class:`gatepose.ros.logic.SyncConfig` (image <-> state matching).
+        msg_dirs: ``.msg`` folders to register (e.g. the real ``drone_racing_msgs``).
+        distro: ROS 2 distro of the standard message definitions.
         camera: calibration; default from the bag's ``/camera/camera_info``, else the
             preset named by ``extrinsics_key`` / the bag's name.
         T_b_c: (4, 4); default from ``extrinsics`` / ``extrinsics_key``, else the bag's
             ``/tf_static`` body -> image frame transform, else the bag name's key.
-        sync: :class:`gatepose.ros.logic.SyncConfig` (image <-> state matching).
-        msg_dirs: ``.msg`` folders to register (e.g. the real ``drone_racing_msgs``).
+        gate_side_m: inner gate side (None: the thesis' 1.524 m).
         copy_inputs: also copy the image and pose topics, and ``/tf``, ``/tf_static``,
-            ``/camera/camera_info`` when the bag has them, into ``out`` (a complete scene
+            ``/camera/camera_info`` when the bag has them, into the output (a complete scene
             for Foxglove).
-        detector: an object with ``detect(image) -> list[Detection]`` used instead of
-            loading ``model`` (tests).
+        overwrite: replace an existing output.
+        max_frames: stop after this many images.
+    """
+
+    image_topic: str | None = None
+    pose_topic: str | None = None
+    sync: Any = None
+    msg_dirs: tuple = ()
+    distro: str = "humble"
+    camera: Any = None
+    T_b_c: Any = None
+    extrinsics: str | Path | None = None
+    extrinsics_key: str | None = None
+    gate_side_m: float | None = None
+    copy_inputs: bool = False
+    overwrite: bool = False
+    max_frames: int | None = None
+
+
+@dataclass
+class _BagInputs:
+    """The topics, calibration and extrinsics :func:`process_bag` settled on."""
+
+    image_topic: str
+    pose_topic: str
+    camera: Any
+    T_b_c: np.ndarray
+    n_images: int
+    connections: dict
+
+
+def process_bag(bag: str | Path, model: Any, out: str | Path, config: Any = None, *,
+                options: BagOptions | None = None, progress: bool = True) -> ProcessBagResult:
+    """Replay a bag through the detector, PnP and mapper; write the results to ``out``.
+
+    Args:
+        bag: input bag (directory, ``.mcap`` or ``.db3``).
+        model: detector model file (ONNX / OpenVINO) for ``GateDetector``, or an object with
+            ``detect(image) -> list[Detection]`` (tests).
+        out: output ``.mcap`` file (or a bag directory).
+        config: a :class:`gatepose.runtime.config.PipelineConfig` (detector, refinement, PnP,
+            mapper; None: the defaults).
+        options: :class:`BagOptions` (topics, sync, calibration, extrinsics, outputs).
 
     Output topics (``TOPICS``): ``/gatepose/detections`` (Detection2DArray),
     ``/gatepose/gate_poses`` (gatepose_msgs/GatePoseList), ``/gatepose/image_markers``
@@ -441,126 +471,136 @@ def process_bag(bag: str | Path, model: str | Path, out: str | Path, *,
     Raises:
         InputError: missing bag / topic (the message lists the bag's topics).
     """
-    from gatepose.dataset.tii import camera_for_flight, extrinsics_key_for, load_T_b_c
     from gatepose.ros.logic import DetectorLogic, MapperLogic, gate_model_from_side
+    from gatepose.runtime.config import PipelineConfig
 
+    config = config or PipelineConfig()
+    opt = options or BagOptions()
     t_start = time.perf_counter()
-    bag = Path(bag)
-    out = Path(out)
-    gate_model = gate_model_from_side(gate_side_m)
-    with open_bag(bag, msg_dirs, distro) as (reader, ts):
-        topics = bag_topics(reader)
-        img_t = _pick_topic(bag, reader, image_topic,
-                            TOPICS["image"] if TOPICS["image"] in topics else TOPICS["compressed_image"],
-                            _IMAGE_TYPES, "image", "--image-topic")
-        pose_t = _pick_topic(bag, reader, pose_topic, TOPICS["drone_pose"], _POSE_TYPES, "pose",
-                             "--pose-topic")
-        img_type = topics[img_t][0]
-        if img_type not in _IMAGE_TYPES:
-            raise InputError(f"{bag}: topic '{img_t}' is {img_type}, not an image "
-                             f"({' or '.join(_IMAGE_TYPES)})")
-        conns = {c.topic: c for c in reader.connections}
-        img_conns = [c for c in reader.connections if c.topic == img_t]
-        pose_conns = [c for c in reader.connections if c.topic == pose_t]
-
-        def first_msgs(topic: str, n: int = 1) -> list:
-            cs = [c for c in reader.connections if c.topic == topic]
-            got = []
-            for c, _, raw in reader.messages(connections=cs):
-                got.append(ts.deserialize_cdr(raw, c.msgtype))
-                if len(got) >= n:
-                    break
-            return got
-
-        first_pose = first_msgs(pose_t)
-        if first_pose:  # a wrong pose topic fails here, before any output is written
-            M.states_from_msg(first_pose[0], FRAMES["body"])
-        name_hint = bag.stem.replace("ros2bag_", "")
-        # camera: explicit > CameraInfo in the bag > the flight name's preset
-        if camera is None:
-            info = first_msgs(TOPICS["camera_info"]) if TOPICS["camera_info"] in conns else []
-            if info:
-                camera = _camera_from_info(info[0])
-            else:
-                camera = camera_for_flight(name_hint)
-        first_img = first_msgs(img_t)
-        cam_frame = first_img[0].header.frame_id if first_img else FRAMES["camera"]
-        # T_b_c: explicit > extrinsics file/key > /tf_static body -> camera > the name's key
-        if T_b_c is None and (extrinsics is not None or extrinsics_key is not None):
-            T_b_c = load_T_b_c(extrinsics, flight_name=name_hint if extrinsics_key is None else None,
-                               key=extrinsics_key)
-        if T_b_c is None and TOPICS["tf_static"] in conns:
-            T_b_c = _static_T_b_c(first_msgs(TOPICS["tf_static"], 10), FRAMES["body"], cam_frame)
-        if T_b_c is None:
-            extrinsics_key_for(name_hint)  # ConfigError naming --extrinsics-key when unknown
-            T_b_c = load_T_b_c(None, flight_name=name_hint)
-        if detector is not None:
-            dlogic = DetectorLogic(detector, camera, gate_model, refine=refine, kpt_conf=kpt_conf)
-        else:
-            if not Path(model).exists():
-                raise InputError(f"{model}: model file not found")
-            dlogic = DetectorLogic.from_model(model, camera, backend=backend, imgsz=imgsz, conf=conf,
-                                              iou=iou, threads=threads, gate_model=gate_model,
-                                              refine=refine, kpt_conf=kpt_conf)
-        mlogic = MapperLogic.from_kind(mapper, T_b_c, sync, **(mapper_kwargs or {}))
-        n_total = topics[img_t][1] if max_images is None else min(topics[img_t][1], max_images)
-        corners_g = gate_model.inner_corners()
-        W = FRAMES["world"]
-        n_img = n_det = n_ok = 0
-        with _atomic_bag(out, "mcap", overwrite) as writer:
-            f = M.RosbagsFactory(ts)
+    bag, out = Path(bag), Path(out)
+    gate_model = gate_model_from_side(opt.gate_side_m)
+    with open_bag(bag, opt.msg_dirs, opt.distro) as (reader, ts):
+        src = _bag_inputs(bag, reader, ts, opt)
+        if not hasattr(model, "detect") and not Path(model).exists():
+            raise InputError(f"{model}: model file not found")
+        dlogic = DetectorLogic.from_config(model, src.camera, config, gate_model)
+        mlogic = MapperLogic(config.mapper.make(), src.T_b_c, opt.sync)
+        with _atomic_bag(out, "mcap", opt.overwrite) as writer:
             o = _Out(writer, ts)
-            for key in ("detections", "gate_poses", "image_markers", "map", "gate_map", "markers"):
-                o.add(TOPICS[key], M.TYPES["pose_array" if key == "map" else key])
-            copy_topics = ([img_t, pose_t] + [TOPICS[k] for k in ("tf", "tf_static", "camera_info")
-                                              if TOPICS[k] in conns]) if copy_inputs else []
-            for t in copy_topics:
-                c = conns[t]
-                o.conns[t] = writer.add_connection(
-                    t, c.msgtype, msgdef=c.msgdef.data or None, rihs01=c.digest or None, typestore=ts,
-                    offered_qos_profiles=list(getattr(c.ext, "offered_qos_profiles", []) or []))
-                o.counts[t] = 0
-            extra_conns = [c for c in reader.connections if c.topic in copy_topics[2:]]
-
-            def emit(updates: list) -> None:
-                for u in updates:
-                    gates = list(u.gates)
-                    o.write(TOPICS["map"], u.stamp_ns, M.pose_array_msg(f, u.stamp_ns, W, gates))
-                    o.write(TOPICS["gate_map"], u.stamp_ns, M.gate_map_msg(f, u.stamp_ns, W, gates))
-                    o.write(TOPICS["markers"], u.stamp_ns,
-                            M.marker_array_msg(f, u.stamp_ns, W, gates, corners_g))
-
-            bar = _tqdm(n_total, f"process {bag.name}", progress)
-            try:
-                for c, t_ns, raw in reader.messages(connections=img_conns + pose_conns + extra_conns):
-                    if copy_inputs:
-                        o.write_raw(c.topic, t_ns, raw)
-                        if c.topic not in (img_t, pose_t):
-                            continue
-                    msg = ts.deserialize_cdr(raw, c.msgtype)
-                    if c.topic == pose_t:
-                        for stamp, T_w_b in M.states_from_msg(msg, FRAMES["body"]):
-                            emit(mlogic.add_state(stamp if stamp is not None else t_ns, T_w_b))
-                        continue
-                    if max_images is not None and n_img >= max_images:
-                        continue
-                    stamp = M.stamp_ns(msg.header.stamp) if hasattr(msg, "header") else t_ns
-                    frame = dlogic.process(M.image_from_msg(msg), stamp)
-                    fid = msg.header.frame_id or FRAMES["camera"]
-                    o.write(TOPICS["detections"], stamp,
-                            M.detection_array_msg(f, stamp, fid, frame.detections, frame.poses))
-                    o.write(TOPICS["gate_poses"], stamp,
-                            M.gate_pose_list_msg(f, stamp, fid, frame.detections, frame.poses,
-                                                 frame.image_size))
-                    o.write(TOPICS["image_markers"], stamp, M.image_marker_msg(f, stamp, fid, frame.detections))
-                    n_img += 1
-                    n_det += len(frame)
-                    n_ok += sum(1 for p in frame.poses if p.ok)
-                    emit(mlogic.add_detections(frame))
-                    bar.update(1)
-                emit(mlogic.flush())
-            finally:
-                bar.close()
+            n_img, n_det, n_ok = _replay(reader, ts, o, src, dlogic, mlogic, gate_model, opt,
+                                         _tqdm(src.n_images, f"process {bag.name}", progress))
             counts = dict(o.counts)
-    return ProcessBagResult(bag, out, img_t, pose_t, n_img, n_det, n_ok, mlogic.n_updates,
+    return ProcessBagResult(bag, out, src.image_topic, src.pose_topic, n_img, n_det, n_ok, mlogic.n_updates,
                             mlogic.n_unsynced, mlogic.gates, counts, time.perf_counter() - t_start)
+
+
+def _first_msgs(reader: Any, ts: Any, topic: str, n: int = 1) -> list:
+    cs = [c for c in reader.connections if c.topic == topic]
+    got = []
+    for c, _, raw in reader.messages(connections=cs):
+        got.append(ts.deserialize_cdr(raw, c.msgtype))
+        if len(got) >= n:
+            break
+    return got
+
+
+def _bag_inputs(bag: Path, reader: Any, ts: Any, opt: BagOptions) -> _BagInputs:
+    """Image and pose topics, camera and ``T_b_c`` of a bag (explicit options first)."""
+    from gatepose.dataset.tii import camera_for_flight, extrinsics_key_for, load_T_b_c
+
+    topics = bag_topics(reader)
+    img_t = _pick_topic(bag, reader, opt.image_topic,
+                        TOPICS["image"] if TOPICS["image"] in topics else TOPICS["compressed_image"],
+                        _IMAGE_TYPES, "image", "--image-topic")
+    pose_t = _pick_topic(bag, reader, opt.pose_topic, TOPICS["drone_pose"], _POSE_TYPES, "pose", "--pose-topic")
+    img_type = topics[img_t][0]
+    if img_type not in _IMAGE_TYPES:
+        raise InputError(f"{bag}: topic '{img_t}' is {img_type}, not an image ({' or '.join(_IMAGE_TYPES)})")
+    conns = {c.topic: c for c in reader.connections}
+    first_pose = _first_msgs(reader, ts, pose_t)
+    if first_pose:  # a wrong pose topic fails here, before any output is written
+        M.states_from_msg(first_pose[0], FRAMES["body"])
+    name_hint = bag.stem.replace("ros2bag_", "")
+    camera = opt.camera  # explicit > CameraInfo in the bag > the flight name's preset
+    if camera is None:
+        info = _first_msgs(reader, ts, TOPICS["camera_info"]) if TOPICS["camera_info"] in conns else []
+        camera = _camera_from_info(info[0]) if info else camera_for_flight(name_hint)
+    first_img = _first_msgs(reader, ts, img_t)
+    cam_frame = first_img[0].header.frame_id if first_img else FRAMES["camera"]
+    # T_b_c: explicit > extrinsics file/key > /tf_static body -> camera > the name's key
+    T_b_c = opt.T_b_c
+    if T_b_c is None and (opt.extrinsics is not None or opt.extrinsics_key is not None):
+        T_b_c = load_T_b_c(opt.extrinsics, flight_name=name_hint if opt.extrinsics_key is None else None,
+                           key=opt.extrinsics_key)
+    if T_b_c is None and TOPICS["tf_static"] in conns:
+        T_b_c = _static_T_b_c(_first_msgs(reader, ts, TOPICS["tf_static"], 10), FRAMES["body"], cam_frame)
+    if T_b_c is None:
+        extrinsics_key_for(name_hint)  # ConfigError naming --extrinsics-key when unknown
+        T_b_c = load_T_b_c(None, flight_name=name_hint)
+    n_images = topics[img_t][1] if opt.max_frames is None else min(topics[img_t][1], opt.max_frames)
+    return _BagInputs(img_t, pose_t, camera, T_b_c, n_images, conns)
+
+
+def _copy_connections(writer: Any, ts: Any, o: _Out, src: _BagInputs, opt: BagOptions) -> list[str]:
+    """With ``copy_inputs``: output connections for the input topics copied as they are."""
+    if not opt.copy_inputs:
+        return []
+    conns = src.connections
+    copy_topics = [src.image_topic, src.pose_topic] + [TOPICS[k] for k in ("tf", "tf_static", "camera_info")
+                                                       if TOPICS[k] in conns]
+    for t in copy_topics:
+        c = conns[t]
+        o.conns[t] = writer.add_connection(
+            t, c.msgtype, msgdef=c.msgdef.data or None, rihs01=c.digest or None, typestore=ts,
+            offered_qos_profiles=list(getattr(c.ext, "offered_qos_profiles", []) or []))
+        o.counts[t] = 0
+    return copy_topics
+
+
+def _replay(reader: Any, ts: Any, o: _Out, src: _BagInputs, dlogic: Any, mlogic: Any, gate_model: Any,
+            opt: BagOptions, bar: Any) -> tuple[int, int, int]:
+    """Write every image's detections and every map update; ``(images, detections, accepted poses)``."""
+    f = M.RosbagsFactory(ts)
+    for key in ("detections", "gate_poses", "image_markers", "map", "gate_map", "markers"):
+        o.add(TOPICS[key], M.TYPES["pose_array" if key == "map" else key])
+    copy_topics = _copy_connections(o.writer, ts, o, src, opt)
+    wanted = {src.image_topic, src.pose_topic} | set(copy_topics)
+    corners_g, W = gate_model.inner_corners(), FRAMES["world"]
+    img_t, pose_t = src.image_topic, src.pose_topic
+    n_img = n_det = n_ok = 0
+
+    def emit(updates: list) -> None:
+        for u in updates:
+            gates = list(u.gates)
+            o.write(TOPICS["map"], u.stamp_ns, M.pose_array_msg(f, u.stamp_ns, W, gates))
+            o.write(TOPICS["gate_map"], u.stamp_ns, M.gate_map_msg(f, u.stamp_ns, W, gates))
+            o.write(TOPICS["markers"], u.stamp_ns, M.marker_array_msg(f, u.stamp_ns, W, gates, corners_g))
+
+    try:
+        for c, t_ns, raw in reader.messages(connections=[c for c in reader.connections if c.topic in wanted]):
+            if opt.copy_inputs:
+                o.write_raw(c.topic, t_ns, raw)
+                if c.topic not in (img_t, pose_t):
+                    continue
+            msg = ts.deserialize_cdr(raw, c.msgtype)
+            if c.topic == pose_t:
+                for stamp, T_w_b in M.states_from_msg(msg, FRAMES["body"]):
+                    emit(mlogic.add_state(stamp if stamp is not None else t_ns, T_w_b))
+                continue
+            if opt.max_frames is not None and n_img >= opt.max_frames:
+                continue
+            stamp = M.stamp_ns(msg.header.stamp) if hasattr(msg, "header") else t_ns
+            frame = dlogic.process(M.image_from_msg(msg), stamp)
+            fid = msg.header.frame_id or FRAMES["camera"]
+            o.write(TOPICS["detections"], stamp, M.detection_array_msg(f, stamp, fid, frame.detections, frame.poses))
+            o.write(TOPICS["gate_poses"], stamp,
+                    M.gate_pose_list_msg(f, stamp, fid, frame.detections, frame.poses, frame.image_size))
+            o.write(TOPICS["image_markers"], stamp, M.image_marker_msg(f, stamp, fid, frame.detections))
+            n_img, n_det = n_img + 1, n_det + len(frame)
+            n_ok += sum(1 for p in frame.poses if p.ok)
+            emit(mlogic.add_detections(frame))
+            bar.update(1)
+        emit(mlogic.flush())
+    finally:
+        bar.close()
+    return n_img, n_det, n_ok

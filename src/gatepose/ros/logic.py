@@ -27,6 +27,7 @@ from gatepose.camera import Camera
 from gatepose.containers import Detection, GatePose, MapGate
 from gatepose.errors import ConfigError, InputError
 from gatepose.gate import GateModel
+from gatepose.runtime.config import DetectorConfig, PipelineConfig
 from gatepose.runtime.pipeline import REFINE_MODES
 
 __all__ = ["FrameDetections", "DetectorLogic", "SyncConfig", "MapUpdate", "MapperLogic",
@@ -78,27 +79,35 @@ class DetectorLogic:
     """
 
     def __init__(self, detector: Any, camera: Camera, gate_model: GateModel | None = None,
-                 refine: str = "none", kpt_conf: float = 0.5, pnp_config: Any = None):
+                 refine: Any = "none", kpt_conf: float = DetectorConfig.kpt_conf, pnp_config: Any = None):
         from gatepose.runtime.pipeline import FramePipeline
 
-        if refine not in REFINE_MODES:
+        if isinstance(refine, str) and refine not in REFINE_MODES:
             raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got '{refine}'")
         self.detector = detector
         self.camera = camera
         self.gate_model = gate_model or GateModel()
-        self.refine = refine
         # T_b_c is unused without a mapper: the identity keeps FramePipeline's check happy
         self._pipeline = FramePipeline(detector, camera, self.gate_model, np.eye(4), mapper=None,
                                        refine=refine, kpt_conf=kpt_conf, pnp_config=pnp_config)
+        self.refine = self._pipeline.refine
+
+    @classmethod
+    def from_config(cls, model: Any, camera: Camera, config: PipelineConfig | None = None,
+                    gate_model: GateModel | None = None) -> "DetectorLogic":
+        """``config``'s detector (a ``GateDetector`` on the model file ``model``, or ``model``
+        itself when it has ``detect``), refinement and PnP settings."""
+        config = config or PipelineConfig()
+        det = model if hasattr(model, "detect") else config.detector.make_detector(model)
+        return cls(det, camera, gate_model, refine=config.refine, kpt_conf=config.detector.kpt_conf,
+                   pnp_config=config.pnp)
 
     @classmethod
     def from_model(cls, model: str | Path, camera: Camera, *, backend: str | None = None,
-                   imgsz: int | None = None, conf: float = 0.25, iou: float = 0.7,
-                   threads: int = 2, **kwargs) -> "DetectorLogic":
+                   imgsz: int | None = None, conf: float = DetectorConfig.conf, iou: float = DetectorConfig.iou,
+                   threads: int = DetectorConfig.threads, **kwargs) -> "DetectorLogic":
         """Load a ``GateDetector`` (ONNX / OpenVINO model file) and wrap it (kwargs: see class)."""
-        from gatepose.runtime.detector import GateDetector
-
-        det = GateDetector(model, backend=backend, imgsz=imgsz, conf=conf, iou=iou, threads=threads)
+        det = DetectorConfig(conf=conf, iou=iou, imgsz=imgsz, backend=backend, threads=threads).make_detector(model)
         return cls(det, camera, **kwargs)
 
     def estimate(self, image_bgr: np.ndarray) -> tuple[list[Detection], list[GatePose]]:

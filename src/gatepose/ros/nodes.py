@@ -34,7 +34,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from gatepose.mapping.paper import PaperMapperConfig
 from gatepose.ros.topics import FRAMES, TOPICS
+from gatepose.runtime.config import DetectorConfig, MapperConfig, RefinementConfig
 
 __all__ = ["RclpyFactory", "DetectorNode", "MapperNode", "write_msgs_package", "main",
            "DETECTOR_PARAMS", "MAPPER_PARAMS"]
@@ -44,11 +46,12 @@ DETECTOR_PARAMS = {
     "model": "",                       # ONNX / OpenVINO model file (required)
     "backend": "",                     # "" = by the model file, or ort / openvino
     "imgsz": 0,                        # 0 = the model's input size
-    "conf": 0.25,                      # box score threshold
-    "iou": 0.7,                        # NMS IoU
-    "threads": 2,
-    "kpt_conf": 0.5,                   # corner confidence counted visible for PnP
-    "refine": "none",                  # none | edge | crop | crop+edge
+    # the pipeline settings' defaults are those of gatepose.runtime.config
+    "conf": DetectorConfig.conf,       # box score threshold
+    "iou": DetectorConfig.iou,         # NMS IoU
+    "threads": DetectorConfig.threads,
+    "kpt_conf": DetectorConfig.kpt_conf,  # corner confidence counted visible for PnP
+    "refine": RefinementConfig.mode,   # none | edge | crop | crop+edge
     "camera": "tii-ellipse-lemniscate",  # preset name or calibration JSON/NPZ file
     "gate_side": 1.524,                # inner gate side (m), thesis
     "image_topic": TOPICS["image"],
@@ -59,9 +62,9 @@ DETECTOR_PARAMS = {
 }
 #: Mapper node parameters and defaults.
 MAPPER_PARAMS = {
-    "mapper": "paper",                 # paper | track
-    "alpha": 0.7,                      # paper mapper: weight of the map entry (thesis)
-    "threshold_m": 2.0,                # paper mapper: match threshold (thesis)
+    "mapper": MapperConfig.kind,       # paper | track
+    "alpha": PaperMapperConfig.alpha,  # paper mapper: weight of the map entry (thesis)
+    "threshold_m": PaperMapperConfig.threshold_m,  # paper mapper: match threshold (thesis)
     "extrinsics": "",                  # drone_to_camera.json ("" = the built-in copy)
     "extrinsics_key": "ellipse",       # ellipse | lemniscate | trackRATM | piloted
     "sync": "interpolate",             # interpolate | nearest
