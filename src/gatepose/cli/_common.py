@@ -68,6 +68,7 @@ def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None
     for name, kw in flags.items():
         if name not in skip:
             g.add_argument("--" + name.replace("_", "-"), dest=name, default=None, **kw)
+    parser.set_defaults(pipeline_flags=tuple(n for n in flags if n not in skip))
 
 
 def pipeline_config(args, **extra):
@@ -75,7 +76,8 @@ def pipeline_config(args, **extra):
     pipeline flags (and ``extra`` dotted overrides) on top; ConfigError naming the field."""
     from gatepose.runtime.config import MAPPERS, load_pipeline_config
 
-    overrides = {field: getattr(args, name) for name, field in PIPELINE_FLAGS.items()
+    given = getattr(args, "pipeline_flags", tuple(PIPELINE_FLAGS))  # a skipped flag's dest is the command's
+    overrides = {PIPELINE_FLAGS[name]: getattr(args, name) for name in given
                  if getattr(args, name, None) is not None}
     if overrides.get("mapper.kind") not in (None, *MAPPERS):  # e.g. map's "both": not a config value
         del overrides["mapper.kind"]

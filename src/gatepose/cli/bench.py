@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, pipeline_config
 
 
 def _export_missing(args) -> str | None:
@@ -30,11 +30,11 @@ def _export_missing(args) -> str | None:
 def _speed(args) -> int:
     from gatepose.evaluation.speed import SpeedConfig, run_speed_benchmark
 
-    config = SpeedConfig(frames=args.frames, warmup=args.warmup, threads=args.threads,
-                         precision=args.precision, mapper=args.mapper, refine=args.refine,
-                         crop_backend=args.crop_backend,
-                         overlap=not args.no_overlap, conf=args.conf,
-                         decode_reduce=args.decode_reduce)
+    pipe = pipeline_config(args)
+    config = SpeedConfig(frames=args.frames, warmup=args.warmup, threads=pipe.detector.threads,
+                         precision=args.precision, mapper=pipe.mapper.kind, refine=pipe.refine.mode,
+                         crop_backend=pipe.refine.crop_backend, overlap=not args.no_overlap,
+                         conf=pipe.detector.conf, decode_reduce=args.decode_reduce)
     result = run_speed_benchmark(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend,
                                  config=config, models=args.model, images=args.images,
                                  out_dir=args.out, progress=not args.json,
@@ -73,21 +73,13 @@ def register(subparsers) -> None:
                    help="explicit model file(s) instead of --model-dir (repeatable)")
     s.add_argument("--imgsz", type=int, nargs="+", default=[192, 224, 448, 640], metavar="N",
                    help="input sizes (default 192 224 448 640)")
-    s.add_argument("--backend", nargs="+", default=["ort", "openvino"], metavar="B",
+    s.add_argument("--backend", nargs="+", default=["ort", "openvino"], choices=("ort", "openvino"), metavar="B",
                    help="ort and/or openvino (default both)")
     s.add_argument("--frames", type=int, default=300, help="timed frames per model (default 300)")
     s.add_argument("--warmup", type=int, default=30, help="untimed warm-up frames (default 30)")
-    s.add_argument("--threads", type=int, default=2, help="inference threads (default 2)")
     s.add_argument("--precision", default=None, metavar="P",
                    help="OpenVINO precision hint f32|bf16|f16 (default: device default, bf16 on AMX)")
-    s.add_argument("--mapper", choices=("paper", "track"), default="paper", help="mapper (default paper)")
-    s.add_argument("--refine", nargs="?", const="edge", default="none",
-                   choices=("none", "edge", "crop", "crop+edge"),
-                   help="also time corner refinement (--refine alone: edge)")
-    s.add_argument("--crop-backend", default=None, choices=("ort", "openvino"),
-                   help="backend of the crop model (default ort)")
     s.add_argument("--no-overlap", action="store_true", help="skip the overlapped-decode run")
-    s.add_argument("--conf", type=float, default=0.25, help="detection threshold (default 0.25)")
     s.add_argument("--decode-reduce", type=int, default=1, choices=(0, 1, 2, 4, 8),
                    help="decode JPEGs at 1/N size (DCT scaling, ~3x faster; 0 = largest N that "
                         "does not upsample into the network; default 1 = Ultralytics' path)")
@@ -97,6 +89,8 @@ def register(subparsers) -> None:
                    help="export sizes missing from --model-dir from this .pt (speed only)")
     s.add_argument("--out", default="runs/bench", metavar="DIR",
                    help="where speed.json and speed.png go (default runs/bench)")
+    # the pipeline settings the benchmark uses (sizes and backends are lists above)
+    add_pipeline_flags(s, skip=("imgsz", "backend", "iou", "kpt_conf", "crop_model"))
     add_output_flags(s)
     s.set_defaults(func=_speed)
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from gatepose.atomic import atomic_path
 from gatepose.errors import ConfigError, InputError
+from gatepose.runtime.config import DetectorConfig, MapperConfig
 from gatepose.jsonio import write_json
 
 __all__ = ["SpeedConfig", "StageStats", "SpeedRow", "SpeedResult", "synthetic_frames",
@@ -54,14 +55,14 @@ class SpeedConfig:
 
     frames: int = 300
     warmup: int = 30
-    threads: int = 2
+    threads: int = DetectorConfig.threads
     precision: str | None = None
-    mapper: str = "paper"
+    mapper: str = MapperConfig.kind
     refine: bool | str = False  # False / "none", True / "edge", "crop", "crop+edge"
     crop_backend: str | None = None  # the crop model's backend: "ort" (default) or "openvino"
     overlap: bool = True
     jpeg_quality: int = 90
-    conf: float = 0.25
+    conf: float = DetectorConfig.conf
     seed: int = 0
     decode_reduce: int = 1  # 2/4/8: JPEG decoded at that fraction (DCT scaling); 0 = auto
 
@@ -352,7 +353,7 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
 
         refine_fn = make_refiner(config.refine_mode, camera, gate_model, threads=config.threads,
                                  crop_backend=config.crop_backend)
-    kpt_conf = 0.5  # FramePipeline's default: a corner is visible for PnP at conf >= 0.5
+    kpt_conf = DetectorConfig.kpt_conf  # a corner is visible for PnP at this confidence
     n_src = len(jpegs)
     if n_src == 0:
         raise InputError("no frames to time")

@@ -24,6 +24,7 @@ from gatepose.mapping.paper import PaperMapperConfig
 from gatepose.mapping.track import TrackMapperConfig
 from gatepose.pose import PnPConfig
 from gatepose.runtime.backends import BACKENDS
+from gatepose.runtime.detector import DEFAULT_CONF, DEFAULT_IOU, DEFAULT_THREADS, GateDetector
 from gatepose.runtime.refine import RefineConfig as EdgeRefineConfig
 from gatepose.runtime.refine_crop import CropRefineConfig
 from gatepose.runtime.refiners import REFINE_MODES
@@ -47,12 +48,12 @@ class DetectorConfig:
         threads: inference threads (2: the target machine's cores).
     """
 
-    conf: float = 0.25
-    iou: float = 0.7
+    conf: float = DEFAULT_CONF
+    iou: float = DEFAULT_IOU
     kpt_conf: float = 0.5
     imgsz: int | None = None
     backend: str | None = None
-    threads: int = 2
+    threads: int = DEFAULT_THREADS
 
     def __post_init__(self) -> None:
         for name in ("conf", "iou", "kpt_conf"):
@@ -67,8 +68,6 @@ class DetectorConfig:
 
     def make_detector(self, model: str | os.PathLike):
         """A :class:`~gatepose.runtime.detector.GateDetector` on ``model`` with these settings."""
-        from gatepose.runtime.detector import GateDetector
-
         return GateDetector(model, backend=self.backend, imgsz=self.imgsz, conf=self.conf, iou=self.iou,
                             threads=self.threads)
 

@@ -29,7 +29,11 @@ from gatepose.runtime.metadata import read_metadata
 from gatepose.runtime.letterbox import (LetterboxParams, boxes_to_original, letterbox,
                                         letterbox_params, points_to_original, to_input_tensor)
 
-__all__ = ["GateDetector", "decode_pose_output", "nms_xyxy"]
+__all__ = ["GateDetector", "decode_pose_output", "nms_xyxy", "DEFAULT_CONF", "DEFAULT_IOU", "DEFAULT_THREADS"]
+
+DEFAULT_CONF = 0.25  # Ultralytics' predict default
+DEFAULT_IOU = 0.7    # Ultralytics' NMS default
+DEFAULT_THREADS = 2  # the target machine's cores
 
 
 def nms_xyxy(boxes_xyxy: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
@@ -83,8 +87,8 @@ def nms_xyxy(boxes_xyxy: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarr
     return order[np.array(keep, dtype=np.int64)]
 
 
-def decode_pose_output(raw: np.ndarray, nc: int, nkpt: int, kdim: int = 3, conf: float = 0.25,
-                       iou: float = 0.7, max_det: int = 300) -> dict[str, np.ndarray]:
+def decode_pose_output(raw: np.ndarray, nc: int, nkpt: int, kdim: int = 3, conf: float = DEFAULT_CONF,
+                       iou: float = DEFAULT_IOU, max_det: int = 300) -> dict[str, np.ndarray]:
     """Decode one image's raw head output (C, N) into NMS-filtered detections (input pixels).
 
     Returns a dict of arrays: ``box_xyxy`` (M, 4), ``score`` (M,), ``class_id`` (M,),
@@ -135,8 +139,8 @@ class GateDetector:
     """
 
     def __init__(self, model_path: str | Path, backend: str | None = None,
-                 imgsz: int | tuple[int, int] | None = None, conf: float = 0.25, iou: float = 0.7,
-                 threads: int = 2, max_det: int = 300, precision: str | None = None,
+                 imgsz: int | tuple[int, int] | None = None, conf: float = DEFAULT_CONF, iou: float = DEFAULT_IOU,
+                 threads: int = DEFAULT_THREADS, max_det: int = 300, precision: str | None = None,
                  clip_corners: bool = True):
         if not 0.0 <= conf <= 1.0:
             raise ConfigError(f"conf must be in [0, 1], got {conf}")
