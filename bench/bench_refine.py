@@ -10,7 +10,7 @@ Usage::
 
     .venv/bin/python bench/bench_refine.py --benchmark data/benchmark --model models/gatepose-yolov8n-pose_224.onnx \\
         [--model other.onnx] [--imgsz 192 --imgsz 224] [--modes edge crop crop+edge] [--crop-backend openvino] \\
-        [--max-images N] [--stride K] [--no-map]
+        [--max-frames N] [--stride K] [--no-map]
     .venv/bin/python bench/bench_refine.py --benchmark DIR --noise-px 3   # no model yet: labels + noise
     .venv/bin/python bench/bench_refine.py --synthetic   # the unit-test scenes: accuracy and ms / gate
 
@@ -40,13 +40,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--imgsz", action="append", type=int, default=[], help="detector input size(s)")
     ap.add_argument("--noise-px", type=float, default=None,
                     help="no model: predictions = labels + noise of this median error (px)")
-    ap.add_argument("--max-images", type=int, default=None)
+    ap.add_argument("--max-frames", type=int, default=None, help="at most N rows per flight")
+    ap.add_argument("--max-images", dest="max_frames", type=int, default=argparse.SUPPRESS,
+                    help=argparse.SUPPRESS)  # deprecated name of --max-frames
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--no-map", action="store_true", help="skip the map errors")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--modes", nargs="+", default=["edge"], help="refinement modes (edge crop crop+edge)")
     ap.add_argument("--crop-model", default=None, help="crop model .onnx of the crop modes (default: the committed one)")
-    ap.add_argument("--crop-backend", default=None, help="crop model backend for the table rows: ort | openvino")
+    ap.add_argument("--crop-backend", default=None, choices=("ort", "openvino"), help="crop model backend for the table rows: ort | openvino")
     ap.add_argument("--synthetic", action="store_true",
                     help="instead: the ray-cast test scenes of tests/runtime/test_refine.py")
     ap.add_argument("--out", default=None, help="JSON path (default runs/bench/refine[-synthetic].json)")
@@ -73,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "python bench/bench_refine.py " + " ".join(argv if argv is not None else sys.argv[1:])
     config = PipelineConfig(refine=RefinementConfig(crop_model=args.crop_model, crop_backend=args.crop_backend))
     options = RefineReportOptions(imgsizes=tuple(args.imgsz or [None]), noise_px=args.noise_px, seed=args.seed,
-                                  max_images=args.max_images, stride=args.stride, map_errors=not args.no_map,
+                                  max_images=args.max_frames, stride=args.stride, map_errors=not args.no_map,
                                   modes=tuple(args.modes))
     rep = evaluate_refinement(flights, models=args.model, config=config, options=options, command=cmd)
     rep.machine = machine

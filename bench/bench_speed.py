@@ -1,7 +1,7 @@
 """Speed benchmark of the per-frame pipeline with defaults; writes runs/bench/speed.json (+ .png).
 
     .venv/bin/python bench/bench_speed.py                 # models/ at 192 224 448 640, ort + openvino
-    .venv/bin/python bench/bench_speed.py --frames 100 --imgsz 224
+    .venv/bin/python bench/bench_speed.py --max-frames 100 --imgsz 224
 
 Models come from ``models/`` by their metadata input size (``gatepose export`` names
 them ``<stem>_<imgsz>.onnx``). Sizes without a model are exported, for timing only, from
@@ -26,8 +26,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model-dir", type=Path, default=ROOT / "models")
     p.add_argument("--imgsz", type=int, nargs="+", default=[192, 224, 448, 640])
-    p.add_argument("--backend", nargs="+", default=["ort", "openvino"])
-    p.add_argument("--frames", type=int, default=300)
+    p.add_argument("--backend", nargs="+", default=["ort", "openvino"], choices=("ort", "openvino"))
+    p.add_argument("--max-frames", type=int, default=300, help="timed frames per model")
+    p.add_argument("--frames", dest="max_frames", type=int, default=argparse.SUPPRESS,
+                   help=argparse.SUPPRESS)  # deprecated name of --max-frames
     p.add_argument("--warmup", type=int, default=30)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--precision", default=None, help="OpenVINO hint (default: device default)")
@@ -46,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     if model_dir is None:
         model_dir = args.out / "models"
         model_dir.mkdir(parents=True, exist_ok=True)
-    cfg = SpeedConfig(frames=args.frames, warmup=args.warmup, threads=args.threads,
+    cfg = SpeedConfig(frames=args.max_frames, warmup=args.warmup, threads=args.threads,
                       precision=args.precision)
     extra = None
     if missing:

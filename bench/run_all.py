@@ -36,9 +36,9 @@ class Bench:
 BENCHES = (
     Bench("label", "bench_label.py", quick=("--frames", "1000", "--repeat", "1")),
     Bench("speed", "bench_speed.py",
-          quick=("--imgsz", "224", "--backend", "ort", "--frames", "60", "--warmup", "10")),
+          quick=("--imgsz", "224", "--backend", "ort", "--max-frames", "60", "--warmup", "10")),
     Bench("refine-synthetic", "bench_refine.py", quick=("--synthetic",), full=("--synthetic",)),
-    Bench("refine", "bench_refine.py", quick=("--max-images", "60", "--no-map"), needs_benchmark=True),
+    Bench("refine", "bench_refine.py", quick=("--max-frames", "60", "--no-map"), needs_benchmark=True),
     Bench("mapper-replay", "bench_mapper_replay.py", quick=("flight-06",), full=("flight-06",),
           needs_benchmark=True),
     Bench("synth-scenes", "bench_synth_scenes.py",

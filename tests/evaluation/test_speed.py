@@ -117,7 +117,7 @@ def test_run_writes_json_and_plot(tmp_path):
 def test_cli_bench_speed_json(tmp_path, capsys):
     from gatepose.cli.main import main
 
-    rc = main(["bench", "speed", "--model", str(TINY_ONNX), "--backend", "ort", "--frames", "3",
+    rc = main(["bench", "speed", "--model", str(TINY_ONNX), "--backend", "ort", "--max-frames", "3",
                "--warmup", "1", "--threads", "1", "--no-overlap", "--out", str(tmp_path), "--json"])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)

@@ -112,3 +112,21 @@ def test_from_config_builds_the_stages():
     assert plain.mapper is None and plain.refine == "none"
     assert isinstance(MapperConfig().make(), PaperMapper)
     assert MapperConfig(track=MapperConfig().track.__class__(min_hits=3)).make("track").config.min_hits == 3
+
+
+def test_one_count_flag_name_old_names_hidden(capsys):
+    from gatepose.cli.main import build_parser
+
+    parser = build_parser()
+    for argv, dest, value in [(["bag", "process", "b", "--model", "m", "--out", "o", "--max-images", "5"], "max_frames", 5),
+                              (["bag", "process", "b", "--model", "m", "--out", "o", "--max-frames", "6"], "max_frames", 6),
+                              (["bench", "speed", "--frames", "7"], "max_frames", 7),
+                              (["bench", "speed"], "max_frames", 300),
+                              (["map", "f", "--labels", "--max-frames", "8"], "max_frames", 8)]:
+        assert getattr(parser.parse_args(argv), dest) == value
+    with pytest.raises(SystemExit):
+        parser.parse_args(["bag", "process", "--help"])
+    out = capsys.readouterr().out
+    assert "--max-frames" in out and "--max-images" not in out
+    with pytest.raises(SystemExit):
+        parser.parse_args(["bench", "speed", "--backend", "tensorrt"])

@@ -85,6 +85,21 @@ def pipeline_config(args, **extra):
     return load_pipeline_config(getattr(args, "config", None), **overrides)
 
 
+def add_count_flag(parser, name: str, help: str, *, default=None, aliases: tuple = ()) -> None:
+    """One flag name per concept: ``--max-frames`` (frames of a flight, bag or benchmark run)
+    or ``--max-images`` (images of a folder or dataset split), dest ``max_frames`` /
+    ``max_images``. ``aliases``: old names, still accepted but hidden (deprecated, dropped
+    after one release)."""
+    import argparse
+
+    if name not in ("--max-frames", "--max-images"):
+        raise ValueError(f"count flags are --max-frames or --max-images, not {name}")
+    dest = name[2:].replace("-", "_")
+    parser.add_argument(name, type=int, default=default, metavar="N", help=help)
+    for old in aliases:
+        parser.add_argument(old, dest=dest, type=int, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+
+
 def add_output_flags(parser) -> None:
     """Add ``--json`` (print the result object as JSON) to a sub-command parser."""
     parser.add_argument("--json", action="store_true", help="print the result as JSON")

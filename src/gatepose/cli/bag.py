@@ -8,7 +8,7 @@ embedded) to an MCAP file. ``gatepose bag info BAG``: the topics of a bag.
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, pipeline_config
+from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
 from gatepose.errors import InputError
 
 
@@ -45,7 +45,7 @@ def _process(args) -> int:
                          msg_dirs=tuple(args.msg_dir or ()), distro=args.distro, camera=_camera(args.camera),
                          extrinsics=args.extrinsics, extrinsics_key=args.extrinsics_key,
                          gate_side_m=args.gate_side, copy_inputs=args.copy_inputs, overwrite=args.overwrite,
-                         max_frames=args.max_images)
+                         max_frames=args.max_frames)
     result = process_bag(args.bag, args.model, args.out, pipeline_config(args), options=options,
                          progress=not args.json)
     emit(result, args)
@@ -135,7 +135,7 @@ def register(subparsers) -> None:
                    help="folder of .msg files to register (e.g. drone_racing_msgs/msg); repeatable")
     q.add_argument("--copy-inputs", action="store_true",
                    help="also copy the image, pose, /tf, /tf_static and camera_info topics into the output")
-    q.add_argument("--max-images", type=int, default=None, metavar="N", help="stop after N images")
+    add_count_flag(q, "--max-frames", "stop after N images", aliases=("--max-images",))
     _common(q)
     add_output_flags(q)
     q.set_defaults(func=_process)

@@ -1,12 +1,12 @@
 """``gatepose bench``: measured benchmarks. ``gatepose bench speed``: per-stage pipeline latency.
 
 ``gatepose bench speed --model-dir models/ --imgsz 192 224 448 640 --backend ort openvino
-[--frames N] [--out DIR] [--json]``
+[--max-frames N] [--out DIR] [--json]``
 """
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, pipeline_config
+from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
 
 
 def _export_missing(args) -> str | None:
@@ -31,7 +31,7 @@ def _speed(args) -> int:
     from gatepose.evaluation.speed import SpeedConfig, run_speed_benchmark
 
     pipe = pipeline_config(args)
-    config = SpeedConfig(frames=args.frames, warmup=args.warmup, threads=pipe.detector.threads,
+    config = SpeedConfig(frames=args.max_frames, warmup=args.warmup, threads=pipe.detector.threads,
                          precision=args.precision, mapper=pipe.mapper.kind, refine=pipe.refine.mode,
                          crop_backend=pipe.refine.crop_backend, overlap=not args.no_overlap,
                          conf=pipe.detector.conf, decode_reduce=args.decode_reduce)
@@ -55,6 +55,8 @@ def _precision(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``bench`` and its sub-commands."""
+    from gatepose.evaluation.speed import SpeedConfig
+
     p = subparsers.add_parser("bench", help="benchmarks (speed of the per-frame pipeline)",
                               description="Measured benchmarks; each prints a table and writes JSON.")
     sub = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
@@ -75,7 +77,8 @@ def register(subparsers) -> None:
                    help="input sizes (default 192 224 448 640)")
     s.add_argument("--backend", nargs="+", default=["ort", "openvino"], choices=("ort", "openvino"), metavar="B",
                    help="ort and/or openvino (default both)")
-    s.add_argument("--frames", type=int, default=300, help="timed frames per model (default 300)")
+    add_count_flag(s, "--max-frames", f"timed frames per model (default {SpeedConfig.frames})",
+                   default=SpeedConfig.frames, aliases=("--frames",))
     s.add_argument("--warmup", type=int, default=30, help="untimed warm-up frames (default 30)")
     s.add_argument("--precision", default=None, metavar="P",
                    help="OpenVINO precision hint f32|bf16|f16 (default: device default, bf16 on AMX)")
@@ -103,7 +106,7 @@ def register(subparsers) -> None:
     q.add_argument("--data", required=True, metavar="D", help="dataset YAML (its val split)")
     q.add_argument("--sigmas", type=float, nargs="+", default=None,
                    help="OKS sigma(s) (default: the YAML's kpt_oks_sigmas, else 0.025)")
-    q.add_argument("--max-images", type=int, default=300, help="first N val images (default 300)")
+    add_count_flag(q, "--max-images", "first N val images (default 300)", default=300)
     q.add_argument("--threads", type=int, default=2)
     q.add_argument("--decode-reduce", type=int, default=1, choices=(1, 2, 4, 8),
                    help="also score OpenVINO on images decoded at 1/N size")

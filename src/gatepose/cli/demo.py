@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_count_flag, add_output_flags, emit
 
 
 def register(subparsers) -> None:
@@ -19,7 +19,7 @@ def register(subparsers) -> None:
     src.add_argument("--labels", action="store_true", help="use the flight's labels instead of a detector")
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated flight length (s)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-frames", type=int, default=None, help="process at most N images")
+    add_count_flag(p, "--max-frames", "process at most N images")
     p.add_argument("--stride", type=int, default=1, help="process every k-th image")
     p.add_argument("--imgsz", type=int, default=None, help="detector input size (default: the model's)")
     p.add_argument("--strip", type=int, default=8, metavar="N", help="overlay images in the strip")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, pipeline_config
+from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
 
 
 def register(subparsers) -> None:
@@ -21,7 +21,7 @@ def register(subparsers) -> None:
     add_pipeline_flags(p, mapper_choices=("paper", "track", "both"))
     p.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
                    help="MoCap gate poses from the rigid-body columns or the markers")
-    p.add_argument("--max-frames", type=int, default=None, help="process at most N images")
+    add_count_flag(p, "--max-frames", "process at most N images")
     p.add_argument("--stride", type=int, default=1, help="process every k-th image")
     p.add_argument("--strip", type=int, default=0, metavar="N", help="write an image strip of N overlays")
     p.add_argument("--out", default=None, metavar="DIR", help="write JSON, Markdown and the map plot here")
