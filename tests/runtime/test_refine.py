@@ -11,7 +11,6 @@ like a camera (and gatepose.synth.render).
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -298,19 +297,18 @@ def test_refine_detection_keeps_fields(images):
     np.testing.assert_array_equal(det.corners_px, coarse)  # input untouched
 
 
-def test_speed_per_gate(images):
-    """Cost per gate on this machine (the goal is < 1 ms; asserted loosely: shared CPU)."""
+def test_refine_is_repeatable(images):
+    """Refining the same gate again gives the same corners (no hidden state between calls);
+    the cost per gate is measured by ``bench/bench_refine.py --synthetic`` (ms / gate per
+    scene), not here: speed targets go in benchmarks, never in timed tests."""
     gt = true_corners(SCENES["oblique"])
     coarse = perturb(gt, seed=3)
     img = images["oblique"]
-    refine_corners(img, coarse, CAM, GATE)
-    n = 30
-    t0 = time.perf_counter()
-    for _ in range(n):
-        refine_corners(img, coarse, CAM, GATE)
-    ms = (time.perf_counter() - t0) / n * 1e3
-    print(f"refine_corners: {ms:.2f} ms per gate")
-    assert ms < 50.0
+    first = refine_corners(img, coarse, CAM, GATE)
+    for _ in range(3):
+        again = refine_corners(img, coarse, CAM, GATE)
+        np.testing.assert_array_equal(np.asarray(again[0]), np.asarray(first[0]))
+    assert np.median(np.linalg.norm(np.asarray(first[0]) - gt, axis=1)) < np.median(np.linalg.norm(coarse - gt, axis=1))
 
 
 def test_refine_gate_pose_matches_true_pose(images):
