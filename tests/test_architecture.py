@@ -18,11 +18,7 @@ HEAVY = ("torch", "ultralytics")
 
 # Imports that break a rule today in files another engineer is changing. Each entry is
 # (importing module, imported module); remove it once the import is gone.
-ALLOWED = {
-    # evaluation must not reach into train: the .pt branch of `gatepose val` belongs in
-    # train/ (evaluation/keypoint_val.py -> train/ultralytics_val.py).
-    ("gatepose.evaluation.keypoint_val", "gatepose.train.ultralytics_val"),
-}
+ALLOWED: set[tuple[str, str]] = set()
 
 # Import cycles in files another engineer is changing, as sorted module lists (none now).
 ALLOWED_CYCLES: list[list[str]] = []

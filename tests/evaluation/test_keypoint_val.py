@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gatepose.containers import Detection
+from gatepose.errors import ConfigError
 from gatepose.evaluation import keypoint_val as kv
 from gatepose.evaluation.oks import evaluate_keypoints
 from tests.train.conftest import make_tii_flight
@@ -153,7 +154,11 @@ def test_pt_headline_agrees_with_oks_and_onnx(tiny_model_dataset, tmp_path):
     if not (pt.is_file() and onnx.is_file()):
         pytest.skip("tests/data/tiny-pose.* not built")
     pytest.importorskip("ultralytics")
-    r_pt = kv.validate(pt, tiny_model_dataset.yaml_path, sigmas=0.25, out_dir=tmp_path)
+    from gatepose.app.val import validate_model
+
+    with pytest.raises(ConfigError, match="gatepose.app.val"):  # evaluation alone has no torch path
+        kv.validate(pt, tiny_model_dataset.yaml_path, sigmas=0.25)
+    r_pt = validate_model(pt, tiny_model_dataset.yaml_path, sigmas=0.25, out_dir=tmp_path)
     r_onnx = kv.validate(onnx, tiny_model_dataset.yaml_path, sigmas=0.25)
     assert r_pt.headline_source == "ultralytics" and r_onnx.headline_source == "gatepose.oks"
     ours = r_pt.gatepose_oks

@@ -31,7 +31,7 @@ def test_guard_catches_connections(no_network):
 
 
 def test_train_and_val_offline(tiny_dataset, tmp_path, no_network):
-    from gatepose.evaluation.keypoint_val import validate
+    from gatepose.app.val import validate_model as validate
     from gatepose.train.config import CurriculumConfig, StageConfig, default_curriculum
     from gatepose.train.curriculum import train_curriculum
     from gatepose.train.offline import prepare_offline

@@ -25,10 +25,11 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from gatepose.evaluation.keypoint_val import validate
+    from gatepose.app.val import validate_model
 
     sigmas = None if args.sigmas is None else (args.sigmas[0] if len(args.sigmas) == 1 else args.sigmas)
-    result = validate(args.model, args.data, sigmas=sigmas, imgsz=args.imgsz, refine=args.refine,
-                      split=args.split, device=args.device, out_dir=args.out, crop_model=args.crop_model)
+    result = validate_model(args.model, args.data, sigmas=sigmas, imgsz=args.imgsz, refine=args.refine,
+                            split=args.split, device=args.device, out_dir=args.out,
+                            crop_model=args.crop_model)
     emit(result, args)
     return 0

@@ -1,7 +1,8 @@
 """``gatepose val``: OKS mAP, box mAP, corner errors and a per-flight breakdown.
 
-- ``.pt`` models: the headline box/pose mAP comes from Ultralytics' own PoseValidator
-  (``gatepose.train.ultralytics_val``; the one place this module reaches Ultralytics, lazily);
+- ``.pt`` models: the headline box/pose mAP comes from Ultralytics' own PoseValidator,
+  through a ``pt_backend`` the caller hands in (``gatepose.train.ultralytics_val``, which
+  :mod:`gatepose.app.val` passes: evaluation never imports training);
   the per-flight breakdown and corner errors from our ``oks.py`` on the model's
   predictions (Ultralytics' predictor, conf 0.001 as its validator).
 - ``.onnx`` / ``.xml`` models: ``gatepose.runtime.detector.GateDetector`` predictions,
@@ -175,7 +176,7 @@ def _metrics(preds, gts, sigmas) -> dict:
 def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None = None,
              refine: str = "none", *, split: str = "val", conf: float = 0.001, iou: float = 0.7,
              device=None, threads: int = 2, out_dir: str | Path | None = None,
-             crop_model: str | Path | None = None) -> ValResult:
+             crop_model: str | Path | None = None, pt_backend=None) -> ValResult:
     """Evaluate a model on a dataset YAML's split (see module docstring).
 
     Args:
@@ -188,6 +189,8 @@ def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None
         crop_model: the crop model (``.onnx``) of the crop modes (default: the committed one).
         split: dataset split (``val``, ``test``, ``train``).
         conf, iou: detection score threshold and NMS IoU (0.001 / 0.7 as Ultralytics' val).
+        pt_backend: for ``.pt`` models, a namespace with ``model_imgsz``, ``predict_pt`` and
+            ``ultralytics_validate`` (:mod:`gatepose.train.ultralytics_val`).
     """
     from gatepose.dataset.labels import read_labels
 
@@ -218,13 +221,14 @@ def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None
     suffix = model.suffix.lower()
     ultra = None
     if suffix == ".pt":
-        from gatepose.train.ultralytics_val import model_imgsz, predict_pt, ultralytics_validate
-
-        imgsz = imgsz or model_imgsz(model)
-        ultra = ultralytics_validate(model, data, sigmas=s.tolist(), imgsz=imgsz, split=split,
-                                     device=device, threads=threads, out_dir=out_dir)
-        preds = predict_pt(model, images, imgsz=imgsz, conf=conf, iou=iou, device=device,
-                           threads=threads)
+        if pt_backend is None:
+            raise ConfigError(f"{model}: .pt models are scored through gatepose.app.val.validate_model "
+                              "(Ultralytics' validator; export to .onnx to score without torch)")
+        imgsz = imgsz or pt_backend.model_imgsz(model)
+        ultra = pt_backend.ultralytics_validate(model, data, sigmas=s.tolist(), imgsz=imgsz, split=split,
+                                                device=device, threads=threads, out_dir=out_dir)
+        preds = pt_backend.predict_pt(model, images, imgsz=imgsz, conf=conf, iou=iou, device=device,
+                                      threads=threads)
     elif suffix in (".onnx", ".xml"):
         preds = _detector_predictions(model, images, imgsz, conf, iou, threads)
     else:
