@@ -82,3 +82,13 @@ def test_cli_errors(tiny_dataset, tmp_path, capsys):
                  "--weights", str(tmp_path / "none.pt")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and all(line.startswith("gatepose finetune: error:") for line in err)
+
+
+def test_a_run_folder_refuses_other_settings(tiny_dataset, tmp_path):
+    from gatepose.train.finetune import _check_same_run
+
+    out = tmp_path / "run"
+    _check_same_run(out, FinetuneConfig(**TINY), tiny_dataset.yaml_path)
+    _check_same_run(out, FinetuneConfig(**{**TINY, "threads": 1, "budget_min": 9.0}), tiny_dataset.yaml_path)
+    with pytest.raises(ConfigError, match=r"other settings \(lr0\)"):
+        _check_same_run(out, FinetuneConfig(**{**TINY, "lr0": (0.01,)}), tiny_dataset.yaml_path)

@@ -222,6 +222,7 @@ def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = 
     if not crop_init.is_file():
         raise InputError(f"{crop_init}: crop model to start from not found")
     out.mkdir(parents=True, exist_ok=True)
+    _check_same_run(out, cfg, data)
     from tqdm import tqdm
 
     bar = tqdm(total=4, desc="finetune", unit="step", disable=not progress or None)
@@ -247,6 +248,26 @@ def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = 
                          val=val, seconds=total, config=_jsonable_config(cfg))
     atomic_write_text(out / "finetune.json", json.dumps(res.to_dict(), indent=2, default=str) + "\n")
     return res
+
+
+#: Settings that may change between a run and its resumption (they do not change what is trained).
+_RESUMABLE_KEYS = ("threads", "budget_min")
+
+
+def _check_same_run(out: Path, cfg: FinetuneConfig, data: Path) -> None:
+    """Record the run's settings in ``out/steps/run.json``; a resumed run must match them."""
+    marker = out / "steps" / "run.json"
+    now = {k: v for k, v in _jsonable_config(cfg).items() if k not in _RESUMABLE_KEYS}
+    now["data"] = str(data.resolve())
+    if marker.is_file():
+        before = json.loads(marker.read_text())
+        diff = sorted(k for k in set(now) | set(before) if now.get(k) != before.get(k))
+        if diff:
+            raise ConfigError(f"{out}: holds a fine-tuning run with other settings ({', '.join(diff)}); "
+                              "use a new --out, or the same settings to resume")
+        return
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(marker, json.dumps(now, indent=2, default=str) + "\n")
 
 
 def _jsonable_config(cfg: FinetuneConfig) -> dict:
