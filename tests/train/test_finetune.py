@@ -61,7 +61,7 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
     sess = ort.InferenceSession(str(out / "detector.onnx"), providers=["CPUExecutionProvider"])
     assert list(sess.get_inputs()[0].shape)[-2:] == [64, 64]
     crop_meta = json.loads((out / "crop.onnx.json").read_text())
-    assert crop_meta["config"]["init"].endswith("gatepose-corner-crop.onnx")
+    assert crop_meta["config"]["init"] is None  # from scratch by default
     assert crop_meta["config"]["detector"] == str(out / "detector.onnx")
     assert set(res.val) == {"none", "crop"} and res.val["none"]["n_gt"] > 0
     assert res.n_train_images == tiny_dataset.n_images["train"] and res.n_val_images == tiny_dataset.n_images["val"]
@@ -70,6 +70,13 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
     mtime = (out / "detector.onnx").stat().st_mtime_ns
     again = run_finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
     assert (out / "detector.onnx").stat().st_mtime_ns == mtime and again.val == res.val
+
+
+def test_crop_model_from_the_shipped_one(tiny_dataset, tmp_path):
+    res = run_finetune(tiny_dataset.yaml_path, tmp_path / "run",
+                       FinetuneConfig(**{**TINY, "crop_init": "shipped"}), progress=False)
+    meta = json.loads(Path(res.crop_model).with_suffix(".onnx.json").read_text())
+    assert meta["config"]["init"].endswith("gatepose-corner-crop.onnx")
 
 
 def test_cli_errors(tiny_dataset, tmp_path, capsys):

@@ -61,7 +61,8 @@ def _register_finetune(subparsers) -> None:
     f.add_argument("--imgsz", type=int, default=None, help="detector input size (default 224)")
     f.add_argument("--weights", default=None, help="detector .pt to start from (default: the shipped one)")
     f.add_argument("--crop-model", default=None, metavar="ONNX",
-                   help="crop model to start from (default: the shipped one)")
+                   help="crop model to start from: a .onnx or 'shipped' (default: from scratch, "
+                        "measured better on real crops)")
     f.add_argument("--seed", type=int, default=None, help="seed (default 0)")
     add_output_flags(f)
     f.set_defaults(func=_run_finetune)

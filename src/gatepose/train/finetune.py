@@ -10,9 +10,10 @@ pre-training, then a few real images): the detector and the crop model, in one b
    stops early when its share of ``budget_min`` runs out. The final weights are the
    last epoch's (no selection on the val split, which stays a clean measure);
 2. **export**: ``detector.onnx`` at ``imgsz`` with its sidecar;
-3. **crop model**: the shipped crop model fine-tuned on the real corners
-   (:mod:`gatepose.train.crop_model`, ``init``), with crops centred on the new
-   detector's own corners too, written as ``crop.onnx``;
+3. **crop model**: trained on the real corners (:mod:`gatepose.train.crop_model`), with
+   crops centred on the new detector's own corners too, written as ``crop.onnx``; from
+   scratch by default (measured better on real crops than fine-tuning the shipped,
+   synthetic one: docs/results.md), or from ``crop_init``;
 4. **scoring** (with ``score``, e.g. :func:`gatepose.app.finetune.score_on_val`, which
    ``gatepose finetune`` passes: training never imports the evaluation itself): the val
    split scored with the new detector alone and with crop refinement.
@@ -56,7 +57,8 @@ class FinetuneConfig:
     loss, images seen, initial learning rate); later stages run without mosaic.
     ``budget_min``: wall-time cap of the whole run; ``detector_share`` of it goes to the
     detector stages (split by ``stage_samples``), the rest to the crop model and scoring.
-    ``weights`` / ``crop_init``: what to start from (None: the shipped models).
+    ``weights``: the detector to start from (None: the shipped one). ``crop_init``: a
+    crop model to start from (None: from scratch; ``"shipped"``: the shipped one).
     ``freeze``: Ultralytics ``freeze`` (first N layers fixed; 0 trains all).
     """
 
@@ -74,7 +76,7 @@ class FinetuneConfig:
     budget_min: float = 30.0
     detector_share: float = 0.8
     crop_epochs: int = 30
-    crop_lr: float = 5e-4
+    crop_lr: float = 2e-3
     seed: int = 0
     threads: int = 2
 
@@ -218,9 +220,11 @@ def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = 
     weights = Path(cfg.weights) if cfg.weights else shipped_model(DEFAULT_WEIGHTS)
     if not weights.is_file():
         raise InputError(f"{weights}: detector weights to start from not found")
-    crop_init = Path(cfg.crop_init) if cfg.crop_init else shipped_model(CROP_MODEL)
-    if not crop_init.is_file():
-        raise InputError(f"{crop_init}: crop model to start from not found")
+    crop_init = None
+    if cfg.crop_init:
+        crop_init = shipped_model(CROP_MODEL) if cfg.crop_init == "shipped" else Path(cfg.crop_init)
+        if not crop_init.is_file():
+            raise InputError(f"{crop_init}: crop model to start from not found")
     out.mkdir(parents=True, exist_ok=True)
     _check_same_run(out, cfg, data)
     from tqdm import tqdm
@@ -300,10 +304,11 @@ def _export(weights: str, imgsz: int, target: Path) -> dict:
     return {"model": str(r.model_path) if hasattr(r, "model_path") else str(target)}
 
 
-def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path, detector: Path, progress: bool) -> dict:
+def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None, detector: Path,
+                progress: bool) -> dict:
     from gatepose.train.crop_model import CropTrainConfig, train_crop_model
 
-    ccfg = replace(CropTrainConfig(), init=str(init), detector=str(detector), epochs=cfg.crop_epochs,
+    ccfg = replace(CropTrainConfig(), init=None if init is None else str(init), detector=str(detector), epochs=cfg.crop_epochs,
                    lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads, batch=64)
     r = train_crop_model(data, target, ccfg, progress=progress)
     d = r.to_dict()
