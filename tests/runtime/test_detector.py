@@ -190,6 +190,44 @@ def test_errors(tmp_path, tiny_onnx):
         det.detect(np.zeros((10, 10, 3), np.float32))
 
 
+def _reduce_model(path, in_shape, axes, keepdims):
+    """ONNX whose output is ``ReduceMean(input, axes, keepdims)`` (shapes declared exactly)."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    out_shape = [1 if i in axes else d for i, d in enumerate(in_shape)
+                 if keepdims or i not in axes]
+    x = helper.make_tensor_value_info("images", TensorProto.FLOAT, list(in_shape))
+    y = helper.make_tensor_value_info("out", TensorProto.FLOAT, out_shape)
+    node = helper.make_node("ReduceMean", ["images"], ["out"], axes=list(axes), keepdims=keepdims)
+    m = helper.make_model(helper.make_graph([node], "wrong", [x], [y]),
+                          opset_imports=[helper.make_opsetid("", 13)])
+    m.ir_version = 8
+    onnx.save(m, str(path))
+    return path
+
+
+def test_wrong_model_shapes_name_the_file_and_the_problem(tmp_path):
+    """The crop model as --model, a model with another head and a 1-channel model: one
+    InputError naming the file, at construction (not a ValueError at the first frame)."""
+    from gatepose.runtime.metadata import CROP_MODEL, shipped_model
+
+    crop = shipped_model(CROP_MODEL)  # input (n, 3, 64, 64), output (n, 4)
+    with pytest.raises(InputError, match=r"crop model.*--crop-model") as e:
+        GateDetector(crop, threads=1)
+    assert CROP_MODEL in str(e.value)
+    head = _reduce_model(tmp_path / "head3.onnx", (1, 3, 32, 32), [3], 0)  # output (1, 3, 32)
+    with pytest.raises(InputError, match=r"head3\.onnx: model output \(1, 3, 32\) is not a pose "
+                                         r"head.*= 17, N\)"):
+        GateDetector(head, threads=1)
+    flat = _reduce_model(tmp_path / "flat.onnx", (1, 3, 32, 32), [1, 2, 3], 1)  # 4-D output
+    with pytest.raises(InputError, match=r"flat\.onnx: model output \(1, 1, 1, 1\)"):
+        GateDetector(flat, threads=1)
+    grey = _reduce_model(tmp_path / "grey.onnx", (1, 1, 32, 32), [2, 3], 0)  # 1-channel input
+    with pytest.raises(InputError, match=r"grey\.onnx.*1 channels"):
+        GateDetector(grey, threads=1)
+
+
 def test_metadata_from_sidecar(tiny_detector):
     m = tiny_detector.metadata
     assert m["kpt_shape"] == [4, 3] and m["names"] == {0: "gate"} and m["imgsz"] == [128, 128]

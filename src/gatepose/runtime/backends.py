@@ -36,6 +36,8 @@ class Backend(Protocol):
     input_hw: tuple[int, int]
     input_dtype: type
     batch: int | None  # fixed batch size, None when dynamic
+    input_shape: tuple  # the first input's shape, None where dynamic
+    output_shape: tuple  # the first output's shape, None where dynamic
 
     def run(self, x: np.ndarray) -> np.ndarray:  # (B, 3, H, W) -> (B, C, N) float32
         ...
@@ -85,6 +87,12 @@ def _shape_hw(shape, path: Path) -> tuple[tuple[int, int] | None, int | None]:
     return ((h, w) if h and w else None), b
 
 
+def _static_dims(shape) -> tuple:
+    """A model's tensor shape with every dynamic dimension (name, -1, 0, None) as None."""
+    return tuple(int(v) if isinstance(v, (int, np.integer)) and int(v) > 0 else None
+                 for v in shape)
+
+
 class OrtBackend:
     """ONNX Runtime CPU session (sequential execution, ``threads`` intra-op threads)."""
 
@@ -110,7 +118,9 @@ class OrtBackend:
             raise InputError(f"{path}: ONNX Runtime cannot load the model ({e})") from None
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
-        self.output_name = self.session.get_outputs()[0].name
+        out = self.session.get_outputs()[0]
+        self.output_name = out.name
+        self.input_shape, self.output_shape = _static_dims(inp.shape), _static_dims(out.shape)
         self.input_hw, self.batch = _shape_hw(inp.shape, path)
         self.input_dtype = np.float16 if inp.type == "tensor(float16)" else np.float32
         self.threads = int(threads)
@@ -165,6 +175,8 @@ class OpenVinoBackend:
         inp = model.inputs[0]
         pshape = inp.get_partial_shape()
         shape = [d.get_length() if d.is_static else -1 for d in pshape]
+        out_shape = [d.get_length() if d.is_static else -1 for d in model.outputs[0].get_partial_shape()]
+        self.input_shape, self.output_shape = _static_dims(shape), _static_dims(out_shape)
         self.input_hw, self.batch = _shape_hw(shape, path)
         self.input_dtype = np.float16 if inp.get_element_type().get_type_name() == "f16" else np.float32
         self.compiled = core.compile_model(model, "CPU", config)

@@ -158,9 +158,31 @@ class GateDetector:
         names = self.metadata.get("names") or {0: "gate"}
         self.names = {int(k): v for k, v in names.items()}
         self.nc = len(self.names)
+        self._check_shapes()
         self.input_hw = self._input_hw(imgsz)
         self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
         self.clip_corners = bool(clip_corners)
+
+    def _check_shapes(self) -> None:
+        """InputError naming the file when its input is not (B, 3, H, W) or its output not
+        the pose head (B, 4 + nc + K * kdim, N): e.g. the crop model passed as the detector."""
+        def fmt(shape):
+            return "(" + ", ".join("?" if v is None else str(v) for v in shape) + ")"
+
+        inp = tuple(getattr(self.backend, "input_shape", (None, 3, None, None)))
+        out = tuple(getattr(self.backend, "output_shape", (None, None, None)))
+        want_c = 4 + self.nc + self.nkpt * self.kdim
+        expected = (f"a gate detector needs input (B, 3, H, W) and output "
+                    f"(B, 4 + {self.nc} + {self.nkpt}*{self.kdim} = {want_c}, N)")
+        if len(out) == 2 and out[-1] in (4, None):
+            raise InputError(f"{self.model_path}: looks like a crop model (input {fmt(inp)}, "
+                             f"output {fmt(out)}), not a detector; pass it as --crop-model")
+        if len(inp) == 4 and inp[1] not in (3, None):
+            raise InputError(f"{self.model_path}: model input {fmt(inp)} has {inp[1]} channels; "
+                             f"{expected}")
+        if len(out) != 3 or out[1] not in (want_c, None):
+            raise InputError(f"{self.model_path}: model output {fmt(out)} is not a pose head; "
+                             f"{expected}")
 
     def _input_hw(self, imgsz) -> tuple[int, int]:
         fixed = self.backend.input_hw
