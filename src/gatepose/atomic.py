@@ -14,7 +14,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "ensure_writable_dir"]
 
 
 @contextlib.contextmanager
@@ -49,3 +49,28 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as f:
         f.write(text)
     return Path(path)
+
+
+def ensure_writable_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """Check, before any work, that the folder ``path`` exists or can be created and is
+    writable; ConfigError naming ``flag`` and the path if not. Creates nothing.
+
+    The nearest existing ancestor must be a writable, searchable folder (``os.access``);
+    a regular file in the way, a read-only folder or a missing drive all fail here instead
+    of as a ``PermissionError`` after the job has run.
+    """
+    from gatepose.errors import ConfigError
+
+    p = Path(path)
+    probe = p.absolute()
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        what = "is a file, not a folder" if probe == p.absolute() else f"cannot be created: {probe} is a file"
+        raise ConfigError(f"{flag} {p}: {what}")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        where = "" if probe == p.absolute() else f" (its nearest existing folder {probe} is read-only)"
+        raise ConfigError(f"{flag} {p}: folder not writable{where}; pass a writable {flag}")
+    return p

@@ -43,3 +43,20 @@ def test_report_cli(flight, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Flight 06" in out and "13.02 +- 5.48" in out
     assert (tmp_path / "r" / "report.json").exists()
+
+
+def test_map_unwritable_out_fails_before_the_flight_is_processed(flight, tmp_path, capsys, monkeypatch):
+    import gatepose.evaluation.map_error as map_error
+    from tests.test_atomic import unwritable_out
+
+    def never(*a, **k):
+        raise AssertionError("the flight was processed before --out was checked")
+
+    monkeypatch.setattr(map_error, "map_flight_all", never)
+    out = unwritable_out(tmp_path)
+    try:
+        assert main(["map", str(flight), "--labels", "--out", str(out)]) == 3
+    finally:
+        (tmp_path / "ro").chmod(0o700)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err and str(out) in err

@@ -25,8 +25,10 @@ def _camera(arg):
 
 
 def _export(args) -> int:
+    from gatepose.atomic import ensure_writable_dir
     from gatepose.ros.bags import export_bag
 
+    ensure_writable_dir(args.out)  # a bag is a folder
     result = export_bag(args.flight_dir, args.out, storage=args.format, compressed=args.compressed,
                         state_rate=args.state_rate,
                         camera=_camera(args.camera), extrinsics=args.extrinsics,

@@ -34,7 +34,10 @@ def register(subparsers) -> None:
 
 
 def _build(args) -> int:
+    from gatepose.atomic import ensure_writable_dir
     from gatepose.train.dataset_yaml import build_dataset
+
+    ensure_writable_dir(args.out)
 
     sigmas = args.sigmas[0] if len(args.sigmas) == 1 else args.sigmas
     result = build_dataset(args.flights, args.scenes,

@@ -30,6 +30,9 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gatepose.app.demo import run_demo
+    from gatepose.atomic import ensure_writable_dir
+
+    ensure_writable_dir(args.out)
 
     res = run_demo(out_dir=args.out, flight_dir=args.flight, model=args.model, use_labels=args.labels,
                    duration_s=args.duration, seed=args.seed, max_frames=args.max_frames, stride=args.stride,

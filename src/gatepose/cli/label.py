@@ -29,6 +29,14 @@ def _project(args) -> int:
     if args.extrinsics_key is not None and args.extrinsics_key not in ("ellipse", "lemniscate", "trackRATM", "piloted"):
         raise ConfigError(f"--extrinsics-key must be one of ellipse, lemniscate, trackRATM, piloted, "
                           f"got {args.extrinsics_key!r}")
+    from pathlib import Path
+
+    from gatepose.atomic import ensure_writable_dir
+
+    if args.out is not None:
+        ensure_writable_dir(args.out)
+    elif Path(args.flight_dir).is_dir():  # labels go into the flight folder
+        ensure_writable_dir(args.flight_dir, flag="FLIGHT_DIR")
     result = label_flight(
         args.flight_dir, out_dir=args.out, camera=args.camera, gate_model=gm,
         extrinsics_path=args.extrinsics, extrinsics_key=args.extrinsics_key,

@@ -32,7 +32,11 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from gatepose.evaluation.map_error import MapOptions, map_flight_all
 
+    from gatepose.atomic import ensure_writable_dir
+
     config = pipeline_config(args)
+    if args.out is not None:
+        ensure_writable_dir(args.out)  # before the flight is processed, not after
     mappers = ("paper", "track") if args.mapper == "both" else None
     options = MapOptions(max_frames=args.max_frames, stride=args.stride, gate_source=args.gate_source,
                          strip_frames=args.strip, out_dir=args.out)

@@ -41,6 +41,9 @@ def _flight(args) -> int:
                           workers=args.workers, scheduler=args.scheduler,
                           errors=FlightErrors.none() if args.no_errors else FlightErrors(),
                           render=not args.labels_only)
+    from gatepose.atomic import ensure_writable_dir
+
+    ensure_writable_dir(args.out)
     emit(simulate_flight(args.out, cfg), args)
     return 0
 
