@@ -89,11 +89,30 @@ def _plot(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def _merge(args) -> int:
+    docs = [json.loads(Path(p).read_text()) for p in args.merge]
+    rows, seen = [], set()
+    for d in docs:
+        for r in d["rows"]:
+            key = (r["fold"], r["size"])
+            if key not in seen:
+                seen.add(key)
+                rows.append(r)
+    rows.sort(key=lambda r: (r["fold"] != args.folds[0], r["n_train"]))
+    machines = sorted({d["machine"] for d in docs})
+    print(f"machine: {', '.join(machines)}\n\n{_table(rows)}")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps({"machine": machines, "rows": rows}, indent=2, default=str))
+    if args.plot:
+        _plot(rows, Path(args.plot))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from gatepose.evaluation.speed import machine_label
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--src", required=True, help="labelled images (corners CSV)")
+    ap.add_argument("--src", default=None, help="labelled images (corners CSV)")
     ap.add_argument("--folds", nargs="+", default=["1", "0"], help="--val of each fold (sequence index)")
     ap.add_argument("--sizes", nargs="+", default=["10", "30", "all"])
     ap.add_argument("--budget-min", type=float, default=30.0)
@@ -102,7 +121,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", default=str(ROOT / "runs" / "bench" / "finetune"))
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "finetune.json"))
     ap.add_argument("--plot", default=None, help="write the learning-curve PNG here")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="only merge the rows of earlier runs' JSON files into one table / plot")
     args = ap.parse_args(argv)
+    if args.merge:
+        return _merge(args)
+    if args.src is None:
+        ap.error("--src is required (unless --merge)")
     src, work = Path(args.src), Path(args.work)
     rows = []
     for fold in args.folds:
