@@ -13,20 +13,45 @@ import importlib
 import logging
 import sys
 
-from gatepose.errors import GateposeError
+from gatepose.errors import ConfigError, GateposeError
 
 # Order of the groups in --help.
 GROUPS = ("label", "synth", "dataset", "train", "val", "export", "map", "bench", "report",
           "bag", "demo")
 
 
+class GateposeArgumentParser(argparse.ArgumentParser):
+    """argparse with gatepose's exit codes: a bad option exits with ConfigError's code (3,
+    not argparse's 2, which means "bad data" here), and an unknown flag on a sub-command
+    shows that sub-command's usage, not the top-level one."""
+
+    _PARSED_BY = "_gatepose_parser"  # the innermost parser that ran (set on the namespace)
+
+    def error(self, message: str):
+        self.print_usage(sys.stderr)
+        self.exit(ConfigError.exit_code, f"{self.prog}: error: {message}\n")
+
+    def parse_known_args(self, args=None, namespace=None):
+        ns, extras = super().parse_known_args(args, namespace)
+        if not hasattr(ns, self._PARSED_BY):  # sub-parsers finish first: the innermost wins
+            setattr(ns, self._PARSED_BY, self)
+        return ns, extras
+
+    def parse_args(self, args=None, namespace=None):
+        ns, extras = self.parse_known_args(args, namespace)
+        parser = vars(ns).pop(self._PARSED_BY, self)
+        if extras:
+            parser.error("unrecognized arguments: " + " ".join(extras))
+        return ns
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = GateposeArgumentParser(
         prog="gatepose",
         description="Racing-gate corners, PnP gate poses and track maps (TII dataset format).",
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=GateposeArgumentParser)
     for group in GROUPS:
         importlib.import_module(f"gatepose.cli.{group}").register(sub)
     return parser
