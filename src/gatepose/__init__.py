@@ -29,7 +29,7 @@ _EXPORTS = {
     "project_labels": "gatepose.labelling.projection",
     "estimate_gate_pose": "gatepose.pose",
     "GateDetector": "gatepose.runtime.detector",
-    "refine_corners": "gatepose.runtime.refine",
+    "refine_corners": "gatepose.runtime.refine.edge",
     "PaperMapper": "gatepose.mapping.paper",
     "TrackMapper": "gatepose.mapping.track",
 }

@@ -248,10 +248,10 @@ def test_postprocess_scale_maps_to_full_pixels(tiny_detector_speed):
 
 @pytest.mark.parametrize("refine", [True, "crop"])
 def test_refine_stage_is_timed(tiny_detector_speed, refine):
-    pytest.importorskip("gatepose.runtime.refine")
+    pytest.importorskip("gatepose.runtime.refine.crop")
     from gatepose.camera import Camera
     from gatepose.gate import GateModel
-    from gatepose.runtime.refine_crop import DEFAULT_CROP_MODEL
+    from gatepose.runtime.refine.crop import DEFAULT_CROP_MODEL
 
     if refine == "crop" and not DEFAULT_CROP_MODEL.is_file():
         pytest.skip("no committed crop model")

@@ -12,8 +12,8 @@ from gatepose.containers import Detection
 from gatepose.gate import GateModel
 from gatepose.geometry import axis_angle_to_matrix
 from gatepose.labelling.projection import image_corner_order
-from gatepose.runtime.complete import complete_corners, corner_candidates, predict_missing_corner
-from gatepose.runtime.refine_crop import PREDICTED_QUALITY, CropRefineConfig, CropRefiner
+from gatepose.runtime.refine.complete import complete_corners, corner_candidates, predict_missing_corner
+from gatepose.runtime.refine.crop import PREDICTED_QUALITY, CropRefineConfig, CropRefiner
 
 CAM = Camera.preset("tii-ellipse-lemniscate")
 GATE = GateModel()

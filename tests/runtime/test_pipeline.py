@@ -70,7 +70,7 @@ def test_missing_state_estimate_does_not_map():
 
 
 def test_edge_refinement_is_called(monkeypatch):
-    import gatepose.runtime.refine as refine_mod
+    import gatepose.runtime.refine.edge as refine_mod
 
     seen = []
 

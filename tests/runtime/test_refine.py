@@ -1,4 +1,4 @@
-"""Edge refinement of gate corners (gatepose.runtime.refine).
+"""Edge refinement of gate corners (gatepose.runtime.refine.edge).
 
 Reference images come from an independent ray caster in this file: each pixel is the
 area average of 5x5 sub-pixel rays (the exact distorted camera model, rays from
@@ -18,7 +18,7 @@ import pytest
 from gatepose.camera import Camera
 from gatepose.containers import Detection
 from gatepose.gate import GateModel
-from gatepose.runtime.refine import RefineConfig, refine_corners, refine_corners_full, refine_detection
+from gatepose.runtime.refine.edge import RefineConfig, refine_corners, refine_corners_full, refine_detection
 
 CAM = Camera.preset("tii-ellipse-lemniscate")
 GATE = GateModel()
@@ -313,7 +313,7 @@ def test_refine_is_repeatable(images):
 
 def test_refine_gate_pose_matches_true_pose(images):
     """Pose-level refinement: the edge-fitted T_c_g is the rendering's pose (item 2)."""
-    from gatepose.runtime.refine_pose import refine_gate_pose
+    from gatepose.runtime.refine.pose import refine_gate_pose
 
     for name in ("oblique", "near-border-curved"):
         T = SCENES[name]

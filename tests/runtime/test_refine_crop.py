@@ -11,9 +11,9 @@ import pytest
 
 from gatepose.containers import Detection
 from gatepose.errors import ConfigError, InputError
-from gatepose.runtime.refine_crop import (DEFAULT_CROP_MODEL, CropRefineConfig, CropRefiner, corner_crops,
+from gatepose.runtime.refine.crop import (DEFAULT_CROP_MODEL, CropRefineConfig, CropRefiner, corner_crops,
                                           crop_flips, uncrop)
-from gatepose.runtime.refiners import REFINE_MODES, make_refiner
+from gatepose.runtime.refine.modes import REFINE_MODES, make_refiner
 
 
 def test_flips_show_every_corner_as_top_left():
@@ -147,7 +147,7 @@ def test_refiner_errors(tmp_path):
 
 def test_crop_then_edge_prefers_clean_edges(tmp_path, monkeypatch):
     """crop+edge: the edge result where it refined (quality > 0), the crop result elsewhere."""
-    import gatepose.runtime.refine as edge_mod
+    import gatepose.runtime.refine.edge as edge_mod
 
     model = _constant_model(tmp_path / "c.onnx", 9.0, 8.0, 1.0)  # crop: +1 px in x (as a tl)
 

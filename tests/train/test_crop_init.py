@@ -11,7 +11,7 @@ pytest.importorskip("torch")
 pytest.importorskip("onnx")
 
 from gatepose.errors import InputError  # noqa: E402
-from gatepose.runtime.refine_crop import DEFAULT_CROP_MODEL  # noqa: E402
+from gatepose.runtime.refine.crop import DEFAULT_CROP_MODEL  # noqa: E402
 from gatepose.train.crop_init import freeze_batchnorm, load_onnx_weights  # noqa: E402
 from gatepose.train.crop_model import _build_net  # noqa: E402
 

@@ -15,9 +15,51 @@ from gatepose.jsonio import to_jsonable  # noqa: F401  (re-exported for the comm
 JSON_STREAM = None
 
 
+def int_at_least(minimum: int):
+    """argparse ``type``: an int >= ``minimum``; argparse names the flag in the error
+    ("argument --stride: must be an integer >= 1, got 0"), exit 3."""
+    import argparse
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {value}")
+        return value
+
+    parse.__name__ = f"int >= {minimum}"
+    return parse
+
+
+def input_size(text: str) -> int:
+    """argparse ``type`` of a network input size: a multiple of 32, >= 32 (YOLO strides)."""
+    import argparse
+
+    value = int_at_least(32)(text)
+    if value % 32:
+        raise argparse.ArgumentTypeError(f"must be a multiple of 32 (>= 32), got {value}")
+    return value
+
+
+def fraction(text: str) -> float:
+    """argparse ``type``: a float in [0, 1] (score and IoU thresholds)."""
+    import argparse
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number in [0, 1], got {text!r}") from None
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise argparse.ArgumentTypeError(f"must be a number in [0, 1], got {value}")
+    return value
+
+
 def add_refine_flag(parser, default: str = "none", crop_model: bool = True) -> None:
-    """``--refine`` (the modes of gatepose.runtime.refiners) and ``--crop-model``."""
-    from gatepose.runtime.refiners import REFINE_MODES
+    """``--refine`` (the modes of gatepose.runtime.refine.modes) and ``--crop-model``."""
+    from gatepose.runtime.refine.modes import REFINE_MODES
 
     parser.add_argument("--refine", choices=REFINE_MODES, default=default,
                         help=f"corner refinement on the full-resolution image (default {default}): edge = line "
@@ -50,13 +92,13 @@ def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None
     g.add_argument("-c", "--config", default=None, metavar="YAML",
                    help="pipeline config file (sections detector, refine, pnp, mapper)")
     flags = {
-        "conf": dict(type=float, metavar="X", help=f"box score threshold (default {d.conf})"),
-        "iou": dict(type=float, metavar="X", help=f"NMS IoU threshold (default {d.iou})"),
-        "kpt_conf": dict(type=float, metavar="X",
+        "conf": dict(type=fraction, metavar="X", help=f"box score threshold (default {d.conf})"),
+        "iou": dict(type=fraction, metavar="X", help=f"NMS IoU threshold (default {d.iou})"),
+        "kpt_conf": dict(type=fraction, metavar="X",
                          help=f"corner confidence counted as visible for PnP (default {d.kpt_conf})"),
-        "imgsz": dict(type=int, metavar="N", help="detector input size (default: the model's)"),
+        "imgsz": dict(type=input_size, metavar="N", help="detector input size (default: the model's)"),
         "backend": dict(choices=BACKENDS, help="detector backend (default: by the model file, .onnx -> ort)"),
-        "threads": dict(type=int, metavar="N", help=f"inference threads (default {d.threads})"),
+        "threads": dict(type=int_at_least(1), metavar="N", help=f"inference threads (default {d.threads})"),
         "refine": dict(choices=REFINE_MODES,
                        help=f"corner refinement on the full-resolution image (default {r.mode}): edge = line "
                             "fits, crop = the learned crop model, crop+edge = both"),
@@ -95,9 +137,9 @@ def add_count_flag(parser, name: str, help: str, *, default=None, aliases: tuple
     if name not in ("--max-frames", "--max-images"):
         raise ValueError(f"count flags are --max-frames or --max-images, not {name}")
     dest = name[2:].replace("-", "_")
-    parser.add_argument(name, type=int, default=default, metavar="N", help=help)
+    parser.add_argument(name, type=int_at_least(1), default=default, metavar="N", help=help)
     for old in aliases:
-        parser.add_argument(old, dest=dest, type=int, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+        parser.add_argument(old, dest=dest, type=int_at_least(1), default=argparse.SUPPRESS, help=argparse.SUPPRESS)
 
 
 def add_output_flags(parser) -> None:

@@ -48,7 +48,7 @@ def _model(args) -> int:
 
 def register_into(label_subparsers) -> None:
     """Add ``model`` to the sub-parsers of ``gatepose label``."""
-    from gatepose.runtime.refiners import REFINE_MODES
+    from gatepose.runtime.refine.modes import REFINE_MODES
 
     q = label_subparsers.add_parser(
         "model", help="auto-label images with the detector (+ refinement) for review",

@@ -6,7 +6,7 @@
   the per-flight breakdown and corner errors from our ``oks.py`` on the model's
   predictions (Ultralytics' predictor, conf 0.001 as its validator).
 - ``.onnx`` / ``.xml`` models: ``gatepose.runtime.detector.GateDetector`` predictions,
-  optionally refined (``refine="edge"`` / ``"crop"`` / ``"crop+edge"``: ``gatepose.runtime.refiners``
+  optionally refined (``refine="edge"`` / ``"crop"`` / ``"crop+edge"``: ``gatepose.runtime.refine.modes``
   with the flight's camera), all scored by ``oks.py``.
 
 ``oks.py`` reproduces Ultralytics' computation exactly on the same predictions (tested),
@@ -122,7 +122,7 @@ def _refine_all(images: Sequence[Path], preds: list[list], mode: str = "edge",
     import cv2
 
     from gatepose.gate import GateModel
-    from gatepose.runtime.refiners import make_refiner
+    from gatepose.runtime.refine.modes import make_refiner
 
     gate = GateModel()
     refiners: dict = {}
@@ -184,7 +184,7 @@ def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None
         data: Ultralytics dataset YAML (from ``gatepose dataset build``).
         sigmas: OKS sigma(s); None -> the YAML's ``kpt_oks_sigmas``, else 0.025.
         imgsz: network input size (None: the model's own).
-        refine: a mode of :data:`gatepose.runtime.refiners.REFINE_MODES` (``"none"``,
+        refine: a mode of :data:`gatepose.runtime.refine.modes.REFINE_MODES` (``"none"``,
             ``"edge"``, ``"crop"``, ``"crop+edge"``): corner refinement before scoring.
         crop_model: the crop model (``.onnx``) of the crop modes (default: the committed one).
         split: dataset split (``val``, ``test``, ``train``).
@@ -198,7 +198,7 @@ def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None
     model, data = Path(model), Path(data)
     if not model.is_file():
         raise InputError(f"{model}: model file not found")
-    from gatepose.runtime.refiners import REFINE_MODES
+    from gatepose.runtime.refine.modes import REFINE_MODES
 
     if refine not in REFINE_MODES:
         raise ConfigError(f"--refine must be one of {list(REFINE_MODES)}, got {refine!r}")

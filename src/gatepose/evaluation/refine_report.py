@@ -213,7 +213,7 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine, name, sou
     import cv2
 
     from gatepose.evaluation.oks import corner_errors, evaluate_keypoints
-    from gatepose.runtime.refiners import make_refiner
+    from gatepose.runtime.refine.modes import make_refiner
 
     refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine.edge, crop_config=refine.crop,
                                 crop_backend=refine.crop_backend, crop_model=refine.crop_model) for m in modes}

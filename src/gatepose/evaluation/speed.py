@@ -73,7 +73,7 @@ class SpeedConfig:
             raise ConfigError(f"threads must be >= 1, got {self.threads}")
         if self.decode_reduce not in (0, 1, 2, 4, 8):
             raise ConfigError(f"decode_reduce must be 0, 1, 2, 4 or 8, got {self.decode_reduce}")
-        from gatepose.runtime.refiners import REFINE_MODES
+        from gatepose.runtime.refine.modes import REFINE_MODES
 
         if self.refine_mode not in REFINE_MODES:
             raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {self.refine!r}")
@@ -349,7 +349,7 @@ def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, 
 
     refine_fn = None
     if config.refine_mode != "none":
-        from gatepose.runtime.refiners import make_refiner
+        from gatepose.runtime.refine.modes import make_refiner
 
         refine_fn = make_refiner(config.refine_mode, camera, gate_model, threads=config.threads,
                                  crop_backend=config.crop_backend)

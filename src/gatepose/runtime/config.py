@@ -25,9 +25,9 @@ from gatepose.mapping.track import TrackMapperConfig
 from gatepose.pose import PnPConfig
 from gatepose.runtime.backends import BACKENDS
 from gatepose.runtime.detector import DEFAULT_CONF, DEFAULT_IOU, DEFAULT_THREADS, GateDetector
-from gatepose.runtime.refine import RefineConfig as EdgeRefineConfig
-from gatepose.runtime.refine_crop import CropRefineConfig
-from gatepose.runtime.refiners import REFINE_MODES
+from gatepose.runtime.refine.edge import RefineConfig as EdgeRefineConfig
+from gatepose.runtime.refine.crop import CropRefineConfig
+from gatepose.runtime.refine.modes import REFINE_MODES
 
 __all__ = ["DetectorConfig", "RefinementConfig", "MapperConfig", "PipelineConfig", "PnPConfig",
            "CropRefineConfig", "EdgeRefineConfig", "load_pipeline_config", "BACKENDS", "REFINE_MODES",
@@ -74,7 +74,7 @@ class DetectorConfig:
 
 @dataclass(frozen=True)
 class RefinementConfig:
-    """Corner refinement before PnP (:func:`gatepose.runtime.refiners.make_refiner`).
+    """Corner refinement before PnP (:func:`gatepose.runtime.refine.modes.make_refiner`).
 
     Attributes:
         mode: one of :data:`REFINE_MODES` (``none``, ``edge``, ``crop``, ``crop+edge``).

@@ -17,7 +17,7 @@ from gatepose.errors import ConfigError
 from gatepose.gate import GateModel
 from gatepose.pose import PnPConfig, estimate_gate_pose
 from gatepose.runtime.config import DetectorConfig, PipelineConfig, RefinementConfig
-from gatepose.runtime.refiners import REFINE_MODES
+from gatepose.runtime.refine.modes import REFINE_MODES
 
 __all__ = ["FramePipeline", "FrameResult", "labels_to_detections", "REFINE_MODES", "PipelineConfig"]
 
@@ -58,7 +58,7 @@ class FramePipeline:
         gate_model: gate geometry (inner side for PnP).
         T_b_c: (4, 4) camera pose in the body frame.
         mapper: a :class:`gatepose.mapping.base.Mapper` or None (no mapping).
-        refine: a mode of :data:`gatepose.runtime.refiners.REFINE_MODES` (``"none"``,
+        refine: a mode of :data:`gatepose.runtime.refine.modes.REFINE_MODES` (``"none"``,
             ``"edge"``, ``"crop"``, ``"crop+edge"``) or a
             :class:`~gatepose.runtime.config.RefinementConfig` (mode, crop model and backend,
             crop and edge settings).
@@ -87,7 +87,7 @@ class FramePipeline:
         self.pnp_config = pnp_config
         self._refine_fn = None
         if refine.mode != "none":
-            from gatepose.runtime.refiners import make_refiner  # lazy: only when asked for
+            from gatepose.runtime.refine.modes import make_refiner  # lazy: only when asked for
 
             self._refine_fn = make_refiner(refine.mode, camera, gate_model, crop_model=refine.crop_model,
                                            edge_config=refine.edge, crop_config=refine.crop,

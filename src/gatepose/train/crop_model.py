@@ -1,4 +1,4 @@
-"""Training of the learned corner refiner (:mod:`gatepose.runtime.refine_crop`), with torch.
+"""Training of the learned corner refiner (:mod:`gatepose.runtime.refine.crop`), with torch.
 
 Samples: crops of the full-resolution images of a dataset YAML's ``train`` split, each a
 ``crop_px + 2 * margin_px`` patch cut once (flipped so its corner looks like a top-left
@@ -173,7 +173,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px
     from gatepose.boxes import match_boxes
     from gatepose.dataset.labels import read_labels
     from gatepose.dataset.yolo_yaml import dataset_images, label_path
-    from gatepose.runtime.refine_crop import corner_crops, to_crop
+    from gatepose.runtime.refine.crop import corner_crops, to_crop
 
     images, _ = dataset_images(data_yaml, split)
     order = np.random.default_rng(seed).permutation(len(images))

@@ -3,8 +3,8 @@
 | mode        | what it does                                                                 |
 | ----------- | ---------------------------------------------------------------------------- |
 | `none`      | the network's corners                                                        |
-| `edge`      | line fits to the gate's edges (:mod:`gatepose.runtime.refine`)                |
-| `crop`      | the learned crop model on full-resolution crops (:mod:`gatepose.runtime.refine_crop`) |
+| `edge`      | line fits to the gate's edges (:mod:`gatepose.runtime.refine.edge`)                |
+| `crop`      | the learned crop model on full-resolution crops (:mod:`gatepose.runtime.refine.crop`) |
 | `crop+edge` | the crop model, then the edge fit from its corners where the edges are clean |
 
 Used by the runtime pipeline, ``gatepose val``, ``map``, ``report``, ``label model``, the
@@ -39,7 +39,7 @@ def make_refiner(mode: str, camera: Camera, gate_model: GateModel | None = None,
     objects; ``corner_quality`` (4,) set by the refining modes, 0 where a corner kept
     the position it came with). ``crop_model``: the crop model's ``.onnx`` (default the
     committed one); it is loaded once, here, on ``crop_backend`` (``"ort"`` default, or
-    ``"openvino"``: :class:`gatepose.runtime.refine_crop.CropRefiner`).
+    ``"openvino"``: :class:`gatepose.runtime.refine.crop.CropRefiner`).
     """
     if mode not in REFINE_MODES:
         raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {mode!r}")
@@ -48,12 +48,12 @@ def make_refiner(mode: str, camera: Camera, gate_model: GateModel | None = None,
         return lambda image, dets: list(dets)
     edge = crop = None
     if "edge" in mode:
-        from gatepose.runtime.refine import refine_detection
+        from gatepose.runtime.refine.edge import refine_detection
 
         def edge(image, dets):
             return [refine_detection(image, d, camera, gm, edge_config) for d in dets]
     if "crop" in mode:
-        from gatepose.runtime.refine_crop import CropRefiner
+        from gatepose.runtime.refine.crop import CropRefiner
 
         crop = CropRefiner(crop_model, threads=threads, config=crop_config, backend=crop_backend,
                            camera=camera, gate_model=gm).refine

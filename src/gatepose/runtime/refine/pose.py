@@ -36,7 +36,7 @@ def refine_gate_pose(image, corners_px, camera: Camera, gate_model: GateModel | 
         evidence or the fit failed. The pose is defined modulo the gate's 180 deg yaw
         symmetry (corners are named as seen in the image).
     """
-    from gatepose.runtime.refine import refine_corners_full
+    from gatepose.runtime.refine.edge import refine_corners_full
 
     gm = gate_model or GateModel()
     r = refine_corners_full(image, corners_px, camera, gm, config)

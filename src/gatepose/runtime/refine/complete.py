@@ -7,7 +7,7 @@ network's own (coarse) corner, or better the image (the crop model's confidence 
 candidate), picks the solution. A prediction from three sub-pixel
 corners is far closer than a network corner that the crop model rejected (those are the
 gross errors: a median of ~18 px on the test flights), and it is where the crop model gets
-its second look (:class:`gatepose.runtime.refine_crop.CropRefiner`), at every candidate.
+its second look (:class:`gatepose.runtime.refine.crop.CropRefiner`), at every candidate.
 
 Pure numpy + OpenCV (``cv2.solveP3P`` in undistorted normalised coordinates, so the wide
 TII lens is exact: the prediction is distorted back with :meth:`Camera.project`).

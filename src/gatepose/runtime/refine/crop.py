@@ -1,7 +1,7 @@
 """Learned corner refinement: a small top-down crop model on the full-resolution image.
 
 The network sees the frame at 224 px, so its corners are ~3 px coarse, and the edge
-refinement (:mod:`gatepose.runtime.refine`) needs clean, straight edges near each corner.
+refinement (:mod:`gatepose.runtime.refine.edge`) needs clean, straight edges near each corner.
 This stage, the thesis' top-down idea (its labels came from RTMPose on crops), cuts a
 ``crop_px`` square of the full-resolution image around every coarse corner and lets a
 small CNN place the corner in it (soft-argmax of a heatmap, so the output is already a
@@ -123,7 +123,7 @@ class CropRefineConfig:
         min_corner_conf: corners whose pose-head visibility score is below this keep
             their coarse position (outside the image, occluded).
         complete: a gate with exactly three placed corners gets its fourth predicted from
-            them (:mod:`gatepose.runtime.complete`, P3P on the gate's square) and the crop
+            them (:mod:`gatepose.runtime.refine.complete`, P3P on the gate's square) and the crop
             model looks again there. Off by default: measured without a net gain on the
             benchmark (docs/refinement.md); needs the refiner's ``camera``.
         complete_max_shift_px: the second look may move at most this far from the prediction.
@@ -232,9 +232,9 @@ class CropRefiner:
 
     def _complete(self, image, coarse: np.ndarray, new: np.ndarray, quality: np.ndarray):
         """Second look at the one missing corner of each three-corner gate: the crop model at
-        every P3P candidate (:func:`gatepose.runtime.complete.corner_candidates`); the
+        every P3P candidate (:func:`gatepose.runtime.refine.complete.corner_candidates`); the
         candidate whose crop passes with the smallest spread wins."""
-        from gatepose.runtime.complete import corner_candidates
+        from gatepose.runtime.refine.complete import corner_candidates
 
         cfg = self.config
         gate, kind, at = [], [], []  # one row per candidate
