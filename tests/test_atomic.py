@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from gatepose.atomic import ensure_writable_dir
+from gatepose.atomic import ensure_writable_dir, ensure_writable_parent
 from gatepose.errors import ConfigError
 
 
@@ -48,3 +48,16 @@ def test_a_file_in_the_place_of_the_folder(tmp_path):
     f.write_text("{}")
     with pytest.raises(ConfigError, match="is a file, not a folder"):
         ensure_writable_dir(f)
+
+
+def test_a_file_output_needs_a_writable_parent(tmp_path):
+    existing = tmp_path / "b.mcap"
+    existing.write_text("x")
+    assert ensure_writable_parent(existing) == existing  # replacing it is the writer's call
+    assert ensure_writable_parent(tmp_path / "new" / "b.mcap") == tmp_path / "new" / "b.mcap"
+    out = unwritable_out(tmp_path) / "b.mcap"
+    try:
+        with pytest.raises(ConfigError, match=r"^--out .*b\.mcap: "):
+            ensure_writable_parent(out)
+    finally:
+        (tmp_path / "ro").chmod(stat.S_IRWXU)

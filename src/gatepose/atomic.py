@@ -14,7 +14,8 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "ensure_writable_dir"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "ensure_writable_dir",
+           "ensure_writable_parent"]
 
 
 @contextlib.contextmanager
@@ -59,9 +60,22 @@ def ensure_writable_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
     a regular file in the way, a read-only folder or a missing drive all fail here instead
     of as a ``PermissionError`` after the job has run.
     """
+    return _check_writable(Path(path), Path(path), flag)
+
+
+def ensure_writable_parent(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """:func:`ensure_writable_dir` for an output that is a file or a folder of its own
+    (an MCAP file or a bag directory): its parent folder must exist or be creatable and be
+    writable (the output is written beside it and moved into place); the message names
+    ``path``."""
+    p = Path(path)
+    _check_writable(p.absolute().parent, p, flag)
+    return p
+
+
+def _check_writable(p: Path, shown: Path, flag: str) -> Path:
     from gatepose.errors import ConfigError
 
-    p = Path(path)
     probe = p.absolute()
     while not probe.exists():
         if probe.parent == probe:
@@ -69,8 +83,8 @@ def ensure_writable_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
         probe = probe.parent
     if not probe.is_dir():
         what = "is a file, not a folder" if probe == p.absolute() else f"cannot be created: {probe} is a file"
-        raise ConfigError(f"{flag} {p}: {what}")
+        raise ConfigError(f"{flag} {shown}: {what}")
     if not os.access(probe, os.W_OK | os.X_OK):
         where = "" if probe == p.absolute() else f" (its nearest existing folder {probe} is read-only)"
-        raise ConfigError(f"{flag} {p}: folder not writable{where}; pass a writable {flag}")
+        raise ConfigError(f"{flag} {shown}: folder not writable{where}; pass a writable {flag}")
     return p

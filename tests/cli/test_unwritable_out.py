@@ -13,6 +13,7 @@ from tests.test_atomic import unwritable_out
     ["demo", "--out", "{out}"],
     ["dataset", "build", "--out", "{out}"],
     ["bag", "export", "{tmp}", "--out", "{out}"],
+    ["bag", "process", "{tmp}", "--model", "m.onnx", "--out", "{out}"],
     ["label", "project", "{tmp}", "--out", "{out}"],
 ], ids=lambda a: " ".join(a[:2]))
 def test_unwritable_out_is_one_line_exit_3(argv, tmp_path, capsys):

@@ -25,10 +25,10 @@ def _camera(arg):
 
 
 def _export(args) -> int:
-    from gatepose.atomic import ensure_writable_dir
+    from gatepose.atomic import ensure_writable_parent
     from gatepose.ros.bags import export_bag
 
-    ensure_writable_dir(args.out)  # a bag is a folder
+    ensure_writable_parent(args.out)  # an MCAP file or a bag folder
     result = export_bag(args.flight_dir, args.out, storage=args.format, compressed=args.compressed,
                         state_rate=args.state_rate,
                         camera=_camera(args.camera), extrinsics=args.extrinsics,
@@ -39,7 +39,10 @@ def _export(args) -> int:
 
 
 def _process(args) -> int:
+    from gatepose.atomic import ensure_writable_parent
     from gatepose.ros.bags import BagOptions, process_bag
+
+    ensure_writable_parent(args.out)
     from gatepose.ros.logic import SyncConfig
 
     sync = SyncConfig(mode=args.sync, tolerance_s=args.sync_tolerance_ms / 1000.0)
