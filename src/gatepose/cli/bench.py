@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
+from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, input_size, int_at_least, pipeline_config
 
 
 def _export_missing(args) -> str | None:
@@ -73,13 +73,13 @@ def register(subparsers) -> None:
                    help="folder of exported models (default models/)")
     s.add_argument("--model", action="append", default=None, metavar="M",
                    help="explicit model file(s) instead of --model-dir (repeatable)")
-    s.add_argument("--imgsz", type=int, nargs="+", default=[192, 224, 448, 640], metavar="N",
+    s.add_argument("--imgsz", type=input_size, nargs="+", default=[192, 224, 448, 640], metavar="N",
                    help="input sizes (default 192 224 448 640)")
     s.add_argument("--backend", nargs="+", default=["ort", "openvino"], choices=("ort", "openvino"), metavar="B",
                    help="ort and/or openvino (default both)")
     add_count_flag(s, "--max-frames", f"timed frames per model (default {SpeedConfig.frames})",
                    default=SpeedConfig.frames, aliases=("--frames",))
-    s.add_argument("--warmup", type=int, default=30, help="untimed warm-up frames (default 30)")
+    s.add_argument("--warmup", type=int_at_least(0), default=30, help="untimed warm-up frames (default 30)")
     s.add_argument("--precision", default=None, metavar="P",
                    help="OpenVINO precision hint f32|bf16|f16 (default: device default, bf16 on AMX)")
     s.add_argument("--no-overlap", action="store_true", help="skip the overlapped-decode run")
@@ -107,7 +107,7 @@ def register(subparsers) -> None:
     q.add_argument("--sigmas", type=float, nargs="+", default=None,
                    help="OKS sigma(s) (default: the YAML's kpt_oks_sigmas, else 0.025)")
     add_count_flag(q, "--max-images", "first N val images (default 300)", default=300)
-    q.add_argument("--threads", type=int, default=2)
+    q.add_argument("--threads", type=int_at_least(1), default=2)
     q.add_argument("--decode-reduce", type=int, default=1, choices=(1, 2, 4, 8),
                    help="also score OpenVINO on images decoded at 1/N size")
     q.add_argument("--out", default="runs/bench", metavar="DIR", help="precision.json goes here")

@@ -3,7 +3,7 @@ images): Ultralytics pose datasets of symlinked images."""
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, emit, int_at_least
 
 
 def register(subparsers) -> None:
@@ -23,9 +23,9 @@ def register(subparsers) -> None:
     b.add_argument("--sigmas", type=float, nargs="+", default=[0.025],
                    help="kpt_oks_sigmas: one value or 4 (default 0.025)")
     b.add_argument("--out", required=True, help="output folder (data.yaml, images/, labels/)")
-    b.add_argument("--stride", type=int, default=1,
+    b.add_argument("--stride", type=int_at_least(1), default=1,
                    help="keep every N-th frame of each training flight (default 1)")
-    b.add_argument("--val-stride", type=int, default=1,
+    b.add_argument("--val-stride", type=int_at_least(1), default=1,
                    help="keep every N-th frame of each val flight (default 1)")
     add_output_flags(b)
     b.set_defaults(func=_build)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_count_flag, add_output_flags, emit
+from gatepose.cli._common import add_count_flag, add_output_flags, emit, input_size, int_at_least
 
 
 def register(subparsers) -> None:
@@ -20,9 +20,9 @@ def register(subparsers) -> None:
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated flight length (s)")
     p.add_argument("--seed", type=int, default=0)
     add_count_flag(p, "--max-frames", "process at most N images")
-    p.add_argument("--stride", type=int, default=1, help="process every k-th image")
-    p.add_argument("--imgsz", type=int, default=None, help="detector input size (default: the model's)")
-    p.add_argument("--strip", type=int, default=8, metavar="N", help="overlay images in the strip")
+    p.add_argument("--stride", type=int_at_least(1), default=1, help="process every k-th image")
+    p.add_argument("--imgsz", type=input_size, default=None, help="detector input size (default: the model's)")
+    p.add_argument("--strip", type=int_at_least(0), default=8, metavar="N", help="overlay images in the strip")
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="report folder (default: runs/demo)")
     add_output_flags(p)
     p.set_defaults(func=run)

@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, emit, input_size
 
 
 def _run(args) -> int:
@@ -30,7 +30,7 @@ def register(subparsers) -> None:
                     "<stem>_<imgsz>[...]_openvino_model/ or <stem>_<imgsz>[_fp16].engine next "
                     "to the .pt.")
     p.add_argument("--model", required=True, metavar="M.pt", help="trained weights (.pt)")
-    p.add_argument("--imgsz", type=int, nargs="+", default=[224], metavar="N",
+    p.add_argument("--imgsz", type=input_size, nargs="+", default=[224], metavar="N",
                    help="input size: N (square) or H W; multiple of 32 (default 224)")
     p.add_argument("--format", choices=("onnx", "openvino", "engine"), default="onnx",
                    help="onnx (ONNX Runtime), openvino (IR folder) or engine (TensorRT; needs "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
+from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, int_at_least, pipeline_config
 
 
 def register(subparsers) -> None:
@@ -22,8 +22,8 @@ def register(subparsers) -> None:
     p.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
                    help="MoCap gate poses from the rigid-body columns or the markers")
     add_count_flag(p, "--max-frames", "process at most N images")
-    p.add_argument("--stride", type=int, default=1, help="process every k-th image")
-    p.add_argument("--strip", type=int, default=0, metavar="N", help="write an image strip of N overlays")
+    p.add_argument("--stride", type=int_at_least(1), default=1, help="process every k-th image")
+    p.add_argument("--strip", type=int_at_least(0), default=0, metavar="N", help="write an image strip of N overlays")
     p.add_argument("--out", default=None, metavar="DIR", help="write JSON, Markdown and the map plot here")
     add_output_flags(p)
     p.set_defaults(func=run)

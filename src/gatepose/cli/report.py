@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
+from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, int_at_least, pipeline_config
 
 
 def register(subparsers) -> None:
@@ -18,7 +18,7 @@ def register(subparsers) -> None:
     p.add_argument("--flights", nargs="+", default=["06", "09"], help="flight numbers (default: 06 09)")
     add_pipeline_flags(p, skip=("imgsz", "mapper"))
     add_count_flag(p, "--max-frames", "quick look: at most N images per flight")
-    p.add_argument("--stride", type=int, default=1)
+    p.add_argument("--stride", type=int_at_least(1), default=1)
     p.add_argument("--out", default=None, metavar="DIR", help="write report.md, report.json and map plots here")
     add_output_flags(p)
     p.set_defaults(func=run)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import replace
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, emit, int_at_least
 from gatepose.errors import ConfigError
 
 
@@ -70,9 +70,9 @@ def register(subparsers) -> None:
                     "Ultralytics dataset YAML. Deterministic for --seed; re-running skips finished "
                     "items (atomic writes).")
     q.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    q.add_argument("--n", type=int, required=True, help="number of images")
+    q.add_argument("--n", type=int_at_least(1), required=True, help="number of images")
     q.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    q.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    q.add_argument("--workers", type=int_at_least(1), default=1, help="local worker processes (default 1)")
     q.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the items on the Dask distributed scheduler at ADDRESS (e.g. tcp://host:8786)")
     q.add_argument("--camera", default="tii-ellipse-lemniscate", help="camera preset (default %(default)s)")

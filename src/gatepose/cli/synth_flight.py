@@ -12,7 +12,7 @@ Added to ``gatepose synth`` by :mod:`gatepose.cli.synth` through :func:`register
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, emit, int_at_least
 from gatepose.errors import ConfigError
 
 
@@ -88,7 +88,7 @@ def register_into(sub) -> None:
                    help="flight length in s, or 'full' (thesis Table 3.1 per flight); default: two laps + hovers")
     f.add_argument("--speed-scale", type=float, default=1.0, metavar="X", help="multiply every speed")
     f.add_argument("--start", type=float, default=0.0, metavar="S", help="skip the first S seconds")
-    f.add_argument("--workers", type=int, default=1)
+    f.add_argument("--workers", type=int_at_least(1), default=1)
     f.add_argument("--scheduler", default=None, metavar="ADDR", help="Dask scheduler address")
     f.add_argument("--name", default=None, help="flight name (default flight-sim-<trajectory>)")
     f.add_argument("--no-errors", action="store_true",
@@ -104,7 +104,7 @@ def register_into(sub) -> None:
                     "configs/benchmark.yaml (two laps per flight); --duration full for the real lengths.")
     b.add_argument("--out", required=True, metavar="DIR")
     b.add_argument("--seed", type=int, default=None)
-    b.add_argument("--workers", type=int, default=1)
+    b.add_argument("--workers", type=int_at_least(1), default=1)
     b.add_argument("--scheduler", default=None, metavar="ADDR")
     b.add_argument("--duration", default=None, metavar="S", help="per-flight seconds or 'full'")
     b.add_argument("--speed-scale", type=float, default=None, metavar="X")

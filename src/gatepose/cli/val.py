@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, add_refine_flag, emit
+from gatepose.cli._common import add_output_flags, add_refine_flag, emit, input_size
 
 
 def register(subparsers) -> None:
@@ -15,7 +15,7 @@ def register(subparsers) -> None:
     p.add_argument("--data", required=True, help="dataset YAML (gatepose dataset build)")
     p.add_argument("--sigmas", type=float, nargs="+", default=None,
                    help="OKS sigma(s): one or 4 (default: the YAML's kpt_oks_sigmas, else 0.025)")
-    p.add_argument("--imgsz", type=int, default=None, help="input size (default: the model's)")
+    p.add_argument("--imgsz", type=input_size, default=None, help="input size (default: the model's)")
     p.add_argument("--split", default="val", help="dataset split (default val)")
     add_refine_flag(p)
     p.add_argument("--device", default=None, help="Ultralytics device for .pt models")
