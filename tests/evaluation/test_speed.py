@@ -284,3 +284,17 @@ def test_machine_label_reads_this_machine():
         models = [ln.split(":", 1)[1].strip() for ln in cpuinfo.read_text().splitlines() if ln.startswith("model name")]
         if models:
             assert models[0] in label
+
+
+def test_nothing_to_time_is_an_error_not_an_empty_table(tmp_path):
+    """No model of the asked sizes, or only models that are not detectors (the crop model
+    as --model): one InputError naming why, not an empty table with exit 0."""
+    from gatepose.runtime.metadata import CROP_MODEL, shipped_model
+
+    cfg = SpeedConfig(frames=2, warmup=1, threads=1, overlap=False)
+    with pytest.raises(InputError, match=r"nothing to time: 640/ort: no model of that size"):
+        run_speed_benchmark(_model_dir(tmp_path), imgsz=[640], backends=["ort"], config=cfg,
+                            progress=False)
+    with pytest.raises(InputError, match=r"no model could be timed: .*crop model.*--crop-model"):
+        run_speed_benchmark(models=[shipped_model(CROP_MODEL)], backends=["ort"], config=cfg,
+                            progress=False)

@@ -525,6 +525,8 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
             missing = [m for m in missing if tuple((int(m.split("/")[0]), m.split("/")[1])) not in found]
         skipped += [f"{m}: no model of that size in {model_dir}" for m in missing]
         jobs = [(s, b, found[(s, b)]) for s in imgsz for b in backends if (s, b) in found]
+    if not jobs:  # an empty table with exit 0 would look like a result
+        raise InputError(f"nothing to time: {'; '.join(skipped)}")
     camera = Camera.preset("tii-ellipse-lemniscate")
     gate_model = GateModel()
     truth = None
@@ -553,6 +555,8 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
         det.warmup(3)
         rows.append(time_detector_pipeline(det, jpegs, T_w_b, T_b_c, camera, gate_model, config,
                                            truth_corners_px=truth))
+    if not rows:
+        raise InputError(f"no model could be timed: {'; '.join(skipped)}")
     result = SpeedResult(rows=rows, config=config, machine=machine_info(), skipped=skipped)
     if out_dir is not None and rows:
         out = Path(out_dir)
