@@ -158,16 +158,13 @@ class RefineResult:
 # Local fitting frame of the gate: u right, v down (as in the image for a camera in
 # front), w along the gate normal away from the camera. u = -y, v = -z, w = x of the
 # gate frame (a proper rotation), so tl = (-a, -a, 0), tr = (a, -a, 0), ...
-# Internal switches of design alternatives that were measured (docs/refinement.md); the
-# defaults are the chosen ones. Not configuration: kept for the comparisons.
-_LOGPEAK = True  # 3-point Gaussian (log-parabola) fallback for the sub-pixel peak
-_HALF = False  # derivative over 0.5 px instead of 1 px (noisier, no gain)
-_PURITY = True  # pick the purest candidate of the innermost edge (else the strongest)
+_R_G_L = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # gate <- local
+# Design choices that were measured (docs/refinement.md): sub-pixel peaks by the centroid
+# of the half-maximum lobe (a 3-point Gaussian fit where there is none), the purest
+# candidate of the innermost edge, derivatives over a 1 px baseline, bicubic sampling.
 _EV_IN, _EV_OUT = 0.5, 0.25  # strip test: edge found inside / outside by a strip width
-_CENTROID = True  # sub-pixel: centroid of the half-maximum lobe (else the 3-point fit)
 _SAME_EDGE_PX = 0.5  # px: candidates this close to the innermost edge count as that edge
 _INTERP = 2  # cv2.INTER_CUBIC: less peak-locking than bilinear
-_R_G_L = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # gate <- local
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -250,12 +247,76 @@ class _Geometry:
         return self.cam.distort_normalized(h[:, :2] / h[:, 2:3])
 
 
-# ------------------------------------------------------------------------- sampling
-def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: RefineConfig):
-    """Edge points per side: list of 4 dicts (points_px (M, 2), t (M,), strength, n_samples)."""
-    import cv2
+@dataclass(frozen=True)
+class _SideGrid:
+    """Where the four sides of the coarse quadrilateral are read (padded to ``n`` samples).
 
-    H, W = img.shape[:2]
+    ``t`` (4, n) sample parameters along each side, ``valid`` (4, n) bool (a real sample
+    inside the image and the lens model), ``centre`` / ``tangent`` / ``normal`` (4, n, 2)
+    the samples on the side in distorted px and the unit directions there (normal
+    outwards), ``offsets`` (O,) px along the normal (0.5 px steps, the band plus one step
+    each way), ``grid`` (4, n, O, 2) every profile point (px), ``band`` (4,) half-width of
+    the search band (px), ``n_samples`` (4,) samples per side, ``side_len`` (4,) chord (px).
+    """
+
+    t: np.ndarray
+    valid: np.ndarray
+    centre: np.ndarray
+    tangent: np.ndarray
+    normal: np.ndarray
+    offsets: np.ndarray
+    grid: np.ndarray
+    band: np.ndarray
+    n_samples: np.ndarray
+    side_len: np.ndarray
+
+
+@dataclass(frozen=True)
+class _EdgeChoice:
+    """Per side, the (channel, polarity) whose edge is the opening's silhouette.
+
+    ``channel``, ``polarity`` (4,), ``threshold`` (4,) weakest accepted peak of that
+    channel, ``trend`` (4, n) the chosen edge's offset along the side (px), ``contrast``
+    (4,) its mean consistent peak strength, ``noise_thr`` (4, C) per-channel thresholds.
+    """
+
+    channel: np.ndarray
+    polarity: np.ndarray
+    threshold: np.ndarray
+    trend: np.ndarray
+    contrast: np.ndarray
+    noise_thr: np.ndarray
+
+
+@dataclass(frozen=True)
+class _SideSamples:
+    """The edge points found on one side.
+
+    ``points`` (M, 2) distorted px, ``t`` (M,) their parameters along the side, ``strength``
+    (M,) gradient peaks, ``n`` samples tried, ``band`` (px), ``contrast`` the chosen edge's
+    strength (0: no usable edge), ``threshold`` its weakest accepted peak (None: no edge
+    searched), ``edge_width`` median lobe width (px), and for the strip test:
+    ``strength_map`` (M, B) edge strength (any channel or polarity, in thresholds) per
+    offset of ``offset_grid`` (B,), ``offsets`` (M,) the points' offsets along the normal.
+    """
+
+    points: np.ndarray
+    t: np.ndarray
+    strength: np.ndarray
+    n: int
+    band: float
+    contrast: float
+    threshold: float | None = None
+    edge_width: float = 0.0
+    strength_map: np.ndarray | None = None
+    offsets: np.ndarray | None = None
+    offset_grid: np.ndarray | None = None
+
+
+# ------------------------------------------------------------------------- sampling
+def _side_grid(geo: _Geometry, coarse_u: np.ndarray, cfg: RefineConfig, shape_hw: tuple) -> _SideGrid:
+    """Sample each side as a curve: points on the straight undistorted side, distorted back."""
+    H, W = shape_hw
     a_u = coarse_u
     b_u = np.roll(coarse_u, -1, axis=0)
     # Side lengths in the distorted image (chord), for band and sample count.
@@ -293,11 +354,19 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     h = np.concatenate([pts_u[1], np.ones(pts_u.shape[1:3] + (1,))], -1) @ geo.Kinv.T
     r2 = np.sum((h[..., :2] / h[..., 2:3]) ** 2, -1)
     valid = t_valid & inside & (r2 < 0.98 * geo.cam.r2_max)
-    out = []
-    if not valid.any():
-        return [dict(points=np.zeros((0, 2)), t=np.zeros(0), strength=np.zeros(0), n=int(ns[s]),
-                     band=float(band[s]), contrast=0.0) for s in range(4)], side_len
-    g = grid[valid]
+    return _SideGrid(t, valid, centre, tang, normal, offs, grid, band, ns, side_len)
+
+
+def _linear_crop(img: np.ndarray, sg: _SideGrid, cfg: RefineConfig) -> tuple[np.ndarray, int, int, bool]:
+    """(crop (h, w, C) float32 in linear light, x0, y0 of its origin, quiet) around the valid samples.
+
+    A noisy (low-light) crop is smoothed by ``auto_blur_sigma``; ``quiet`` says its noise is
+    under half the blur threshold (fewer profiles suffice).
+    """
+    import cv2
+
+    H, W = img.shape[:2]
+    g = sg.grid[sg.valid]
     m = int(np.ceil(cfg.tangent_half_px)) + 3  # bicubic support and the tangent spread
     x0 = max(int(np.floor(g[..., 0].min())) - m, 0)
     y0 = max(int(np.floor(g[..., 1].min())) - m, 0)
@@ -305,10 +374,10 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     y1 = min(int(np.ceil(g[..., 1].max())) + m, H)
     raw = img[y0:y1, x0:x1]
     blur = cfg.blur_sigma
-    quiet = False  # a clean crop (noise under half the blur threshold) needs less averaging
+    quiet = False
     if blur <= 0 and cfg.auto_blur_noise > 0 and raw.shape[0] > 8 and raw.shape[1] > 8:
-        # Noisy (low-light) image: estimate the pixel noise from the Laplacian's median
-        # absolute value (edges are sparse; every 2nd row is plenty) and smooth when high.
+        # Pixel noise from the Laplacian's median absolute value (edges are sparse; every
+        # 2nd row is plenty), smoothed when high.
         g = raw[::2, :, min(1, raw.shape[2] - 1)].astype(np.float32)
         lap = g[1:-1, 1:-1] * 4 - g[:-2, 1:-1] - g[2:, 1:-1] - g[1:-1, :-2] - g[1:-1, 2:]
         sigma_px = 1.4826 * float(np.median(np.abs(lap))) / np.sqrt(20.0)
@@ -330,37 +399,53 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
         crop = cv2.GaussianBlur(crop, (0, 0), blur)
     if crop.ndim == 2:
         crop = crop[:, :, None]
+    return crop, x0, y0, quiet
+
+
+def _normal_derivatives(crop: np.ndarray, x0: int, y0: int, quiet: bool, sg: _SideGrid,
+                        cfg: RefineConfig) -> np.ndarray:
+    """(4, n, O - 2, C) derivative of the profiles along each sample's normal (1 px baseline),
+    at ``sg.offsets[1:-1]``.
+
+    Each profile is the mean of ``tangent_samples`` parallel profiles within
+    +-``tangent_half_px`` along the side: noise down by ~sqrt(n), the edge stays put.
+    """
+    import cv2
+
     C = crop.shape[2]
-    # Each profile is the mean of ``tangent_samples`` parallel profiles within
-    # +-tangent_half_px along the side: noise down by ~sqrt(n), the edge stays put.
+    n_max, n_o = sg.t.shape[1], len(sg.offsets)
     nt = max(int(cfg.tangent_samples), 1)
     half_t = cfg.tangent_half_px
     if quiet:  # clean image: 3 profiles over +-1 px suffice
         nt, half_t = min(nt, 3), min(half_t, 1.0)
     tof = np.linspace(-half_t, half_t, nt) if nt > 1 else np.zeros(1)
-    gt = grid.astype(np.float32)[:, :, None, :, :] \
-        + (tof[None, None, :, None, None] * tang[:, :, None, None, :]).astype(np.float32)  # (4, n, T, O, 2)
+    gt = sg.grid.astype(np.float32)[:, :, None, :, :] \
+        + (tof[None, None, :, None, None] * sg.tangent[:, :, None, None, :]).astype(np.float32)  # (4, n, T, O, 2)
     # (no clipping: samples beyond the crop only belong to masked, invalid samples)
-    mx = np.nan_to_num(gt[..., 0] - np.float32(x0), copy=False, nan=-10).reshape(-1, 2 * n_off + 1)
-    my = np.nan_to_num(gt[..., 1] - np.float32(y0), copy=False, nan=-10).reshape(-1, 2 * n_off + 1)
+    mx = np.nan_to_num(gt[..., 0] - np.float32(x0), copy=False, nan=-10).reshape(-1, n_o)
+    my = np.nan_to_num(gt[..., 1] - np.float32(y0), copy=False, nan=-10).reshape(-1, n_o)
     prof = cv2.remap(crop, mx, my, _INTERP, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.reshape(4, n_max, nt, 2 * n_off + 1, C).mean(axis=2)
-    if _HALF:  # derivative over 0.5 px (less overlap with a neighbouring edge), at the midpoints
-        deriv = 2.0 * (prof[:, :, 1:, :] - prof[:, :, :-1, :])
-        o_in = 0.5 * (offs[1:] + offs[:-1])
-    else:
-        deriv = prof[:, :, 2:, :] - prof[:, :, :-2, :]  # (4, n, O-2, C) at offs[1:-1]
-        o_in = offs[1:-1]
+    prof = prof.reshape(4, n_max, nt, n_o, C).mean(axis=2)
+    return prof[:, :, 2:, :] - prof[:, :, :-2, :]
+
+
+def _choose_edge(deriv: np.ndarray, sg: _SideGrid, cfg: RefineConfig) -> _EdgeChoice:
+    """Channel and polarity per side.
+
+    Candidates are (channel, polarity) pairs with a strong, consistent edge (peaks above
+    the noise, lined up along the side); the opening's silhouette is the innermost of
+    them: a visible inner face of the bar (often shaded dark) adds a second edge farther
+    out (face -> front face). Among the candidates of the innermost edge the purest wins.
+    """
+    C = deriv.shape[3]
+    o_in = sg.offsets[1:-1]
+    valid, band, t = sg.valid, sg.band, sg.t
     in_band = np.abs(o_in)[None, :] <= band[:, None]  # (4, B)
-    # Channel and polarity per side. Candidates are (channel, polarity) pairs with a strong,
-    # consistent edge (peaks above the noise, lined up along the side); the opening's
-    # silhouette is the innermost of them: a visible inner face of the bar (often shaded
-    # dark) adds a second edge farther out (face -> front face).
     band_ok = (valid[:, :, None] & in_band[:, None, :])[..., None]  # (4, n, B, 1)
+    absd = np.abs(deriv)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         # Noise per side and channel: robust std of the derivative in the band (edges are sparse).
-        absd = np.abs(deriv)
         noise = np.full((4, C), np.nan)
         for s_ in range(4):
             vals = absd[s_][band_ok[s_, :, :, 0]][::3]  # (m, C), every 3rd is plenty
@@ -411,24 +496,33 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     qualify &= cand_contrast >= cfg.inner_edge_ratio * cmax
     inner = np.where(qualify, med_off, np.inf).min(axis=1, keepdims=True)
     same_edge = qualify & (med_off <= inner + _SAME_EDGE_PX)  # candidates of the innermost edge
-    score = np.where(same_edge, (np.nan_to_num(purity) if _PURITY else 1.0) * np.sqrt(cand_contrast), -np.inf)
+    score = np.where(same_edge, np.nan_to_num(purity) * np.sqrt(cand_contrast), -np.inf)
     best = np.argmax(score, axis=1)
     none = ~qualify.any(axis=1)
     if none.any():
         best[none] = np.argmax(cand_contrast[none], axis=1)
-    contrast = cand_contrast[np.arange(4), best]
-    sgn = np.where(best // C == 0, 1.0, -1.0)
     ch = best % C
-    G = sgn[:, None, None] * deriv[np.arange(4), :, :, ch]  # (4, n, B)
+    return _EdgeChoice(channel=ch, polarity=np.where(best // C == 0, 1.0, -1.0),
+                       threshold=thr[np.arange(4), ch], trend=trend[np.arange(4), :, best],
+                       contrast=cand_contrast[np.arange(4), best], noise_thr=thr)
+
+
+def _edge_points(deriv: np.ndarray, sg: _SideGrid, edge: _EdgeChoice, cfg: RefineConfig) -> list[_SideSamples]:
+    """Per sample, the chosen edge's gradient peak nearest to its trend, to sub-pixel:
+    the centroid of the peak's lobe above half its maximum (a 3-point Gaussian fit where
+    the lobe is empty)."""
+    o_in = sg.offsets[1:-1]
+    valid, t, ns = sg.valid, sg.t, sg.n_samples
+    in_band = np.abs(o_in)[None, :] <= sg.band[:, None]  # (4, B)
+    G = edge.polarity[:, None, None] * deriv[np.arange(4), :, :, edge.channel]  # (4, n, B)
     G = np.where(in_band[:, None, :], G, -np.inf)
     gmax = G.max(axis=2, keepdims=True)
     Gp = np.pad(G, ((0, 0), (0, 0), (1, 1)), constant_values=-np.inf)
     is_pk = (Gp[..., 1:-1] > Gp[..., :-2]) & (Gp[..., 1:-1] >= Gp[..., 2:])
-    thr_s = thr[np.arange(4), ch]  # (4,)
+    thr_s = edge.threshold  # (4,)
     ok_pk = is_pk & (G >= cfg.peak_ratio * gmax) & (G >= thr_s[:, None, None])
     # The qualifying peak nearest to the chosen edge's trend (noise peaks elsewhere lose).
-    tr = trend[np.arange(4), :, best]  # (4, n)
-    dist_tr = np.where(ok_pk, np.abs(o_in[None, None, :] - np.nan_to_num(tr)[:, :, None]), np.inf)
+    dist_tr = np.where(ok_pk, np.abs(o_in[None, None, :] - np.nan_to_num(edge.trend)[:, :, None]), np.inf)
     j = np.argmin(dist_tr, axis=2)
     ok_pk &= dist_tr <= 2.0
     Bn = G.shape[2]
@@ -439,50 +533,57 @@ def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: Re
     keep = valid & np.take_along_axis(ok_pk, j[..., None], 2)[..., 0] & (j > 0) & (j < Bn - 1) \
         & np.isfinite(gm) & np.isfinite(gp)
     strength = g0
-    if _LOGPEAK:  # Gaussian 3-point fit: unbiased for a Gaussian-shaped gradient peak
-        with np.errstate(invalid="ignore", divide="ignore"):
-            gm, g0, gp = (np.log(np.maximum(v, 1e-3)) for v in (gm, g0, gp))
+    # Gaussian 3-point fit: unbiased for a Gaussian-shaped gradient peak.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gm, g0, gp = (np.log(np.maximum(v, 1e-3)) for v in (gm, g0, gp))
     with np.errstate(invalid="ignore", divide="ignore"):
         den = gm - 2 * g0 + gp
         delta = np.where(np.abs(den) > 1e-12, 0.5 * (gm - gp) / np.where(den == 0, 1, den), 0.0)
     delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
     off = o_in[jj] + delta * 0.5
-    if _CENTROID:
-        # Centroid of the peak's whole contiguous lobe above half its maximum (at most
-        # +-8 px): no peak-locking, and a motion-blurred edge (a broad, flat-topped
-        # gradient) is located at its centre, not at whichever noise bump tops it.
-        half = 0.5 * np.nan_to_num(np.take_along_axis(G, jj[..., None], 2), neginf=0.0, posinf=0.0)
-        idx = np.arange(Bn)[None, None, :]
-        Gf = np.where(np.isfinite(G), G, -np.inf)
-        below = Gf < half
-        left = np.where(below & (idx < jj[..., None]), idx, -1).max(axis=2)
-        right = np.where(below & (idx > jj[..., None]), idx, Bn).min(axis=2)
-        left = np.maximum(left, jj - 16)
-        right = np.minimum(right, jj + 16)
-        lobe = (idx > left[..., None]) & (idx < right[..., None])
-        w = np.where(lobe, np.maximum(Gf - half, 0.0), 0.0)
-        sw = w.sum(axis=2)
-        cen = (w * o_in[None, None, :]).sum(axis=2) / np.maximum(sw, 1e-9)
-        off = np.where(sw > 0, cen, off)
-        width = (right - left - 1) * 0.5  # px: lobe width above half maximum
-    else:
-        width = np.zeros(jj.shape)
-    p = centre + off[..., None] * normal  # (4, n, 2)
+    # Centroid of the peak's whole contiguous lobe above half its maximum (at most
+    # +-8 px): no peak-locking, and a motion-blurred edge (a broad, flat-topped
+    # gradient) is located at its centre, not at whichever noise bump tops it.
+    half = 0.5 * np.nan_to_num(np.take_along_axis(G, jj[..., None], 2), neginf=0.0, posinf=0.0)
+    idx = np.arange(Bn)[None, None, :]
+    Gf = np.where(np.isfinite(G), G, -np.inf)
+    below = Gf < half
+    left = np.where(below & (idx < jj[..., None]), idx, -1).max(axis=2)
+    right = np.where(below & (idx > jj[..., None]), idx, Bn).min(axis=2)
+    left = np.maximum(left, jj - 16)
+    right = np.minimum(right, jj + 16)
+    lobe = (idx > left[..., None]) & (idx < right[..., None])
+    w = np.where(lobe, np.maximum(Gf - half, 0.0), 0.0)
+    sw = w.sum(axis=2)
+    cen = (w * o_in[None, None, :]).sum(axis=2) / np.maximum(sw, 1e-9)
+    off = np.where(sw > 0, cen, off)
+    width = (right - left - 1) * 0.5  # px: lobe width above half maximum
+    p = sg.centre + off[..., None] * sg.normal  # (4, n, 2)
+    # normalised edge strength (any channel / polarity) per sample and offset: the strip test
+    strength_map = (np.abs(deriv) / edge.noise_thr[:, None, None, :]).max(axis=3)  # (4, n, B)
+    out = []
     for s in range(4):
         k = keep[s]
-        if valid[s].sum() < 3:
+        enough = valid[s].sum() >= 3
+        if not enough:
             k = np.zeros_like(k)
-        out.append(dict(points=p[s][k], t=t[s][k], strength=strength[s][k], n=int(ns[s]),
-                        channel=int(ch[s]), polarity=float(sgn[s]), cand_contrast=cand_contrast[s],
-                        threshold=float(thr_s[s]),
-                        edge_width=float(np.median(width[s][k])) if k.any() else np.inf,
-                        # normalised edge strength (any channel / polarity) per sample and
-                        # offset, and the kept samples' offsets: for the strip test
-                        strength_map=(absd[s] / thr[s][None, None, :]).max(axis=2)[k], offsets=off[s][k],
-                        grid=o_in,
-                        cand_offset=med_off[s],
-                        band=float(band[s]), contrast=float(contrast[s]) if valid[s].sum() >= 3 else 0.0))
-    return out, side_len
+        out.append(_SideSamples(points=p[s][k], t=t[s][k], strength=strength[s][k], n=int(ns[s]),
+                                band=float(sg.band[s]), contrast=float(edge.contrast[s]) if enough else 0.0,
+                                threshold=float(thr_s[s]),
+                                edge_width=float(np.median(width[s][k])) if k.any() else np.inf,
+                                strength_map=strength_map[s][k], offsets=off[s][k], offset_grid=o_in))
+    return out
+
+
+def _sample_sides(img: np.ndarray, geo: _Geometry, coarse_u: np.ndarray, cfg: RefineConfig) -> list[_SideSamples]:
+    """Edge points of the four sides of the coarse quadrilateral (undistorted px ``coarse_u`` (4, 2))."""
+    sg = _side_grid(geo, coarse_u, cfg, img.shape[:2])
+    if not sg.valid.any():
+        return [_SideSamples(points=np.zeros((0, 2)), t=np.zeros(0), strength=np.zeros(0), n=int(sg.n_samples[s]),
+                             band=float(sg.band[s]), contrast=0.0) for s in range(4)]
+    crop, x0, y0, quiet = _linear_crop(img, sg, cfg)
+    deriv = _normal_derivatives(crop, x0, y0, quiet, sg, cfg)
+    return _edge_points(deriv, sg, _choose_edge(deriv, sg, cfg), cfg)
 
 
 # ----------------------------------------------------------------------- line fits
@@ -675,9 +776,186 @@ def _project(K, R, t, P):
 
 
 # ---------------------------------------------------------------------------- main
+@dataclass(frozen=True)
+class _SideLines:
+    """The per-side line fits: ``lines`` 4 x ((3,) undistorted px line, |l[:2]| = 1, or
+    None), ``inliers`` 4 x (Mi,) bool over the side's edge points, ``points_u`` 4 x (Mi, 2)
+    the edge points undistorted, ``quality`` (4,), ``ok`` (4,) bool (a good own line)."""
+
+    lines: tuple
+    inliers: tuple
+    points_u: tuple
+    quality: np.ndarray
+    ok: np.ndarray
+
+    def without(self, s: int) -> "_SideLines":
+        """These lines with side ``s`` dropped (no line, quality 0, not ok)."""
+        lines, quality, ok = list(self.lines), self.quality.copy(), self.ok.copy()
+        lines[s], quality[s], ok[s] = None, 0.0, False
+        return _SideLines(tuple(lines), self.inliers, self.points_u, quality, ok)
+
+
 def _fallback(coarse: np.ndarray, reason: str) -> RefineResult:
     return RefineResult(coarse.copy(), np.zeros(4), np.zeros(4, bool), np.zeros(4, bool), np.zeros(4),
                         np.full((4, 4), np.nan), [np.zeros((0, 2))] * 4, (reason,) * 4)
+
+
+def _undistorted_corners(coarse: np.ndarray, camera: Camera):
+    """(coarse_u (4, 2) undistorted px, in_model (4,) bool), or None with fewer than 3 corners
+    inside the lens model's valid radius.
+
+    A gate partly out of the image often has one corner beyond it (the lens model ends
+    short of the image's left and right edges): that corner is completed as a
+    parallelogram from the other three in undistorted pixels (a start for the sampling and
+    the pose, no prior weight) and keeps its coarse position; the other three are refined.
+    """
+    xy = camera.undistort_points(coarse)
+    with np.errstate(invalid="ignore"):
+        rt = np.abs(camera.distort_normalized(np.nan_to_num(xy)) - coarse).max(axis=1)
+        in_model = np.all(np.isfinite(xy), axis=1) & (np.sum(xy ** 2, 1) < camera.r2_max) & (rt <= 1e-3)
+    if in_model.sum() < 3:
+        return None
+    K = camera.K
+    xy = np.nan_to_num(xy)
+    coarse_u = np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], 1)
+    if not in_model.all():
+        k = int(np.flatnonzero(~in_model)[0])
+        coarse_u[k] = coarse_u[(k - 1) % 4] + coarse_u[(k + 1) % 4] - coarse_u[(k + 2) % 4]
+    return coarse_u, in_model
+
+
+def _fit_side_lines(samples: list, geo: _Geometry, cfg: RefineConfig) -> _SideLines:
+    """A robust line per side through its undistorted edge points (:func:`_fit_line`)."""
+    lines, inl, pts_u_all, side_q = [None] * 4, [None] * 4, [None] * 4, np.zeros(4)
+    side_ok = np.zeros(4, bool)
+    counts = [len(smp.points) for smp in samples]
+    all_u = geo.undist(np.concatenate([smp.points for smp in samples])) if sum(counts) else np.zeros((0, 2))
+    splits = np.split(all_u, np.cumsum(counts)[:-1])
+    for s, smp in enumerate(samples):
+        if len(smp.points) < max(3, int(np.ceil(cfg.min_inlier_frac * smp.n))):
+            pts_u_all[s] = np.zeros((0, 2))
+            inl[s] = np.zeros(0, bool)
+            continue
+        pu = splits[s]
+        pts_u_all[s] = pu
+        line, mask = _fit_line(pu, cfg)
+        inl[s] = mask
+        if line is None:
+            continue
+        frac = mask.sum() / smp.n
+        if smp.edge_width > cfg.max_edge_width_px:
+            continue  # heavy motion blur: the edge's centre is not measurable in the band
+        if frac >= cfg.min_inlier_frac and mask.sum() >= 3:
+            threshold = cfg.min_contrast if smp.threshold is None else smp.threshold
+            lines[s] = line
+            side_ok[s] = True
+            side_q[s] = min(1.0, frac / 0.8) * min(1.0, smp.contrast / (2 * threshold))
+    return _SideLines(tuple(lines), tuple(inl), tuple(pts_u_all), side_q, side_ok)
+
+
+def _start_corners(sides: _SideLines, coarse_u: np.ndarray, cfg: RefineConfig) -> np.ndarray:
+    """(4, 2) PnP start: the line intersections where both lines exist, else the coarse corners
+    (close to the optimum: the planar-pose cost has a curved, flat valley that Gauss-Newton
+    walks slowly)."""
+    start_u = coarse_u.copy()
+    for k in range(4):
+        l1, l2 = sides.lines[(k - 1) % 4], sides.lines[k]
+        if l1 is not None and l2 is not None:
+            x = _intersect(l1, l2)
+            if np.all(np.isfinite(x)) and np.linalg.norm(x - coarse_u[k]) < 3 * cfg.max_shift_px:
+                start_u[k] = x
+    return start_u
+
+
+def _front_edges(geo: _Geometry, model: _PoseModel, R, t, pose_lines, use, samples, coarse_u,
+                 cfg: RefineConfig) -> np.ndarray:
+    """(4,) bool: the sides whose edge found is the inner face's front edge, not the silhouette.
+
+    A side with a visible inner face shows two edges, the silhouette and, a strip width w
+    farther out, the face -> front-face edge. If the edge found has another edge w *inside*
+    it and none w outside, it is the front one (the silhouette was the fainter).
+    """
+    vis = model.visible_faces(R, t)
+    model.front_override[:] = False
+    fr = model.side_lines_3d(R, t).copy()
+    fr[:, :, 2] = -model.d
+    lf, _ = _lines_from_pose(geo.K, R, t, fr)
+    lf = lf / np.linalg.norm(lf[:, :2], axis=1, keepdims=True)
+    switch = np.zeros(4, bool)
+    for s_ in use:
+        smp = samples[s_]
+        if not vis[s_] or smp.offsets is None or len(smp.offsets) < 3:
+            continue
+        # strip width: distance between the two lines at the side's middle (px)
+        mid_pt = 0.5 * (coarse_u[s_] + coarse_u[(s_ + 1) % 4])
+        w_strip = abs(float(np.r_[mid_pt, 1.0] @ pose_lines[s_] - np.r_[mid_pt, 1.0] @ lf[s_]))
+        if w_strip < cfg.strip_min_px:
+            continue
+        ev = []
+        for sign in (-1.0, 1.0):
+            tgt = smp.offsets + sign * w_strip
+            win = np.abs(smp.offset_grid[None, :] - tgt[:, None]) <= 0.75
+            ev.append(float(np.mean(np.any(win & (smp.strength_map >= 1.0), axis=1))))
+        switch[s_] = ev[0] >= _EV_IN and ev[1] < _EV_OUT
+    return switch
+
+
+def _fit_gate_pose(geo: _Geometry, model: _PoseModel, pose, sides: _SideLines, samples, coarse_u, in_model,
+                   cfg: RefineConfig):
+    """(pose (R, t) or None, pose_lines (4, 3) or None, sides): the pose fitted to the edge
+    points of the good sides; the most inconsistent side is dropped and the pose refitted
+    (once), and sides that see the front edge are switched (``model.front_override``)."""
+    if pose is None or sides.ok.sum() < 3:
+        return pose, None, sides
+    R, t = pose
+    for _ in range(2):  # fit, drop the most inconsistent side, refit
+        use = [s for s in range(4) if sides.ok[s]]
+        pts = [sides.points_u[s][sides.inliers[s]] for s in use]
+        prior_w = in_model.astype(float)
+        R1, t1, pl, med = _fit_pose(geo, model, R, t, pts, use, coarse_u, prior_w, cfg)
+        bad = [s for s in use if med[s] > cfg.consistency_px]
+        if not bad:
+            switch = _front_edges(geo, model, R1, t1, pl, use, samples, coarse_u, cfg)
+            if switch.any():
+                model.front_override[:] = switch
+                R2, t2, pl2, med2 = _fit_pose(geo, model, R1, t1, pts, use, coarse_u, prior_w, cfg)
+                if np.median([med2[s_] for s_ in use]) <= 1.5 * np.median([med[s_] for s_ in use]) + 0.1:
+                    R1, t1, pl, med = R2, t2, pl2, med2
+                else:
+                    model.front_override[:] = False
+            return (R1, t1), pl, sides
+        sides = sides.without(max(bad, key=lambda s: med[s]))
+        if sides.ok.sum() < 3:
+            break
+    return pose, None, sides
+
+
+def _depth_correction(geo: _Geometry, model: _PoseModel, pose, pose_lines) -> np.ndarray:
+    """(4, 2) undistorted px: mid-plane corner minus the silhouette lines' intersection, by the pose."""
+    delta = np.zeros((4, 2))
+    if pose is None:
+        return delta
+    R, t = pose
+    if pose_lines is None:
+        l, _ = _lines_from_pose(geo.K, R, t, model.side_lines_3d(R, t))
+        pose_lines = l / np.linalg.norm(l[:, :2], axis=1, keepdims=True)
+    mid_u = _project(geo.K, R, t, model.mid)
+    for k in range(4):
+        x = _intersect(pose_lines[(k - 1) % 4], pose_lines[k])
+        if np.all(np.isfinite(x)):
+            delta[k] = mid_u[k] - x
+    return delta
+
+
+def _corner_support(samples, sides: _SideLines, s: int, at_start: bool, cfg: RefineConfig) -> float:
+    """Fraction of inliers of side ``s`` near its start (or end) corner."""
+    smp = samples[s]
+    if not sides.ok[s] or len(smp.t) == 0:
+        return 0.0
+    tt = smp.t
+    near = tt <= cfg.near_frac if at_start else tt >= 1 - cfg.near_frac
+    n_near = max(1, int(round(smp.n * (cfg.near_frac - cfg.t_margin) / (1 - 2 * cfg.t_margin))))
+    return float(np.sum(sides.inliers[s][near])) / n_near
 
 
 def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel | None = None,
@@ -704,162 +982,36 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
     if side_px.min() < 6 or area < 36:
         return _fallback(coarse, "gate too small")
     geo = _Geometry(camera)
-    # Corners must undistort inside the model's valid radius. A gate partly out of the
-    # image often has one corner beyond it (the lens model ends short of the image's left
-    # and right edges): that corner is completed as a parallelogram from the other three
-    # in undistorted pixels (a start for the sampling and the pose, no prior weight) and
-    # keeps its coarse position; the other three are refined.
-    xy = camera.undistort_points(coarse)
-    with np.errstate(invalid="ignore"):
-        rt = np.abs(camera.distort_normalized(np.nan_to_num(xy)) - coarse).max(axis=1)
-        in_model = np.all(np.isfinite(xy), axis=1) & (np.sum(xy ** 2, 1) < camera.r2_max) & (rt <= 1e-3)
-    if in_model.sum() < 3:
+    undistorted = _undistorted_corners(coarse, camera)
+    if undistorted is None:
         return _fallback(coarse, "corners outside the camera model")
-    K = camera.K
-    xy = np.nan_to_num(xy)
-    coarse_u = np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], 1)
-    if not in_model.all():
-        k = int(np.flatnonzero(~in_model)[0])
-        coarse_u[k] = coarse_u[(k - 1) % 4] + coarse_u[(k + 1) % 4] - coarse_u[(k + 2) % 4]
-    samples, side_len = _sample_sides(img, geo, coarse_u, cfg)
+    coarse_u, in_model = undistorted
+    samples = _sample_sides(img, geo, coarse_u, cfg)
     model = _PoseModel(gate_model)
-
-    lines, inl, pts_u_all, side_q = [None] * 4, [None] * 4, [None] * 4, np.zeros(4)
-    side_ok = np.zeros(4, bool)
-    counts = [len(smp["points"]) for smp in samples]
-    all_u = geo.undist(np.concatenate([smp["points"] for smp in samples])) if sum(counts) else np.zeros((0, 2))
-    splits = np.split(all_u, np.cumsum(counts)[:-1])
-    for s, smp in enumerate(samples):
-        if len(smp["points"]) < max(3, int(np.ceil(cfg.min_inlier_frac * smp["n"]))):
-            pts_u_all[s] = np.zeros((0, 2))
-            inl[s] = np.zeros(0, bool)
-            continue
-        pu = splits[s]
-        pts_u_all[s] = pu
-        line, mask = _fit_line(pu, cfg)
-        inl[s] = mask
-        if line is None:
-            continue
-        frac = mask.sum() / smp["n"]
-        if smp.get("edge_width", 0.0) > cfg.max_edge_width_px:
-            continue  # heavy motion blur: the edge's centre is not measurable in the band
-        if frac >= cfg.min_inlier_frac and mask.sum() >= 3:
-            lines[s] = line
-            side_ok[s] = True
-            side_q[s] = min(1.0, frac / 0.8) * min(1.0, smp["contrast"] / (2 * smp.get("threshold", cfg.min_contrast)))
-
-    # PnP start from the line intersections where both lines exist (close to the optimum:
-    # the planar-pose cost has a curved, flat valley that Gauss-Newton walks slowly).
-    start_u = coarse_u.copy()
-    for k in range(4):
-        l1, l2 = lines[(k - 1) % 4], lines[k]
-        if l1 is not None and l2 is not None:
-            x = _intersect(l1, l2)
-            if np.all(np.isfinite(x)) and np.linalg.norm(x - coarse_u[k]) < 3 * cfg.max_shift_px:
-                start_u[k] = x
+    sides = _fit_side_lines(samples, geo, cfg)
     pose = None
     if cfg.use_pose:
+        start_u = _start_corners(sides, coarse_u, cfg)
         pose = _init_pose(geo, model, start_u) or _init_pose(geo, model, coarse_u)
-    pose_lines = None
-    if pose is not None and side_ok.sum() >= 3:
-        R, t = pose
-        for _ in range(2):  # fit, drop the most inconsistent side, refit
-            use = [s for s in range(4) if side_ok[s]]
-            pts = [pts_u_all[s][inl[s]] for s in use]
-            prior_w = in_model.astype(float)
-            R1, t1, pl, med = _fit_pose(geo, model, R, t, pts, use, coarse_u, prior_w, cfg)
-            bad = [s for s in use if med[s] > cfg.consistency_px]
-            if not bad:
-                # A side with a visible inner face shows two edges, the silhouette and,
-                # a strip width w farther out, the face -> front-face edge. If the edge
-                # found has another edge w *inside* it and none w outside, it is the
-                # front one (the silhouette was the fainter): say so and refit once.
-                vis = model.visible_faces(R1, t1)
-                model.front_override[:] = False
-                fr = model.side_lines_3d(R1, t1).copy()
-                fr[:, :, 2] = -model.d
-                lb = pl
-                lf, _ = _lines_from_pose(geo.K, R1, t1, fr)
-                lf = lf / np.linalg.norm(lf[:, :2], axis=1, keepdims=True)
-                switch = np.zeros(4, bool)
-                for s_ in use:
-                    smp = samples[s_]
-                    if not vis[s_] or len(smp.get("offsets", ())) < 3:
-                        continue
-                    # strip width: distance between the two lines at the side's middle (px)
-                    mid_pt = 0.5 * (coarse_u[s_] + coarse_u[(s_ + 1) % 4])
-                    w_strip = abs(float(np.r_[mid_pt, 1.0] @ lb[s_] - np.r_[mid_pt, 1.0] @ lf[s_]))
-                    if w_strip < cfg.strip_min_px:
-                        continue
-                    grid_o = smp["grid"]
-                    ev = []
-                    for sign in (-1.0, 1.0):
-                        tgt = smp["offsets"] + sign * w_strip
-                        win = np.abs(grid_o[None, :] - tgt[:, None]) <= 0.75
-                        ev.append(float(np.mean(np.any(win & (smp["strength_map"] >= 1.0), axis=1))))
-                    switch[s_] = ev[0] >= _EV_IN and ev[1] < _EV_OUT
-                if switch.any():
-                    model.front_override[:] = switch
-                    R2, t2, pl2, med2 = _fit_pose(geo, model, R1, t1, pts, use, coarse_u, prior_w, cfg)
-                    if np.median([med2[s_] for s_ in use]) <= 1.5 * np.median([med[s_] for s_ in use]) + 0.1:
-                        R1, t1, pl, med = R2, t2, pl2, med2
-                    else:
-                        model.front_override[:] = False
-                pose, pose_lines = (R1, t1), pl
-                break
-            worst = max(bad, key=lambda s: med[s])
-            side_ok[worst] = False
-            lines[worst] = None
-            side_q[worst] = 0.0
-            if side_ok.sum() < 3:
-                break
-    if pose is not None and pose_lines is None:
-        R, t = pose
-        l, _ = _lines_from_pose(geo.K, R, t, model.side_lines_3d(R, t))
-        pose_lines_init = l / np.linalg.norm(l[:, :2], axis=1, keepdims=True)
-    else:
-        pose_lines_init = pose_lines
+    pose, pose_lines, sides = _fit_gate_pose(geo, model, pose, sides, samples, coarse_u, in_model, cfg)
 
     # Per side: own line if good, else the fitted pose's line (rescue), else none.
     final_lines, line_q = [None] * 4, np.zeros(4)
     for s in range(4):
-        if side_ok[s]:
-            final_lines[s], line_q[s] = lines[s], side_q[s]
+        if sides.ok[s]:
+            final_lines[s], line_q[s] = sides.lines[s], sides.quality[s]
         elif pose_lines is not None:
-            final_lines[s], line_q[s] = pose_lines[s], 0.5 * float(np.mean(side_q[side_ok]))
-
-    # Depth correction: mid-plane corner minus the silhouette lines' intersection, by the pose.
-    delta = np.zeros((4, 2))
-    if pose is not None and pose_lines_init is not None:
-        R, t = pose
-        mid_u = _project(geo.K, R, t, model.mid)
-        for k in range(4):
-            x = _intersect(pose_lines_init[(k - 1) % 4], pose_lines_init[k])
-            if np.all(np.isfinite(x)):
-                delta[k] = mid_u[k] - x
-
-    # Support of each side near each of its corners (corner k: end of side k-1, start of side k).
-    def support(s: int, at_start: bool) -> float:
-        smp = samples[s]
-        if not side_ok[s] or len(smp["t"]) == 0:
-            return 0.0
-        tt = smp["t"]
-        near = tt <= cfg.near_frac if at_start else tt >= 1 - cfg.near_frac
-        n_near = max(1, int(round(smp["n"] * (cfg.near_frac - cfg.t_margin) / (1 - 2 * cfg.t_margin))))
-        return float(np.sum(inl[s][near])) / n_near
+            final_lines[s], line_q[s] = pose_lines[s], 0.5 * float(np.mean(sides.quality[sides.ok]))
+    delta = _depth_correction(geo, model, pose, pose_lines)
 
     bound = min(cfg.max_shift_px, max(2.0, cfg.max_shift_frac * float(side_px.min())))
     out = coarse.copy()
     quality = np.zeros(4)
     refined = np.zeros(4, bool)
     reasons = []
-    if cfg.corners_from == "pose" and pose_lines is not None:
-        R, t = pose
-        cand_u = _project(geo.K, R, t, model.mid)
-    else:
-        cand_u = None
+    cand_u = _project(geo.K, *pose, model.mid) if cfg.corners_from == "pose" and pose_lines is not None else None
     for k in range(4):
-        s_in, s_out = (k - 1) % 4, k
+        s_in, s_out = (k - 1) % 4, k  # corner k: end of side k-1, start of side k
         l1, l2 = final_lines[s_in], final_lines[s_out]
         if not in_model[k]:
             reasons.append("corner outside the camera model")
@@ -867,7 +1019,7 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
         if l1 is None or l2 is None:
             reasons.append("weak edge evidence")
             continue
-        sup = max(support(s_in, False), support(s_out, True))
+        sup = max(_corner_support(samples, sides, s_in, False, cfg), _corner_support(samples, sides, s_out, True, cfg))
         if sup < cfg.corner_support:
             reasons.append("no edge support near the corner")
             continue
@@ -893,9 +1045,9 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
         T_c_g = np.eye(4)
         T_c_g[:3, :3] = R @ _R_G_L.T
         T_c_g[:3, 3] = t
-    edge_px = [samples[s]["points"][inl[s]] if inl[s] is not None and len(inl[s]) else np.zeros((0, 2))
-               for s in range(4)]
-    return RefineResult(out, quality, refined, side_ok.copy(), side_q, T_c_g, edge_px, tuple(reasons))
+    edge_px = [samples[s].points[sides.inliers[s]] if sides.inliers[s] is not None and len(sides.inliers[s])
+               else np.zeros((0, 2)) for s in range(4)]
+    return RefineResult(out, quality, refined, sides.ok.copy(), sides.quality, T_c_g, edge_px, tuple(reasons))
 
 
 def refine_corners(image, corners_px, camera: Camera, gate_model: GateModel | None = None,
