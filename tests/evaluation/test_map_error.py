@@ -143,3 +143,50 @@ def test_model_path_runs_detector(tmp_path):
     assert paper.n_images == 4 and paper.n_valid_images == 4
     assert paper.source == str(model) and paper.imgsz is not None
     assert (tmp_path / "o" / "detections.jpg").exists()
+
+
+class _NoGates:
+    """A detector that finds nothing (the test is about which frames reach it)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def detect(self, image):
+        self.calls += 1
+        return []
+
+
+def test_unreadable_images_are_named_counted_and_skipped(tmp_path, capfd):
+    from tests.factories import make_flight_dir
+
+    d = make_flight_dir(tmp_path, n_frames=8, with_images=True)
+    jpgs = sorted(d.rglob("frame_*.jpg"))
+    data = jpgs[2].read_bytes()
+    jpgs[2].write_bytes(data[: len(data) // 2])  # truncated mid-scan
+    jpgs[5].write_bytes(b"not a jpeg at all")
+    jpgs[6].write_bytes(b"")
+    det = _NoGates()
+    res = map_flight(d, model=det)
+    out = capfd.readouterr()
+    assert "Premature end of JPEG" not in out.err and "imread" not in out.err  # OpenCV says nothing
+    assert det.calls == 5 and res.n_valid_images == 5  # the 3 bad frames never reach the detector
+    assert [u.split(": ", 1)[0] for u in res.unreadable_images] == [str(jpgs[k]) for k in (2, 5, 6)]
+    for u, why in zip(res.unreadable_images, ("truncated JPEG", "cannot decode", "empty image")):
+        assert why in u
+    assert f"unreadable images skipped: 3 (first: {jpgs[2]}: truncated JPEG" in res.summary()
+    assert len(res.to_dict()["unreadable_images"]) == 3
+
+
+def test_a_missing_image_folder_is_one_error(tmp_path, capfd):
+    import shutil
+
+    from tests.factories import make_flight_dir
+
+    d = make_flight_dir(tmp_path, n_frames=8, with_images=True)
+    folder = sorted(d.rglob("frame_*.jpg"))[0].parent
+    shutil.rmtree(folder)
+    det = _NoGates()
+    with pytest.raises(InputError, match=r"image folder of flight .* not found") as e:
+        map_flight(d, model=det)
+    assert str(folder) in str(e.value) and det.calls == 0
+    assert "WARN" not in capfd.readouterr().err

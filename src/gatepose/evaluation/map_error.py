@@ -26,6 +26,7 @@ Definitions used throughout:
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -38,6 +39,8 @@ from gatepose.containers import MapGate
 from gatepose.errors import ConfigError, InputError
 from gatepose.gate import GateModel
 from gatepose.geometry import gate_pose_distance
+
+log = logging.getLogger(__name__)
 
 __all__ = ["match_map", "MapErrorTracker", "GateError", "MapResult", "MapOptions", "map_flight", "map_flight_all"]
 
@@ -160,6 +163,7 @@ class MapResult:
     mocap_T_w_g: list = field(default_factory=list, repr=False)
     seconds: float = 0.0
     files: dict = field(default_factory=dict)
+    unreadable_images: list = field(default_factory=list)  # "path: why" of frames skipped
 
     def to_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -183,6 +187,9 @@ class MapResult:
         lines += ["", f"missed gates: {self.missed or 'none'}; spurious map gates: {self.spurious}; "
                       f"images {self.n_images} ({self.n_valid_images} used), detections {self.n_detections}, "
                       f"accepted poses {self.n_poses}; rejected: {rej}; {self.seconds:.1f} s"]
+        if self.unreadable_images:
+            lines.append(f"unreadable images skipped: {len(self.unreadable_images)} "
+                         f"(first: {self.unreadable_images[0]})")
         return "\n".join(lines)
 
     def summary(self) -> str:
@@ -193,13 +200,26 @@ class MapResult:
 
 
 # ------------------------------------------------------------------------ flights
-def _load_image(path) -> np.ndarray | None:
-    import cv2
+def _load_image(path, tally: "_Tally") -> np.ndarray | None:
+    """The frame's image; None (counted in ``tally.unreadable``, one warning naming the
+    file) when it is missing, empty, truncated or not an image."""
+    from gatepose.runtime.stream import read_image
 
     if path is None:
         return None
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    return img
+    try:
+        return read_image(path)
+    except InputError as e:
+        tally.unreadable.append(str(e))
+        log.warning("%s; frame skipped", e)
+        return None
+
+
+def _check_image_folder(flight) -> None:
+    """InputError (one line, not a warning per frame) when the flight's image folder is missing."""
+    folders = {Path(p).parent for p in (flight.image_paths or []) if p is not None}
+    if folders and not any(d.is_dir() for d in folders):
+        raise InputError(f"{sorted(folders)[0]}: image folder of flight {flight.name} not found")
 
 
 @dataclass(frozen=True)
@@ -240,6 +260,7 @@ class _Tally:
     n_pose: int = 0
     rejections: Counter = field(default_factory=Counter)
     strip: list = field(default_factory=list)
+    unreadable: list = field(default_factory=list)  # "path: why" per image skipped
 
 
 def map_flight_all(flight_dir: str | Path, config=None, *, model=None, use_labels: bool = False,
@@ -276,8 +297,9 @@ def map_flight_all(flight_dir: str | Path, config=None, *, model=None, use_label
     trackers = {name: MapErrorTracker(T_true, flight.gate_ids, opt.max_match_m) for name in mappers}
     tally = _run_rows(flight, pipe, use_labels, maps, trackers, opt, progress)
     if tally.n_valid == 0:
+        bad = f"; {len(tally.unreadable)} unreadable images, first {tally.unreadable[0]}" if tally.unreadable else ""
         raise InputError(f"{flight_dir}: no usable rows (valid MoCap with an image"
-                         f"{' and labels' if use_labels else ''})")
+                         f"{' and labels' if use_labels else ''}){bad}")
     source = "labels" if use_labels else (str(model) if isinstance(model, (str, Path)) else "detector")
     results = [_result(flight.name, name, m, trackers[name], tally, source, imgsz, config.refine.mode, T_true,
                        time.perf_counter() - t0) for name, m in maps.items()]
@@ -319,6 +341,8 @@ def _run_rows(flight, pipe, use_labels: bool, maps: dict, trackers: dict, opt: M
     strip_rows = set(np.linspace(0, len(rows) - 1, opt.strip_frames).round().astype(int).tolist()) \
         if opt.strip_frames > 0 and rows else set()
     need_image = not use_labels or pipe.refine != "none"  # labels alone need no pixels
+    if need_image:
+        _check_image_folder(flight)
     tally = _Tally(n_rows=len(rows))
     if progress:
         from tqdm import tqdm
@@ -328,7 +352,7 @@ def _run_rows(flight, pipe, use_labels: bool, maps: dict, trackers: dict, opt: M
         if not flight.valid[r]:
             continue
         img_path = flight.image_paths[r] if flight.image_paths else None
-        image = _load_image(img_path) if (need_image or k in strip_rows) else None
+        image = _load_image(img_path, tally) if (need_image or k in strip_rows) else None
         if use_labels and flight.labels[r] is None or not use_labels and image is None:
             continue
         dets = labels_to_detections(flight.labels[r]) if use_labels else pipe.detector.detect(image)
@@ -365,7 +389,7 @@ def _result(flight_name: str, name: str, mapper, tracker: MapErrorTracker, tally
         final_mean_r_deg=float(np.mean([g.final_r_deg for g in matched])) if matched else float("nan"),
         missed=missed, spurious=spurious, gates=per_gate,
         map_T_w_g=[g.T_w_g.tolist() for g in gates], map_hits=[g.hits for g in gates],
-        mocap_T_w_g=T_true.tolist(), seconds=seconds)
+        mocap_T_w_g=T_true.tolist(), seconds=seconds, unreadable_images=list(tally.unreadable))
 
 
 def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, strip: list) -> None:

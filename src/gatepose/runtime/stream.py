@@ -25,7 +25,7 @@ import numpy as np
 
 from gatepose.errors import ConfigError, InputError
 
-__all__ = ["decode_jpeg", "read_image", "Prefetcher", "ImageStream", "REDUCE_FLAGS",
+__all__ = ["decode_jpeg", "read_image", "encoded_image_problem", "Prefetcher", "ImageStream", "REDUCE_FLAGS",
            "auto_reduce"]
 
 # OpenCV decodes a JPEG at 1/2, 1/4, 1/8 size in the DCT domain, ~3x faster than full size.
@@ -59,15 +59,31 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+def encoded_image_problem(data: bytes | np.ndarray) -> str | None:
+    """Why encoded image bytes cannot be decoded whole, before decoding them: "empty", or a
+    JPEG cut off before its end-of-image marker (which libjpeg would half-decode, with
+    a "Premature end of JPEG file" on stderr naming no file); None if they look whole."""
+    buf = memoryview(data).cast("B") if not isinstance(data, np.ndarray) else data.reshape(-1)
+    if len(buf) == 0:
+        return "empty image"
+    if bytes(buf[:2]) == b"\xff\xd8" and b"\xff\xd9" not in bytes(buf[-1024:]):
+        return "truncated JPEG (no end-of-image marker)"
+    return None
+
+
 def decode_jpeg(data: bytes | np.ndarray, reduce: int = 1) -> np.ndarray:
     """Encoded image bytes (JPEG/PNG) -> (H / reduce, W / reduce, 3) uint8 BGR.
 
     ``reduce`` 2/4/8 decodes a JPEG directly at that fraction of its size (see
-    :data:`REDUCE_FLAGS`); detections on it map back with ``scale=reduce``.
+    :data:`REDUCE_FLAGS`); detections on it map back with ``scale=reduce``. InputError if
+    empty, truncated (see :func:`encoded_image_problem`) or not decodable.
     """
     import cv2
 
     buf = np.frombuffer(data, np.uint8) if isinstance(data, (bytes, bytearray, memoryview)) else data
+    problem = encoded_image_problem(buf)
+    if problem is not None:
+        raise InputError(problem)
     img = cv2.imdecode(buf, _flag(reduce))
     if img is None:
         raise InputError("cannot decode image bytes (not a JPEG/PNG?)")
@@ -75,13 +91,18 @@ def decode_jpeg(data: bytes | np.ndarray, reduce: int = 1) -> np.ndarray:
 
 
 def read_image(path: str | Path, reduce: int = 1) -> np.ndarray:
-    """Image file -> (H, W, 3) uint8 BGR (``reduce``: as :func:`decode_jpeg`); InputError if unreadable."""
-    import cv2
-
-    img = cv2.imread(str(path), _flag(reduce))
-    if img is None:
-        raise InputError(f"{path}: cannot read image")
-    return img
+    """Image file -> (H, W, 3) uint8 BGR (``reduce``: as :func:`decode_jpeg`); InputError
+    naming the file if it is missing, empty, truncated or not an image (OpenCV prints nothing)."""
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: image not found") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read image ({e.strerror or e})") from None
+    try:
+        return decode_jpeg(data, reduce)
+    except InputError as e:
+        raise InputError(f"{path}: {e}") from None
 
 
 class Prefetcher(Iterator[tuple[T, R]]):
