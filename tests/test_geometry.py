@@ -61,6 +61,12 @@ def test_axis_angle_matches_opencv(rng):
         np.testing.assert_allclose(r_back.ravel(), cv2.Rodrigues(R_cv)[0].ravel(), atol=1e-8)
 
 
+def test_skew_is_the_cross_product(rng):
+    a, b = rng.normal(size=(5, 2, 3)), rng.normal(size=(5, 2, 3))
+    np.testing.assert_allclose(G.skew(a) @ b[..., None], np.cross(a, b)[..., None], atol=1e-12)
+    np.testing.assert_allclose(G.skew([1.0, 2.0, 3.0]), [[0, -3, 2], [3, 0, -1], [-2, 1, 0]])
+
+
 def test_rpy_matches_scipy_zyx(rng):
     rpy = rng.uniform([-3, -1.5, -3], [3, 1.5, 3], size=(30, 3))
     ref = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()

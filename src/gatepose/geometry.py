@@ -22,6 +22,7 @@ __all__ = [
     "transform_points",
     "quat_wxyz_to_matrix",
     "matrix_to_quat_wxyz",
+    "skew",
     "axis_angle_to_matrix",
     "matrix_to_axis_angle",
     "rpy_to_matrix",
@@ -133,6 +134,16 @@ def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1
     return q.reshape(R.shape[:-2] + (4,))
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (..., 3, 3) of vectors (..., 3): ``skew(a) @ b == cross(a, b)``."""
+    v = np.asarray(v, dtype=float)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
 
 
 def axis_angle_to_matrix(rvec: np.ndarray) -> np.ndarray:

@@ -44,6 +44,7 @@ import numpy as np
 from gatepose.camera import Camera
 from gatepose.containers import Detection
 from gatepose.gate import GateModel
+from gatepose.geometry import axis_angle_to_matrix, skew
 
 __all__ = ["RefineConfig", "RefineResult", "refine_corners", "refine_corners_full",
            "refine_detection", "refine_detections"]
@@ -167,15 +168,6 @@ _SAME_EDGE_PX = 0.5  # px: candidates this close to the innermost edge count as 
 _INTERP = 2  # cv2.INTER_CUBIC: less peak-locking than bilinear
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) cross-product matrices."""
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
-
-
 def _nanmedian(x: np.ndarray, axis: int) -> np.ndarray:
     """Median over ``axis`` ignoring NaN (NaN where all are NaN); np.nanmedian is slow here."""
     x = np.moveaxis(np.asarray(x), axis, -1)
@@ -207,14 +199,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 _I3x4 = np.broadcast_to(np.eye(3), (4, 3, 3))
-
-
-def _exp_so3(w: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(w))
-    S = _skew(w)
-    if th < 1e-12:
-        return np.eye(3) + S
-    return np.eye(3) + np.sin(th) / th * S + (1 - np.cos(th)) / th ** 2 * (S @ S)
 
 
 def _to_gray_or_bgr(image: np.ndarray) -> np.ndarray:
@@ -687,9 +671,9 @@ def _lines_from_pose(K, R, t, ends):
     a, b = A @ K.T, B @ K.T
     l = _cross(a, b)
     # dl = -[b]x K dA + [a]x K dB, dP = [-[P]x, I] delta
-    dA = np.concatenate([-_skew(A), _I3x4], -1)
-    dB = np.concatenate([-_skew(B), _I3x4], -1)
-    J = -_skew(b) @ (K @ dA) + _skew(a) @ (K @ dB)
+    dA = np.concatenate([-skew(A), _I3x4], -1)
+    dB = np.concatenate([-skew(B), _I3x4], -1)
+    J = -skew(b) @ (K @ dA) + skew(a) @ (K @ dB)
     return l, J
 
 
@@ -723,7 +707,7 @@ def _fit_pose(geo: _Geometry, model: _PoseModel, R, t, pts_u, sides, prior_u, pr
         dq[:, 0, 2] = -(q[:, 0] - K[0, 2]) / z[:, 0]
         dq[:, 1, 1] = K[1, 1] / z[:, 0]
         dq[:, 1, 2] = -(q[:, 1] - K[1, 2]) / z[:, 0]
-        dP = np.concatenate([-_skew(Pc), _I3x4], -1)
+        dP = np.concatenate([-skew(Pc), _I3x4], -1)
         Jq = (dq @ dP).reshape(8, 6)
         wq = np.repeat(prior_w, 2) / cfg.prior_sigma_px ** 2
         Hm = J.T @ (w[:, None] * J) + Jq.T @ (wq[:, None] * Jq)
@@ -735,7 +719,7 @@ def _fit_pose(geo: _Geometry, model: _PoseModel, R, t, pts_u, sides, prior_u, pr
             break
         if not np.all(np.isfinite(delta)):
             break
-        dR = _exp_so3(delta[:3])
+        dR = axis_angle_to_matrix(delta[:3])
         R = dR @ R
         t = dR @ t + delta[3:]
         if np.abs(delta).max() < 1e-5:  # rad / m: far below a tenth of a pixel's worth
