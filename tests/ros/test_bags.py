@@ -384,3 +384,37 @@ def test_pose_from_tf_equals_pose_topic_and_wrong_pose_type_fails_early(gate_fli
         bags.process_bag(bag, HashDetector(), tmp_path / "c.mcap", options=bags.BagOptions(pose_topic="/imu"),
                          progress=False)
     assert not (tmp_path / "c.mcap").exists()
+
+
+def test_a_corrupt_image_in_the_bag_is_skipped_and_counted(gate_flight, tmp_path, caplog):
+    """A truncated and a garbage JPEG in a compressed bag: the replay goes on, skips and
+    counts them (one warning each); the other 38 frames are processed."""
+    import shutil
+
+    flight = tmp_path / gate_flight.name
+    shutil.copytree(gate_flight, flight)
+    jpgs = sorted(flight.rglob("frame_*.jpg"))
+    data = jpgs[3].read_bytes()
+    jpgs[3].write_bytes(data[: len(data) // 3])
+    jpgs[7].write_bytes(b"garbage")
+    bag = tmp_path / "b.mcap"
+    bags.export_bag(flight, bag, compressed=True, progress=False)
+    with caplog.at_level("WARNING", logger="gatepose.ros.bags"):
+        pr = bags.process_bag(bag, HashDetector(), tmp_path / "o.mcap", progress=False)
+    assert pr.n_bad_images == 2 and pr.n_images == 38
+    assert pr.to_dict()["n_bad_images"] == 2 and "2 undecodable images skipped" in pr.summary()
+    warned = [r.getMessage() for r in caplog.records if "frame skipped" in r.getMessage()]
+    assert len(warned) == 2 and "truncated JPEG" in warned[0] and "cannot decode" in warned[1]
+
+
+def test_image_from_msg_errors_are_input_errors():
+    class Raw:
+        data, height, width, step, encoding = b"\x00" * 10, 4, 4, 12, "bgr8"
+
+    class Compressed:
+        data, format = b"\xff\xd8\xff\xe0 cut", "jpeg"
+
+    with pytest.raises(InputError, match="too short for 4x4 bgr8"):
+        M.image_from_msg(Raw())
+    with pytest.raises(InputError, match="format 'jpeg'.*truncated JPEG"):
+        M.image_from_msg(Compressed())

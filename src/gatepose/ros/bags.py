@@ -357,12 +357,14 @@ class ProcessBagResult:
     final_map: list = field(default_factory=list)
     topics: dict = field(default_factory=dict)
     seconds: float = 0.0
+    n_bad_images: int = 0  # images that could not be decoded: skipped, one warning each
 
     def to_dict(self) -> dict:
         return {"bag": str(self.bag), "out": str(self.out), "image_topic": self.image_topic,
                 "pose_topic": self.pose_topic, "n_images": self.n_images,
                 "n_detections": self.n_detections, "n_poses_ok": self.n_poses_ok,
                 "n_map_updates": self.n_map_updates, "n_unsynced": self.n_unsynced,
+                "n_bad_images": self.n_bad_images,
                 "final_map": [{"T_w_g": g.T_w_g.tolist(), "hits": g.hits} for g in self.final_map],
                 "topics": dict(self.topics), "seconds": round(self.seconds, 3),
                 "images_per_s": round(self.n_images / self.seconds, 2) if self.seconds > 0 else None}
@@ -372,7 +374,8 @@ class ProcessBagResult:
         lines = [f"{self.out}: {self.n_images} images from {self.image_topic} "
                  f"({fps:.1f} img/s), {self.n_detections} detections, {self.n_poses_ok} PnP poses, "
                  f"{self.n_map_updates} map updates ({self.n_unsynced} images without a state "
-                 f"on {self.pose_topic}), {len(self.final_map)} map gates"]
+                 f"on {self.pose_topic}), {len(self.final_map)} map gates"
+                 + (f"; {self.n_bad_images} undecodable images skipped" if self.n_bad_images else "")]
         for i, g in enumerate(self.final_map):
             x, y, z = g.T_w_g[:3, 3]
             lines.append(f"  gate {i}: ({x:+.2f}, {y:+.2f}, {z:+.2f}) m, {g.hits} hits")
@@ -487,11 +490,12 @@ def process_bag(bag: str | Path, model: Any, out: str | Path, config: Any = None
         mlogic = MapperLogic(config.mapper.make(), src.T_b_c, opt.sync)
         with _atomic_bag(out, "mcap", opt.overwrite) as writer:
             o = _Out(writer, ts)
-            n_img, n_det, n_ok = _replay(reader, ts, o, src, dlogic, mlogic, gate_model, opt,
-                                         _tqdm(src.n_images, f"process {bag.name}", progress))
+            n_img, n_det, n_ok, n_bad = _replay(reader, ts, o, src, dlogic, mlogic, gate_model, opt,
+                                                _tqdm(src.n_images, f"process {bag.name}", progress))
             counts = dict(o.counts)
     return ProcessBagResult(bag, out, src.image_topic, src.pose_topic, n_img, n_det, n_ok, mlogic.n_updates,
-                            mlogic.n_unsynced, mlogic.gates, counts, time.perf_counter() - t_start)
+                            mlogic.n_unsynced, mlogic.gates, counts, time.perf_counter() - t_start,
+                            n_bad_images=n_bad)
 
 
 def _first_msgs(reader: Any, ts: Any, topic: str, n: int = 1) -> list:
@@ -558,8 +562,9 @@ def _copy_connections(writer: Any, ts: Any, o: _Out, src: _BagInputs, opt: BagOp
 
 
 def _replay(reader: Any, ts: Any, o: _Out, src: _BagInputs, dlogic: Any, mlogic: Any, gate_model: Any,
-            opt: BagOptions, bar: Any) -> tuple[int, int, int]:
-    """Write every image's detections and every map update; ``(images, detections, accepted poses)``."""
+            opt: BagOptions, bar: Any) -> tuple[int, int, int, int]:
+    """Write every image's detections and every map update; ``(images, detections, accepted
+    poses, undecodable images)``. An image that cannot be decoded is skipped with a warning."""
     f = M.RosbagsFactory(ts)
     for key in ("detections", "gate_poses", "image_markers", "map", "gate_map", "markers"):
         o.add(TOPICS[key], M.TYPES["pose_array" if key == "map" else key])
@@ -567,7 +572,7 @@ def _replay(reader: Any, ts: Any, o: _Out, src: _BagInputs, dlogic: Any, mlogic:
     wanted = {src.image_topic, src.pose_topic} | set(copy_topics)
     corners_g, W = gate_model.inner_corners(), FRAMES["world"]
     img_t, pose_t = src.image_topic, src.pose_topic
-    n_img = n_det = n_ok = 0
+    n_img = n_det = n_ok = n_bad = 0
 
     def emit(updates: list) -> None:
         for u in updates:
@@ -590,7 +595,14 @@ def _replay(reader: Any, ts: Any, o: _Out, src: _BagInputs, dlogic: Any, mlogic:
             if opt.max_frames is not None and n_img >= opt.max_frames:
                 continue
             stamp = M.stamp_ns(msg.header.stamp) if hasattr(msg, "header") else t_ns
-            frame = dlogic.process(M.image_from_msg(msg), stamp)
+            try:
+                image = M.image_from_msg(msg)
+            except InputError as e:  # one bad frame does not end the replay
+                n_bad += 1
+                log.warning("%s at %d ns: %s; frame skipped", img_t, stamp, e)
+                bar.update(1)
+                continue
+            frame = dlogic.process(image, stamp)
             fid = msg.header.frame_id or FRAMES["camera"]
             o.write(TOPICS["detections"], stamp, M.detection_array_msg(f, stamp, fid, frame.detections, frame.poses))
             o.write(TOPICS["gate_poses"], stamp,
@@ -603,4 +615,4 @@ def _replay(reader: Any, ts: Any, o: _Out, src: _BagInputs, dlogic: Any, mlogic:
         emit(mlogic.flush())
     finally:
         bar.close()
-    return n_img, n_det, n_ok
+    return n_img, n_det, n_ok, n_bad

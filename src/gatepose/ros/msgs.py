@@ -322,6 +322,9 @@ def image_from_msg(msg: Any) -> np.ndarray:
             raise InputError(f"unsupported image encoding '{msg.encoding}' "
                              "(bgr8, rgb8, bgra8, rgba8, mono8)")
         step = int(msg.step) or w * ch
+        if h < 1 or w < 1 or step < w * ch or data.size < h * step:
+            raise InputError(f"image of {data.size} bytes is too short for {w}x{h} {msg.encoding} "
+                             f"(step {step})")
         img = data[: h * step].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
         if enc in ("rgb8",):
             return np.ascontiguousarray(img[..., ::-1])
@@ -330,10 +333,12 @@ def image_from_msg(msg: Any) -> np.ndarray:
         if ch == 1:
             return cv2.cvtColor(img[..., 0], cv2.COLOR_GRAY2BGR)
         return np.ascontiguousarray(img)
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR)
-    if img is None:
-        raise InputError(f"cannot decode compressed image (format '{getattr(msg, 'format', '')}')")
-    return img
+    from gatepose.runtime.stream import decode_jpeg
+
+    try:  # empty, truncated (libjpeg would half-decode it) or not an image: InputError
+        return decode_jpeg(data)
+    except InputError as e:
+        raise InputError(f"cannot decode compressed image (format '{getattr(msg, 'format', '')}'): {e}") from None
 
 
 def camera_info_msg(f: MessageFactory, camera: Any, ns: int, frame_id: str) -> Any:
