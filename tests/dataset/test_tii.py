@@ -254,3 +254,30 @@ def test_empty_csv_is_an_input_error(tmp_path):
     tii.FlightLayout.from_dir(d).csv_cam.write_text("")
     with pytest.raises(InputError, match="cannot parse CSV"):
         tii.read_flight(d)
+
+
+def test_a_header_only_csv_is_one_input_error(tmp_path, capsys):
+    from gatepose.cli.main import main
+
+    d = make_flight_dir(tmp_path, n_frames=5)
+    csv = tii.FlightLayout.from_dir(d).csv_cam
+    csv.write_text(csv.read_text().splitlines()[0] + "\n")
+    with pytest.raises(InputError, match=f"^{csv}: no data rows"):
+        tii.read_flight(d)
+    assert main(["label", "project", str(d), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no data rows" in err
+
+
+def test_a_csv_cut_off_mid_line_is_an_input_error(tmp_path):
+    d = make_flight_dir(tmp_path, n_frames=5)
+    csv = tii.FlightLayout.from_dir(d).csv_cam
+    text = csv.read_text()
+    assert len(tii.read_flight(d)) == 5
+    csv.write_text(text.rstrip("\n"))  # whole last row, only the line end missing: fine
+    assert len(tii.read_flight(d)) == 5
+    last = text.rstrip("\n").rsplit("\n", 1)[1]
+    n_cols = text.split("\n", 1)[0].count(",") + 1
+    csv.write_text(text.rstrip("\n")[: -len(last) // 2])  # the last row cut in the middle
+    with pytest.raises(InputError, match=rf"^{csv}:6: last row cut off \(\d+ of {n_cols} fields"):
+        tii.read_flight(d)

@@ -268,6 +268,21 @@ def _header(path: Path) -> list[str]:
         return []
 
 
+def _check_last_row(csv_path: Path, n_columns: int, n_rows: int) -> None:
+    """InputError when the CSV's last line is cut off (fewer fields than the header and no
+    line end: a copy or a recording that stopped mid-write), instead of a silent NaN row."""
+    with open(csv_path, "rb") as fh:
+        fh.seek(0, 2)
+        fh.seek(max(0, fh.tell() - 65536))
+        tail = fh.read()
+    if not tail or tail.endswith(b"\n"):
+        return
+    n_fields = tail.rsplit(b"\n", 1)[-1].count(b",") + 1
+    if n_fields < n_columns:
+        raise InputError(f"{csv_path}:{n_rows + 1}: last row cut off ({n_fields} of {n_columns} fields, "
+                         "no line end): the file is truncated")
+
+
 def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = True,
                 width: int = 640, height: int = 480) -> Flight:
     """Read a TII flight into a :class:`Flight`.
@@ -284,7 +299,8 @@ def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = 
         ``image_paths`` (N,) (camera CSV only), ``table`` the raw DataFrame.
 
     Raises:
-        InputError: missing file, missing columns (listed by name), non-numeric values.
+        InputError: missing file, missing columns (listed by name), non-numeric values,
+            no data rows.
     """
     import pandas as pd
 
@@ -324,6 +340,9 @@ def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = 
             raise
 
     n = len(table)
+    if n == 0:
+        raise InputError(f"{csv_path}: no data rows (only the header line)")
+    _check_last_row(csv_path, len(table.columns), n)
     ts_raw = num(["timestamp"])[:, 0]
     if not np.all(np.isfinite(ts_raw)):
         row = int(np.argmax(~np.isfinite(ts_raw)))
