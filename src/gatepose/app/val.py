@@ -18,12 +18,19 @@ def validate_model(model: str | Path, data: str | Path, **kwargs):
     from gatepose.evaluation.keypoint_val import validate
 
     if Path(model).suffix.lower() == ".pt" and Path(model).is_file():
+        import importlib.util
+
+        from gatepose.errors import MissingDependencyError
+
+        # ultralytics_val imports torch lazily: look before the first frame, not at it
+        missing = [m for m in ("torch", "ultralytics") if importlib.util.find_spec(m) is None]
         try:
             from gatepose.train import ultralytics_val
         except ImportError as e:
-            from gatepose.errors import MissingDependencyError
-
+            missing = missing or [e.name]
+        if missing:
             raise MissingDependencyError(f"{model}: .pt models need the train extra "
-                                         f"(pip install 'gatepose[train]'; {e.name} is missing)") from None
+                                         f"(pip install 'gatepose[train]'; {', '.join(missing)} missing); "
+                                         "or export it: gatepose export") from None
         kwargs["pt_backend"] = ultralytics_val
     return validate(model, data, **kwargs)
