@@ -3,7 +3,11 @@
 - :mod:`~gatepose.runtime.refine.modes`: ``make_refiner(mode, ...)``, the one place that
   turns a ``--refine`` mode (:data:`REFINE_MODES`) into ``(image, detections) -> detections``.
 - :mod:`~gatepose.runtime.refine.edge`: the edge fit (lines fitted to the gate's inner
-  edges, intersected; ``refine_corners``, ``refine_detection``).
+  edges, intersected; ``refine_corners``, ``refine_detection``), in steps:
+  :mod:`~gatepose.runtime.refine.edge_sampling` (edge points per side),
+  :mod:`~gatepose.runtime.refine.edge_lines` (a robust line per side) and
+  :mod:`~gatepose.runtime.refine.edge_pose` (the gate's pose fitted to the edges);
+  settings in :mod:`~gatepose.runtime.refine.edge_config`.
 - :mod:`~gatepose.runtime.refine.crop`: the learned crop model (``CropRefiner``).
 - :mod:`~gatepose.runtime.refine.complete`: a fourth corner predicted from three (P3P).
 - :mod:`~gatepose.runtime.refine.pose`: the gate pose fitted to the image's edges.
