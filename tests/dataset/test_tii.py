@@ -236,6 +236,12 @@ def _set(col, row, value):
     (_add_marker_only_gate, ["gate9_int_x", "gate9_int_rot[8]"]),
     (_set("gate3_int_rot[2]", 1, "x1"), [":3: field gate3_int_rot[2]: not a number"]),
     (_set("timestamp", 2, np.nan), [":4: field timestamp"]),
+    (_set("drone_x", 3, 1e9), [":5: field drone_x: 1e+09 m is outside any arena"]),
+    (_set("gate2_int_z", 0, -2500.0), [":2: field gate2_int_z: -2500 m"]),
+    (lambda df: df.assign(**{f"drone_rot[{k}]": 0.0 for k in range(9)}),
+     [":2: field drone_rot[0..8]: not a rotation matrix (determinant 0"]),
+    (lambda df: df.assign(**{f"gate1_int_rot[{k}]": 2 * df[f"gate1_int_rot[{k}]"] for k in range(9)}),
+     [":2: field gate1_int_rot[0..8]: not a rotation matrix (determinant 8"]),  # scaled by 2
 ])
 def test_csv_errors(tmp_path, edit, expected):
     d = make_flight_dir(tmp_path, n_frames=5)

@@ -268,6 +268,30 @@ def _header(path: Path) -> list[str]:
         return []
 
 
+#: No arena is larger: a MoCap position beyond this many metres is a unit or export error.
+MAX_ARENA_M = 1000.0
+_DET_TOL = 0.1  # |det R - 1| beyond this is no rotation (MoCap matrices are orthonormal to 1e-12)
+
+
+def _check_pose_rows(csv_path: Path, values: np.ndarray, prefix: str) -> None:
+    """InputError naming line and field for the first finite row (N, 12: x y z, rot[0..8])
+    that is no plausible pose: a position beyond :data:`MAX_ARENA_M` or a rotation matrix
+    whose determinant is not 1 (NaN rows are dropouts and pass)."""
+    finite = np.all(np.isfinite(values), axis=1)
+    far = finite[:, None] & (np.abs(values[:, :3]) > MAX_ARENA_M)
+    if far.any():
+        row, axis = (int(v[0]) for v in np.nonzero(far))
+        raise InputError(f"{csv_path}:{row + 2}: field {prefix}_{'xyz'[axis]}: {values[row, axis]:g} m is "
+                         f"outside any arena (|value| > {MAX_ARENA_M:g} m; positions are in metres)")
+    R = geo.rotation_from_column_major(np.where(finite[:, None], values[:, 3:], 0.0))
+    det = np.linalg.det(R)
+    bad = finite & ~(np.abs(det - 1.0) <= _DET_TOL)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise InputError(f"{csv_path}:{row + 2}: field {prefix}_rot[0..8]: not a rotation matrix "
+                         f"(determinant {det[row]:.3g}, expected 1)")
+
+
 def _check_last_row(csv_path: Path, n_columns: int, n_rows: int) -> None:
     """InputError when the CSV's last line is cut off (fewer fields than the header and no
     line end: a copy or a recording that stopped mid-write), instead of a silent NaN row."""
@@ -349,6 +373,7 @@ def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = 
         raise InputError(f"{csv_path}:{row + 2}: field timestamp: missing or not finite")
     ts = np.round(ts_raw).astype(np.int64)
     drone = num([f"drone_{a}" for a in "xyz"] + [f"drone_rot[{k}]" for k in range(9)])
+    _check_pose_rows(csv_path, drone, "drone")
     T_w_b = geo.se3(geo.rotation_from_column_major(drone[:, 3:]), drone[:, :3])
     finite = np.all(np.isfinite(drone), axis=1)
     T_w_b[~finite] = np.nan
@@ -358,6 +383,7 @@ def read_flight(path: str | Path, csv: str = "cam_ts_sync", read_labels: bool = 
     markers = np.full((n, g, 4, 3), np.nan)
     for k, i in enumerate(gate_ids):
         a = num([f"gate{i}_int_{c}" for c in "xyz"] + [f"gate{i}_int_rot[{j}]" for j in range(9)])
+        _check_pose_rows(csv_path, a, f"gate{i}_int")
         T = geo.se3(geo.rotation_from_column_major(a[:, 3:]), a[:, :3])
         T[~np.all(np.isfinite(a), axis=1)] = np.nan
         T_w_g[:, k] = T
