@@ -127,3 +127,36 @@ def test_cli_json(tiny_sources, tmp_path, capsys):
                str(tmp_path / "o2")])
     assert rc == 3
     assert "nope" in capsys.readouterr().err
+
+
+def _copy_sources(tiny_sources, root):
+    import shutil
+
+    flights, _ = tiny_sources
+    shutil.copytree(flights, root / "autonomous")
+    return root / "autonomous"
+
+
+def test_malformed_labels_are_refused_and_nothing_is_left_behind(tiny_sources, tmp_path):
+    flights = _copy_sources(tiny_sources, tmp_path)
+    lab = sorted((flights / "flight-01a-ellipse" / "labels_flight-01a-ellipse").glob("*.txt"))[2]
+    lab.write_text(lab.read_text() + "0 0.5 0.5 0.1\n")  # a cut-off line
+    out = tmp_path / "ds"
+    with pytest.raises(InputError, match=rf"^{lab}:2: expected 17 fields"):
+        build_dataset([flights], [], ["flight-06a-ellipse"], out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["autonomous"]  # no out, no temp folder
+    lab.write_text(lab.read_text().splitlines()[0] + "\n")
+    assert build_dataset([flights], [], ["flight-06a-ellipse"], out).n_images == {"train": 8, "val": 4}
+
+
+def test_a_failed_rebuild_keeps_the_earlier_build(tiny_sources, tmp_path):
+    flights = _copy_sources(tiny_sources, tmp_path)
+    out = tmp_path / "ds"
+    build_dataset([flights], [], ["flight-06a-ellipse"], out)
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    with pytest.raises(InputError, match="empty split"):  # no val flight: fails after linking train
+        build_dataset([flights], [], [], out)
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["autonomous", "ds"]
+    r = build_dataset([flights], [], ["flight-01a-ellipse"], out)  # the retry is not blocked
+    assert r.n_images == {"train": 4, "val": 8} and (out / "data.yaml").is_file()

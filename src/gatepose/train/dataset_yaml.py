@@ -211,11 +211,8 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
     if len(set(names + [s.name for s in scene_dirs])) != len(names) + len(scene_dirs):
         raise ConfigError("dataset build: two sources share a folder name: "
                           f"{names + [s.name for s in scene_dirs]}")
-    if out.exists() and any(out.iterdir()) and not (out / MARKER).exists():
+    if out.exists() and (not out.is_dir() or any(out.iterdir()) and not (out / MARKER).exists()):
         raise ConfigError(f"{out}: not empty and not an earlier gatepose dataset; pick another --out")
-    for sub in ("images", "labels"):
-        if (out / sub).exists():
-            shutil.rmtree(out / sub)
 
     sources: list[tuple[str, str, Path, Path, int]] = []  # name, split, images, labels, stride
     for f in flight_dirs:
@@ -227,9 +224,34 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
 
     result = DatasetBuildResult(yaml_path=out / "data.yaml", root=out.resolve(),
                                 sigmas=_sigmas(sigmas))
+    # built beside --out and moved into place: a failed build leaves nothing behind and an
+    # earlier build at --out stays as it was
+    tmp = out.parent / f".{out.name}.building-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    try:
+        _fill(tmp, sources, result)
+        write_dataset_yaml(tmp / "data.yaml", dataset_dict(out, result.sigmas))
+        atomic_write_text(tmp / MARKER, json.dumps(result.to_dict(), indent=2))
+        old = out.parent / f".{out.name}.old-{os.getpid()}"
+        if out.exists():
+            os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return result
+
+
+def _fill(root: Path, sources: list, result: DatasetBuildResult) -> None:
+    """Link the images and write the checked labels of ``sources`` under ``root``; counts
+    into ``result``. InputError naming file and line for a malformed label, or an empty split."""
+    from gatepose.dataset.labels import parse_label_line
+
     for split in ("train", "val"):
-        (out / "images" / split).mkdir(parents=True, exist_ok=True)
-        (out / "labels" / split).mkdir(parents=True, exist_ok=True)
+        (root / "images" / split).mkdir(parents=True, exist_ok=True)
+        (root / "labels" / split).mkdir(parents=True, exist_ok=True)
         result.n_images[split] = 0
         result.n_labels[split] = 0
     for name, split, img_dir, lab_dir, step in sources:
@@ -237,12 +259,15 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
         gates = 0
         for img in imgs:
             stem = f"{name}{SEP}{img.stem}"
-            _link(img, out / "images" / split / f"{stem}{img.suffix}")
+            _link(img, root / "images" / split / f"{stem}{img.suffix}")
             lab = lab_dir / f"{img.stem}.txt"
             if lab.is_file():
                 text = lab.read_text()
-                gates += sum(1 for line in text.splitlines() if line.strip())
-                (out / "labels" / split / f"{stem}.txt").write_text(text)
+                for k, line in enumerate(text.splitlines()):
+                    if line.strip():  # what val would find much later
+                        parse_label_line(line, where=f"{lab}:{k + 1}")
+                        gates += 1
+                (root / "labels" / split / f"{stem}.txt").write_text(text)
         result.per_source[name] = {"split": split, "images": len(imgs), "gates": gates,
                                    "dir": str(img_dir.parent.resolve())}
         result.n_images[split] += len(imgs)
@@ -250,6 +275,3 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
     if result.n_images["train"] == 0 or result.n_images["val"] == 0:
         raise InputError(f"dataset build: empty split (images: {result.n_images}); "
                          "check --flights/--scenes/--val")
-    write_dataset_yaml(result.yaml_path, dataset_dict(out, result.sigmas))
-    atomic_write_text(out / MARKER, json.dumps(result.to_dict(), indent=2))
-    return result
