@@ -110,6 +110,29 @@ def _undistorted_corners(coarse: np.ndarray, camera: Camera):
     return coarse_u, in_model
 
 
+def _final_lines(sides, pose_lines) -> tuple[list, np.ndarray]:
+    """(lines, quality (4,)) per side: its own line if good, else the fitted pose's line (a
+    rescue, at half the good sides' mean quality), else None (quality 0)."""
+    final_lines, line_q = [None] * 4, np.zeros(4)
+    for s in range(4):
+        if sides.ok[s]:
+            final_lines[s], line_q[s] = sides.lines[s], sides.quality[s]
+        elif pose_lines is not None:
+            final_lines[s], line_q[s] = pose_lines[s], 0.5 * float(np.mean(sides.quality[sides.ok]))
+    return final_lines, line_q
+
+
+def _T_c_g(pose) -> np.ndarray:
+    """(4, 4) the fitted pose (R, t) of the local fitting frame as gate -> camera; NaN when None."""
+    if pose is None:
+        return np.full((4, 4), np.nan)
+    R, t = pose
+    T_c_g = np.eye(4)
+    T_c_g[:3, :3] = R @ R_G_L.T
+    T_c_g[:3, 3] = t
+    return T_c_g
+
+
 def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel | None = None,
                         config: RefineConfig | None = None) -> RefineResult:
     """Refine one gate's corners and return the diagnostics (:class:`RefineResult`).
@@ -147,13 +170,7 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
         pose = init_pose(geo, model, start_u) or init_pose(geo, model, coarse_u)
     pose, pose_lines, sides = fit_gate_pose(geo, model, pose, sides, samples, coarse_u, in_model, cfg)
 
-    # Per side: own line if good, else the fitted pose's line (rescue), else none.
-    final_lines, line_q = [None] * 4, np.zeros(4)
-    for s in range(4):
-        if sides.ok[s]:
-            final_lines[s], line_q[s] = sides.lines[s], sides.quality[s]
-        elif pose_lines is not None:
-            final_lines[s], line_q[s] = pose_lines[s], 0.5 * float(np.mean(sides.quality[sides.ok]))
+    final_lines, line_q = _final_lines(sides, pose_lines)
     delta = depth_correction(geo, model, pose, pose_lines)
 
     bound = min(cfg.max_shift_px, max(2.0, cfg.max_shift_frac * float(side_px.min())))
@@ -191,15 +208,9 @@ def refine_corners_full(image, corners_px, camera: Camera, gate_model: GateModel
         refined[k] = True
         quality[k] = float(np.clip(min(line_q[s_in], line_q[s_out]) * min(1.0, sup / 0.8), 0.0, 1.0))
         reasons.append("")
-    T_c_g = np.full((4, 4), np.nan)
-    if pose is not None:
-        R, t = pose
-        T_c_g = np.eye(4)
-        T_c_g[:3, :3] = R @ R_G_L.T
-        T_c_g[:3, 3] = t
     edge_px = [samples[s].points[sides.inliers[s]] if sides.inliers[s] is not None and len(sides.inliers[s])
                else np.zeros((0, 2)) for s in range(4)]
-    return RefineResult(out, quality, refined, sides.ok.copy(), sides.quality, T_c_g, edge_px, tuple(reasons))
+    return RefineResult(out, quality, refined, sides.ok.copy(), sides.quality, _T_c_g(pose), edge_px, tuple(reasons))
 
 
 def refine_corners(image, corners_px, camera: Camera, gate_model: GateModel | None = None,
