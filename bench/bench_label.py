@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         d = make_flight_dir(tmp, n_frames=args.frames, n_gates=args.gates)
         for _ in range(max(1, args.repeat // 2)):
             t, c = time.perf_counter(), time.process_time()
-            res = label_flight(d)
+            res = label_flight(d, overwrite=True)  # the repeats replace their own labels
             job_s.append(time.perf_counter() - t)
             job_cpu.append(time.process_time() - c)
     try:

@@ -95,3 +95,24 @@ def test_label_model_hook(monkeypatch):
     assert len(calls) == 1
     args = parser.parse_args(["label", "assist"])
     assert args.command == "label"
+
+
+def test_label_project_never_overwrites_the_flights_labels_silently(tmp_path, capsys):
+    """A flight that has labels (a simulated flight's truth): without --out, refused with
+    the flags to pass; --overwrite replaces all of them, the dropout frames' included."""
+    d = make_flight_dir(tmp_path, n_frames=20, with_images=True, with_labels=True, nan_rows=[3])
+    lab = FlightLayout.from_dir(d).labels_dir
+    for t in lab.glob("*.txt"):
+        t.write_text("truth\n")
+    (lab / "frame_000003.txt").write_text("truth\n")  # an old label of a frame now a dropout
+    before = {t.name: t.read_text() for t in lab.glob("*.txt")}
+    assert main(["label", "project", str(d)]) == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err and "--overwrite" in err and str(lab) in err
+    assert {t.name: t.read_text() for t in lab.glob("*.txt")} == before  # untouched
+    assert main(["label", "project", str(d), "--out", str(tmp_path / "mine")]) == 0
+    assert {t.name: t.read_text() for t in lab.glob("*.txt")} == before
+    assert main(["label", "project", str(d), "--overwrite", "--json"]) == 0
+    after = sorted(lab.glob("*.txt"))
+    assert len(after) == 19 and "frame_000003.txt" not in {t.name for t in after}  # one source
+    assert all(t.read_text() != "truth\n" for t in after)

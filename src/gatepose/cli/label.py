@@ -42,7 +42,7 @@ def _project(args) -> int:
         extrinsics_path=args.extrinsics, extrinsics_key=args.extrinsics_key,
         time_offset_s=args.time_offset_ms / 1000.0, gate_source=args.gate_source,
         min_corners_in_image=args.min_corners, write_coco=not args.no_coco, coco_path=args.coco,
-        corner_order=args.corner_order)
+        corner_order=args.corner_order, overwrite=args.overwrite)
     emit(result, args)
     return 0
 
@@ -63,7 +63,10 @@ def register(subparsers) -> None:
                     "dropouts are counted and skipped.")
     q.add_argument("flight_dir", metavar="FLIGHT_DIR", help="a TII flight folder (e.g. .../flight-06a-ellipse)")
     q.add_argument("--out", metavar="DIR", default=None,
-                   help="folder for the TXT labels (default: FLIGHT_DIR/labels_<flight>)")
+                   help="folder for the TXT labels (default: FLIGHT_DIR/labels_<flight>, if it holds none yet)")
+    q.add_argument("--overwrite", action="store_true",
+                   help="without --out: replace the labels already in FLIGHT_DIR/labels_<flight> "
+                        "(all of them, dropout frames included)")
     q.add_argument("--coco", metavar="FILE", default=None,
                    help="COCO keypoints JSON path (default: next to the labels folder)")
     q.add_argument("--no-coco", action="store_true", help="do not write the COCO JSON")

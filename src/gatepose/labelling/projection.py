@@ -504,7 +504,7 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
                  extrinsics_path: str | Path | None = None, extrinsics_key: str | None = None,
                  time_offset_s: float = 0.0, gate_source: str = "rigid-body", min_corners_in_image: int = 1,
                  coco_path: str | Path | None = None, write_coco: bool = True,
-                 csv: str = "cam_ts_sync", corner_order: str = "image") -> LabelResult:
+                 csv: str = "cam_ts_sync", corner_order: str = "image", overwrite: bool = False) -> LabelResult:
     """Label a flight folder: one YOLO-pose TXT per valid frame plus a COCO keypoints JSON.
 
     Args:
@@ -517,6 +517,10 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
         gate_model, time_offset_s, gate_source, min_corners_in_image, corner_order: see
             :func:`project_flight`.
         coco_path: the COCO JSON (default ``<out_dir>/../<flight>_coco_keypoints.json``).
+        overwrite: without ``out_dir``, the flight's own ``labels_<flight>/`` is replaced only
+            with this (ConfigError otherwise: they may be the only truth labels); the TXTs of
+            frames this run does not label (dropouts) are removed, so one folder holds one
+            label source.
 
     Frames with a MoCap dropout (or outside the pose range with a time offset) and rows
     without an image get no TXT (counted); a valid frame with no gate gets an empty TXT.
@@ -532,6 +536,13 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
     if not flight_dir.is_dir():
         raise InputError(f"{flight_dir}: not a flight folder")
     flight = read_flight(flight_dir, csv=csv, read_labels=False)
+    layout = FlightLayout.from_dir(flight_dir)
+    if out_dir is None and not overwrite and layout.labels_dir.is_dir():
+        n_old = sum(1 for _ in layout.labels_dir.glob("*.txt"))
+        if n_old:
+            raise ConfigError(f"{layout.labels_dir}: holds {n_old} labels already (the flight's own; "
+                              "they may be its truth); pass --out DIR to write elsewhere, or "
+                              "--overwrite to replace them all")
     cam = _camera_from(camera, flight.name)
     key = None
     if T_b_c is None:
@@ -541,20 +552,25 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
     proj = project_flight(flight, cam, T_b_c, gate_model, time_offset_s=time_offset_s, gate_source=gate_source,
                           min_corners_in_image=min_corners_in_image, corner_order=corner_order)
     tp = time.perf_counter() - tp
-    layout = FlightLayout.from_dir(flight_dir)
     out = Path(out_dir) if out_dir is not None else layout.labels_dir
     out.mkdir(parents=True, exist_ok=True)
     has_img = np.array([p is not None for p in flight.image_paths] if flight.image_paths else [False] * len(flight))
     write = proj.frame_ok & has_img
     images, per_image = [], []
+    written: set[str] = set()
     cam_dir_name = layout.camera_dir.name
     out_s = os.fspath(out)  # plain strings in the per-frame loop (pathlib costs ~0.1 ms a call)
     for i in tqdm(np.flatnonzero(write), desc=f"label {flight.name}", unit="frame", disable=None, leave=False):
         name = flight.image_paths[i].name
         text = "".join(format_label_line(lb, cam.width, cam.height) + "\n" for lb in proj.labels[i])
         atomic_write_text(os.path.join(out_s, name.rsplit(".", 1)[0] + ".txt"), text)
+        written.add(name.rsplit(".", 1)[0] + ".txt")
         images.append({"id": int(i) + 1, "file_name": f"{cam_dir_name}/{name}"})
         per_image.append(proj.labels[i])
+    if overwrite and out_dir is None:  # no label of an earlier source survives beside the new ones
+        for old in out.glob("*.txt"):
+            if old.name not in written:
+                old.unlink()
     cpath = None
     if write_coco:
         cpath = Path(coco_path) if coco_path is not None else out.parent / f"{flight.name}_coco_keypoints.json"
