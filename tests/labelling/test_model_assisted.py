@@ -166,6 +166,11 @@ def test_resumable_review_folder(tmp_path, scene):
     assert (out / "labels" / "f1.txt").is_file()
     assert (out / "annotations.coco.json").read_text() == coco1  # exports rebuilt identically
     assert again.review == first.review
+    # a run that writes nothing says why (it used to print "0 written, 3 kept" and no more)
+    kept = [n for n in again.notes if "kept" in n]
+    assert not any("kept" in n for n in first.notes) and len(kept) == 1
+    assert f"3 images kept: already labelled in {out}" in kept[0] and "--overwrite" in kept[0]
+    assert "note: 3 images kept" in again.summary()
     other = label_with_model(src, out, detector=det, config=ModelLabelConfig(refine="none", kpt_conf=0.1))
     assert other.n_stale == 3 and any("--overwrite" in n for n in other.notes)
     over = label_with_model(src, out, detector=det, config=ModelLabelConfig(refine="none", overwrite=True))

@@ -633,6 +633,10 @@ def label_with_model(src: str | Path, out_dir: str | Path, model: str | Path | N
     if res.n_stale:
         res.notes.append(f"{res.n_stale} images kept from a run with other settings (model, thresholds or "
                          "refinement); pass --overwrite to label them again")
+    if res.n_skipped > res.n_stale:  # say why nothing (or less) was written: a resumed run
+        res.notes.append(f"{res.n_skipped - res.n_stale} images kept: already labelled in {out} by an "
+                         "earlier run with the same settings (resumed); pass --overwrite to label them "
+                         "again, or --out for a new review folder")
     res.n_gates = len(records)
     rows = review_rows(records, cfg.review)
     res.n_doubtful = sum(r.doubt >= cfg.review.doubt_threshold for r in rows)
