@@ -2,23 +2,44 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+DEMO_STAMP := $(VENV)/.installed-demo
 STAMP := $(VENV)/.installed
+# No NVIDIA driver: take torch's CPU wheels (the default PyPI ones carry ~3 GB of CUDA
+# libraries a CPU-only machine never loads). torch==X matches X+cpu (PEP 440 local versions).
+TORCH_INDEX := $(if $(shell command -v nvidia-smi 2>/dev/null),,--extra-index-url https://download.pytorch.org/whl/cpu)
+say = @echo "[gatepose] $(1)"
 
 .PHONY: demo test install bench clean
 
-$(STAMP): pyproject.toml
+$(BIN)/python:
+	$(call say,creating the virtual environment $(VENV))
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip wheel setuptools
-	$(BIN)/pip install -q -e ".[all]"
+
+# The demo needs the runtime (numpy, OpenCV, ONNX Runtime) and the synth extra (moderngl,
+# scikit-image, dask) only: about 750 MB installed, no torch (the train extra is 2-6 GB).
+$(DEMO_STAMP): pyproject.toml | $(BIN)/python
+	$(call say,installing gatepose + the synth extra for the demo (numpy/scipy/pandas, OpenCV, ONNX Runtime, moderngl; about 750 MB))
+	$(BIN)/pip install -q -e ".[synth]"
+	touch $(DEMO_STAMP)
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(call say,installing every extra for the tests: torch + Ultralytics (the train extra; the largest step$(if $(TORCH_INDEX),$(comma) CPU wheels,)) then OpenVINO$(comma) rosbags$(comma) pycocotools)
+	$(BIN)/pip install -q $(TORCH_INDEX) -e ".[all]"
 	# Ultralytics pulls opencv-python beside opencv-python-headless; both ship cv2.
 	# Keep only the headless build so the two never shadow each other.
+	$(call say,keeping only opencv-python-headless (Ultralytics pulls the GUI build too))
 	$(BIN)/pip uninstall -q -y opencv-python || true
 	$(BIN)/pip install -q --force-reinstall --no-deps "opencv-python-headless>=4.9"
 	touch $(STAMP)
 
+comma := ,
+
 install: $(STAMP)
 
-demo: $(STAMP)
+# a full install (make install / make test) serves the demo as well
+demo: $(if $(wildcard $(STAMP)),$(STAMP),$(DEMO_STAMP))
+	$(call say,running the demo: a simulated flight -> detector -> PnP -> map -> report)
 	$(BIN)/gatepose demo
 
 test: $(STAMP)
