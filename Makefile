@@ -4,9 +4,6 @@ VENV := .venv
 BIN := $(VENV)/bin
 DEMO_STAMP := $(VENV)/.installed-demo
 STAMP := $(VENV)/.installed
-# No NVIDIA driver: take torch's CPU wheels (the default PyPI ones carry ~3 GB of CUDA
-# libraries a CPU-only machine never loads). torch==X matches X+cpu (PEP 440 local versions).
-TORCH_INDEX := $(if $(shell command -v nvidia-smi 2>/dev/null),,--extra-index-url https://download.pytorch.org/whl/cpu)
 say = @echo "[gatepose] $(1)"
 
 .PHONY: demo test install bench clean
@@ -24,8 +21,10 @@ $(DEMO_STAMP): pyproject.toml | $(BIN)/python
 	touch $(DEMO_STAMP)
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(call say,installing every extra for the tests: torch + Ultralytics (the train extra; the largest step$(if $(TORCH_INDEX),$(comma) CPU wheels,)) then OpenVINO$(comma) rosbags$(comma) pycocotools)
-	$(BIN)/pip install -q $(TORCH_INDEX) -e ".[all]"
+	$(call say,installing every extra for the tests: torch + Ultralytics (the train extra; the largest step)$(comma) OpenVINO$(comma) rosbags$(comma) pycocotools)
+	# torch comes from the index pip is configured with (here a local wheel); no extra
+	# index: download.pytorch.org is not reachable from every machine this runs on.
+	$(BIN)/pip install -q -e ".[all]"
 	# Ultralytics pulls opencv-python beside opencv-python-headless; both ship cv2.
 	# Keep only the headless build so the two never shadow each other.
 	$(call say,keeping only opencv-python-headless (Ultralytics pulls the GUI build too))

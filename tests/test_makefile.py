@@ -33,12 +33,9 @@ def test_demo_on_a_fresh_clone_installs_runtime_and_synth_only(tmp_path):
     assert any("750 MB" in ln for ln in says) and lines[-1].endswith("bin/gatepose demo")
 
 
-def test_test_target_installs_everything_with_cpu_torch_without_a_gpu(tmp_path):
-    # a PATH without nvidia-smi (and with make's own tools): torch from the CPU index
-    path = str(Path(shutil.which("make")).parent) + ":/usr/bin:/bin"
-    if shutil.which("nvidia-smi", path=path):
-        pytest.skip("nvidia-smi on the system PATH")
-    lines = _dry("test", tmp_path / "venv", path)
+def test_test_target_installs_everything_from_the_configured_index(tmp_path):
+    # no extra index: the machines this runs on reach the package registries only
+    lines = _dry("test", tmp_path / "venv")
     full = [ln for ln in lines if '".[all]"' in ln]
-    assert len(full) == 1 and "--extra-index-url https://download.pytorch.org/whl/cpu" in full[0]
+    assert len(full) == 1 and "--extra-index-url" not in full[0] and "--index-url" not in full[0]
     assert any("[gatepose]" in ln and "torch" in ln for ln in lines)
