@@ -244,9 +244,14 @@ def test_cli_scenes_json_and_user_errors(tmp_path, capsys):
     assert "1 already done" in capsys.readouterr().out
     for bad in (["--n", "-1"], ["--n", "1", "--workers", "0"], ["--n", "1", "--physical-blur", "2"],
                 ["--n", "1", "--camera", "nope"]):
-        assert main(["synth", "scenes", "--out", str(tmp_path / "d")] + bad) == 3
+        try:  # a bad value is refused by argparse (SystemExit) or by the library (return code)
+            rc = main(["synth", "scenes", "--out", str(tmp_path / "d")] + bad)
+        except SystemExit as e:
+            rc = e.code
+        assert rc == 3
         err = capsys.readouterr().err
-        assert err.startswith("gatepose synth: error:") and err.count("\n") == 1
+        lines = [ln for ln in err.strip().splitlines() if not ln.startswith(("usage:", " "))]
+        assert len(lines) == 1 and lines[0].startswith("gatepose synth") and "error:" in lines[0], err
 
 
 def test_subframes_follow_the_image_travel():
