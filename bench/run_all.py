@@ -22,6 +22,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARK_DATA = ROOT / "data" / "benchmark"
+#: The shared real images (never in the repository: see their README).
+REAL_CSV = ROOT.parent / "shared" / "data" / "real" / "washington-ob-race" / "corners.csv"
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,8 @@ class Bench:
     quick: tuple[str, ...] = ()      # arguments for the quick run
     full: tuple[str, ...] = ()       # arguments for --full (the script's defaults otherwise)
     needs_benchmark: bool = False    # needs the TII flights under data/benchmark
+    needs_real: bool = False         # needs the shared real images (REAL_CSV)
+    full_only: bool = False          # too long for the quick run (tens of CPU minutes)
 
 
 BENCHES = (
@@ -46,6 +50,9 @@ BENCHES = (
                  "--msaa", "4")),
     Bench("synth-flight", "bench_synth_flight.py",
           quick=("--seconds", "0.1", "--workers", "1", "--trajectories", "ellipse")),
+    Bench("finetune", "bench_finetune.py", full=("--src", str(REAL_CSV), "--plot",
+                                                 str(ROOT / "runs" / "bench" / "finetune-curve.png")),
+          needs_real=True, full_only=True),
 )
 
 
@@ -53,6 +60,10 @@ def run(bench: Bench, full: bool) -> tuple[str, float]:
     """Run one benchmark; returns (status, seconds)."""
     if bench.needs_benchmark and not BENCHMARK_DATA.is_dir():
         return f"skipped: {BENCHMARK_DATA} not found", 0.0
+    if bench.needs_real and not REAL_CSV.is_file():
+        return f"skipped: {REAL_CSV} not found", 0.0
+    if bench.full_only and not full:
+        return "skipped: --full only (tens of CPU minutes)", 0.0
     cmd = [sys.executable, str(ROOT / "bench" / bench.script), *(bench.full if full else bench.quick)]
     print(f"== {bench.name}: {' '.join(cmd[1:])}", flush=True)
     t0 = time.perf_counter()
