@@ -8,8 +8,10 @@ embedded) to an MCAP file. ``gatepose bag info BAG``: the topics of a bag.
 
 from __future__ import annotations
 
+import math
+
 from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
-from gatepose.errors import InputError
+from gatepose.errors import ConfigError, InputError
 
 
 def _camera(arg):
@@ -42,6 +44,8 @@ def _process(args) -> int:
     from gatepose.atomic import ensure_writable_parent
     from gatepose.ros.bags import BagOptions, process_bag
 
+    if args.gate_side is not None and not (math.isfinite(args.gate_side) and args.gate_side > 0):
+        raise ConfigError(f"--gate-side must be a positive number of metres, got {args.gate_side}")
     ensure_writable_parent(args.out)
     from gatepose.ros.logic import SyncConfig
 
