@@ -6,7 +6,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, input_size, int_at_least, pipeline_config
+from gatepose.errors import InputError
 
 
 def _export_missing(args) -> str | None:
@@ -30,6 +33,9 @@ def _export_missing(args) -> str | None:
 def _speed(args) -> int:
     from gatepose.evaluation.speed import SpeedConfig, run_speed_benchmark
 
+    for model in args.model or ():
+        if not Path(model).is_file():
+            raise InputError(f"{model}: model file not found (--model)")
     pipe = pipeline_config(args)
     config = SpeedConfig(frames=args.max_frames, warmup=args.warmup, threads=pipe.detector.threads,
                          precision=args.precision, mapper=pipe.mapper.kind, refine=pipe.refine.mode,
