@@ -75,11 +75,11 @@ def _plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    for fold in sorted({r["fold"] for r in rows}):
+    val_name = {r["fold"]: r["val_name"] for r in rows}
+    for fold in sorted(val_name):
         for mode, style in (("crop", "-o"), ("none", "--s")):
             pts = sorted((r["n_train"], 100 * r["val"][mode]["pose_map50_95"]) for r in rows if r["fold"] == fold)
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], style,
-                    label=f"val {rows[[r['fold'] for r in rows].index(fold)]['val_name']}, refine {mode}")
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], style, label=f"val {val_name[fold]}, refine {mode}")
     ax.set_xlabel("labelled training images (0 = shipped model)")
     ax.set_ylabel("pose mAP50-95 @ sigma 0.025")
     ax.grid(alpha=0.3)

@@ -11,7 +11,8 @@ import pytest
 from gatepose.containers import GateLabel
 from gatepose.dataset.labels import write_labels
 from gatepose.errors import InputError
-from gatepose.evaluation.label_diff import compare_labels, match_gates
+from gatepose.boxes import match_boxes as match_gates
+from gatepose.evaluation.label_diff import compare_labels
 
 W, H = 200, 100
 

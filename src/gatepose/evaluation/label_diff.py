@@ -24,7 +24,7 @@ import numpy as np
 
 from gatepose.errors import InputError
 
-__all__ = ["LabelDiff", "compare_labels", "match_gates"]
+__all__ = ["LabelDiff", "compare_labels"]
 
 
 @dataclass
@@ -60,18 +60,13 @@ class LabelDiff:
         return s
 
 
-def match_gates(machine_xyxy: np.ndarray, truth_xyxy: np.ndarray, min_iou: float = 0.5) -> np.ndarray:
-    """(M,) truth index per machine gate (-1: none): :func:`gatepose.boxes.match_boxes`."""
-    from gatepose.boxes import match_boxes
-
-    return match_boxes(machine_xyxy, truth_xyxy, min_iou)
-
-
 def _image_diff(machine: list, truth: list, tol_px: float, min_iou: float):
     """(ok, fix, add, delete, corners to move, corner errors, wrong flags per machine gate)."""
     mb = np.array([g.box_xyxy for g in machine], float).reshape(-1, 4)
     tb = np.array([g.box_xyxy for g in truth], float).reshape(-1, 4)
-    match = match_gates(mb, tb, min_iou)
+    from gatepose.boxes import match_boxes
+
+    match = match_boxes(mb, tb, min_iou)
     ok = fix = move = 0
     errors: list[float] = []
     wrong = np.ones(len(machine), bool)

@@ -352,21 +352,12 @@ class ModelReviewResult:
 
 
 def pinhole_camera(width: int, height: int):
-    """An ideal pinhole :class:`gatepose.camera.Camera` of a ``width`` x ``height`` image.
-
-    For images without a calibration: focal = W px, principal point at the image centre
-    ((W - 1) / 2, (H - 1) / 2: OpenCV pixel centres), no distortion, the same camera as
-    ``Camera.pixel`` where that exists (so ``val`` and ``label model`` refine alike).
-    Without distortion the edge fit works in pixels; a pose from it is not metric, so
-    nothing runs PnP with it.
-    """
+    """:meth:`gatepose.camera.Camera.pixel` (the same camera ``val`` uses, so both refine
+    alike): an ideal pinhole of a ``width`` x ``height`` image for images without a
+    calibration; a pose from it is not metric, so nothing runs PnP with it."""
     from gatepose.camera import Camera
 
-    if hasattr(Camera, "pixel"):
-        return Camera.pixel(int(width), int(height))
-    w, h = int(width), int(height)
-    K = np.array([[float(w), 0.0, (w - 1) / 2.0], [0.0, float(w), (h - 1) / 2.0], [0.0, 0.0, 1.0]])
-    return Camera(K, np.zeros(5), w, h, name="pixel")
+    return Camera.pixel(width, height)
 
 
 def _is_hidden(rel: Path) -> bool:

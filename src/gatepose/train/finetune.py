@@ -229,27 +229,21 @@ def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = 
     _check_same_run(out, cfg, data)
     from tqdm import tqdm
 
-    bar = tqdm(total=4, desc="finetune", unit="step", disable=not progress or None)
-    det_pt = _step(out, "detector", lambda: _train_detector(cfg, data, out, weights, n_train))
-    bar.update()
-    detector = out / "detector.onnx"
-    _step(out, "export", lambda: _export(det_pt["best"], cfg.imgsz, detector))
-    bar.update()
-    crop_path = out / "crop.onnx"
-    crop = _step(out, "crop", lambda: _train_crop(cfg, data, crop_path, crop_init, detector, progress))
-    bar.update()
+    detector, crop_path = out / "detector.onnx", out / "crop.onnx"
     scored = bool(n_val and score is not None)
-    val = _step(out, "val", lambda: score(detector, crop_path, data)) if scored else {}
-    bar.update()
-    bar.close()
-    val.pop("seconds", None)
-    total = sum(float(s.get("seconds", 0.0)) for s in (det_pt, crop)) + float(
-        json.loads((out / "steps" / "export.json").read_text()).get("seconds", 0.0))
+    plan = {"detector": lambda: _train_detector(cfg, data, out, weights, n_train),
+            "export": lambda: _export(steps["detector"]["best"], cfg.imgsz, detector),
+            "crop": lambda: _train_crop(cfg, data, crop_path, crop_init, detector, progress)}
     if scored:
-        total += float(json.loads((out / "steps" / "val.json").read_text()).get("seconds", 0.0))
+        plan["val"] = lambda: score(detector, crop_path, data)
+    steps: dict = {}
+    for name, fn in tqdm(plan.items(), desc="finetune", unit="step", disable=not progress or None):
+        steps[name] = _step(out, name, fn)
+    val = {k: v for k, v in steps.get("val", {}).items() if k != "seconds"}
     res = FinetuneResult(out_dir=str(out), detector=str(detector), crop_model=str(crop_path),
-                         n_train_images=n_train, n_val_images=n_val, stages=det_pt["stages"], crop=crop,
-                         val=val, seconds=total, config=_jsonable_config(cfg))
+                         n_train_images=n_train, n_val_images=n_val, stages=steps["detector"]["stages"],
+                         crop=steps["crop"], val=val, seconds=sum(float(st["seconds"]) for st in steps.values()),
+                         config=_jsonable_config(cfg))
     atomic_write_text(out / "finetune.json", json.dumps(res.to_dict(), indent=2, default=str) + "\n")
     return res
 
@@ -284,24 +278,17 @@ def _train_detector(cfg: FinetuneConfig, data: Path, out: Path, weights: Path, n
 
     curriculum = _curriculum(cfg, n_train)
     res = train_curriculum(curriculum, data=data, weights=weights, out_dir=out / "detector-train",
-                           device="cpu" if _cpu_only() else None,
                            callbacks=_deadline_callback(cfg, curriculum))
     # the last epoch's weights: no model selection on the val split
     last = res.stages[-1].last if res.stages[-1].last.is_file() else res.best
     return {"best": str(last), "stages": [s.to_dict() for s in res.stages]}
 
 
-def _cpu_only() -> bool:
-    import torch
-
-    return not torch.cuda.is_available()
-
-
 def _export(weights: str, imgsz: int, target: Path) -> dict:
     from gatepose.train.export import export_model
 
     r = export_model(weights, imgsz=imgsz, format="onnx", out=target)
-    return {"model": str(r.model_path) if hasattr(r, "model_path") else str(target)}
+    return {"model": str(r.model_path)}
 
 
 def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None, detector: Path,
