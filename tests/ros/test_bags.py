@@ -133,7 +133,8 @@ def test_export_then_process_equals_direct_pipeline_tiny_model(gate_flight, tmp_
     bag = tmp_path / "flight.mcap"
     bags.export_bag(gate_flight, bag, progress=False)
     out = tmp_path / "processed.mcap"
-    pr = bags.process_bag(bag, TINY_ONNX, out, load_pipeline_config(**{"detector.conf": 0.1}), progress=False)
+    pr = bags.process_bag(bag, TINY_ONNX, out, load_pipeline_config("thesis", **{"detector.conf": 0.1}),
+                          progress=False)
     detector = GateDetector(TINY_ONNX, conf=0.1)
     flight, results, final_map = _direct(gate_flight, detector)
     n = _compare(out, flight, results, final_map)
@@ -190,7 +191,7 @@ def test_dropout_rows_have_no_drone_pose(tmp_path):
     tf = [m for _, _, m in bags.read_bag_messages(bag, [bags.TOPICS["tf"]])]
     assert [len(m.transforms) for m in tf] == [2, 2, 2, 1, 2, 2, 2, 2]
     out = tmp_path / "o.mcap"
-    pr = bags.process_bag(bag, HashDetector(), out, progress=False, options=bags.BagOptions(
+    pr = bags.process_bag(bag, HashDetector(), out, _config(), progress=False, options=bags.BagOptions(
         sync=__import__("gatepose.ros.logic", fromlist=["SyncConfig"]).SyncConfig(mode="nearest", tolerance_s=0.001)))
     assert pr.n_images == 8 and pr.n_unsynced == 1 and pr.n_map_updates == 7
     # reference: the direct pipeline leaving out the dropout row, as `gatepose map` does
@@ -337,7 +338,7 @@ def test_500hz_state_stream_is_interpolated_to_the_images(tmp_path):
     stamps = [t for _, t, _ in bags.read_bag_messages(bag)]
     assert stamps == sorted(stamps)
     out = tmp_path / "o.mcap"
-    pr = bags.process_bag(bag, HashDetector(), out, progress=False)
+    pr = bags.process_bag(bag, HashDetector(), out, _config(), progress=False)
     assert pr.n_map_updates == 40 and pr.n_unsynced == 0
     _, results, final_map = _direct(fd, HashDetector())
     assert pr.n_detections == sum(len(r.detections) for r in results) > 10

@@ -190,7 +190,7 @@ def test_nodes_wiring_with_fake_ros(fake_ros, monkeypatch):
     monkeypatch.setattr(DetectorLogic, "from_model",
                         classmethod(lambda cls, model, camera, **kw: cls(Proj(), camera, **{
                             k: v for k, v in kw.items() if k in ("gate_model", "refine", "kpt_conf")})))
-    dnode = FakeNode({"model": "any.onnx"})
+    dnode = FakeNode({"model": "any.onnx", "refine": "none"})  # the thesis pipeline, as the reference
     det = nodes.DetectorNode(dnode)
     assert dnode.subs["/camera/image_raw"][2]["depth"] == 1
     assert dnode.subs["/camera/image_raw"][2]["reliability"] == "BEST_EFFORT"
@@ -208,7 +208,7 @@ def test_nodes_wiring_with_fake_ros(fake_ros, monkeypatch):
     det.on_image(M.image_msg(f, np.zeros((240, 320, 3), np.uint8), 1, "camera"))  # wrong size
     assert dnode.logger.lines[-1][0] == "error" and len(dnode.pubs["/gatepose/detections"][2]) == 1
 
-    mnode = FakeNode({"extrinsics_key": "lemniscate"})
+    mnode = FakeNode({"extrinsics_key": "lemniscate", "mapper": "paper"})
     mp = nodes.MapperNode(mnode)
     assert "/gatepose/gate_map" not in mnode.pubs  # GateMap "not built": skipped
     assert mnode.pubs["/gatepose/map"][1]["durability"] == "TRANSIENT_LOCAL"

@@ -4,6 +4,7 @@ the CLI's shared flag group building the same config as the YAML, FramePipeline.
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -43,7 +44,21 @@ def test_defaults_are_the_documented_ones():
     cfg = PipelineConfig()
     d = cfg.detector
     assert (d.conf, d.iou, d.kpt_conf, d.imgsz, d.backend, d.threads) == (0.25, 0.7, 0.5, None, None, 2)
-    assert (cfg.refine.mode, cfg.refine.crop_model, cfg.mapper.kind) == ("none", None, "paper")
+    # the best measured path by default; the thesis' pipeline is the named preset
+    assert (cfg.refine.mode, cfg.refine.crop_model, cfg.mapper.kind) == ("crop", None, "track")
+
+
+def test_thesis_preset_is_the_paper_mapper_without_refinement(tmp_path):
+    from gatepose.runtime.config import PRESETS, preset_path
+
+    assert "thesis" in PRESETS and preset_path("thesis").is_file()
+    cfg = load_pipeline_config("thesis")
+    assert (cfg.refine.mode, cfg.mapper.kind) == ("none", "paper")
+    assert cfg.detector == PipelineConfig().detector and cfg.mapper.paper == PipelineConfig().mapper.paper
+    args = _parse(["-c", "thesis", "--conf", "0.3"])
+    assert pipeline_config(args) == replace(cfg, detector=replace(cfg.detector, conf=0.3))
+    with pytest.raises(ConfigError, match="not found"):  # a name that is no preset is a file path
+        load_pipeline_config(str(tmp_path / "thesis2"))
 
 
 def test_dotted_overrides_on_a_file(tmp_path):
@@ -88,7 +103,7 @@ def test_cli_flags_build_the_yaml_config(tmp_path):
 def test_cli_flag_group_skip_and_choices():
     args = _parse(["--mapper", "both"], skip=("imgsz",), mapper_choices=("paper", "track", "both"))
     assert not hasattr(args, "imgsz")
-    assert pipeline_config(args).mapper.kind == "paper"  # "both" is the command's, not a config value
+    assert pipeline_config(args).mapper.kind == "track"  # "both" is the command's, not a config value
     with pytest.raises(SystemExit):
         _parse(["--backend", "tensorrt"])
 
@@ -108,9 +123,9 @@ def test_from_config_builds_the_stages():
     pipe = FramePipeline.from_config(cfg, cam, GateModel(), np.eye(4))
     assert isinstance(pipe.mapper, TrackMapper) and pipe.refine == "edge" and pipe.kpt_conf == 0.3
     assert pipe.pnp_config == cfg.pnp and pipe.detector is None
-    plain = FramePipeline.from_config(PipelineConfig(), cam, GateModel(), np.eye(4), mapper=False)
+    plain = FramePipeline.from_config(load_pipeline_config("thesis"), cam, GateModel(), np.eye(4), mapper=False)
     assert plain.mapper is None and plain.refine == "none"
-    assert isinstance(MapperConfig().make(), PaperMapper)
+    assert isinstance(MapperConfig().make(), TrackMapper) and isinstance(MapperConfig().make("paper"), PaperMapper)
     assert MapperConfig(track=MapperConfig().track.__class__(min_hits=3)).make("track").config.min_hits == 3
 
 

@@ -6,7 +6,7 @@ with the runtime, the mappers and the evaluation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from gatepose.errors import ConfigError, InputError
@@ -110,6 +110,8 @@ def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = 
             notes.append("no shipped model (models/*.onnx) found: using the flight's labels (Label baseline)")
     source = "labels" if use_labels else f"model {model}"
     config = PipelineConfig(detector=DetectorConfig(imgsz=imgsz))
+    if use_labels:  # the Label baseline maps the labels as they are
+        config = replace(config, refine=replace(config.refine, mode="none"))
     options = MapOptions(max_frames=max_frames, stride=stride, strip_frames=strip_frames, out_dir=out)
     results = map_flight_all(flight_dir, config, model=None if use_labels else model, use_labels=use_labels,
                              mappers=("paper", "track"), options=options, progress=progress)

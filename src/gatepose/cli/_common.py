@@ -90,7 +90,8 @@ def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None
     d, r = DetectorConfig, RefinementConfig
     g = parser.add_argument_group("pipeline settings (override -c/--config)")
     g.add_argument("-c", "--config", default=None, metavar="YAML",
-                   help="pipeline config file (sections detector, refine, pnp, mapper)")
+                   help="pipeline config file (sections detector, refine, pnp, mapper) or a preset name: "
+                        "'thesis' = the thesis' pipeline (--mapper paper --refine none)")
     flags = {
         "conf": dict(type=fraction, metavar="X", help=f"box score threshold (default {d.conf})"),
         "iou": dict(type=fraction, metavar="X", help=f"NMS IoU threshold (default {d.iou})"),

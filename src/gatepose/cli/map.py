@@ -17,7 +17,8 @@ def register(subparsers) -> None:
     p.add_argument("flight_dir", metavar="FLIGHT_DIR", help="TII flight folder")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--model", metavar="M", help="exported detector (.onnx or OpenVINO .xml)")
-    src.add_argument("--labels", action="store_true", help="use the flight's label TXTs (Label baseline)")
+    src.add_argument("--labels", action="store_true",
+                     help="use the flight's label TXTs (Label baseline; unrefined unless --refine or -c says)")
     add_pipeline_flags(p, mapper_choices=("paper", "track", "both"))
     p.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
                    help="MoCap gate poses from the rigid-body columns or the markers")
@@ -34,7 +35,9 @@ def run(args: argparse.Namespace) -> int:
 
     from gatepose.atomic import ensure_writable_dir
 
-    config = pipeline_config(args)
+    # the Label baseline maps the labels as they are unless a refinement is asked for
+    extra = {"refine.mode": "none"} if args.labels and args.refine is None and args.config is None else {}
+    config = pipeline_config(args, **extra)
     if args.out is not None:
         ensure_writable_dir(args.out)  # before the flight is processed, not after
     mappers = ("paper", "track") if args.mapper == "both" else None

@@ -5,18 +5,23 @@ the ROS node parameters, ``gatepose map``/``bag process``/``bench speed`` and th
 refinement report read them from these classes. A YAML file holds the same sections::
 
     detector: {conf: 0.25, iou: 0.7, kpt_conf: 0.5, imgsz: null, backend: null, threads: 2}
-    refine: {mode: none, crop_model: null, crop_backend: null, crop: {...}, edge: {...}}
+    refine: {mode: crop, crop_model: null, crop_backend: null, crop: {...}, edge: {...}}
     pnp: {min_corner_distance_px: 1.0, ...}
-    mapper: {kind: paper, paper: {alpha: 0.7, ...}, track: {...}}
+    mapper: {kind: track, paper: {alpha: 0.7, ...}, track: {...}}
 
 and ``load_pipeline_config(path, **{"detector.conf": 0.3})`` (or
 :func:`gatepose.config.load_config`) reads it with dotted overrides.
+
+The defaults are the best measured path (``track`` mapper, ``crop`` refinement). The
+thesis reproduction is a named preset, ``thesis`` (``paper`` mapper, no refinement), a
+YAML file shipped as package data: ``gatepose map ... -c thesis`` (:data:`PRESETS`).
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 from gatepose.errors import ConfigError
 from gatepose.mapping.base import MAPPERS
@@ -31,7 +36,11 @@ from gatepose.runtime.refine.modes import REFINE_MODES
 
 __all__ = ["DetectorConfig", "RefinementConfig", "MapperConfig", "PipelineConfig", "PnPConfig",
            "CropRefineConfig", "EdgeRefineConfig", "load_pipeline_config", "BACKENDS", "REFINE_MODES",
-           "MAPPERS"]
+           "MAPPERS", "PRESETS", "preset_path"]
+
+#: Named pipeline presets (``-c NAME``): YAML files shipped in ``gatepose/data/presets``.
+#: ``thesis``: the thesis' pipeline (Algorithms 1-2 mapper, no corner refinement).
+PRESETS = ("thesis",)
 
 
 @dataclass(frozen=True)
@@ -77,14 +86,15 @@ class RefinementConfig:
     """Corner refinement before PnP (:func:`gatepose.runtime.refine.modes.make_refiner`).
 
     Attributes:
-        mode: one of :data:`REFINE_MODES` (``none``, ``edge``, ``crop``, ``crop+edge``).
+        mode: one of :data:`REFINE_MODES` (``none``, ``edge``, ``crop`` (default: the
+            learned crop model), ``crop+edge``).
         crop_model: the crop model's ``.onnx`` (None: the shipped one).
         crop_backend: the crop model's backend (None: ``ort``).
         crop: when the crop model's corner is used (:class:`CropRefineConfig`).
         edge: the edge fit's settings (:class:`EdgeRefineConfig`).
     """
 
-    mode: str = "none"
+    mode: str = "crop"
     crop_model: str | None = None
     crop_backend: str | None = None
     crop: CropRefineConfig = field(default_factory=CropRefineConfig)
@@ -101,10 +111,10 @@ class RefinementConfig:
 
 @dataclass(frozen=True)
 class MapperConfig:
-    """The track mapper: ``kind`` (``paper``: thesis Algorithms 1-2, ``track``: SE(3) fusion)
-    and each kind's settings."""
+    """The track mapper: ``kind`` (``track``: SE(3) fusion, the default; ``paper``: thesis
+    Algorithms 1-2) and each kind's settings."""
 
-    kind: str = "paper"
+    kind: str = "track"
     paper: PaperMapperConfig = field(default_factory=PaperMapperConfig)
     track: TrackMapperConfig = field(default_factory=TrackMapperConfig)
 
@@ -133,8 +143,18 @@ class PipelineConfig:
     mapper: MapperConfig = field(default_factory=MapperConfig)
 
 
+def preset_path(name: str) -> Path:
+    """The YAML file of the named preset ``name`` (one of :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown pipeline preset {name!r} (presets: {', '.join(PRESETS)})")
+    return Path(__file__).resolve().parent.parent / "data" / "presets" / f"{name}.yaml"
+
+
 def load_pipeline_config(path: str | os.PathLike | None = None, **overrides) -> PipelineConfig:
-    """:class:`PipelineConfig` from a YAML file (None: defaults) with dotted overrides."""
+    """:class:`PipelineConfig` from a YAML file or a preset name of :data:`PRESETS` (None:
+    the defaults) with dotted overrides."""
     from gatepose.config import load_config
 
+    if isinstance(path, str) and path in PRESETS and not Path(path).exists():
+        path = preset_path(path)
     return load_config(PipelineConfig, path, **overrides)
