@@ -12,7 +12,11 @@ from gatepose.containers import Detection
 from gatepose.errors import ConfigError
 from gatepose.evaluation import keypoint_val as kv
 from gatepose.evaluation.oks import evaluate_keypoints
+from gatepose.runtime.config import PipelineConfig, load_pipeline_config
 from tests.train.conftest import make_tii_flight
+
+#: the network's own corners (the pipeline default refines them with the crop model)
+RAW = load_pipeline_config(**{"refine.mode": "none"})
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +68,7 @@ def test_onnx_path_scores_detector_output(two_flight_dataset, tmp_path, monkeypa
     monkeypatch.setattr(kv, "_detector_predictions", lambda *a, **k: preds)
     model = tmp_path / "m.onnx"
     model.write_bytes(b"")
-    r = kv.validate(model, two_flight_dataset.yaml_path)
+    r = kv.validate(model, two_flight_dataset.yaml_path, RAW)
     assert r.headline_source == "gatepose.oks" and r.sigmas == [0.025] * 4
     assert r.per_flight["flight-06a-ellipse"]["pose_map50_95"] == pytest.approx(0.995)
     assert r.per_flight["flight-09a-lemniscate"]["pose_map50_95"] == 0.0
@@ -86,14 +90,13 @@ def test_sigmas_change_the_score(two_flight_dataset, tmp_path, monkeypatch):
     monkeypatch.setattr(kv, "_detector_predictions", lambda *a, **k: preds)
     model = tmp_path / "m.onnx"
     model.write_bytes(b"")
-    tight = kv.validate(model, two_flight_dataset.yaml_path, sigmas=0.025)
-    loose = kv.validate(model, two_flight_dataset.yaml_path, sigmas=0.25)
+    tight = kv.validate(model, two_flight_dataset.yaml_path, RAW, sigmas=0.025)
+    loose = kv.validate(model, two_flight_dataset.yaml_path, RAW, sigmas=0.25)
     assert loose.pose_map50_95 > tight.pose_map50_95
     assert 0.3 < tight.corner_median_px < 3.0  # 1 px jitter per axis -> ~1.2 px
 
 
-@pytest.mark.parametrize("kw,err", [({"refine": "bogus"}, "ConfigError"),
-                                    ({"sigmas": [0.1, 0.2]}, "ConfigError")])
+@pytest.mark.parametrize("kw,err", [({"sigmas": [0.1, 0.2]}, "ConfigError")])
 def test_bad_options(two_flight_dataset, tmp_path, kw, err):
     import gatepose.errors as ge
 
@@ -107,6 +110,22 @@ def test_bad_options(two_flight_dataset, tmp_path, kw, err):
         kv.validate(two_flight_dataset.yaml_path, two_flight_dataset.yaml_path)  # .yaml model
 
 
+def test_the_pipeline_config_reaches_detector_and_refinement(two_flight_dataset, tmp_path, monkeypatch):
+    imgs, _ = kv.dataset_images(two_flight_dataset.yaml_path, "val")
+    preds = _gt_detections(imgs, 0.0)
+    seen = {}
+    monkeypatch.setattr(kv, "_detector_predictions", lambda m, i, det: seen.setdefault("det", det) and preds)
+    monkeypatch.setattr(kv, "_refine_all", lambda i, p, refine: seen.setdefault("refine", refine) and p)
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"")
+    cfg = load_pipeline_config(**{"detector.iou": 0.6, "detector.threads": 1, "refine.crop_model": "c.onnx"})
+    r = kv.validate(model, two_flight_dataset.yaml_path, cfg)
+    assert seen["det"] == cfg.detector and seen["refine"] == cfg.refine and r.refine == "crop"
+    assert PipelineConfig().refine.mode == "crop" == kv.validate(model, two_flight_dataset.yaml_path).refine
+    seen.clear()
+    assert kv.validate(model, two_flight_dataset.yaml_path, RAW).refine == "none" and "refine" not in seen
+
+
 def test_onnx_model_end_to_end(two_flight_dataset):
     """The real GateDetector on the tiny test ONNX model: runs, JSON-ready result."""
     model = Path("tests/data/tiny-pose.onnx")
@@ -115,7 +134,7 @@ def test_onnx_model_end_to_end(two_flight_dataset):
     pytest.importorskip("gatepose.runtime.detector")
     from gatepose.cli._common import to_jsonable
 
-    r = kv.validate(model, two_flight_dataset.yaml_path)
+    r = kv.validate(model, two_flight_dataset.yaml_path, RAW)
     assert r.n_images == 9 and set(r.per_flight) == {"flight-06a-ellipse", "flight-09a-lemniscate"}
     json.dumps(to_jsonable(r))
 
@@ -157,9 +176,9 @@ def test_pt_headline_agrees_with_oks_and_onnx(tiny_model_dataset, tmp_path):
     from gatepose.app.val import validate_model
 
     with pytest.raises(ConfigError, match="gatepose.app.val"):  # evaluation alone has no torch path
-        kv.validate(pt, tiny_model_dataset.yaml_path, sigmas=0.25)
-    r_pt = validate_model(pt, tiny_model_dataset.yaml_path, sigmas=0.25, out_dir=tmp_path)
-    r_onnx = kv.validate(onnx, tiny_model_dataset.yaml_path, sigmas=0.25)
+        kv.validate(pt, tiny_model_dataset.yaml_path, RAW, sigmas=0.25)
+    r_pt = validate_model(pt, tiny_model_dataset.yaml_path, RAW, sigmas=0.25, out_dir=tmp_path)
+    r_onnx = kv.validate(onnx, tiny_model_dataset.yaml_path, RAW, sigmas=0.25)
     assert r_pt.headline_source == "ultralytics" and r_onnx.headline_source == "gatepose.oks"
     ours = r_pt.gatepose_oks
     assert r_pt.box_map50_95 > 0.5  # the model detects the gates (measured 82.0)

@@ -9,7 +9,8 @@ import pytest
 from gatepose.cli.main import main
 from gatepose.containers import Detection
 from gatepose.dataset.labels import read_labels
-from gatepose.labelling.model_assisted import detections_to_labels, label_flight_with_model
+from gatepose.labelling.model_assisted import detections_to_labels
+from gatepose.runtime.config import load_pipeline_config
 from tests.runtime.test_refine import SCENES, TOL_PX, perturb, render_gate, true_corners
 
 NAME = "flight-01a-ellipse"
@@ -43,35 +44,25 @@ def _flight(tmp_path, img, n=2):
     return tmp_path / NAME
 
 
+def _pipe(refine: str, **detector):
+    """A pipeline config with refinement ``refine`` (and detector overrides)."""
+    return load_pipeline_config(**{"refine.mode": refine, **{f"detector.{k}": v for k, v in detector.items()}})
+
+
 def test_refined_labels_match_truth(tmp_path, scene):
     img, gt = scene
     d = _flight(tmp_path, img)
-    det = FakeDetector(gt)
-    res = label_flight_with_model(d, detector=det, refine="edge")
+    res = label_with_model(d, tmp_path / "rev", detector=FakeDetector(gt), pipeline=_pipe("edge"))
     assert res.n_written == 2 and res.n_gates == 2 and res.n_corners_refined == 8
-    labels = read_labels(d / f"labels_{NAME}" / "image_00000.txt")
-    assert len(labels) == 1
+    (lab,) = read_labels(tmp_path / "rev" / "labels" / "image_00000.txt")
     # Label files store 6 decimals of the normalised coordinate (<= 0.0005 px here).
-    err = np.linalg.norm(labels[0].corners_px - gt, axis=1)
+    err = np.linalg.norm(lab.corners_px - gt, axis=1)
     assert err.max() < TOL_PX["close-rolled"], err
-    assert labels[0].visibility.tolist() == [2, 2, 2, 1]
+    assert lab.visibility.tolist() == [2, 2, 2, 1]
     # Without refinement the labels keep the detector's (perturbed) corners.
-    out2 = tmp_path / "plain"
-    label_flight_with_model(d, detector=FakeDetector(gt), refine="none", out_dir=out2)
-    lab2 = read_labels(out2 / "image_00000.txt")[0]
+    label_with_model(d, tmp_path / "plain", detector=FakeDetector(gt), pipeline=_pipe("none"))
+    lab2 = read_labels(tmp_path / "plain" / "labels" / "image_00000.txt")[0]
     np.testing.assert_allclose(lab2.corners_px, perturb(gt, seed=1, max_px=3.0), atol=1e-3)
-
-
-def test_resumable_keeps_existing(tmp_path, scene):
-    img, gt = scene
-    d = _flight(tmp_path, img)
-    det = FakeDetector(gt)
-    label_flight_with_model(d, detector=det, refine="none")
-    assert det.calls == 2
-    res = label_flight_with_model(d, detector=det, refine="none")
-    assert det.calls == 2 and res.n_skipped_existing == 2 and res.n_written == 0
-    res = label_flight_with_model(d, detector=det, refine="none", overwrite=True)
-    assert det.calls == 4 and res.n_written == 2
 
 
 def test_detections_to_labels_visibility_and_clipping():
@@ -119,7 +110,7 @@ def test_plain_folder_edge_refinement_in_pixel_space(tmp_path):
     T = _SCENES["centre-frontal"]
     img, gt = render_gate(T, cam=cam, seed=3), true_corners(T, cam)
     src = _plain_folder(tmp_path, [img, img], ["a.png", "seq2/b.png"])
-    res = label_with_model(src, tmp_path / "review", detector=FakeDetector(gt), config=ModelLabelConfig(refine="edge"))
+    res = label_with_model(src, tmp_path / "review", detector=FakeDetector(gt), pipeline=_pipe("edge"))
     assert res.source_kind == "folder" and res.camera.startswith("none")
     assert res.n_written == 2 and res.n_gates == 2 and res.n_corners_refined == 8
     assert any("no camera model" in n and "pinhole" in n for n in res.notes)
@@ -135,7 +126,7 @@ def test_plain_folder_edge_refinement_in_pixel_space(tmp_path):
 def test_tii_flight_into_review_folder(tmp_path, scene):
     img, gt = scene
     d = _flight(tmp_path, img)
-    res = label_with_model(d, tmp_path / "rev", detector=FakeDetector(gt), config=ModelLabelConfig(refine="edge"))
+    res = label_with_model(d, tmp_path / "rev", detector=FakeDetector(gt), pipeline=_pipe("edge"))
     assert res.source_kind == "tii-flight" and res.camera == "tii-ellipse-lemniscate" and res.notes == []
     (lab,) = read_labels(tmp_path / "rev" / "labels" / "image_00000.txt")
     assert np.linalg.norm(lab.corners_px - gt, axis=1).max() < TOL_PX["close-rolled"]
@@ -145,9 +136,9 @@ def test_tii_flight_into_review_folder(tmp_path, scene):
     # SRC's own label folder, or a folder inside SRC, is refused
     for bad in (d / f"labels_{NAME}", d / "review"):
         with pytest.raises(ConfigError):
-            label_with_model(d, bad, detector=FakeDetector(gt), config=ModelLabelConfig(refine="none"))
+            label_with_model(d, bad, detector=FakeDetector(gt), pipeline=_pipe("none"))
     res = label_with_model(d, d / "review", detector=FakeDetector(gt),
-                           config=ModelLabelConfig(refine="none", allow_in_src=True))
+                           config=ModelLabelConfig(allow_in_src=True), pipeline=_pipe("none"))
     assert res.n_written == 2
 
 
@@ -155,13 +146,13 @@ def test_resumable_review_folder(tmp_path, scene):
     img, gt = scene
     src = _plain_folder(tmp_path, [img, img, img], ["f0.png", "f1.png", "f2.png"])
     out = tmp_path / "rev"
-    cfg = ModelLabelConfig(refine="none")
+    cfg = ModelLabelConfig()
     det = FakeDetector(gt)
-    first = label_with_model(src, out, detector=det, config=cfg)
+    first = label_with_model(src, out, detector=det, config=cfg, pipeline=_pipe("none"))
     assert det.calls == 3 and first.n_written == 3
     coco1 = (out / "annotations.coco.json").read_text()
     (out / "labels" / "f1.txt").unlink()  # a lost label file is rebuilt from the detections file
-    again = label_with_model(src, out, detector=det, config=cfg)
+    again = label_with_model(src, out, detector=det, config=cfg, pipeline=_pipe("none"))
     assert det.calls == 3 and again.n_skipped == 3 and again.n_written == 0 and again.n_gates == 3
     assert (out / "labels" / "f1.txt").is_file()
     assert (out / "annotations.coco.json").read_text() == coco1  # exports rebuilt identically
@@ -171,9 +162,9 @@ def test_resumable_review_folder(tmp_path, scene):
     assert not any("kept" in n for n in first.notes) and len(kept) == 1
     assert f"3 images kept: already labelled in {out}" in kept[0] and "--overwrite" in kept[0]
     assert "note: 3 images kept" in again.summary()
-    other = label_with_model(src, out, detector=det, config=ModelLabelConfig(refine="none", kpt_conf=0.1))
+    other = label_with_model(src, out, detector=det, pipeline=_pipe("none", kpt_conf=0.1))
     assert other.n_stale == 3 and any("--overwrite" in n for n in other.notes)
-    over = label_with_model(src, out, detector=det, config=ModelLabelConfig(refine="none", overwrite=True))
+    over = label_with_model(src, out, detector=det, config=ModelLabelConfig(overwrite=True), pipeline=_pipe("none"))
     assert det.calls == 6 and over.n_written == 3 and over.n_stale == 0
 
 
@@ -272,7 +263,10 @@ def test_cli_exit_codes(tmp_path, capsys, extra, code, needle):
     args = ["label", "model", str(src), "--out", str(tmp_path / "rev")]
     if "--model" not in extra:
         args += ["--model", str(TINY_ONNX)]
-    rc = main(args + extra)
+    try:
+        rc = main(args + extra)
+    except SystemExit as e:  # a flag value argparse refuses (the shared pipeline flags): exit 3 too
+        rc = e.code
     assert rc == code
     assert needle in capsys.readouterr().err
 
@@ -304,7 +298,7 @@ def test_exports_read_back_by_dataset_import(tmp_path, scene):
     img, gt = scene
     src = _plain_folder(tmp_path, [img, img], ["s1/a.png", "b.png"])
     out = tmp_path / "rev"
-    label_with_model(src, out, detector=FakeDetector(gt), config=ModelLabelConfig(refine="none"))
+    label_with_model(src, out, detector=FakeDetector(gt), pipeline=_pipe("none"))
     for images in (cvat_mod.read_cvat(out / "annotations.cvat.xml", images_dir=src),
                    coco_mod.read_coco(out / "annotations.coco.json", images_dir=src)):
         by = {p.path.relative_to(src).as_posix(): p for p in images}

@@ -100,6 +100,15 @@ def test_cli_flags_build_the_yaml_config(tmp_path):
     assert pipeline_config(_parse([])) == PipelineConfig()
 
 
+def test_label_runs_stay_unrefined_unless_asked(tmp_path):
+    assert pipeline_config(_parse([]), labels=True).refine.mode == "none"
+    assert pipeline_config(_parse(["--refine", "edge"]), labels=True).refine.mode == "edge"
+    p = tmp_path / "p.yaml"
+    p.write_text("detector:\n  conf: 0.3\n")
+    assert pipeline_config(_parse(["-c", str(p)]), labels=True).refine.mode == "crop"  # the file's (default)
+    assert pipeline_config(_parse([]), labels=False).refine.mode == "crop"
+
+
 def test_cli_flag_group_skip_and_choices():
     args = _parse(["--mapper", "both"], skip=("imgsz",), mapper_choices=("paper", "track", "both"))
     assert not hasattr(args, "imgsz")

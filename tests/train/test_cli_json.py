@@ -11,7 +11,7 @@ TINY_PT = Path(__file__).parents[1] / "data" / "tiny-pose.pt"
 def test_val_json_stdout_is_only_json(tiny_dataset, tmp_path):
     cmd = [sys.executable, "-m", "gatepose.cli.main", "val", "--model", str(TINY_PT),
            "--data", str(tiny_dataset.yaml_path), "--imgsz", "128", "--out", str(tmp_path / "v"),
-           "--json"]
+           "--refine", "none", "--json"]  # unrefined: the headline is Ultralytics' own validator
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(proc.stdout)  # fails if any log line leaked into stdout

@@ -59,6 +59,9 @@ def test_train_and_val_offline(tiny_dataset, tmp_path, no_network):
                            device="cpu", straight=True)
     assert res.best.is_file()
     assert (tmp_path / "run" / "s" / "results.png").is_file()  # plots (fonts) work offline
-    val = validate(res.best, tiny_dataset.yaml_path, sigmas=0.025, out_dir=tmp_path / "val")
+    from gatepose.runtime.config import load_pipeline_config
+
+    raw = load_pipeline_config(**{"refine.mode": "none"})  # the network's corners: Ultralytics' headline
+    val = validate(res.best, tiny_dataset.yaml_path, raw, sigmas=0.025, out_dir=tmp_path / "val")
     assert val.headline_source == "ultralytics" and val.n_images == 4
     assert set(val.per_flight) == {"flight-06a-ellipse"}

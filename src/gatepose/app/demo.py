@@ -12,7 +12,7 @@ from pathlib import Path
 from gatepose.errors import ConfigError, InputError
 from gatepose.evaluation.report import find_models
 
-__all__ = ["DemoResult", "run_demo", "default_model", "simulate_demo_flight", "DEMO_FLIGHT"]
+__all__ = ["DemoResult", "DemoOptions", "run_demo", "default_model", "simulate_demo_flight", "DEMO_FLIGHT"]
 
 
 @dataclass
@@ -79,40 +79,64 @@ def simulate_demo_flight(out_root: Path, duration_s: float, seed: int, progress:
     return Path(simulate_flight(out_root, FlightSimConfig(**wanted)).flight_dir)
 
 
-def run_demo(out_dir: str | Path = "runs/demo", flight_dir: str | Path | None = None,
-             model: str | Path | None = None, use_labels: bool = False, duration_s: float = 5.0,
-             seed: int = 0, max_frames: int | None = None, stride: int = 1, imgsz: int | None = None,
-             strip_frames: int = 8, progress: bool = False) -> DemoResult:
+@dataclass(frozen=True)
+class DemoOptions:
+    """What ``gatepose demo`` runs on besides the pipeline settings.
+
+    Attributes:
+        flight_dir: a TII flight to use (None: simulate :data:`DEMO_FLIGHT` for ``duration_s``
+            with ``seed`` into ``out_dir/flight``).
+        model: the detector (None: the shipped default model, else the flight's labels).
+        use_labels: map the flight's labels instead of detections (the Label baseline).
+        max_frames, stride: which images to process.
+        strip_frames: overlay images in ``detections.jpg`` (0: none).
+    """
+
+    flight_dir: str | Path | None = None
+    model: str | Path | None = None
+    use_labels: bool = False
+    duration_s: float = 5.0
+    seed: int = 0
+    max_frames: int | None = None
+    stride: int = 1
+    strip_frames: int = 8
+
+
+def run_demo(out_dir: str | Path = "runs/demo", config=None, options: DemoOptions | None = None,
+             progress: bool = False) -> DemoResult:
     """The README's first command: flight -> detector -> PnP -> both mappers -> error table + files.
 
     With no arguments it simulates a short test flight (``duration_s``) into
     ``out_dir/flight``, runs the shipped default model (``models/*.onnx``; without one it
-    falls back to the flight's labels, and says so), maps with the paper and the track
-    mapper and writes ``out_dir``: ``map.png`` (top-down map vs MoCap), ``detections.jpg``
-    (an image strip of overlaid detections), ``map_<mapper>.json/.md`` and ``demo.json``.
+    falls back to the flight's labels, and says so) with ``config`` (a
+    :class:`~gatepose.runtime.config.PipelineConfig`; default: crop refinement), maps with
+    the paper and the track mapper and writes ``out_dir``: ``map.png`` (top view and side
+    view of the map vs MoCap), ``detections.jpg`` (overlaid detections on frames with
+    gates, the hardest ones among them), ``map_<mapper>.json/.md`` and ``demo.json``.
     """
     import time
 
     from gatepose.evaluation.map_error import MapOptions, map_flight_all
-    from gatepose.runtime.config import DetectorConfig, PipelineConfig
+    from gatepose.runtime.config import PipelineConfig
     from gatepose.jsonio import write_json
 
     t0 = time.perf_counter()
     out = Path(out_dir)
+    opt = options or DemoOptions()
+    config = config or PipelineConfig()
     notes = []
+    flight_dir, model, use_labels = opt.flight_dir, opt.model, opt.use_labels
     if flight_dir is None:
-        flight_dir = simulate_demo_flight(out / "flight", duration_s, seed, progress)
+        flight_dir = simulate_demo_flight(out / "flight", opt.duration_s, opt.seed, progress)
     flight_dir = Path(flight_dir)
     if not use_labels and model is None:
         model = default_model()
         if model is None:
             use_labels = True
+            config = replace(config, refine=replace(config.refine, mode="none"))  # the labels as they are
             notes.append("no shipped model (models/*.onnx) found: using the flight's labels (Label baseline)")
     source = "labels" if use_labels else f"model {model}"
-    config = PipelineConfig(detector=DetectorConfig(imgsz=imgsz))
-    if use_labels:  # the Label baseline maps the labels as they are
-        config = replace(config, refine=replace(config.refine, mode="none"))
-    options = MapOptions(max_frames=max_frames, stride=stride, strip_frames=strip_frames, out_dir=out)
+    options = MapOptions(max_frames=opt.max_frames, stride=opt.stride, strip_frames=opt.strip_frames, out_dir=out)
     results = map_flight_all(flight_dir, config, model=None if use_labels else model, use_labels=use_labels,
                              mappers=("paper", "track"), options=options, progress=progress)
     res = DemoResult(str(flight_dir), source, results, str(out), 0.0, notes)

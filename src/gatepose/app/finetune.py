@@ -20,12 +20,17 @@ def score_on_val(detector: Path, crop_model: Path | None, data: Path, threads: i
     sigma 0.025 (``gatepose val``), plus ``pose_map50_95_sigma0.25`` under ``"none"``
     (the coarse measure: found, roughly right); ``"crop"`` only with a ``crop_model``."""
     from gatepose.evaluation.keypoint_val import validate
+    from gatepose.runtime.config import load_pipeline_config
+
+    def config(mode: str):
+        return load_pipeline_config(**{"detector.threads": threads, "refine.mode": mode,
+                                       "refine.crop_model": None if crop_model is None else str(crop_model)})
 
     out = {}
     for mode in ("none", "crop") if crop_model is not None else ("none",):
-        r = validate(detector, data, sigmas=0.025, refine=mode, crop_model=crop_model, threads=threads)
+        r = validate(detector, data, config(mode), sigmas=0.025)
         out[mode] = {k: getattr(r, k) for k in SCORE_KEYS}
-    r = validate(detector, data, sigmas=0.25, refine="none", threads=threads)
+    r = validate(detector, data, config("none"), sigmas=0.25)
     out["none"]["pose_map50_95_sigma0.25"] = r.pose_map50_95
     return out
 

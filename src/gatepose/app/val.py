@@ -12,9 +12,11 @@ from pathlib import Path
 __all__ = ["validate_model"]
 
 
-def validate_model(model: str | Path, data: str | Path, **kwargs):
-    """:func:`gatepose.evaluation.keypoint_val.validate` with the ``.pt`` backend
-    (:mod:`gatepose.train.ultralytics_val`) when ``model`` is a ``.pt`` (a ValResult)."""
+def validate_model(model: str | Path, data: str | Path, config=None, **kwargs):
+    """:func:`gatepose.evaluation.keypoint_val.validate` (``config``: a
+    :class:`~gatepose.runtime.config.PipelineConfig`; ``kwargs``: sigmas, split, device,
+    out_dir) with the ``.pt`` backend (:mod:`gatepose.train.ultralytics_val`) when
+    ``model`` is a ``.pt`` (a ValResult)."""
     from gatepose.evaluation.keypoint_val import validate
 
     if Path(model).suffix.lower() == ".pt" and Path(model).is_file():
@@ -33,4 +35,4 @@ def validate_model(model: str | Path, data: str | Path, **kwargs):
                                          f"(pip install 'gatepose[train]'; {', '.join(missing)} missing); "
                                          "or export it: gatepose export") from None
         kwargs["pt_backend"] = ultralytics_val
-    return validate(model, data, **kwargs)
+    return validate(model, data, config, **kwargs)

@@ -57,18 +57,6 @@ def fraction(text: str) -> float:
     return value
 
 
-def add_refine_flag(parser, default: str = "none", crop_model: bool = True) -> None:
-    """``--refine`` (the modes of gatepose.runtime.refine.modes) and ``--crop-model``."""
-    from gatepose.runtime.refine.modes import REFINE_MODES
-
-    parser.add_argument("--refine", choices=REFINE_MODES, default=default,
-                        help=f"corner refinement on the full-resolution image (default {default}): edge = line "
-                             "fits, crop = the learned crop model, crop+edge = both")
-    if crop_model:
-        parser.add_argument("--crop-model", default=None, metavar="ONNX",
-                            help="crop model of the crop modes (default models/gatepose-corner-crop.onnx)")
-
-
 #: ``args`` attribute -> dotted :class:`~gatepose.runtime.config.PipelineConfig` field of the
 #: shared pipeline flags (:func:`add_pipeline_flags`).
 PIPELINE_FLAGS = {"conf": "detector.conf", "iou": "detector.iou", "kpt_conf": "detector.kpt_conf",
@@ -114,11 +102,15 @@ def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None
     parser.set_defaults(pipeline_flags=tuple(n for n in flags if n not in skip))
 
 
-def pipeline_config(args, **extra):
+def pipeline_config(args, labels: bool = False, **extra):
     """The :class:`~gatepose.runtime.config.PipelineConfig` of ``-c/--config`` with the given
-    pipeline flags (and ``extra`` dotted overrides) on top; ConfigError naming the field."""
+    pipeline flags (and ``extra`` dotted overrides) on top; ConfigError naming the field.
+    ``labels``: the command maps labels (the Label baseline), which stay unrefined unless
+    ``--refine`` or ``-c`` asks for a refinement."""
     from gatepose.runtime.config import MAPPERS, load_pipeline_config
 
+    if labels and getattr(args, "refine", None) is None and getattr(args, "config", None) is None:
+        extra = {"refine.mode": "none", **extra}
     given = getattr(args, "pipeline_flags", tuple(PIPELINE_FLAGS))  # a skipped flag's dest is the command's
     overrides = {PIPELINE_FLAGS[name]: getattr(args, name) for name in given
                  if getattr(args, name, None) is not None}

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_count_flag, add_output_flags, emit, input_size, int_at_least
+from gatepose.cli._common import (add_count_flag, add_output_flags, add_pipeline_flags, emit, int_at_least,
+                                 pipeline_config)
 
 
 def register(subparsers) -> None:
@@ -21,21 +22,22 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     add_count_flag(p, "--max-frames", "process at most N images")
     p.add_argument("--stride", type=int_at_least(1), default=1, help="process every k-th image")
-    p.add_argument("--imgsz", type=input_size, default=None, help="detector input size (default: the model's)")
     p.add_argument("--strip", type=int_at_least(0), default=8, metavar="N", help="overlay images in the strip")
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="report folder (default: runs/demo)")
+    add_pipeline_flags(p, skip=("mapper",))  # both mappers, always
     add_output_flags(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from gatepose.app.demo import run_demo
+    from gatepose.app.demo import DemoOptions, run_demo
     from gatepose.atomic import ensure_writable_dir
 
+    config = pipeline_config(args, labels=args.labels)
     ensure_writable_dir(args.out)
-
-    res = run_demo(out_dir=args.out, flight_dir=args.flight, model=args.model, use_labels=args.labels,
-                   duration_s=args.duration, seed=args.seed, max_frames=args.max_frames, stride=args.stride,
-                   imgsz=args.imgsz, strip_frames=args.strip, progress=not args.json)
+    options = DemoOptions(flight_dir=args.flight, model=args.model, use_labels=args.labels,
+                          duration_s=args.duration, seed=args.seed, max_frames=args.max_frames,
+                          stride=args.stride, strip_frames=args.strip)
+    res = run_demo(args.out, config, options, progress=not args.json)
     emit(res, args)
     return 0

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, pipeline_config
 from gatepose.errors import ConfigError
 
 
@@ -34,22 +34,16 @@ def _model(args) -> int:
     review = ReviewConfig(doubt_threshold=_number(args.doubt_threshold, "--doubt-threshold"))
     exclude = () if args.exclude == ["none"] else (tuple(args.exclude) if args.exclude else None)
     kw = {} if exclude is None else {"exclude": exclude}
-    cfg = ModelLabelConfig(conf=_number(args.conf, "--conf"), kpt_conf=_number(args.kpt_conf, "--kpt-conf"),
-                           imgsz=_number(args.imgsz, "--imgsz", int), refine=args.refine,
-                           crop_model=args.crop_model, camera=args.camera,
-                           sheet=_number(args.sheet, "--sheet", int), overwrite=args.overwrite,
-                           recursive=not args.no_recursive, allow_in_src=args.allow_in_src,
-                           threads=_number(args.threads, "--threads", int), review=review, **kw)
+    cfg = ModelLabelConfig(camera=args.camera, sheet=_number(args.sheet, "--sheet", int), overwrite=args.overwrite,
+                           recursive=not args.no_recursive, allow_in_src=args.allow_in_src, review=review, **kw)
     out = args.out if args.out is not None else _default_out(args.src)
-    result = label_with_model(args.src, out, args.model, cfg, progress=not args.json)
+    result = label_with_model(args.src, out, args.model, cfg, pipeline_config(args), progress=not args.json)
     emit(result, args)
     return 0
 
 
 def register_into(label_subparsers) -> None:
     """Add ``model`` to the sub-parsers of ``gatepose label``."""
-    from gatepose.runtime.refine.modes import REFINE_MODES
-
     q = label_subparsers.add_parser(
         "model", help="auto-label images with the detector (+ refinement) for review",
         description="Run the exported detector over every image of SRC (a TII flight folder, or any "
@@ -58,22 +52,15 @@ def register_into(label_subparsers) -> None:
                     "(YOLO-pose), annotations.coco.json and annotations.cvat.xml (import into CVAT or "
                     "Label Studio, correct, and bring back with 'gatepose dataset import'), review.csv "
                     "(gates most doubtful first), contact_sheet.png (the most doubtful gates) and "
-                    "summary.json. Images already labelled in REVIEW are skipped unless --overwrite "
+                    "summary.json. Corners refined by the pipeline's --refine (default crop: the learned crop model; "
+                    "edge = line fits, which need a camera model: an ideal pinhole when none is known). "
+                    "Images already labelled in REVIEW are skipped unless --overwrite "
                     "(resumable). Without a camera model everything stays in pixels (no PnP). "
                     "See docs/real-images.md.")
     q.add_argument("src", metavar="SRC", help="a TII flight folder or a folder of images")
     q.add_argument("--model", metavar="M", required=True, help="exported detector (.onnx or OpenVINO .xml)")
-    q.add_argument("--refine", default="crop", metavar="MODE",
-                   help=f"corner refinement: {', '.join(REFINE_MODES)} (default crop: the learned crop model; "
-                        "edge = line fits, which need a camera model: an ideal pinhole when none is known)")
-    q.add_argument("--crop-model", default=None, metavar="ONNX",
-                   help="crop model of the crop modes (default models/gatepose-corner-crop.onnx)")
     q.add_argument("--out", metavar="REVIEW", default=None,
                    help="review folder (default runs/label/<SRC name>); never SRC's own label folder")
-    q.add_argument("--conf", default="0.25", metavar="X", help="detection score threshold (default 0.25)")
-    q.add_argument("--kpt-conf", default="0.5", metavar="X",
-                   help="corner confidence for visibility 2, else 1 (default 0.5)")
-    q.add_argument("--imgsz", default=None, metavar="N", help="detector input size (default: the model's)")
     q.add_argument("--camera", metavar="FILE", default=None,
                    help="calibration JSON/NPZ of the images (default: a TII flight's built-in one; none "
                         "for a plain folder)")
@@ -86,7 +73,7 @@ def register_into(label_subparsers) -> None:
                         "'none' skips nothing)")
     q.add_argument("--no-recursive", action="store_true", help="do not search SRC's sub-folders")
     q.add_argument("--allow-in-src", action="store_true", help="allow a review folder inside SRC")
-    q.add_argument("--threads", default="2", metavar="N", help="inference threads (default 2)")
     q.add_argument("--overwrite", action="store_true", help="label images again that REVIEW has already")
+    add_pipeline_flags(q, skip=("mapper",))
     add_output_flags(q)
     q.set_defaults(func=_model)

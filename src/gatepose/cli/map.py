@@ -35,9 +35,7 @@ def run(args: argparse.Namespace) -> int:
 
     from gatepose.atomic import ensure_writable_dir
 
-    # the Label baseline maps the labels as they are unless a refinement is asked for
-    extra = {"refine.mode": "none"} if args.labels and args.refine is None and args.config is None else {}
-    config = pipeline_config(args, **extra)
+    config = pipeline_config(args, labels=args.labels)
     if args.out is not None:
         ensure_writable_dir(args.out)  # before the flight is processed, not after
     mappers = ("paper", "track") if args.mapper == "both" else None

@@ -6,8 +6,9 @@
   the per-flight breakdown and corner errors from our ``oks.py`` on the model's
   predictions (Ultralytics' predictor, conf 0.001 as its validator).
 - ``.onnx`` / ``.xml`` models: ``gatepose.runtime.detector.GateDetector`` predictions,
-  optionally refined (``refine="edge"`` / ``"crop"`` / ``"crop+edge"``: ``gatepose.runtime.refine.modes``
-  with the flight's camera), all scored by ``oks.py``.
+  refined by the pipeline config's ``refine`` (``crop`` by default; ``none``, ``edge``,
+  ``crop+edge``: ``gatepose.runtime.refine.modes`` with the flight's camera), all scored by
+  ``oks.py`` (a ``.pt``'s headline stays Ultralytics' only without refinement).
 
 ``oks.py`` reproduces Ultralytics' computation exactly on the same predictions (tested),
 so both headline sources use the same definition of mAP.
@@ -117,8 +118,15 @@ def _camera_for(source: str, width: int, height: int):
 REFINE_MIN_SCORE = 0.1
 
 
-def _refine_all(images: Sequence[Path], preds: list[list], mode: str = "edge",
-                min_score: float = REFINE_MIN_SCORE, crop_model=None) -> list[list]:
+#: The score threshold of every mAP: the precision-recall curve runs down to it
+#: (Ultralytics' val uses the same), so ``val`` ignores the pipeline's ``detector.conf``.
+VAL_CONF = 0.001
+
+
+def _refine_all(images: Sequence[Path], preds: list[list], refine, min_score: float = REFINE_MIN_SCORE
+                ) -> list[list]:
+    """``preds`` with the corners of every detection scoring >= ``min_score`` refined by
+    ``refine`` (a :class:`~gatepose.runtime.config.RefinementConfig`)."""
     import cv2
 
     from gatepose.gate import GateModel
@@ -136,7 +144,9 @@ def _refine_all(images: Sequence[Path], preds: list[list], mode: str = "edge",
             raise InputError(f"{path}: cannot read image")
         key = (source_of(path), img.shape[1], img.shape[0])
         if key not in refiners:
-            refiners[key] = make_refiner(mode, _camera_for(*key), gate, crop_model=crop_model)
+            refiners[key] = make_refiner(refine.mode, _camera_for(*key), gate, crop_model=refine.crop_model,
+                                         edge_config=refine.edge, crop_config=refine.crop,
+                                         crop_backend=refine.crop_backend)
         idx = [i for i, d in enumerate(dets) if d.score >= min_score]
         new = list(dets)
         for i, d in zip(idx, refiners[key](img, [dets[i] for i in idx])):
@@ -145,7 +155,9 @@ def _refine_all(images: Sequence[Path], preds: list[list], mode: str = "edge",
     return out
 
 
-def _detector_predictions(model: Path, images: Sequence[Path], imgsz, conf, iou, threads) -> list[list]:
+def _detector_predictions(model: Path, images: Sequence[Path], detector) -> list[list]:
+    """GateDetector output on every image with the ``detector`` settings (a
+    :class:`~gatepose.runtime.config.DetectorConfig`) at the score threshold :data:`VAL_CONF`."""
     import cv2
 
     try:
@@ -153,7 +165,8 @@ def _detector_predictions(model: Path, images: Sequence[Path], imgsz, conf, iou,
     except ImportError as e:
         raise MissingDependencyError(
             f"{model.suffix} models need gatepose.runtime.detector.GateDetector ({e})") from e
-    det = GateDetector(str(model), imgsz=imgsz, conf=conf, iou=iou, threads=threads)
+    det = GateDetector(str(model), backend=detector.backend, imgsz=detector.imgsz, conf=VAL_CONF,
+                       iou=detector.iou, threads=detector.threads)
     out = []
     for p in images:
         img = cv2.imread(str(p))
@@ -173,35 +186,33 @@ def _metrics(preds, gts, sigmas) -> dict:
             "corner_p90_px": ce["p90_px"], "corner_mean_px": ce["mean_px"]}
 
 
-def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None = None,
-             refine: str = "none", *, split: str = "val", conf: float = 0.001, iou: float = 0.7,
-             device=None, threads: int = 2, out_dir: str | Path | None = None,
-             crop_model: str | Path | None = None, pt_backend=None) -> ValResult:
+def validate(model: str | Path, data: str | Path, config=None, *, sigmas=None, split: str = "val",
+             device=None, out_dir: str | Path | None = None, pt_backend=None) -> ValResult:
     """Evaluate a model on a dataset YAML's split (see module docstring).
 
     Args:
         model: ``.pt`` (Ultralytics), ``.onnx`` or ``.xml`` (OpenVINO) file.
         data: Ultralytics dataset YAML (from ``gatepose dataset build``).
+        config: the :class:`~gatepose.runtime.config.PipelineConfig` (None: the defaults):
+            its ``detector`` (imgsz, None = the model's own; iou; backend; threads; the score
+            threshold is :data:`VAL_CONF`, as every mAP needs) and its ``refine`` (corner
+            refinement before scoring: mode, crop model and backend; default ``crop``).
         sigmas: OKS sigma(s); None -> the YAML's ``kpt_oks_sigmas``, else 0.025.
-        imgsz: network input size (None: the model's own).
-        refine: a mode of :data:`gatepose.runtime.refine.modes.REFINE_MODES` (``"none"``,
-            ``"edge"``, ``"crop"``, ``"crop+edge"``): corner refinement before scoring.
-        crop_model: the crop model (``.onnx``) of the crop modes (default: the committed one).
         split: dataset split (``val``, ``test``, ``train``).
-        conf, iou: detection score threshold and NMS IoU (0.001 / 0.7 as Ultralytics' val).
+        device, out_dir: Ultralytics' device and output folder (``.pt`` models only).
         pt_backend: for ``.pt`` models, a namespace with ``model_imgsz``, ``predict_pt`` and
             ``ultralytics_validate`` (:mod:`gatepose.train.ultralytics_val`).
     """
     from gatepose.dataset.labels import read_labels
+    from gatepose.runtime.config import PipelineConfig
 
     t0 = time.time()
+    config = config or PipelineConfig()
+    det_cfg, refine = config.detector, config.refine.mode
+    imgsz, threads = det_cfg.imgsz, det_cfg.threads
     model, data = Path(model), Path(data)
     if not model.is_file():
         raise InputError(f"{model}: model file not found")
-    from gatepose.runtime.refine.modes import REFINE_MODES
-
-    if refine not in REFINE_MODES:
-        raise ConfigError(f"--refine must be one of {list(REFINE_MODES)}, got {refine!r}")
     images, d = dataset_images(data, split)
     if sigmas is None:
         sigmas = d.get("kpt_oks_sigmas") or DEFAULT_SIGMA
@@ -227,14 +238,14 @@ def validate(model: str | Path, data: str | Path, sigmas=None, imgsz: int | None
         imgsz = imgsz or pt_backend.model_imgsz(model)
         ultra = pt_backend.ultralytics_validate(model, data, sigmas=s.tolist(), imgsz=imgsz, split=split,
                                                 device=device, threads=threads, out_dir=out_dir)
-        preds = pt_backend.predict_pt(model, images, imgsz=imgsz, conf=conf, iou=iou, device=device,
+        preds = pt_backend.predict_pt(model, images, imgsz=imgsz, conf=VAL_CONF, iou=det_cfg.iou, device=device,
                                       threads=threads)
     elif suffix in (".onnx", ".xml"):
-        preds = _detector_predictions(model, images, imgsz, conf, iou, threads)
+        preds = _detector_predictions(model, images, det_cfg)
     else:
         raise ConfigError(f"{model}: unsupported model type {suffix!r} (use .pt, .onnx or .xml)")
     if refine != "none":
-        preds = _refine_all(images, preds, refine, crop_model=crop_model)
+        preds = _refine_all(images, preds, config.refine)
 
     overall = _metrics(preds, gts, s)
     per_flight: dict = {}

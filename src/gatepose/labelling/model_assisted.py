@@ -1,8 +1,6 @@
 """Model-assisted labels: run the detector (+ refinement) over images, for review.
 
-Two entry points:
-
-- :func:`label_with_model` (``gatepose label model SRC --model M --out REVIEW``): SRC is a
+The entry point is :func:`label_with_model` (``gatepose label model SRC --model M --out REVIEW``): SRC is a
   TII flight folder (images in ``camera_<flight>/``, the flight's built-in calibration)
   or **any folder of images** (``.jpg``/``.jpeg``/``.png``, searched recursively unless
   ``recursive=False``; hidden entries, the output folder and names matching ``exclude``
@@ -19,8 +17,6 @@ Two entry points:
   doubt value and the export conventions). Resumable: images with a detections file are
   not run again unless ``overwrite``; the exports are rebuilt from all of them. Every file
   is written atomically. An unreadable image is reported by name and skipped.
-- :func:`label_flight_with_model` (library only, kept for existing callers): a TII flight's
-  images into one TXT per image (default ``labels_<flight>/``), nothing else.
 
 Visibility of a corner: 0 outside the image, 2 when the network's corner confidence is
 at least ``kpt_conf``, else 1 (the pose head's visibility score says "occluded").
@@ -44,8 +40,7 @@ from gatepose.containers import Detection, GateLabel
 from gatepose.errors import ConfigError, InputError
 from gatepose.labelling.review import ReviewConfig
 
-__all__ = ["ModelLabelResult", "detections_to_labels", "label_images_with_model", "label_flight_with_model",
-           "IMAGE_SUFFIXES", "ModelLabelConfig", "ModelReviewResult", "label_with_model", "list_images",
+__all__ = ["detections_to_labels", "IMAGE_SUFFIXES", "ModelLabelConfig", "ModelReviewResult", "label_with_model", "list_images",
            "pinhole_camera", "DEFAULT_EXCLUDE", "REVIEW_FILES"]
 
 log = logging.getLogger(__name__)
@@ -57,36 +52,6 @@ DEFAULT_EXCLUDE = ("mask*", "*_mask.*")
 REVIEW_FILES = {"coco": "annotations.coco.json", "cvat": "annotations.cvat.xml", "review": "review.csv",
                 "sheet": "contact_sheet.png", "summary": "summary.json"}
 _TOOL = "gatepose label model"
-
-
-@dataclass
-class ModelLabelResult:
-    """What :func:`label_flight_with_model` wrote."""
-
-    flight_dir: str
-    labels_dir: str
-    model: str
-    refine: str
-    n_images: int = 0
-    n_written: int = 0
-    n_skipped_existing: int = 0
-    n_unreadable: int = 0
-    n_gates: int = 0
-    n_corners_refined: int = 0
-    n_corners: int = 0
-    seconds: float = 0.0
-    files: list = field(default_factory=list, repr=False)
-
-    def to_dict(self) -> dict:
-        d = dict(self.__dict__)
-        d.pop("files")
-        return d
-
-    def summary(self) -> str:
-        ref = (f", {self.n_corners_refined}/{self.n_corners} corners refined" if self.refine != "none" else "")
-        return (f"{self.labels_dir}: {self.n_written} label files written ({self.n_skipped_existing} kept, "
-                f"{self.n_unreadable} unreadable images), {self.n_gates} gates{ref}, "
-                f"model {self.model}, refine {self.refine}, {self.seconds:.1f} s")
 
 
 def detections_to_labels(detections: Sequence[Detection], width: int = 640, height: int = 480,
@@ -114,124 +79,13 @@ def detections_to_labels(detections: Sequence[Detection], width: int = 640, heig
     return out
 
 
-def _list_images(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-
-
-def label_images_with_model(images: Sequence[Path], labels_dir: str | Path, detector, camera,
-                            gate_model=None, refine: str = "edge", kpt_conf: float = 0.5,
-                            overwrite: bool = False, refine_config=None, progress: bool = False,
-                            result: ModelLabelResult | None = None) -> ModelLabelResult:
-    """Label ``images`` into ``labels_dir`` (``<stem>.txt``) with ``detector.detect``.
-
-    Args:
-        images: image paths (any size; the camera model must match).
-        detector: object with ``detect(image_bgr) -> list[Detection]`` (e.g. GateDetector).
-        camera: :class:`gatepose.camera.Camera` of the images (used by refinement).
-        refine: a mode of :data:`gatepose.runtime.refiners.REFINE_MODES` (``"edge"``,
-            ``"crop"``, ``"crop+edge"`` or ``"none"``).
-    """
-    import cv2
-
-    from gatepose.dataset.labels import write_labels
-
-    from gatepose.runtime.refiners import REFINE_MODES, make_refiner
-
-    if refine not in REFINE_MODES:
-        raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {refine!r}")
-    res = result or ModelLabelResult("", str(labels_dir), "detector", refine)
-    labels_dir = Path(labels_dir)
-    labels_dir.mkdir(parents=True, exist_ok=True)
-    refine_fn = make_refiner(refine, camera, gate_model, edge_config=refine_config) if refine != "none" else None
-    it = images
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(images, desc="label model", unit="img")
-    for path in it:
-        res.n_images += 1
-        out = labels_dir / (Path(path).stem + ".txt")
-        if out.exists() and not overwrite:
-            res.n_skipped_existing += 1
-            continue
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            res.n_unreadable += 1
-            continue
-        dets = detector.detect(img)
-        if refine_fn is not None:
-            dets = refine_fn(img, dets)
-            for d in dets:
-                res.n_corners += 4
-                res.n_corners_refined += int(np.sum(np.nan_to_num(d.corner_quality) > 0))
-        labels = detections_to_labels(dets, img.shape[1], img.shape[0], kpt_conf)
-        write_labels(out, labels, img.shape[1], img.shape[0])
-        res.n_written += 1
-        res.n_gates += len(labels)
-        res.files.append(str(out))
-    return res
-
-
-def label_flight_with_model(flight_dir: str | Path, model: str | Path | None = None, *, detector=None,
-                            refine: str = "edge", out_dir: str | Path | None = None, conf: float = 0.25,
-                            kpt_conf: float = 0.5, imgsz: int | None = None, overwrite: bool = False,
-                            camera=None, gate_model=None, progress: bool = False) -> ModelLabelResult:
-    """Model-assisted labels for every image of a TII flight folder.
-
-    Args:
-        flight_dir: flight folder; images are read from ``camera_<flight>/``.
-        model: exported detector (``.onnx`` / ``.xml``) for
-            :class:`gatepose.runtime.detector.GateDetector` (or pass ``detector``).
-        refine: ``"edge"`` (default) or ``"none"``.
-        out_dir: label folder (default: the flight's ``labels_<flight>/``).
-        conf, imgsz: detector score threshold and input size (None: the model's).
-        kpt_conf: corner confidence for visibility 2 (else 1).
-        overwrite: rewrite existing label files (default: keep them; resumable).
-        camera: :class:`Camera` (default: the built-in calibration for the flight name).
-    """
-    from gatepose.dataset.tii import FlightLayout, camera_for_flight
-
-    t0 = time.perf_counter()
-    layout = FlightLayout.from_dir(flight_dir)
-    if not layout.dir.is_dir():
-        raise InputError(f"{flight_dir}: not a folder")
-    img_dir = layout.camera_dir if layout.camera_dir.is_dir() else layout.dir
-    images = _list_images(img_dir)
-    if not images:
-        raise InputError(f"{img_dir}: no images ({', '.join(IMAGE_SUFFIXES)})")
-    if (model is None) == (detector is None):
-        raise ConfigError("give exactly one of a model path or a detector")
-    if detector is None:
-        if not Path(model).exists():
-            raise InputError(f"{model}: model file not found")
-        from gatepose.runtime.detector import GateDetector
-
-        kw = {"conf": conf}
-        if imgsz:
-            kw["imgsz"] = imgsz
-        detector = GateDetector(model, **kw)
-    if camera is None:
-        camera = camera_for_flight(layout.name)
-    labels_dir = Path(out_dir) if out_dir is not None else layout.labels_dir
-    res = ModelLabelResult(str(layout.dir), str(labels_dir), str(model or "detector"), refine)
-    label_images_with_model(images, labels_dir, detector, camera, gate_model, refine, kpt_conf, overwrite,
-                            progress=progress, result=res)
-    res.seconds = time.perf_counter() - t0
-    return res
-
-
 # =========================================================================== review folder
 @dataclass(frozen=True)
 class ModelLabelConfig:
-    """Settings of :func:`label_with_model` (``gatepose label model``).
+    """Settings of :func:`label_with_model` (``gatepose label model``) besides the pipeline's
+    (detector and refinement: a :class:`~gatepose.runtime.config.PipelineConfig`).
 
     Attributes:
-        conf: detector score threshold (0.25: Ultralytics' predict default).
-        kpt_conf: corner confidence for visibility 2, else 1 (0.5, as before).
-        imgsz: detector input size (None: the model's).
-        refine: ``none``, ``edge``, ``crop`` (default: the learned crop model, the best
-            measured refinement, README; needs no camera) or ``crop+edge``.
-        crop_model: the crop model's ``.onnx`` (None: the committed one).
         camera: calibration file (JSON/NPZ) of the images; None: a TII flight's built-in
             one, none for a plain folder (pixel space, :func:`pinhole_camera` for the
             edge fit).
@@ -240,54 +94,44 @@ class ModelLabelConfig:
         recursive: search a plain folder's sub-folders too.
         exclude: file-name patterns (case-insensitive ``fnmatch``) a plain folder skips.
         allow_in_src: allow an output folder inside SRC.
-        threads: inference threads of the detector and the crop model.
         review: doubt thresholds (:class:`gatepose.labelling.review.ReviewConfig`).
     """
 
-    conf: float = 0.25
-    kpt_conf: float = 0.5
-    imgsz: int | None = None
-    refine: str = "crop"
-    crop_model: str | None = None
     camera: str | None = None
     sheet: int = 24
     overwrite: bool = False
     recursive: bool = True
     exclude: tuple = DEFAULT_EXCLUDE
     allow_in_src: bool = False
-    threads: int = 2
     review: ReviewConfig = ReviewConfig()
 
     def __post_init__(self) -> None:
-        from gatepose.runtime.refiners import REFINE_MODES
-
-        for name in ("conf", "kpt_conf"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
-                raise ConfigError(f"{name} must be in [0, 1], got {v!r}")
-        if self.refine not in REFINE_MODES:
-            raise ConfigError(f"refine must be one of {', '.join(REFINE_MODES)}, got {self.refine!r}")
-        if self.imgsz is not None and (int(self.imgsz) != self.imgsz or self.imgsz < 32):
-            raise ConfigError(f"imgsz must be an integer >= 32, got {self.imgsz!r}")
         if int(self.sheet) != self.sheet or self.sheet < 0:
             raise ConfigError(f"sheet must be an integer >= 0, got {self.sheet!r}")
-        if int(self.threads) != self.threads or self.threads < 1:
-            raise ConfigError(f"threads must be an integer >= 1, got {self.threads!r}")
         if isinstance(self.exclude, str):
             object.__setattr__(self, "exclude", (self.exclude,))
         object.__setattr__(self, "exclude", tuple(str(p) for p in self.exclude if str(p)))
-
-    def detection_key(self, model: str) -> str:
-        """Short hash of what the detections depend on (a resumed run with other settings is told)."""
-        d = {"model": str(model), "conf": self.conf, "kpt_conf": self.kpt_conf, "imgsz": self.imgsz,
-             "refine": self.refine, "crop_model": self.crop_model if "crop" in self.refine else None,
-             "camera": self.camera}
-        return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["exclude"] = list(self.exclude)
         return d
+
+
+def _settings(cfg: ModelLabelConfig, pipe) -> dict:
+    """What a review folder records of its settings: the labelling ones and the pipeline's
+    detector and refinement (flat keys, as ``summary.json`` has always had them)."""
+    det, ref = pipe.detector, pipe.refine
+    return {"conf": det.conf, "kpt_conf": det.kpt_conf, "imgsz": det.imgsz, "refine": ref.mode,
+            "crop_model": ref.crop_model, "threads": det.threads, **cfg.to_dict()}
+
+
+def _detection_key(model: str, cfg: ModelLabelConfig, pipe) -> str:
+    """Short hash of what the detections depend on (a resumed run with other settings is told)."""
+    d = {"model": str(model), "conf": pipe.detector.conf, "kpt_conf": pipe.detector.kpt_conf,
+         "imgsz": pipe.detector.imgsz, "refine": pipe.refine.mode,
+         "crop_model": pipe.refine.crop_model if "crop" in pipe.refine.mode else None, "camera": cfg.camera}
+    return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
 @dataclass
@@ -456,8 +300,8 @@ def _keep_in_image(dets: Sequence[Detection], width: int, height: int) -> list[D
 
 
 def label_with_model(src: str | Path, out_dir: str | Path, model: str | Path | None = None,
-                     config: ModelLabelConfig | None = None, *, detector=None, progress: bool = False
-                     ) -> ModelReviewResult:
+                     config: ModelLabelConfig | None = None, pipeline=None, *, detector=None,
+                     progress: bool = False) -> ModelReviewResult:
     """Auto-label every image of ``src`` into the review folder ``out_dir`` (module docstring).
 
     Args:
@@ -466,189 +310,248 @@ def label_with_model(src: str | Path, out_dir: str | Path, model: str | Path | N
         model: exported detector (``.onnx`` / OpenVINO ``.xml``) for
             :class:`gatepose.runtime.detector.GateDetector`, or pass ``detector`` (an
             object with ``detect(image_bgr) -> list[Detection]``).
-        config: :class:`ModelLabelConfig`.
+        config: :class:`ModelLabelConfig` (camera, contact sheet, resuming, image search).
+        pipeline: the :class:`~gatepose.runtime.config.PipelineConfig` (None: the defaults):
+            its detector settings (``kpt_conf``: visibility 2, else 1) and refinement
+            (default ``crop``, the learned crop model; needs no camera).
 
     Returns:
         :class:`ModelReviewResult`. Raises InputError for a missing folder, model or
         crop model, or a folder without images; ConfigError for bad settings or a
         refused output folder.
     """
-    import cv2
-
-    from gatepose.dataset.labels import write_labels
-    from gatepose.dataset.tii import FlightLayout
-    from gatepose.labelling.review import (GateRecord, contact_sheet, review_rows, write_coco_review,
-                                           write_contact_sheet, write_cvat_xml, write_review_csv)
-    from gatepose.runtime.refiners import make_refiner
+    from gatepose.runtime.config import PipelineConfig
 
     t0 = time.perf_counter()
-    cfg = config or ModelLabelConfig()
-    src, out = Path(src), Path(out_dir)
-    if not src.is_dir():
-        raise InputError(f"{src}: not a folder")
-    layout = FlightLayout.from_dir(src)
-    tii = layout.camera_dir.is_dir()
-    img_root = layout.camera_dir if tii else src
-    _check_out(src, out, layout if tii else None, cfg.allow_in_src)
-    if tii:
-        images = list_images(img_root, recursive=False, exclude=(), skip=[out])
-    else:
-        images = list_images(src, cfg.recursive, cfg.exclude, skip=[out])
-    if not images:
-        how = "" if tii else (" (recursive)" if cfg.recursive else " (not recursive)")
-        raise InputError(f"{img_root}: no images ({', '.join(IMAGE_SUFFIXES)}){how}")
-    stems: dict[str, Path] = {}
-    for p in images:
-        k = p.relative_to(img_root).with_suffix("").as_posix()
-        if k in stems:
-            raise InputError(f"{p}: same name as {stems[k]} but another suffix; their label files would clash")
-        stems[k] = p
+    run = _Run.open(Path(src), Path(out_dir), config or ModelLabelConfig(), pipeline or PipelineConfig())
     if (model is None) == (detector is None):
         raise ConfigError("give exactly one of a model path or a detector")
     if detector is None:
         if not Path(model).exists():
             raise InputError(f"{model}: model file not found")
-    crop_model = None
-    if "crop" in cfg.refine:
-        from gatepose.runtime.refine_crop import DEFAULT_CROP_MODEL
-
-        crop_model = Path(cfg.crop_model) if cfg.crop_model else DEFAULT_CROP_MODEL
-        if not crop_model.is_file():
-            raise InputError(f"{crop_model}: crop model not found")
-    camera = None
-    if cfg.camera:
-        from gatepose.camera import Camera, CameraError
-
-        try:
-            camera = Camera.from_file(cfg.camera)
-        except CameraError as e:
-            raise InputError(str(e)) from None
-    elif tii:
-        from gatepose.dataset.tii import camera_for_flight
-
-        try:
-            camera = camera_for_flight(layout.name)
-        except ConfigError:
-            camera = None
-    if detector is None:
-        from gatepose.runtime.detector import GateDetector
-
-        kw = {"conf": cfg.conf, "threads": cfg.threads}
-        if cfg.imgsz:
-            kw["imgsz"] = int(cfg.imgsz)
-        detector = GateDetector(model, **kw)
+        detector = run.pipe.detector.make_detector(model)
+    run.detector = detector
     model_name = str(model) if model is not None else type(detector).__name__
-    key = cfg.detection_key(model_name)
-    res = ModelReviewResult(str(src), str(out), "tii-flight" if tii else "folder", model_name, cfg.refine,
-                            str(crop_model) if crop_model else None,
-                            camera.name if camera is not None else "none (pixel space)",
-                            doubt_threshold=cfg.review.doubt_threshold, settings=cfg.to_dict())
-    if camera is None:
+    run.key = _detection_key(model_name, run.cfg, run.pipe)
+    cfg, mode = run.cfg, run.pipe.refine.mode
+    res = run.res = ModelReviewResult(
+        str(run.src), str(run.out), "tii-flight" if run.tii else "folder", model_name, mode,
+        str(run.crop_model) if run.crop_model else None,
+        run.camera.name if run.camera is not None else "none (pixel space)",
+        doubt_threshold=cfg.review.doubt_threshold, settings=_settings(cfg, run.pipe))
+    if run.camera is None:
         note = "no camera model given: corners stay in image pixels and no PnP is done"
-        if "edge" in cfg.refine:
+        if "edge" in mode:
             note += "; the edge refinement uses an ideal pinhole of each image's size (focal = width, no distortion)"
         res.notes.append(note)
         log.info(note)
-    out.mkdir(parents=True, exist_ok=True)
-    summary_path = out / REVIEW_FILES["summary"]
-    from gatepose.atomic import atomic_write_text
-
-    def write_summary(state: str) -> None:
-        d = {"tool": _TOOL, "state": state, "src": str(src), "out": str(out), "source_kind": res.source_kind,
-             "model": model_name, "refine": cfg.refine, "crop_model": res.crop_model, "camera": res.camera,
-             "settings": cfg.to_dict(), "detection_key": key, **res.counts(), "unreadable": res.unreadable,
-             "notes": res.notes, "seconds": round(time.perf_counter() - t0, 3), "files": res.files}
-        atomic_write_text(summary_path, json.dumps(d, indent=2) + "\n")
-
-    write_summary("running")  # marks the folder as ours before the first label lands
-
-    refiners: dict = {}
-
-    def refiner_for(w: int, h: int):
-        if cfg.refine == "none":
-            return None
-        if camera is not None and (camera.width, camera.height) != (w, h):
-            raise InputError(f"{cfg.camera or layout.name}: camera model is {camera.width}x{camera.height}, "
-                             f"an image is {w}x{h}; give the images' own calibration (--camera)")
-        k = (w, h) if "edge" in cfg.refine else None
-        if k not in refiners:
-            cam = camera or pinhole_camera(w, h)
-            refiners[k] = make_refiner(cfg.refine, cam, crop_model=crop_model, threads=cfg.threads)
-        return refiners[k]
-
-    labels_dir, det_dir = out / "labels", out / "detections"
-    records: list = []
-    sizes: dict[str, tuple[int, int]] = {}
-    it = images
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(images, desc="label model", unit="img")
-    for path in it:
-        res.n_images += 1
-        stem = path.relative_to(img_root).with_suffix("").as_posix()
-        name = path.relative_to(src).as_posix()
-        txt, rec_path = labels_dir / f"{stem}.txt", det_dir / f"{stem}.json"
-        loaded = None if cfg.overwrite or not rec_path.is_file() else _load_record(rec_path)
-        if loaded is not None:
-            w, h, dets, old_key = loaded
-            res.n_skipped += 1
-            res.n_stale += int(old_key != key)
-            if not txt.is_file():
-                write_labels(txt, detections_to_labels(dets, w, h, cfg.kpt_conf), w, h)
-        else:
-            img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if img is None:
-                res.n_unreadable += 1
-                res.unreadable.append(name)
-                log.warning("%s: unreadable image, skipped", path)
-                continue
-            h, w = img.shape[:2]
-            dets = detector.detect(img)
-            ref = refiner_for(w, h)
-            if ref is not None:
-                dets = ref(img, dets)
-            dets = _keep_in_image(dets, w, h)
-            rec = {"image": name, "width": w, "height": h, "settings": key, "refine": cfg.refine,
-                   "gates": [{**d.to_dict(), "class_id": int(d.class_id)} for d in dets]}
-            atomic_write_text(rec_path, json.dumps(rec) + "\n")
-            write_labels(txt, detections_to_labels(dets, w, h, cfg.kpt_conf), w, h)
-            res.n_written += 1
-        sizes[name] = (w, h)
-        labels = detections_to_labels(dets, w, h, cfg.kpt_conf)
-        for g, (d, lb) in enumerate(zip(dets, labels)):
-            records.append(GateRecord(name, g, w, h, d, lb, cfg.refine != "none"))
-            if cfg.refine != "none":
-                res.n_corners += 4
-                res.n_corners_refined += int(np.sum(np.nan_to_num(d.corner_quality) > 0))
+    run.out.mkdir(parents=True, exist_ok=True)
+    run.write_summary("running", model_name, t0)  # marks the folder as ours before the first label lands
+    records, sizes = run.label_all(progress)
     if res.n_stale:
         res.notes.append(f"{res.n_stale} images kept from a run with other settings (model, thresholds or "
                          "refinement); pass --overwrite to label them again")
     if res.n_skipped > res.n_stale:  # say why nothing (or less) was written: a resumed run
-        res.notes.append(f"{res.n_skipped - res.n_stale} images kept: already labelled in {out} by an "
+        res.notes.append(f"{res.n_skipped - res.n_stale} images kept: already labelled in {run.out} by an "
                          "earlier run with the same settings (resumed); pass --overwrite to label them "
                          "again, or --out for a new review folder")
-    res.n_gates = len(records)
-    rows = review_rows(records, cfg.review)
-    res.n_doubtful = sum(r.doubt >= cfg.review.doubt_threshold for r in rows)
-    res.review = [r.to_dict() for r in rows]
-    im_list = [{"file_name": n, "width": sizes[n][0], "height": sizes[n][1]} for n in sorted(sizes)]
-    res.files = {"labels": str(labels_dir), "detections": str(det_dir)}
-    res.files["coco"] = str(write_coco_review(out / REVIEW_FILES["coco"], im_list, records, rows))
-    res.files["cvat"] = str(write_cvat_xml(out / REVIEW_FILES["cvat"], im_list, records,
-                                           task_name=f"{src.resolve().name} (gatepose auto labels)"))
-    res.files["review"] = str(write_review_csv(out / REVIEW_FILES["review"], rows))
-    sheet_path = out / REVIEW_FILES["sheet"]
-
-    def read_image(n: str):
-        return cv2.imread(str(src / n), cv2.IMREAD_COLOR)
-
-    sheet = contact_sheet(rows, records, read_image, n=cfg.sheet) if cfg.sheet > 0 else None
-    if sheet is not None:
-        res.files["sheet"] = str(write_contact_sheet(sheet_path, sheet))
-    elif sheet_path.exists():
-        os.unlink(sheet_path)  # a sheet from an earlier run would show gates that are no longer listed
-    res.files["summary"] = str(summary_path)
+    run.write_exports(records, sizes)
     res.seconds = time.perf_counter() - t0
-    write_summary("done")
+    run.write_summary("done", model_name, t0)
     return res
+
+
+@dataclass
+class _Run:
+    """One :func:`label_with_model` run: its folders, images, camera and settings."""
+
+    src: Path
+    out: Path
+    cfg: ModelLabelConfig
+    pipe: object
+    layout: object
+    tii: bool
+    img_root: Path
+    images: list
+    camera: object = None
+    crop_model: Path | None = None
+    detector: object = None
+    key: str = ""
+    res: ModelReviewResult | None = None
+    refiners: dict = field(default_factory=dict)
+
+    @classmethod
+    def open(cls, src: Path, out: Path, cfg: ModelLabelConfig, pipe) -> "_Run":
+        """Check SRC and OUT, list the images, find the camera and the crop model."""
+        from gatepose.dataset.tii import FlightLayout
+
+        if not src.is_dir():
+            raise InputError(f"{src}: not a folder")
+        layout = FlightLayout.from_dir(src)
+        tii = layout.camera_dir.is_dir()
+        img_root = layout.camera_dir if tii else src
+        _check_out(src, out, layout if tii else None, cfg.allow_in_src)
+        if tii:
+            images = list_images(img_root, recursive=False, exclude=(), skip=[out])
+        else:
+            images = list_images(src, cfg.recursive, cfg.exclude, skip=[out])
+        if not images:
+            how = "" if tii else (" (recursive)" if cfg.recursive else " (not recursive)")
+            raise InputError(f"{img_root}: no images ({', '.join(IMAGE_SUFFIXES)}){how}")
+        stems: dict[str, Path] = {}
+        for p in images:
+            k = p.relative_to(img_root).with_suffix("").as_posix()
+            if k in stems:
+                raise InputError(f"{p}: same name as {stems[k]} but another suffix; their label files would clash")
+            stems[k] = p
+        run = cls(src, out, cfg, pipe, layout, tii, img_root, images)
+        run.crop_model = run._find_crop_model()
+        run.camera = run._find_camera()
+        return run
+
+    def _find_crop_model(self) -> Path | None:
+        if "crop" not in self.pipe.refine.mode:
+            return None
+        from gatepose.runtime.refine.crop import DEFAULT_CROP_MODEL
+
+        crop_model = Path(self.pipe.refine.crop_model) if self.pipe.refine.crop_model else DEFAULT_CROP_MODEL
+        if not crop_model.is_file():
+            raise InputError(f"{crop_model}: crop model not found")
+        return crop_model
+
+    def _find_camera(self):
+        if self.cfg.camera:
+            from gatepose.camera import Camera, CameraError
+
+            try:
+                return Camera.from_file(self.cfg.camera)
+            except CameraError as e:
+                raise InputError(str(e)) from None
+        if self.tii:
+            from gatepose.dataset.tii import camera_for_flight
+
+            try:
+                return camera_for_flight(self.layout.name)
+            except ConfigError:
+                return None
+        return None
+
+    def refiner_for(self, w: int, h: int):
+        """The refiner for a ``w`` x ``h`` image (None: no refinement); one per size for the edge fit."""
+        mode = self.pipe.refine.mode
+        if mode == "none":
+            return None
+        cam = self.camera
+        if cam is not None and (cam.width, cam.height) != (w, h):
+            raise InputError(f"{self.cfg.camera or self.layout.name}: camera model is {cam.width}x{cam.height}, "
+                             f"an image is {w}x{h}; give the images' own calibration (--camera)")
+        k = (w, h) if "edge" in mode else None
+        if k not in self.refiners:
+            from gatepose.runtime.refine.modes import make_refiner
+
+            ref = self.pipe.refine
+            self.refiners[k] = make_refiner(mode, cam or pinhole_camera(w, h), crop_model=self.crop_model,
+                                            edge_config=ref.edge, crop_config=ref.crop,
+                                            threads=self.pipe.detector.threads, crop_backend=ref.crop_backend)
+        return self.refiners[k]
+
+    def _detect(self, path: Path, name: str):
+        """``(w, h, detections)`` of a new image (refined, inside the image); None if unreadable."""
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is None:
+            self.res.n_unreadable += 1
+            self.res.unreadable.append(name)
+            log.warning("%s: unreadable image, skipped", path)
+            return None
+        h, w = img.shape[:2]
+        dets = self.detector.detect(img)
+        ref = self.refiner_for(w, h)
+        if ref is not None:
+            dets = ref(img, dets)
+        return w, h, _keep_in_image(dets, w, h)
+
+    def label_all(self, progress: bool) -> tuple[list, dict]:
+        """Label (or read back) every image: the review's gate records and the image sizes."""
+        from gatepose.atomic import atomic_write_text
+        from gatepose.dataset.labels import write_labels
+        from gatepose.labelling.review import GateRecord
+
+        res, kpt_conf, refined = self.res, self.pipe.detector.kpt_conf, self.pipe.refine.mode != "none"
+        labels_dir, det_dir = self.out / "labels", self.out / "detections"
+        records: list = []
+        sizes: dict[str, tuple[int, int]] = {}
+        it = self.images
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(self.images, desc="label model", unit="img")
+        for path in it:
+            res.n_images += 1
+            stem = path.relative_to(self.img_root).with_suffix("").as_posix()
+            name = path.relative_to(self.src).as_posix()
+            txt, rec_path = labels_dir / f"{stem}.txt", det_dir / f"{stem}.json"
+            loaded = None if self.cfg.overwrite or not rec_path.is_file() else _load_record(rec_path)
+            if loaded is not None:
+                w, h, dets, old_key = loaded
+                res.n_skipped += 1
+                res.n_stale += int(old_key != self.key)
+                if not txt.is_file():
+                    write_labels(txt, detections_to_labels(dets, w, h, kpt_conf), w, h)
+            else:
+                got = self._detect(path, name)
+                if got is None:
+                    continue
+                w, h, dets = got
+                rec = {"image": name, "width": w, "height": h, "settings": self.key,
+                       "refine": self.pipe.refine.mode,
+                       "gates": [{**d.to_dict(), "class_id": int(d.class_id)} for d in dets]}
+                atomic_write_text(rec_path, json.dumps(rec) + "\n")
+                write_labels(txt, detections_to_labels(dets, w, h, kpt_conf), w, h)
+                res.n_written += 1
+            sizes[name] = (w, h)
+            for g, (d, lb) in enumerate(zip(dets, detections_to_labels(dets, w, h, kpt_conf))):
+                records.append(GateRecord(name, g, w, h, d, lb, refined))
+                if refined:
+                    res.n_corners += 4
+                    res.n_corners_refined += int(np.sum(np.nan_to_num(d.corner_quality) > 0))
+        return records, sizes
+
+    def write_exports(self, records: list, sizes: dict) -> None:
+        """review.csv, the COCO and CVAT exports and the contact sheet, from every image's gates."""
+        import cv2
+
+        from gatepose.labelling.review import (contact_sheet, review_rows, write_coco_review, write_contact_sheet,
+                                               write_cvat_xml, write_review_csv)
+
+        res, out, cfg = self.res, self.out, self.cfg
+        res.n_gates = len(records)
+        rows = review_rows(records, cfg.review)
+        res.n_doubtful = sum(r.doubt >= cfg.review.doubt_threshold for r in rows)
+        res.review = [r.to_dict() for r in rows]
+        im_list = [{"file_name": n, "width": sizes[n][0], "height": sizes[n][1]} for n in sorted(sizes)]
+        res.files = {"labels": str(out / "labels"), "detections": str(out / "detections")}
+        res.files["coco"] = str(write_coco_review(out / REVIEW_FILES["coco"], im_list, records, rows))
+        res.files["cvat"] = str(write_cvat_xml(out / REVIEW_FILES["cvat"], im_list, records,
+                                               task_name=f"{self.src.resolve().name} (gatepose auto labels)"))
+        res.files["review"] = str(write_review_csv(out / REVIEW_FILES["review"], rows))
+        sheet_path = out / REVIEW_FILES["sheet"]
+        sheet = contact_sheet(rows, records, lambda n: cv2.imread(str(self.src / n), cv2.IMREAD_COLOR),
+                              n=cfg.sheet) if cfg.sheet > 0 else None
+        if sheet is not None:
+            res.files["sheet"] = str(write_contact_sheet(sheet_path, sheet))
+        elif sheet_path.exists():
+            os.unlink(sheet_path)  # a sheet from an earlier run would show gates that are no longer listed
+        res.files["summary"] = str(out / REVIEW_FILES["summary"])
+
+    def write_summary(self, state: str, model_name: str, t0: float) -> None:
+        from gatepose.atomic import atomic_write_text
+
+        res = self.res
+        d = {"tool": _TOOL, "state": state, "src": str(self.src), "out": str(self.out),
+             "source_kind": res.source_kind, "model": model_name, "refine": res.refine,
+             "crop_model": res.crop_model, "camera": res.camera, "settings": res.settings,
+             "detection_key": self.key, **res.counts(), "unreadable": res.unreadable, "notes": res.notes,
+             "seconds": round(time.perf_counter() - t0, 3), "files": res.files}
+        atomic_write_text(self.out / REVIEW_FILES["summary"], json.dumps(d, indent=2) + "\n")
