@@ -6,7 +6,7 @@ DEMO_STAMP := $(VENV)/.installed-demo
 STAMP := $(VENV)/.installed
 say = @echo "[gatepose] $(1)"
 
-.PHONY: demo test install bench clean
+.PHONY: demo test test-fast install bench clean
 
 $(BIN)/python:
 	$(call say,creating the virtual environment $(VENV))
@@ -41,8 +41,13 @@ demo: $(if $(wildcard $(STAMP)),$(STAMP),$(DEMO_STAMP))
 	$(call say,running the demo: a simulated flight -> detector -> PnP -> map -> report)
 	$(BIN)/gatepose demo
 
+# every test (what CI runs); test-fast leaves out the ones marked slow (CPU training,
+# Ultralytics' validator, long renders): the quick loop while editing
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

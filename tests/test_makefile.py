@@ -39,3 +39,12 @@ def test_test_target_installs_everything_from_the_configured_index(tmp_path):
     full = [ln for ln in lines if '".[all]"' in ln]
     assert len(full) == 1 and "--extra-index-url" not in full[0] and "--index-url" not in full[0]
     assert any("[gatepose]" in ln and "torch" in ln for ln in lines)
+
+
+def test_test_fast_leaves_out_the_slow_tests_and_test_runs_them(tmp_path):
+    fast = [ln for ln in _dry("test-fast", tmp_path / "venv") if "-m pytest" in ln]
+    full = [ln for ln in _dry("test", tmp_path / "venv") if "-m pytest" in ln]
+    assert len(fast) == 1 and fast[0].endswith('-m "not slow"')
+    assert len(full) == 1 and "not slow" not in full[0] and full[0].endswith("-m pytest -q -n 2 --dist loadfile")
+    markers = __import__("tomllib").loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    assert any(m.startswith("slow:") for m in markers["markers"])  # registered: no unknown-marker warning

@@ -166,6 +166,7 @@ def tiny_model_dataset(tmp_path_factory):
                          root / "ds")
 
 
+@pytest.mark.slow  # Ultralytics' validator and predictor on the CPU
 def test_pt_headline_agrees_with_oks_and_onnx(tiny_model_dataset, tmp_path):
     """Same network three ways: Ultralytics' validator, oks.py on Ultralytics' predictor,
     oks.py on GateDetector (ONNX). They differ only in preprocessing."""

@@ -81,6 +81,7 @@ def test_openvino_export_runs_in_the_detector(tiny_pt, tmp_path, gate_images, ex
             np.testing.assert_allclose(da.corners_px, db.corners_px, atol=0.05)
 
 
+@pytest.mark.slow  # trains or exports a network on the CPU
 def test_fp16_onnx_close_to_fp32(tiny_pt, tmp_path, gate_images, exported_96):
     from gatepose.runtime.detector import GateDetector
 

@@ -74,6 +74,7 @@ def test_detector_centred_crops_target_the_matched_label(tiny_dataset):
     assert np.all((d[:, 0] >= 4 - 1e-9) & (d[:, 0] <= 5 + 1e-9) & (d[:, 1] >= 3 - 1e-9) & (d[:, 1] <= 4 + 1e-9))
 
 
+@pytest.mark.slow  # trains or exports a network on the CPU
 def test_quality_head_learns_where_the_corner_is_missing():
     """On crops that either hold a bright tl-corner or are blank, a short run separates
     them: quality high on corners, low on blanks (the head's job at run time)."""
@@ -138,6 +139,7 @@ def test_train_export_parity_and_resume(tiny_dataset, tmp_path):
     assert again.val_median_px == pytest.approx(res.val_median_px)
 
 
+@pytest.mark.slow  # trains or exports a network on the CPU
 def test_deterministic_for_a_seed(tiny_dataset, tmp_path):
     one = CropTrainConfig(**{**TINY.__dict__, "epochs": 1})
     a = train_crop_model(tiny_dataset.yaml_path, tmp_path / "a.onnx", one, progress=False)

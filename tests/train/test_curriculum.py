@@ -105,6 +105,7 @@ def test_bad_config_file(tmp_path):
         load_curriculum(p)
 
 
+@pytest.mark.slow  # trains or exports a network on the CPU
 def test_curriculum_chains_stages_and_sigmas(tiny_dataset, tmp_path, no_network):
     from gatepose.train.curriculum import train_curriculum
 

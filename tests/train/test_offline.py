@@ -30,6 +30,7 @@ def test_guard_catches_connections(no_network):
     srv.close()
 
 
+@pytest.mark.slow  # trains or exports a network on the CPU
 def test_train_and_val_offline(tiny_dataset, tmp_path, no_network):
     from gatepose.app.val import validate_model as validate
     from gatepose.train.config import CurriculumConfig, StageConfig, default_curriculum

@@ -5,9 +5,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 TINY_PT = Path(__file__).parents[1] / "data" / "tiny-pose.pt"
 
 
+@pytest.mark.slow  # Ultralytics' validator in a subprocess (torch import) on the CPU
 def test_val_json_stdout_is_only_json(tiny_dataset, tmp_path):
     cmd = [sys.executable, "-m", "gatepose.cli.main", "val", "--model", str(TINY_PT),
            "--data", str(tiny_dataset.yaml_path), "--imgsz", "128", "--out", str(tmp_path / "v"),
