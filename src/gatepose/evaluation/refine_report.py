@@ -206,10 +206,11 @@ class NoisyLabelDetector:
         return _noisy(self._labels[i], np.random.default_rng([self.seed, i]), self.noise_px, proj)
 
 
-def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine, name, source, imgsz,
-              modes=("edge",)):
+def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine, tag: tuple, modes=("edge",)):
     """The rows (refine none, then each of ``modes``) for one flight and one detector; ``refine``:
-    the :class:`~gatepose.runtime.config.RefinementConfig` whose settings the modes use."""
+    the :class:`~gatepose.runtime.config.RefinementConfig` whose settings the modes use;
+    ``tag``: the rows' ``(source, imgsz)``."""
+    name, (source, imgsz) = flight.name, tag
     import cv2
 
     from gatepose.evaluation.oks import corner_errors, evaluate_keypoints
@@ -261,12 +262,14 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine, name, sou
     return out
 
 
-def _map_rows(flight_dir, name, detector, imgsz, label_done: set, config, options, label_source: str,
-              modes=("edge",)):
+def _map_rows(flight_dir, name, det: tuple, label_done: set, config, options, modes=("edge",)):
+    """Map rows of one flight: Label (once per flight), the detector ``det = (detector, imgsz,
+    label_source)`` unrefined and with each of ``modes``."""
     from dataclasses import replace
 
     from gatepose.evaluation.map_error import map_flight_all
 
+    detector, imgsz, label_source = det
     rows = []
     runs = []
     if name not in label_done:
@@ -342,10 +345,10 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
             def fn(img, r, det=det):
                 return det.detect(img)
 
-            rep.rows += _rows_for(flight, idx, fn, camera, gm, config.refine, flight.name, source, size, opt.modes)
+            rep.rows += _rows_for(flight, idx, fn, camera, gm, config.refine, (source, size), opt.modes)
             if opt.map_errors:
                 map_opt = MapOptions(max_frames=opt.max_images, stride=opt.stride)
-                rep.map_rows += _map_rows(fd, flight.name, det, size, label_done, config, map_opt, label_source,
+                rep.map_rows += _map_rows(fd, flight.name, (det, size, label_source), label_done, config, map_opt,
                                           opt.modes)
     rep.seconds = time.perf_counter() - t_start
     return rep

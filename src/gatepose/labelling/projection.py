@@ -217,8 +217,8 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
         samp_w = np.einsum("gij,sj->gsi", Tg[:, :3, :3], samples) + Tg[:, None, :3, 3]  # (G, 4 M, 3)
         for c0 in range(0, F, _CHUNK):  # bounded memory on long flights
             fb = fi[c0:c0 + _CHUNK]
-            pix, v, keep, beh, bx, perm = _project_block(T_w_b[fb], T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w,
-                                                   min_corners_in_image, self_occlusion_m, corner_order)
+            pix, v, keep, beh, bx, perm = _project_block(T_w_b[fb], T_b_c, camera, gm, (Tg, T_g_w, corners_w, samp_w),
+                                                   (min_corners_in_image, self_occlusion_m, corner_order))
             corners_px[np.ix_(fb, gi)] = pix
             vis[np.ix_(fb, gi)] = v
             kept[np.ix_(fb, gi)] = keep
@@ -239,13 +239,16 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, gate_model
 _CHUNK = 4096  # frames per block
 
 
-def _project_block(T_w_b, T_b_c, camera, gm, Tg, T_g_w, corners_w, samp_w, min_corners_in_image, self_occlusion_m,
-                   corner_order="image"):
-    """Projection of all gates ``Tg`` (G, 4, 4) in frames ``T_w_b`` (F, 4, 4): see :func:`project_flight`.
+def _project_block(T_w_b, T_b_c, camera, gm, gates: tuple, rules: tuple):
+    """Projection of all gates in frames ``T_w_b`` (F, 4, 4): see :func:`project_flight`.
+    ``gates``: ``(Tg (G, 4, 4), T_g_w, corners_w (G, 4, 3), samp_w (G, S, 3))`` in the world;
+    ``rules``: ``(min_corners_in_image, self_occlusion_m, corner_order)``.
 
     Returns ``pix (F, G, 4, 2), v (F, G, 4), keep (F, G), behind (F, G), box_xyxy (F, G, 4),
     perm (F, G, 4)`` (image order).
     """
+    Tg, T_g_w, corners_w, samp_w = gates
+    min_corners_in_image, self_occlusion_m, corner_order = rules
     F, G = len(T_w_b), len(Tg)
     T_w_c = T_w_b @ T_b_c
     T_c_w = geo.invert(T_w_c)
