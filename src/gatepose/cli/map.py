@@ -24,7 +24,9 @@ def register(subparsers) -> None:
                    help="MoCap gate poses from the rigid-body columns or the markers")
     add_count_flag(p, "--max-frames", "process at most N images")
     p.add_argument("--stride", type=int_at_least(1), default=1, help="process every k-th image")
-    p.add_argument("--strip", type=int_at_least(0), default=0, metavar="N", help="write an image strip of N overlays")
+    p.add_argument("--strip", type=int_at_least(0), default=8, metavar="N",
+                   help="with --out: detections.jpg of N overlays, frames with gates in view, half of them the hardest "
+                        "(default 8; 0: none)")
     p.add_argument("--out", default=None, metavar="DIR", help="write JSON, Markdown and the map plot here")
     add_output_flags(p)
     p.set_defaults(func=run)

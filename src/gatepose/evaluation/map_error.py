@@ -260,6 +260,7 @@ class _Tally:
     n_pose: int = 0
     rejections: Counter = field(default_factory=Counter)
     strip: list = field(default_factory=list)
+    frames: list = field(default_factory=list)  # StripFrame per processed image (with strip_frames)
     unreadable: list = field(default_factory=list)  # "path: why" per image skipped
 
 
@@ -301,10 +302,10 @@ def map_flight_all(flight_dir: str | Path, config=None, *, model=None, use_label
         raise InputError(f"{flight_dir}: no usable rows (valid MoCap with an image"
                          f"{' and labels' if use_labels else ''}){bad}")
     source = "labels" if use_labels else (str(model) if isinstance(model, (str, Path)) else "detector")
-    results = [_result(flight.name, name, m, trackers[name], tally, source, imgsz, config.refine.mode, T_true,
-                       time.perf_counter() - t0) for name, m in maps.items()]
+    run = _RunInfo(flight.name, source, imgsz, config.refine.mode, T_true, time.perf_counter() - t0)
+    results = [_result(run, name, m, trackers[name], tally) for name, m in maps.items()]
     if opt.out_dir is not None:
-        _write_outputs(Path(opt.out_dir), results, flight, gm, tally.strip)
+        _write_outputs(Path(opt.out_dir), results, flight, gm, tally.strip, opt.max_match_m)
     return results
 
 
@@ -338,8 +339,6 @@ def _run_rows(flight, pipe, use_labels: bool, maps: dict, trackers: dict, opt: M
     from gatepose.runtime.pipeline import labels_to_detections
 
     rows = list(range(0, len(flight), opt.stride))[:opt.max_frames]
-    strip_rows = set(np.linspace(0, len(rows) - 1, opt.strip_frames).round().astype(int).tolist()) \
-        if opt.strip_frames > 0 and rows else set()
     need_image = not use_labels or pipe.refine != "none"  # labels alone need no pixels
     if need_image:
         _check_image_folder(flight)
@@ -352,7 +351,7 @@ def _run_rows(flight, pipe, use_labels: bool, maps: dict, trackers: dict, opt: M
         if not flight.valid[r]:
             continue
         img_path = flight.image_paths[r] if flight.image_paths else None
-        image = _load_image(img_path, tally) if (need_image or k in strip_rows) else None
+        image = _load_image(img_path, tally) if need_image else None
         if use_labels and flight.labels[r] is None or not use_labels and image is None:
             continue
         dets = labels_to_detections(flight.labels[r]) if use_labels else pipe.detector.detect(image)
@@ -367,47 +366,89 @@ def _run_rows(flight, pipe, use_labels: bool, maps: dict, trackers: dict, opt: M
             m.update(T_w_c, poses)
             if accepted:
                 trackers[name].record(m.gates)
-        if k in strip_rows and image is not None:
-            from gatepose.evaluation.plots import draw_detections
+        if opt.strip_frames > 0:
+            from gatepose.evaluation.strip import StripFrame, frame_info
 
-            tally.strip.append(draw_detections(image, dets, poses, text=f"{flight.name} #{r}"))
+            T_true = next(iter(trackers.values())).T_true
+            tally.frames.append(frame_info(StripFrame(r, dets, poses), pipe.camera, pipe.gate_model, T_w_c, T_true))
+    tally.strip = _draw_strip(flight, tally, opt.strip_frames)
     return tally
 
 
-def _result(flight_name: str, name: str, mapper, tracker: MapErrorTracker, tally: _Tally, source: str,
-            imgsz, refine: str, T_true: np.ndarray, seconds: float) -> MapResult:
+def _draw_strip(flight, tally: _Tally, n: int) -> list:
+    """Overlays of the frames :func:`gatepose.evaluation.strip.pick_strip_frames` picks."""
+    if n <= 0:
+        return []
+    from gatepose.evaluation.plots import draw_detections
+    from gatepose.evaluation.strip import pick_strip_frames
+
+    out = []
+    for f in pick_strip_frames(tally.frames, n):
+        image = _load_image(flight.image_paths[f.row], tally) if flight.image_paths else None
+        if image is not None:
+            out.append(draw_detections(image, f.detections, f.poses, text=f.caption(), truth_px=f.truth_px))
+    return out
+
+
+@dataclass(frozen=True)
+class _RunInfo:
+    """What every mapper's :class:`MapResult` of one run shares."""
+
+    flight: str
+    source: str
+    imgsz: int | None
+    refine: str
+    T_true: np.ndarray
+    seconds: float
+
+
+def _result(run: _RunInfo, name: str, mapper, tracker: MapErrorTracker, tally: _Tally) -> MapResult:
+    source, imgsz = run.source, run.imgsz
     gates = mapper.gates
     per_gate, spurious, missed = tracker.finalize(gates)
     mean, std, n = tracker.pooled()
     matched = [g for g in per_gate if g.matched]
     return MapResult(
-        flight=flight_name, mapper=name, source=source,
-        imgsz=None if source == "labels" else (int(imgsz) if imgsz else None), refine=refine,
+        flight=run.flight, mapper=name, source=source,
+        imgsz=None if source == "labels" else (int(imgsz) if imgsz else None), refine=run.refine,
         n_images=tally.n_rows, n_valid_images=tally.n_valid, n_detections=tally.n_det, n_poses=tally.n_pose,
         rejections=dict(tally.rejections), mean_t_cm=mean, std_t_cm=std, n_samples=n,
         final_mean_t_cm=float(np.mean([g.final_t_cm for g in matched])) if matched else float("nan"),
         final_mean_r_deg=float(np.mean([g.final_r_deg for g in matched])) if matched else float("nan"),
         missed=missed, spurious=spurious, gates=per_gate,
         map_T_w_g=[g.T_w_g.tolist() for g in gates], map_hits=[g.hits for g in gates],
-        mocap_T_w_g=T_true.tolist(), seconds=seconds, unreadable_images=list(tally.unreadable))
+        mocap_T_w_g=run.T_true.tolist(), seconds=run.seconds, unreadable_images=list(tally.unreadable))
 
 
-def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, strip: list) -> None:
+def _write_outputs(out: Path, results: list[MapResult], flight, gm: GateModel, strip: list,
+                   max_match_m: float = 2.0) -> None:
     from gatepose.atomic import atomic_write_bytes
     from gatepose.jsonio import write_json
-    from gatepose.evaluation.plots import image_strip, plot_map_top_down
+    from gatepose.evaluation.plots import MapPlot, image_strip, plot_map
 
     out.mkdir(parents=True, exist_ok=True)
     traj = flight.T_w_b[flight.valid, :3, 3] if np.any(flight.valid) else None
     png = out / "map.png"
-    plot_map_top_down(png, np.asarray(results[0].mocap_T_w_g), {f"{r.mapper} mapper": np.asarray(r.map_T_w_g)
-                                                                for r in results},
-                      traj, title=f"{flight.name}: MoCap (green) vs estimated", gate_side=gm.inner_side)
+    errors = {f"{r.mapper} mapper": {g.gate_id: (g.final_t_cm, g.final_r_deg) for g in r.gates if g.matched}
+              for r in results}
+    T_true = np.asarray(results[0].mocap_T_w_g, float).reshape(-1, 4, 4)
+    spurious = {}
+    for label, r in zip(errors, results):
+        A = np.asarray(r.map_T_w_g, float).reshape(-1, 4, 4)
+        matched = {i for i, _, _, _ in match_map(A, T_true, max_match_m)}
+        spurious[label] = [i for i in range(len(A)) if i not in matched]
+    plot_map(png, MapPlot(np.asarray(results[0].mocap_T_w_g), {k: np.asarray(r.map_T_w_g)
+                                                               for k, r in zip(errors, results)},
+                          gate_ids=[g.gate_id for g in results[0].gates], errors=errors, spurious=spurious,
+                          trajectory_w=traj,
+                          title=f"{flight.name}: final map vs MoCap ({Path(results[0].source).name})",
+                          gate_side=gm.inner_side))
     files = {"plot": str(png)}
     if strip:
         import cv2
 
-        ok, buf = cv2.imencode(".jpg", image_strip(strip, cols=4, scale=0.5), [cv2.IMWRITE_JPEG_QUALITY, 85])
+        ok, buf = cv2.imencode(".jpg", image_strip(strip, cols=4, scale=0.75, legend=True),
+                               [cv2.IMWRITE_JPEG_QUALITY, 85])
         if ok:
             files["detections"] = str(atomic_write_bytes(out / "detections.jpg", buf.tobytes()))
     for r in results:
