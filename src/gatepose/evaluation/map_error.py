@@ -193,10 +193,12 @@ class MapResult:
         return "\n".join(lines)
 
     def summary(self) -> str:
-        text = self.to_markdown()
-        if self.files:
-            text += "\n" + "\n".join(f"wrote {k}: {v}" for k, v in self.files.items())
-        return text
+        return with_files(self.to_markdown(), self.files)
+
+
+def with_files(text: str, files: dict) -> str:
+    """A result's text with one ``wrote <what>: <path>`` line per file it wrote."""
+    return text + "".join(f"\nwrote {k}: {v}" for k, v in files.items())
 
 
 # ------------------------------------------------------------------------ flights

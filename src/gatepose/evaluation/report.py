@@ -111,10 +111,9 @@ class ReportResult:
         return "\n".join(lines)
 
     def summary(self) -> str:
-        text = self.to_markdown()
-        if self.files:
-            text += "\n" + "\n".join(f"wrote {k}: {v}" for k, v in self.files.items())
-        return text
+        from gatepose.evaluation.map_error import with_files
+
+        return with_files(self.to_markdown(), self.files)
 
 
 def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", out_dir: str | Path | None = None,
