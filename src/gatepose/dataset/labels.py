@@ -27,7 +27,7 @@ from gatepose.containers import GateLabel
 from gatepose.errors import InputError
 from gatepose.gate import CORNER_NAMES, FLIP_LR
 
-__all__ = ["FIELD_NAMES", "N_FIELDS", "FLIP_IDX", "KEYPOINT_NAMES", "read_labels", "parse_label_line",
+__all__ = ["FIELD_NAMES", "N_FIELDS", "FLIP_IDX", "KEYPOINT_NAMES", "read_text_file", "read_labels", "parse_label_line",
            "format_label_line", "write_labels", "atomic_write_text"]
 
 KEYPOINT_NAMES = CORNER_NAMES
@@ -73,6 +73,18 @@ def parse_label_line(line: str, width: int = 640, height: int = 480, *, where: s
                      class_id=int(a[0]))
 
 
+def read_text_file(path: str | Path, what: str, encoding: str = "utf-8") -> str:
+    """The text of ``path``; InputError naming it when it is missing or not text (``what``:
+    how the message calls it, e.g. "label file")."""
+    path = Path(path)
+    try:
+        return path.read_text(encoding=encoding)
+    except FileNotFoundError:
+        raise InputError(f"{path}: {what} not found") from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a text file ({e.reason})") from None
+
+
 def read_labels(path: str | Path, width: int = 640, height: int = 480) -> list[GateLabel]:
     """Read a label TXT into a list of :class:`GateLabel` (pixels; ``gate_id`` -1).
 
@@ -80,12 +92,7 @@ def read_labels(path: str | Path, width: int = 640, height: int = 480) -> list[G
     Raises InputError naming the file, the 1-based line and field of the first defect.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: label file not found") from None
-    except UnicodeDecodeError as e:
-        raise InputError(f"{path}: not a text file ({e.reason})") from None
+    text = read_text_file(path, "label file")
     labels = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         if line.strip():

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gatepose.dataset.labels import read_text_file
 from gatepose.dataset.imports.records import ImageFinder, RawGate, RawImage, check_size, parse_float
 from gatepose.errors import InputError
 
@@ -32,12 +33,7 @@ def _is_header(row: list[str]) -> bool:
 
 
 def _rows(path: Path) -> list[tuple[int, list[str]]]:
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{path}: corners CSV not found") from None
-    except UnicodeDecodeError as e:
-        raise InputError(f"{path}: not a text file ({e.reason})") from None
+    text = read_text_file(path, "corners CSV", encoding="utf-8-sig")
     out = []
     for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
         row = [t.strip() for t in row]
