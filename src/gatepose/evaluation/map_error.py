@@ -342,6 +342,7 @@ def _run_rows(flight, pipe, use_labels: bool, maps: dict, trackers: dict, opt: M
 
     rows = list(range(0, len(flight), opt.stride))[:opt.max_frames]
     need_image = not use_labels or pipe.refine != "none"  # labels alone need no pixels
+    n_strip = opt.strip_frames if opt.out_dir is not None else 0  # the strip is a file of out_dir
     if need_image:
         _check_image_folder(flight)
     tally = _Tally(n_rows=len(rows))
@@ -368,12 +369,12 @@ def _run_rows(flight, pipe, use_labels: bool, maps: dict, trackers: dict, opt: M
             m.update(T_w_c, poses)
             if accepted:
                 trackers[name].record(m.gates)
-        if opt.strip_frames > 0:
+        if n_strip > 0:
             from gatepose.evaluation.strip import StripFrame, frame_info
 
             T_true = next(iter(trackers.values())).T_true
             tally.frames.append(frame_info(StripFrame(r, dets, poses), pipe.camera, pipe.gate_model, T_w_c, T_true))
-    tally.strip = _draw_strip(flight, tally, opt.strip_frames)
+    tally.strip = _draw_strip(flight, tally, n_strip)
     return tally
 
 
