@@ -16,7 +16,7 @@ import sys
 from gatepose.errors import ConfigError, GateposeError
 
 # Order of the groups in --help.
-GROUPS = ("label", "synth", "dataset", "train", "val", "export", "map", "bench", "report",
+GROUPS = ("label", "calibrate", "synth", "dataset", "train", "val", "export", "map", "bench", "report",
           "bag", "demo")
 
 

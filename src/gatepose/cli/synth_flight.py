@@ -2,7 +2,7 @@
 
 ``gatepose synth flight --out DIR --trajectory ellipse|lemniscate --lighting high|medium|low
 --blur high|normal --seed S [--duration S|full] [--speed-scale X] [--workers W]
-[--scheduler ADDR] [--name NAME] [--no-errors] [--labels-only]``
+[--scheduler ADDR] [--name NAME] [--no-errors | --errors YAML] [--labels-only]``
 
 ``gatepose synth benchmark --out DIR [--seed S] [--workers W] [--scheduler ADDR]
 [--duration S|full] [--speed-scale X] [--config YAML] [--flights 6,9]``
@@ -30,8 +30,19 @@ def _duration(value: str | None):
     return d
 
 
+def _errors(args):
+    """The flight's error sources: --errors YAML, --no-errors, or the defaults."""
+    from gatepose.synth.errors import FlightErrors, load_flight_errors
+
+    if args.errors is not None and args.no_errors:
+        raise ConfigError("--errors and --no-errors exclude each other")
+    if args.errors is not None:
+        return load_flight_errors(args.errors)
+    return FlightErrors.none() if args.no_errors else FlightErrors()
+
+
 def _flight(args) -> int:
-    from gatepose.synth.flight import FlightErrors, FlightSimConfig, full_duration_s, simulate_flight
+    from gatepose.synth.flight import FlightSimConfig, full_duration_s, simulate_flight
 
     d = _duration(args.duration)
     if d == "full":
@@ -39,7 +50,7 @@ def _flight(args) -> int:
     cfg = FlightSimConfig(trajectory=args.trajectory, lighting=args.lighting, blur=args.blur, seed=args.seed,
                           duration_s=d, speed_scale=args.speed_scale, start_s=args.start, name=args.name,
                           workers=args.workers, scheduler=args.scheduler,
-                          errors=FlightErrors.none() if args.no_errors else FlightErrors(),
+                          errors=_errors(args),
                           render=not args.labels_only)
     from gatepose.atomic import ensure_writable_dir
 
@@ -93,6 +104,8 @@ def register_into(sub) -> None:
     f.add_argument("--name", default=None, help="flight name (default flight-sim-<trajectory>)")
     f.add_argument("--no-errors", action="store_true",
                    help="turn every error source off (labels == projection of the CSV)")
+    f.add_argument("--errors", default=None, metavar="YAML",
+                   help="error sources (FlightErrors fields, mocap: section; default: the built-in ones)")
     f.add_argument("--labels-only", action="store_true", help="write CSVs and labels, no images")
     add_output_flags(f)
     f.set_defaults(func=_flight)

@@ -44,7 +44,8 @@ import numpy as np
 from gatepose.atomic import atomic_write_bytes
 from gatepose import geometry as geo
 from gatepose.errors import ConfigError
-from gatepose.synth.mocap import MocapConfig, measure
+from gatepose.synth.errors import FlightErrors, write_sim_truth
+from gatepose.synth.mocap import measure
 from gatepose.synth.track import TrackLayout, default_track, gate_deformations, marker_points
 from gatepose.synth.trajectories import TRAJECTORIES, Trajectory, TrajectoryConfig
 
@@ -67,55 +68,6 @@ _LIGHTING = {
     "medium": dict(intensity=110.0, ambient=0.04, target=0.28, read_noise=0.008, lights_on=3),
     "low": dict(intensity=35.0, ambient=0.012, target=0.14, read_noise=0.016, lights_on=2),
 }
-
-
-@dataclass(frozen=True)
-class FlightErrors:
-    """The error sources between image truth and CSV (thesis 4.6), each a parameter.
-
-    Defaults (physical reasoning; see ``docs/simulator.md``):
-
-    Attributes:
-        time_offset_s: camera-MoCap clock offset (s): the CSV row of a frame holds the
-            MoCap state ``time_offset_s`` later than the exposure: USB/driver
-            latency of a 120 Hz camera stamped on arrival (5 ms; one frame is 8.3 ms).
-        extrinsic_rot_deg_ellipse, extrinsic_rot_deg_lemniscate: rotation error (deg)
-            of the true camera mount against ``drone_to_camera.json`` about a random
-            axis, fixed per trajectory (one mount each; the thesis measured only the
-            translation and *assumed* the axes aligned but for the tilt): 0.75 deg for
-            the 50 deg ellipse mount, 2.5 deg for the re-mounted 40 deg lemniscate camera
-            (the thesis' label baseline is twice as large on the lemniscate).
-        focal_error: relative error of the true fx, fy against the calibration (1 %,
-            a typical wide-angle calibration; random sign per axis, same camera always).
-        principal_point_px: principal-point error (px, random direction).
-        gate_nonsquare_m: RMS corner displacement (m) of the true gates from the
-            1.524 m square (5 mm: frames are not rigid; same gates in every flight).
-        mocap: the MoCap noise/dropout model.
-        calibration_seed: seed of the calibration-type errors (mount, lens, gate shapes),
-            which are the same across flights (not the flight's seed).
-    """
-
-    time_offset_s: float = 0.005
-    extrinsic_rot_deg_ellipse: float = 0.75
-    extrinsic_rot_deg_lemniscate: float = 2.5
-    focal_error: float = 0.01
-    principal_point_px: float = 2.0
-    gate_nonsquare_m: float = 0.005
-    mocap: MocapConfig = field(default_factory=MocapConfig)
-    calibration_seed: int = 2024
-
-    @classmethod
-    def none(cls) -> "FlightErrors":
-        """Every error source off: labels == project_labels of the CSV."""
-        return cls(time_offset_s=0.0, extrinsic_rot_deg_ellipse=0.0, extrinsic_rot_deg_lemniscate=0.0,
-                   focal_error=0.0, principal_point_px=0.0, gate_nonsquare_m=0.0, mocap=MocapConfig.perfect())
-
-    def extrinsic_rot_deg(self, trajectory: str) -> float:
-        """The mount's rotation error (deg) for a trajectory kind."""
-        return float(getattr(self, f"extrinsic_rot_deg_{trajectory}"))
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -335,7 +287,7 @@ def plan_flight(config: FlightSimConfig) -> FlightPlan:
     T_b_c = load_T_b_c(key=config.trajectory)
     err = config.errors
     cam_true, R_err, D = _calibration_errors(err, config.trajectory, cam, G, track.gate_model.inner_side)
-    T_b_c_true = T_b_c @ geo.se3(R_err, np.zeros(3))
+    T_b_c_true = T_b_c @ err.mount_error(config.trajectory, R_err)
     n = max(1, int(np.floor(duration * FRAME_RATE_HZ + 1e-9)))
     ts_us = T0_US + np.round(np.arange(n) * 1e6 / FRAME_RATE_HZ).astype(np.int64)
     t = (ts_us - T0_US) / 1e6
@@ -343,7 +295,7 @@ def plan_flight(config: FlightSimConfig) -> FlightPlan:
     T_w_b_true = traj.sample(t + start).T_w_b
     # MoCap: camera rows and 500 Hz rows see the same 275 Hz samples
     t500 = np.arange(0.0, t[-1] + 1e-9, 0.002)
-    rng = np.random.default_rng([int(config.seed), 7])
+    rng = np.random.default_rng([int(config.seed if err.mocap_seed is None else err.mocap_seed), 7])
     markers_true = np.einsum("gij,kj->gki", (track.T_w_g @ D)[:, :3, :3], marker_points(track.gate_model)) \
         + track.T_w_g[:, None, :3, 3]
     meas = measure(np.concatenate([t, t500]), lambda tt: traj.sample(tt + start).T_w_b, track.T_w_g,
@@ -667,6 +619,7 @@ def simulate_flight(out_root: str | Path, config: FlightSimConfig = FlightSimCon
     cfg = config
     plan = plan_flight(cfg)
     layout = _write_csvs(plan, out_root)
+    write_sim_truth(layout.dir, plan.T_b_c_true, cfg.errors.time_offset_s, plan.camera_true, cfg.errors)
     layout.camera_dir.mkdir(parents=True, exist_ok=True)
     layout.labels_dir.mkdir(parents=True, exist_ok=True)
     proj, zc = _true_labels(plan)

@@ -1,0 +1,133 @@
+"""Calibrate a flight folder: read it, take its labels (or detect), solve, report.
+
+:func:`calibrate_flight` is what ``gatepose calibrate FLIGHT_DIR (--labels | --model M)``
+runs. The nominal camera and mount are the flight's (the built-in calibration and
+``drone_to_camera.json`` key matching its name) unless :class:`CalibrationInputs` names
+others; the gate poses are the MoCap's (rigid bodies or markers).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gatepose.calibration.model import PoseTrack
+from gatepose.calibration.result import Calibration, CalibrationResult
+from gatepose.calibration.solve import CalibrationConfig, Observations, residual_stats, solve
+from gatepose.errors import ConfigError, InputError
+
+__all__ = ["CalibrationInputs", "calibrate_flight", "detected_labels"]
+
+
+@dataclass(frozen=True)
+class CalibrationInputs:
+    """Where the nominal values and the gates come from.
+
+    Attributes:
+        camera: calibration JSON/NPZ (None: the built-in one matching the flight's name).
+        extrinsics: ``drone_to_camera.json`` (None: the built-in copy).
+        extrinsics_key: its rotation key (None: from the flight's name).
+        gate_source: ``"rigid-body"`` or ``"markers"``.
+        gate_side: inner opening side (m).
+    """
+
+    camera: str | None = None
+    extrinsics: str | None = None
+    extrinsics_key: str | None = None
+    gate_source: str = "rigid-body"
+    gate_side: float = 1.524
+
+    def __post_init__(self) -> None:
+        if self.gate_source not in ("rigid-body", "markers"):
+            raise ConfigError(f"gate_source must be 'rigid-body' or 'markers', got {self.gate_source!r}")
+        if not (np.isfinite(self.gate_side) and self.gate_side > 0):
+            raise ConfigError(f"gate_side must be a positive number of metres, got {self.gate_side}")
+
+
+def detected_labels(flight, model, pipeline, camera, T_b_c, stride: int = 1, progress: bool = False) -> list:
+    """Per row the detector's (refined, with ``pipeline.refine``) corners as GateLabels
+    (visibility 2 where the corner confidence reaches ``pipeline.detector.kpt_conf``, else 0);
+    None for rows not processed (invalid MoCap, no image, off the stride)."""
+    import cv2
+
+    from gatepose.containers import GateLabel
+    from gatepose.gate import GateModel
+    from gatepose.runtime.pipeline import FramePipeline
+
+    pipe = FramePipeline.from_config(pipeline, camera, GateModel(), T_b_c, model=model, mapper=False)
+    rows = [r for r in range(0, len(flight), stride)
+            if flight.valid[r] and flight.image_paths and flight.image_paths[r] is not None]
+    if progress:
+        from tqdm import tqdm
+
+        rows = tqdm(rows, desc=f"detect {flight.name}", unit="img")
+    out: list = [None] * len(flight)
+    for r in rows:
+        image = cv2.imread(str(flight.image_paths[r]), cv2.IMREAD_COLOR)
+        if image is None:
+            continue
+        dets, _ = pipe.estimate_poses(pipe.detector.detect(image), image)
+        out[r] = [GateLabel(np.r_[(d.box_xyxy[:2] + d.box_xyxy[2:]) / 2, d.box_xyxy[2:] - d.box_xyxy[:2]],
+                            d.corners_px, np.where(d.corner_conf >= pipe.kpt_conf, 2, 0)) for d in dets]
+    return out
+
+
+def calibrate_flight(flight_dir: str | Path, config: CalibrationConfig | None = None, *,
+                     inputs: CalibrationInputs | None = None, model: str | Path | None = None,
+                     pipeline=None, stride: int = 1, progress: bool = False) -> CalibrationResult:
+    """Estimate a flight's camera mount, time offset and intrinsic corrections.
+
+    Args:
+        flight_dir: a TII flight folder.
+        config: the estimator's settings (:class:`CalibrationConfig`).
+        inputs: nominal camera / extrinsics / gates (:class:`CalibrationInputs`).
+        model: an exported detector: its refined corners instead of the flight's labels.
+        pipeline: a :class:`~gatepose.runtime.config.PipelineConfig` for ``model``
+            (detector thresholds, refinement); None: the defaults.
+        stride: with ``model``, detect on every ``stride``-th image.
+
+    Returns:
+        :class:`CalibrationResult`; write it with :func:`write_calibration`.
+    """
+    from gatepose.camera import Camera, CameraError
+    from gatepose.dataset.tii import camera_for_flight, extrinsics_key_for, gate_poses, load_T_b_c, read_flight
+
+    t0 = time.perf_counter()
+    cfg = config or CalibrationConfig()
+    inp = inputs or CalibrationInputs()
+    flight_dir = Path(flight_dir)
+    if not flight_dir.is_dir():
+        raise InputError(f"{flight_dir}: not a flight folder")
+    flight = read_flight(flight_dir, read_labels=model is None)
+    try:
+        camera0 = camera_for_flight(flight.name) if inp.camera is None else Camera.from_file(inp.camera)
+    except CameraError as e:
+        raise InputError(str(e)) from None
+    key = inp.extrinsics_key or extrinsics_key_for(flight.name)
+    T_b_c0 = load_T_b_c(inp.extrinsics, flight.name, key)
+    if model is None:
+        labels = flight.labels
+        if labels is None or not any(labels):
+            raise InputError(f"{flight_dir}: no labels to calibrate from (labels_{flight.name}/ is empty)")
+        source = "labels"
+    else:
+        from gatepose.runtime.config import PipelineConfig
+
+        labels = detected_labels(flight, model, pipeline or PipelineConfig(), camera0, T_b_c0, stride, progress)
+        source = str(model)
+    obs = Observations.from_labels(labels, cfg.min_visibility)
+    fit = solve(obs, PoseTrack(flight), gate_poses(flight, inp.gate_source), camera0, T_b_c0, inp.gate_side, cfg)
+    std = {}
+    for name, s in zip(fit.names, fit.std):
+        std[name] = float(np.degrees(s)) if name.startswith("rot_") else float(s)
+    return CalibrationResult(
+        flight=flight.name, source=source, key=key,
+        calibration=Calibration(fit.camera, fit.T_b_c, float(fit.full[6]), key),
+        T_b_c_nominal=T_b_c0, camera_nominal=camera0, std=std, nominal_px=residual_stats(fit.nominal_px),
+        calibrated_px=residual_stats(fit.residuals_px), n_frames=fit.n_frames, n_labels=fit.n_labels,
+        n_matched=fit.n_matched, n_outliers=fit.n_outliers, init=fit.init,
+        rotation_change_deg=fit.rotation_change_deg, flagged=bool(fit.flagged),
+        seconds=time.perf_counter() - t0, std_source=dict(zip(fit.names, fit.std_source)))

@@ -1,0 +1,342 @@
+"""The estimator: robust least squares of the gate corners' reprojection error over a flight.
+
+:func:`solve` takes labelled image corners (labels or a detector's refined corners),
+the flight's MoCap and the nominal camera and mount, and
+
+1. starts at the nominal values, or, when the labels agree on a mount rotation far
+   from the file's (:func:`~gatepose.calibration.associate.vote_rotation`), there (flagged);
+2. associates labels to gates and corners (:func:`~gatepose.calibration.associate.associate`);
+3. runs ``scipy.optimize.least_squares`` with a robust loss (``soft_l1``), then rejects
+   corners whose residual exceeds ``max(outlier_px, 4 x the median)``, re-associates with
+   a tighter gate and fits again (``rounds`` times);
+4. fits the inliers once more with a plain quadratic loss and reports each parameter's
+   standard deviation from the Jacobian, cluster-robust over blocks of ``block_s``
+   seconds (corners of one frame, and of neighbouring frames, share the MoCap's pose
+   error, so a plain ``inv(J^T J) s^2`` is too optimistic), and optionally from a block
+   bootstrap (``bootstrap`` resamples); the larger of the two is reported.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gatepose import geometry as geo
+from gatepose.calibration.associate import associate, vote_rotation
+from gatepose.calibration.model import FOCAL_MODES, ParamLayout, PoseTrack, T_b_c_of, camera_of, project_points
+from gatepose.camera import Camera
+from gatepose.errors import ConfigError, InputError
+
+__all__ = ["CalibrationConfig", "Observations", "Fit", "solve", "residual_stats"]
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Settings of :func:`solve` (YAML-loadable with :func:`gatepose.config.load_config`).
+
+    Attributes:
+        time_offset: estimate the camera-MoCap time offset.
+        max_offset_ms: the offset searched lies within ± this (frames whose MoCap cannot be
+            interpolated over that whole window are not used).
+        focal: ``"none"``, ``"common"`` (one scale) or ``"per-axis"`` (fx and fy).
+        principal_point: estimate a principal-point shift.
+        min_visibility: label corners used (2: visible only; 1: also occluded ones).
+        associate_px: a label matches a gate within this mean corner distance (first round).
+        inlier_px: the same after the first fit (and the floor of the outlier threshold is
+            ``outlier_px``).
+        outlier_px: corners with a residual above ``max(outlier_px, 4 x median)`` are dropped.
+        loss, f_scale_px: SciPy's robust loss and its scale (px) in the robust rounds.
+        rounds: robust fit + rejection rounds.
+        block_s: cluster length (s) of the uncertainty.
+        bootstrap: block-bootstrap resamples for the uncertainty (0: Jacobian only).
+        flag_deg: a result whose mount rotation differs from the file's by more than this
+            is flagged (the file's quaternion is wrong for this camera).
+        max_frames: use at most this many labelled frames, evenly spread (None: all).
+        seed: seed of the bootstrap.
+    """
+
+    time_offset: bool = True
+    max_offset_ms: float = 40.0
+    focal: str = "per-axis"
+    principal_point: bool = True
+    min_visibility: int = 2
+    associate_px: float = 40.0
+    inlier_px: float = 15.0
+    outlier_px: float = 3.0
+    loss: str = "soft_l1"
+    f_scale_px: float = 1.0
+    rounds: int = 3
+    block_s: float = 0.5
+    bootstrap: int = 0
+    flag_deg: float = 5.0
+    max_frames: int | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.focal not in FOCAL_MODES:
+            raise ConfigError(f"focal must be one of {', '.join(FOCAL_MODES)}, got {self.focal!r}")
+        if self.min_visibility not in (1, 2):
+            raise ConfigError(f"min_visibility must be 1 or 2, got {self.min_visibility}")
+        for name in ("max_offset_ms", "associate_px", "inlier_px", "outlier_px", "f_scale_px", "block_s",
+                     "flag_deg"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be a positive number, got {v}")
+        if self.loss not in ("linear", "soft_l1", "huber", "cauchy", "arctan"):
+            raise ConfigError(f"loss must be one of linear, soft_l1, huber, cauchy, arctan, got {self.loss!r}")
+        if int(self.rounds) < 1 or int(self.bootstrap) < 0:
+            raise ConfigError("rounds must be >= 1 and bootstrap >= 0")
+        if self.max_frames is not None and int(self.max_frames) < 1:
+            raise ConfigError(f"max_frames must be >= 1, got {self.max_frames}")
+
+
+@dataclass(frozen=True, eq=False)
+class Observations:
+    """Labelled image corners of a flight: per label (L) its frame row, corners and mask.
+
+    ``label_rows`` (L,) int, ``corners_px`` (L, 4, 2) image order tl tr br bl,
+    ``mask`` (L, 4) bool the corners to use.
+    """
+
+    label_rows: np.ndarray
+    corners_px: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def from_labels(cls, labels_per_row, min_visibility: int = 2) -> "Observations":
+        """From per-row lists of :class:`~gatepose.containers.GateLabel` (None: no label file)."""
+        rows, corners, mask = [], [], []
+        for r, labs in enumerate(labels_per_row):
+            for lab in labs or ():
+                m = np.asarray(lab.visibility) >= min_visibility
+                if m.sum() >= 2:
+                    rows.append(r)
+                    corners.append(lab.corners_px)
+                    mask.append(m)
+        return cls(np.array(rows, int), np.array(corners, float).reshape(-1, 4, 2),
+                   np.array(mask, bool).reshape(-1, 4))
+
+    def subset(self, keep: np.ndarray) -> "Observations":
+        return Observations(self.label_rows[keep], self.corners_px[keep], self.mask[keep])
+
+
+@dataclass(frozen=True, eq=False)
+class Fit:
+    """What :func:`solve` found (arrays in the conventions of :mod:`gatepose.calibration.model`).
+
+    ``full`` (11,) the parameters; ``names`` the free ones, ``std`` (n,) their standard
+    deviations, ``cov`` (n, n); ``T_b_c`` (4, 4); ``camera``; ``residuals_px`` (M,) the
+    inliers' final residual norms; ``nominal_px`` (M,) the same corners' distance at the
+    nominal parameters; ``n_labels``, ``n_matched``, ``n_frames``, ``n_outliers``;
+    ``init`` (``"nominal"`` or ``"vote"``); ``rotation_change_deg``; ``flagged``;
+    ``seconds``; ``std_source`` (``"jacobian"`` or ``"bootstrap"`` per parameter).
+    """
+
+    full: np.ndarray
+    names: tuple
+    std: np.ndarray
+    cov: np.ndarray
+    T_b_c: np.ndarray
+    camera: Camera
+    residuals_px: np.ndarray
+    nominal_px: np.ndarray
+    n_labels: int
+    n_matched: int
+    n_frames: int
+    n_outliers: int
+    init: str
+    rotation_change_deg: float
+    flagged: bool
+    seconds: float
+    std_source: tuple
+
+
+def residual_stats(d: np.ndarray) -> dict:
+    """``{"median", "p95", "rms", "n"}`` (px) of residual norms (M,)."""
+    d = np.asarray(d, float)
+    if d.size == 0:
+        return {"median": float("nan"), "p95": float("nan"), "rms": float("nan"), "n": 0}
+    return {"median": float(np.median(d)), "p95": float(np.percentile(d, 95)),
+            "rms": float(np.sqrt(np.mean(d ** 2))), "n": int(d.size)}
+
+
+class _Problem:
+    """The residual function over a fixed set of corner observations."""
+
+    def __init__(self, layout: ParamLayout, base: np.ndarray, R_b_c0, camera0, track, rows, points_w, pixels):
+        self.layout, self.base, self.R_b_c0, self.camera0, self.track = layout, base, R_b_c0, camera0, track
+        self.rows, self.points_w, self.pixels = rows, points_w, pixels
+
+    def pixels_at(self, full: np.ndarray) -> np.ndarray:
+        return project_points(full, self.R_b_c0, self.camera0, self.track, self.rows, self.points_w)
+
+    def __call__(self, free: np.ndarray) -> np.ndarray:
+        return (self.pixels_at(self.layout.expand(free, self.base)) - self.pixels).ravel()
+
+    def fit(self, free0: np.ndarray, loss: str, f_scale: float, bounds):
+        from scipy.optimize import least_squares
+
+        return least_squares(self, free0, loss=loss, f_scale=f_scale, x_scale="jac", bounds=bounds,
+                             method="trf", max_nfev=200)
+
+
+def _observations(obs: Observations, assoc, corners_w: np.ndarray):
+    """Flat corner observations ``(rows (M,), points_w (M, 3), pixels (M, 2), label (M,))``."""
+    li, k = np.nonzero(obs.mask & assoc.matched[:, None])
+    g = assoc.gate[li]
+    c = assoc.perm[li, k]
+    return obs.label_rows[li], corners_w[g, c], obs.corners_px[li, k], li
+
+
+def _bounds(layout: ParamLayout, base: np.ndarray, max_offset_s: float):
+    lo = np.full(len(layout.groups), -np.inf)
+    hi = np.full(len(layout.groups), np.inf)
+    for j, g in enumerate(layout.groups):
+        if g[0] == 6:
+            lo[j], hi[j] = -max_offset_s, max_offset_s
+        elif g[0] < 3:
+            lo[j], hi[j] = -0.5, 0.5  # rad about the starting rotation
+        elif g[0] < 6:
+            lo[j], hi[j] = base[g[0]] - 0.3, base[g[0]] + 0.3  # m
+        elif g[0] in (7, 8):
+            lo[j], hi[j] = -0.3, 0.3  # log focal scale
+    return lo, hi
+
+
+def _clusters(track: PoseTrack, rows: np.ndarray, block_s: float) -> np.ndarray:
+    return np.floor(track.t[rows] / block_s).astype(int)
+
+
+def _sandwich_cov(J: np.ndarray, r: np.ndarray, clusters: np.ndarray) -> np.ndarray:
+    """Cluster-robust covariance ``A^-1 B A^-1`` of a least-squares fit (J: (2M, n), r: (2M,),
+    clusters per corner (M,)), small-sample corrected."""
+    A_inv = np.linalg.pinv(J.T @ J)
+    cl = np.repeat(clusters, 2)
+    uniq, inv = np.unique(cl, return_inverse=True)
+    S = np.zeros((len(uniq), J.shape[1]))
+    np.add.at(S, inv, J * r[:, None])
+    C = len(uniq)
+    B = S.T @ S * (C / max(C - 1, 1))
+    return A_inv @ B @ A_inv
+
+
+def _initial_rotation(cfg, R_b_c0, camera0, track, obs, T_w_g, corners_w, gate_side, base):
+    """``(R_b_c start (3, 3), "nominal" | "vote")``: the vote wins when it matches more labels."""
+    R_vote, _ = vote_rotation(camera0, track, obs.label_rows, obs.corners_px, obs.mask, T_w_g, gate_side)
+    if R_vote is None or geo.rotation_angle(R_b_c0.T @ R_vote) < np.radians(1.0):
+        return R_b_c0, "nominal"
+    n_nom = associate(base, R_b_c0, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w,
+                      cfg.associate_px).matched.sum()
+    n_vote = associate(base, R_vote, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w,
+                       cfg.associate_px).matched.sum()
+    return (R_vote, "vote") if n_vote > 1.2 * n_nom else (R_b_c0, "nominal")
+
+
+def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camera, T_b_c0: np.ndarray,
+          gate_side: float, config: CalibrationConfig = CalibrationConfig()) -> Fit:
+    """Calibrate mount, time offset and intrinsics from labelled corners (see the module doc).
+
+    Args:
+        obs: the labelled corners (:class:`Observations`, rows of ``track``'s flight).
+        track: the flight's body poses (:class:`~gatepose.calibration.model.PoseTrack`).
+        T_w_g: (G, 4, 4) the static gate poses (MoCap).
+        camera0, T_b_c0: (4, 4) the nominal camera and mount (the files').
+        gate_side: inner opening side (m).
+        config: :class:`CalibrationConfig`.
+    """
+    t0 = time.perf_counter()
+    cfg = config
+    T_w_g = np.asarray(T_w_g, float)
+    good = np.all(np.isfinite(T_w_g.reshape(len(T_w_g), -1)), axis=1)
+    h = gate_side / 2
+    inner = np.array([[0, h, h], [0, -h, h], [0, -h, -h], [0, h, -h]], float)
+    corners_w = np.einsum("gij,kj->gki", T_w_g[:, :3, :3], inner) + T_w_g[:, None, :3, 3]
+    corners_w[~good] = np.nan
+    max_off = cfg.max_offset_ms / 1000.0 if cfg.time_offset else 0.0
+    obs = obs.subset(track.usable(obs.label_rows, max_off))
+    obs = _limit_frames(obs, cfg.max_frames)
+    if len(obs.label_rows) == 0:
+        raise InputError("no labelled corners in frames with usable MoCap: nothing to calibrate from")
+    layout = ParamLayout.make(time_offset=cfg.time_offset, focal=cfg.focal, principal_point=cfg.principal_point)
+    base = np.zeros(11)
+    base[3:6] = T_b_c0[:3, 3]
+    R0, init = _initial_rotation(cfg, T_b_c0[:3, :3], camera0, track, obs, T_w_g, corners_w, gate_side, base)
+    lo, hi = _bounds(layout, base, max_off)
+    full = base.copy()
+    reach = cfg.associate_px
+    keep_corner = None
+    n_out = 0
+    for rnd in range(int(cfg.rounds)):
+        assoc = associate(full, R0, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w, reach)
+        rows, pts, pix, _ = _observations(obs, assoc, corners_w)
+        if len(rows) < 2 * len(layout.groups):
+            raise InputError(f"only {len(rows)} labelled corners match a MoCap gate (within {reach:g} px): "
+                             "too few to calibrate; is the flight's camera / extrinsics key right?")
+        prob = _Problem(layout, base, R0, camera0, track, rows, pts, pix)
+        if rnd > 0:  # reject with the previous fit's residuals
+            d = np.linalg.norm(prob.pixels_at(full) - pix, axis=1)
+            keep_corner = d <= max(cfg.outlier_px, 4 * float(np.median(d)))
+            n_out = int(np.sum(~keep_corner))
+            prob = _Problem(layout, base, R0, camera0, track, rows[keep_corner], pts[keep_corner],
+                            pix[keep_corner])
+        res = prob.fit(np.clip(layout.pick(full), lo + 1e-12, hi - 1e-12), cfg.loss, cfg.f_scale_px, (lo, hi))
+        full = layout.expand(res.x, base)
+        reach = cfg.inlier_px
+    # final: plain least squares on the inliers, then the uncertainty
+    assoc = associate(full, R0, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w, reach)
+    rows, pts, pix, _ = _observations(obs, assoc, corners_w)
+    prob = _Problem(layout, base, R0, camera0, track, rows, pts, pix)
+    d = np.linalg.norm(prob.pixels_at(full) - pix, axis=1)
+    keep = d <= max(cfg.outlier_px, 4 * float(np.median(d)))
+    n_out = int(np.sum(~keep))
+    prob = _Problem(layout, base, R0, camera0, track, rows[keep], pts[keep], pix[keep])
+    res = prob.fit(np.clip(layout.pick(full), lo + 1e-12, hi - 1e-12), "linear", 1.0, (lo, hi))
+    full = layout.expand(res.x, base)
+    clusters = _clusters(track, prob.rows, cfg.block_s)
+    cov = _sandwich_cov(res.jac, res.fun, clusters)
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    source = ["jacobian"] * len(std)
+    if cfg.bootstrap > 0:
+        b_std = _bootstrap(prob, res.x, clusters, (lo, hi), int(cfg.bootstrap), int(cfg.seed))
+        source = ["bootstrap" if b > s else "jacobian" for b, s in zip(b_std, std)]
+        std = np.maximum(std, b_std)
+    # the rotation was solved around R0: express it around the file's rotation
+    T_b_c = T_b_c_of(full, R0)
+    full_out = full.copy()
+    full_out[:3] = geo.matrix_to_axis_angle(T_b_c0[:3, :3].T @ T_b_c[:3, :3])
+    change = float(np.degrees(geo.rotation_angle(T_b_c0[:3, :3].T @ T_b_c[:3, :3])))
+    nominal = np.linalg.norm(project_points(base, T_b_c0[:3, :3], camera0, track, prob.rows, prob.points_w)
+                             - prob.pixels, axis=1) if init == "nominal" else np.full(len(prob.rows), np.nan)
+    return Fit(full=full_out, names=layout.names, std=std, cov=cov, T_b_c=T_b_c, camera=camera_of(full, camera0),
+               residuals_px=np.linalg.norm(res.fun.reshape(-1, 2), axis=1), nominal_px=nominal,
+               n_labels=len(obs.label_rows), n_matched=int(assoc.matched.sum()),
+               n_frames=len(np.unique(obs.label_rows)), n_outliers=n_out, init=init, rotation_change_deg=change,
+               flagged=change > cfg.flag_deg, seconds=time.perf_counter() - t0, std_source=tuple(source))
+
+
+def _limit_frames(obs: Observations, max_frames: int | None) -> Observations:
+    if max_frames is None:
+        return obs
+    frames = np.unique(obs.label_rows)
+    if len(frames) <= max_frames:
+        return obs
+    pick = frames[np.round(np.linspace(0, len(frames) - 1, int(max_frames))).astype(int)]
+    return obs.subset(np.isin(obs.label_rows, pick))
+
+
+def _bootstrap(prob: _Problem, x: np.ndarray, clusters: np.ndarray, bounds, n: int, seed: int) -> np.ndarray:
+    """Std (n_free,) over ``n`` fits to resampled clusters (blocks of frames), from ``x``."""
+    from scipy.optimize import least_squares
+
+    rng = np.random.default_rng(seed)
+    uniq, inv = np.unique(clusters, return_inverse=True)
+    members = [np.flatnonzero(inv == i) for i in range(len(uniq))]
+    est = []
+    for _ in range(n):
+        pick = np.concatenate([members[i] for i in rng.integers(0, len(uniq), len(uniq))])
+        sub = _Problem(prob.layout, prob.base, prob.R_b_c0, prob.camera0, prob.track, prob.rows[pick],
+                       prob.points_w[pick], prob.pixels[pick])
+        est.append(least_squares(sub, x, x_scale="jac", bounds=bounds, method="trf", max_nfev=30).x)
+    return np.std(np.array(est), axis=0, ddof=1) if n > 1 else np.zeros(len(x))
