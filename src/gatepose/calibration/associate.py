@@ -80,49 +80,57 @@ def associate(full: np.ndarray, R_b_c0: np.ndarray, camera0: Camera, track: Pose
     return Association(gate, PERMS[best % len(PERMS)], c)
 
 
-def _pnp_R_c_g(camera: Camera, corners_px: np.ndarray, side: float) -> np.ndarray | None:
-    """Gate rotation in the camera (3, 3) from 4 image corners (4, 2) by planar PnP, or None."""
+def _pnp_T_c_g(camera: Camera, corners_px: np.ndarray, side: float) -> np.ndarray | None:
+    """Gate pose in the camera (4, 4) from 4 image corners (4, 2) by planar PnP, or None."""
     import cv2
 
     xy = camera.undistort_points(corners_px)
     h = side / 2
     obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)  # IPPE_SQUARE order
-    ok, rvec, _ = cv2.solvePnP(obj, xy.astype(np.float64), np.eye(3), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    ok, rvec, tvec = cv2.solvePnP(obj, xy.astype(np.float64), np.eye(3), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not ok:
         return None
     R_c_o = cv2.Rodrigues(rvec)[0]
     # object frame o (x right, y up, z to the camera) in the gate frame (x normal away, y left, z up)
     R_g_o = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    return R_c_o @ R_g_o.T
+    return geo.se3(R_c_o @ R_g_o.T, tvec.ravel())
 
 
 def vote_rotation(camera0: Camera, track: PoseTrack, label_rows: np.ndarray, corners_px: np.ndarray,
-                  mask: np.ndarray, T_w_g: np.ndarray, gate_side: float, max_labels: int = 150,
-                  radius_deg: float = 3.0) -> tuple[np.ndarray | None, int]:
+                  mask: np.ndarray, T_w_g: np.ndarray, gate_side: float, t_b_c0: np.ndarray,
+                  max_labels: int = 150, radius_deg: float = 3.0, reach_m: float = 0.5) -> tuple[np.ndarray | None, int]:
     """The mount rotation ``R_b_c`` (3, 3) most labels agree on, and how many agree.
 
-    Uses the labels with 4 corners (``mask`` all True), the ``max_labels`` largest in the
-    image (PnP is most accurate on near gates). Returns ``(None, 0)`` when no label has 4
-    corners.
+    Every label with 4 corners (``mask`` all True; the ``max_labels`` largest in the image,
+    where PnP is most accurate) gives, for each gate and symmetry, a candidate mount
+    ``inv(T_w_b) @ T_w_g @ S @ inv(T_c_g)``; candidates whose translation lies farther than
+    ``reach_m`` from the nominal ``t_b_c0`` (3,) are a wrong gate (a mount is known to a
+    few cm, a rotation maybe not at all). The densest rotation (within ``radius_deg``)
+    wins. Returns ``(None, 0)`` when no candidate is left.
     """
     full4 = np.flatnonzero(mask.all(axis=1))
     if len(full4) == 0:
         return None, 0
     size = np.ptp(corners_px[full4], axis=1).max(axis=1)
     pick = full4[np.argsort(-size)[:max_labels]]
-    R_w_b, _ = track.at(track.t[label_rows[pick]])
-    R_w_g = np.asarray(T_w_g, float)[:, :3, :3]
+    R_w_b, p_w_b = track.at(track.t[label_rows[pick]])
+    Tg = np.asarray(T_w_g, float)
     cands = []
     for k, i in enumerate(pick):
-        R_c_g = _pnp_R_c_g(camera0, corners_px[i], gate_side)
-        if R_c_g is None:
+        T_c_g = _pnp_T_c_g(camera0, corners_px[i], gate_side)
+        if T_c_g is None:
             continue
-        # R_b_c = R_w_b^T R_w_g S R_c_g^T for every gate and symmetry
-        cands.append(np.einsum("ji,gjk,skl,ml->gsim", R_w_b[k], R_w_g, SYMMETRIES, R_c_g).reshape(-1, 3, 3))
-    if not cands:
-        return None, 0
-    C = np.concatenate(cands)
+        T_g_c = geo.invert(T_c_g)
+        # R_b_c = R_w_b^T R_w_g S R_g_c, t_b_c = R_w_b^T (p_w_g + R_w_g S t_g_c - p_w_b), every gate and symmetry
+        R = np.einsum("ji,gjk,skl,lm->gsim", R_w_b[k], Tg[:, :3, :3], SYMMETRIES, T_g_c[:3, :3])
+        p_w_c = Tg[:, None, :3, 3] + np.einsum("gjk,skl,l->gsj", Tg[:, :3, :3], SYMMETRIES, T_g_c[:3, 3])
+        t = np.einsum("ji,gsj->gsi", R_w_b[k], p_w_c - p_w_b[k])
+        near = np.linalg.norm(t - np.asarray(t_b_c0, float), axis=-1) <= reach_m
+        cands.append(R[near])
+    C = np.concatenate(cands) if cands else np.zeros((0, 3, 3))
     C = C[np.all(np.isfinite(C.reshape(len(C), -1)), axis=1)]
+    if len(C) == 0:
+        return None, 0
     q = geo.matrix_to_quat_wxyz(C)
     cos_half = np.cos(np.radians(radius_deg) / 2)
     counts = np.zeros(len(q), int)

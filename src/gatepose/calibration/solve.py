@@ -224,7 +224,8 @@ def _sandwich_cov(J: np.ndarray, r: np.ndarray, clusters: np.ndarray) -> np.ndar
 
 def _initial_rotation(cfg, R_b_c0, camera0, track, obs, T_w_g, corners_w, gate_side, base):
     """``(R_b_c start (3, 3), "nominal" | "vote")``: the vote wins when it matches more labels."""
-    R_vote, _ = vote_rotation(camera0, track, obs.label_rows, obs.corners_px, obs.mask, T_w_g, gate_side)
+    R_vote, _ = vote_rotation(camera0, track, obs.label_rows, obs.corners_px, obs.mask, T_w_g, gate_side,
+                              base[3:6])
     if R_vote is None or geo.rotation_angle(R_b_c0.T @ R_vote) < np.radians(1.0):
         return R_b_c0, "nominal"
     n_nom = associate(base, R_b_c0, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w,
@@ -308,7 +309,7 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
     full_out[:3] = geo.matrix_to_axis_angle(T_b_c0[:3, :3].T @ T_b_c[:3, :3])
     change = float(np.degrees(geo.rotation_angle(T_b_c0[:3, :3].T @ T_b_c[:3, :3])))
     nominal = np.linalg.norm(project_points(base, T_b_c0[:3, :3], camera0, track, prob.rows, prob.points_w)
-                             - prob.pixels, axis=1) if init == "nominal" else np.full(len(prob.rows), np.nan)
+                             - prob.pixels, axis=1)
     return Fit(full=full_out, names=layout.names, std=std, cov=cov, T_b_c=T_b_c, camera=camera_of(full, camera0),
                residuals_px=np.linalg.norm(res.fun.reshape(-1, 2), axis=1), nominal_px=nominal,
                n_labels=len(obs.label_rows), n_matched=int(assoc.matched.sum()),

@@ -157,3 +157,24 @@ def emit(result: Any, args, text: str | None = None) -> None:
         print(result.summary())
     else:
         print(json.dumps(to_jsonable(result), indent=2))
+
+
+def add_calibration_flag(parser) -> None:
+    """``--calibration CALIB.json`` (``gatepose calibrate``'s file): camera, mount and time offset."""
+    parser.add_argument("--calibration", metavar="CALIB.json", default=None,
+                        help="a gatepose calibrate result: its camera, T_b_c and time offset replace the "
+                             "built-in calibration, drone_to_camera.json and a zero offset")
+
+
+def calibration_of(args, *clashing: str):
+    """The :class:`~gatepose.calibration.result.Calibration` of ``--calibration`` (None without
+    it); ConfigError when one of the ``clashing`` flags (dests) is given too."""
+    if getattr(args, "calibration", None) is None:
+        return None
+    from gatepose.calibration.result import read_calibration
+    from gatepose.errors import ConfigError
+
+    given = [d for d in clashing if getattr(args, d, None) not in (None, 0, 0.0, False)]
+    if given:
+        raise ConfigError(f"--calibration sets camera, extrinsics and time offset: drop --{given[0].replace('_', '-')}")
+    return read_calibration(args.calibration)

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import math
 
-from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
+from gatepose.cli._common import (add_calibration_flag, add_count_flag, add_output_flags, add_pipeline_flags,
+                                  calibration_of, emit, pipeline_config)
 from gatepose.errors import ConfigError, InputError
 
 
@@ -31,9 +32,10 @@ def _export(args) -> int:
     from gatepose.ros.bags import export_bag
 
     ensure_writable_parent(args.out)  # an MCAP file or a bag folder
+    cal = calibration_of(args, "camera", "extrinsics", "extrinsics_key")
     result = export_bag(args.flight_dir, args.out, storage=args.format, compressed=args.compressed,
-                        state_rate=args.state_rate,
-                        camera=_camera(args.camera), extrinsics=args.extrinsics,
+                        state_rate=args.state_rate, T_b_c=cal and cal.T_b_c,
+                        camera=cal.camera if cal else _camera(args.camera), extrinsics=args.extrinsics,
                         extrinsics_key=args.extrinsics_key, distro=args.distro,
                         overwrite=args.overwrite, progress=not args.json)
     emit(result, args)
@@ -49,9 +51,12 @@ def _process(args) -> int:
     ensure_writable_parent(args.out)
     from gatepose.ros.logic import SyncConfig
 
-    sync = SyncConfig(mode=args.sync, tolerance_s=args.sync_tolerance_ms / 1000.0)
-    options = BagOptions(image_topic=args.image_topic, pose_topic=args.pose_topic, sync=sync,
-                         msg_dirs=tuple(args.msg_dir or ()), distro=args.distro, camera=_camera(args.camera),
+    cal = calibration_of(args, "camera", "extrinsics", "extrinsics_key")
+    sync = SyncConfig(mode=args.sync, tolerance_s=args.sync_tolerance_ms / 1000.0,
+                      time_offset_s=cal.time_offset_s if cal else 0.0)
+    options = BagOptions(image_topic=args.image_topic, pose_topic=args.pose_topic, sync=sync, T_b_c=cal and cal.T_b_c,
+                         msg_dirs=tuple(args.msg_dir or ()), distro=args.distro,
+                         camera=cal.camera if cal else _camera(args.camera),
                          extrinsics=args.extrinsics, extrinsics_key=args.extrinsics_key,
                          gate_side_m=args.gate_side, copy_inputs=args.copy_inputs, overwrite=args.overwrite,
                          max_frames=args.max_frames)
@@ -106,6 +111,7 @@ def register(subparsers) -> None:
     e.add_argument("--extrinsics", metavar="FILE", default=None, help="drone_to_camera.json")
     e.add_argument("--extrinsics-key", metavar="KEY", default=None,
                    help="ellipse, lemniscate, trackRATM or piloted (default: from the flight name)")
+    add_calibration_flag(e)
     _common(e)
     add_output_flags(e)
     e.set_defaults(func=_export)
@@ -145,6 +151,7 @@ def register(subparsers) -> None:
     q.add_argument("--copy-inputs", action="store_true",
                    help="also copy the image, pose, /tf, /tf_static and camera_info topics into the output")
     add_count_flag(q, "--max-frames", "stop after N images", aliases=("--max-images",))
+    add_calibration_flag(q)
     _common(q)
     add_output_flags(q)
     q.set_defaults(func=_process)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 
-from gatepose.cli._common import add_output_flags, emit
+from gatepose.cli._common import add_calibration_flag, add_output_flags, calibration_of, emit
 from gatepose.errors import ConfigError
 
 
@@ -37,10 +37,11 @@ def _project(args) -> int:
         ensure_writable_dir(args.out)
     elif Path(args.flight_dir).is_dir():  # labels go into the flight folder
         ensure_writable_dir(args.flight_dir, flag="FLIGHT_DIR")
+    cal = calibration_of(args, "camera", "extrinsics", "extrinsics_key", "time_offset_ms")
     result = label_flight(
-        args.flight_dir, out_dir=args.out, camera=args.camera, gate_model=gm,
-        extrinsics_path=args.extrinsics, extrinsics_key=args.extrinsics_key,
-        time_offset_s=args.time_offset_ms / 1000.0, gate_source=args.gate_source,
+        args.flight_dir, out_dir=args.out, camera=cal.camera if cal else args.camera, gate_model=gm,
+        T_b_c=cal.T_b_c if cal else None, extrinsics_path=args.extrinsics, extrinsics_key=args.extrinsics_key,
+        time_offset_s=cal.time_offset_s if cal else args.time_offset_ms / 1000.0, gate_source=args.gate_source,
         min_corners_in_image=args.min_corners, write_coco=not args.no_coco, coco_path=args.coco,
         corner_order=args.corner_order, overwrite=args.overwrite)
     emit(result, args)
@@ -80,6 +81,7 @@ def register(subparsers) -> None:
                    help="label frame t with the MoCap pose at t + X ms (interpolated; default 0)")
     q.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
                    help="gate poses from the MoCap rigid bodies or from their 4 markers")
+    add_calibration_flag(q)
     q.add_argument("--inner-side", type=float, default=None, metavar="M",
                    help="inner opening side in metres (default 1.524)")
     q.add_argument("--outer-side", type=float, default=None, metavar="M",

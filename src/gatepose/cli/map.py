@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, int_at_least, pipeline_config
+from gatepose.cli._common import (add_calibration_flag, add_count_flag, add_output_flags, add_pipeline_flags,
+                                  calibration_of, emit, int_at_least, pipeline_config)
 
 
 def register(subparsers) -> None:
@@ -25,6 +26,7 @@ def register(subparsers) -> None:
     p.add_argument("--stride", type=int_at_least(1), default=1, help="process every k-th image")
     p.add_argument("--strip", type=int_at_least(0), default=0, metavar="N", help="write an image strip of N overlays")
     p.add_argument("--out", default=None, metavar="DIR", help="write JSON, Markdown and the map plot here")
+    add_calibration_flag(p)
     add_output_flags(p)
     p.set_defaults(func=run)
 
@@ -38,8 +40,10 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         ensure_writable_dir(args.out)  # before the flight is processed, not after
     mappers = ("paper", "track") if args.mapper == "both" else None
+    cal = calibration_of(args)
     options = MapOptions(max_frames=args.max_frames, stride=args.stride, gate_source=args.gate_source,
-                         strip_frames=args.strip, out_dir=args.out)
+                         strip_frames=args.strip, out_dir=args.out, camera=cal and cal.camera,
+                         T_b_c=cal and cal.T_b_c, time_offset_s=cal.time_offset_s if cal else 0.0)
     results = map_flight_all(args.flight_dir, config, model=args.model, use_labels=args.labels, mappers=mappers,
                              options=options, progress=not args.json)
     if len(results) == 1:

@@ -233,6 +233,8 @@ class MapOptions:
         strip_frames: with ``out_dir``, an image strip of this many overlays (``detections.jpg``).
         out_dir: if given, ``map_<mapper>.json`` / ``.md`` and ``map.png`` (all mappers) go here.
         camera, T_b_c, gate_model: override the flight's camera preset, extrinsics and gate.
+        time_offset_s: image t takes the MoCap pose at ``t + time_offset_s`` (interpolated;
+            a calibration's offset, :func:`gatepose.labelling.projection.frame_poses`).
     """
 
     max_frames: int | None = None
@@ -244,6 +246,7 @@ class MapOptions:
     camera: object = None
     T_b_c: object = None
     gate_model: GateModel | None = None
+    time_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.stride < 1 or (self.max_frames is not None and self.max_frames < 1):
@@ -317,6 +320,13 @@ def _open_flight(flight_dir, use_labels: bool, opt: MapOptions):
         raise InputError(f"{flight_dir}: flight has no rows")
     if use_labels and flight.labels is None:
         raise InputError(f"{flight_dir}: no labels read")
+    if opt.time_offset_s:
+        import dataclasses
+
+        from gatepose.labelling.projection import frame_poses
+
+        T_w_b, ok = frame_poses(flight, opt.time_offset_s)
+        flight = dataclasses.replace(flight, T_w_b=T_w_b, valid=ok)
     camera = opt.camera or camera_for_flight(flight.name)
     T_b_c = load_T_b_c(flight_name=flight.name) if opt.T_b_c is None else np.asarray(opt.T_b_c, float)
     return flight, camera, T_b_c, opt.gate_model or GateModel(), gate_poses(flight, source=opt.gate_source)

@@ -140,12 +140,14 @@ class SyncConfig:
     every state waits for the next state, at most ``max_wait_s`` (in stamp time); states
     older than ``buffer_s`` behind the newest stamp are forgotten. Detections without a
     state within tolerance are dropped (counted in ``MapperLogic.n_unsynced``).
+    ``time_offset_s`` (a calibration's): the image at stamp t takes the state at t + offset.
     """
 
     mode: str = "interpolate"
     tolerance_s: float = 0.02  # 2.4 frames at 120 Hz; MoCap streams at 100+ Hz
     max_wait_s: float = 0.25
     buffer_s: float = 5.0
+    time_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in SYNC_MODES:
@@ -275,7 +277,7 @@ class MapperLogic:
         while self._pending:
             frame = self._pending[0]
             expired = final or (self._newest - frame.stamp_ns) > wait_ns
-            T_w_b = self.state_at(frame.stamp_ns, final=expired)
+            T_w_b = self.state_at(frame.stamp_ns + int(round(self.sync.time_offset_s * 1e9)), final=expired)
             if isinstance(T_w_b, str):  # wait for a later state
                 break
             self._pending.pop(0)

@@ -53,6 +53,7 @@ DETECTOR_PARAMS = {
     "kpt_conf": DetectorConfig.kpt_conf,  # corner confidence counted visible for PnP
     "refine": RefinementConfig.mode,   # none | edge | crop | crop+edge
     "camera": "tii-ellipse-lemniscate",  # preset name or calibration JSON/NPZ file
+    "calibration": "",                 # gatepose calibrate's file ("" = none): its camera wins
     "gate_side": 1.524,                # inner gate side (m), thesis
     "image_topic": TOPICS["image"],
     "compressed_topic": TOPICS["compressed_image"],
@@ -67,6 +68,7 @@ MAPPER_PARAMS = {
     "threshold_m": PaperMapperConfig.threshold_m,  # paper mapper: match threshold (thesis)
     "extrinsics": "",                  # drone_to_camera.json ("" = the built-in copy)
     "extrinsics_key": "ellipse",       # ellipse | lemniscate | trackRATM | piloted
+    "calibration": "",                 # gatepose calibrate's file: its T_b_c and time offset win
     "sync": "interpolate",             # interpolate | nearest
     "sync_tolerance_ms": 20.0,
     "sync_max_wait_ms": 250.0,
@@ -163,6 +165,17 @@ def _load_camera(spec: str):
         raise ConfigError(f"parameter 'camera': {e}") from None
 
 
+def _calibration(p: dict):
+    """The node's ``calibration`` parameter read (ConfigError naming it)."""
+    from gatepose.calibration.result import read_calibration
+    from gatepose.errors import ConfigError, InputError
+
+    try:
+        return read_calibration(p["calibration"])
+    except InputError as e:
+        raise ConfigError(f"parameter 'calibration': {e}") from None
+
+
 class DetectorNode:
     """The detector node: images -> Detection2DArray (+ GatePoseList). See module docstring."""
 
@@ -175,8 +188,9 @@ class DetectorNode:
         p = _params(node, DETECTOR_PARAMS)
         if not p["model"]:
             raise ConfigError("parameter 'model' (ONNX/OpenVINO file) is required: -p model:=/path/model.onnx")
+        camera = _calibration(p).camera if p["calibration"] else _load_camera(p["camera"])
         self.logic = DetectorLogic.from_model(
-            p["model"], _load_camera(p["camera"]), backend=p["backend"] or None,
+            p["model"], camera, backend=p["backend"] or None,
             imgsz=int(p["imgsz"]) or None, conf=float(p["conf"]), iou=float(p["iou"]),
             threads=int(p["threads"]), gate_model=gate_model_from_side(float(p["gate_side"])),
             refine=p["refine"], kpt_conf=float(p["kpt_conf"]))
@@ -233,11 +247,13 @@ class MapperNode:
         self.node, self.M, self.FrameDetections = node, M, FrameDetections
         p = _params(node, MAPPER_PARAMS)
         self.p = p
-        T_b_c = load_T_b_c(p["extrinsics"] or None, key=p["extrinsics_key"])
+        cal = _calibration(p) if p["calibration"] else None
+        T_b_c = cal.T_b_c if cal else load_T_b_c(p["extrinsics"] or None, key=p["extrinsics_key"])
         kwargs = {"alpha": float(p["alpha"]), "threshold_m": float(p["threshold_m"])} \
             if p["mapper"] == "paper" else {}
         sync = SyncConfig(mode=p["sync"], tolerance_s=float(p["sync_tolerance_ms"]) / 1000.0,
-                          max_wait_s=float(p["sync_max_wait_ms"]) / 1000.0)
+                          max_wait_s=float(p["sync_max_wait_ms"]) / 1000.0,
+                          time_offset_s=cal.time_offset_s if cal else 0.0)
         self.logic = MapperLogic.from_kind(p["mapper"], T_b_c, sync, **kwargs)
         self.corners_g = gate_model_from_side(float(p["gate_side"])).inner_corners()
         self.f = RclpyFactory()

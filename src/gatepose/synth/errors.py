@@ -111,8 +111,8 @@ class FlightErrors:
         rng = np.random.default_rng([int(self.calibration_seed), 4, TRAJECTORIES.index(trajectory)])
         d = rng.normal(size=3)
         d *= float(self.extrinsic_trans_m) / np.linalg.norm(d)
-        # camera x right, y down, z forward: turning the optical axis up is -angle about x
-        R_tilt = geo.axis_angle_to_matrix(np.array([-np.radians(self.mount_tilt_deg), 0.0, 0.0]))
+        # camera x right, y down, z forward: a positive turn about x moves the optical axis up
+        R_tilt = geo.axis_angle_to_matrix(np.array([np.radians(self.mount_tilt_deg), 0.0, 0.0]))
         return geo.se3(R_tilt @ np.asarray(R_err, dtype=float), d)
 
     def to_dict(self) -> dict:

@@ -1,0 +1,75 @@
+"""``gatepose calibrate`` and ``--calibration`` on label project / map: end to end on a
+labels-only simulated flight (tests/calibration/conftest.py's error sources)."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gatepose.cli.main import main
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "calibration"))
+from conftest import make_flight  # noqa: E402
+
+from gatepose.synth.errors import FlightErrors  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    return make_flight(tmp_path_factory.mktemp("cli_calib"), "flight-05a-ellipse", FlightErrors(), duration_s=3.0)
+
+
+def test_calibrate_json_names_and_file(flight, tmp_path, capsys):
+    out = tmp_path / "calib.json"
+    assert main(["calibrate", str(flight), "--labels", "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    truth = json.loads((flight / "sim_truth.json").read_text())
+    for name in ("T_b_c", "time_offset_s", "K", "dist"):
+        assert np.array(doc[name]).shape == np.array(truth[name]).shape
+    assert abs(doc["time_offset_s"] - truth["time_offset_s"]) < 0.5e-3
+    assert doc["time_offset_s_std"] > 0 and out.is_file()
+
+
+def _gaps(truth_dir: Path, mine_dir: Path) -> list:
+    """Corner distances (px) of visible truth corners to the nearest-box label's."""
+    from gatepose.dataset.labels import read_labels
+
+    out = []
+    for f in sorted(truth_dir.glob("*.txt")):
+        mine = read_labels(mine_dir / f.name) if (mine_dir / f.name).exists() else []
+        for la in read_labels(f):
+            if mine:
+                lb = min(mine, key=lambda x: np.abs(x.box_xywh - la.box_xywh).sum())
+                k = (la.visibility == 2) & (lb.visibility > 0)
+                out += list(np.linalg.norm(la.corners_px[k] - lb.corners_px[k], axis=1))
+    return out
+
+
+def test_label_project_with_calibration_matches_the_images(flight, tmp_path):
+    calib = tmp_path / "calib.json"
+    assert main(["calibrate", str(flight), "--labels", "--out", str(calib)]) == 0
+    for name, extra in (("plain", []), ("calibrated", ["--calibration", str(calib)])):
+        assert main(["label", "project", str(flight), "--out", str(tmp_path / name), "--no-coco", *extra]) == 0
+    truth = flight / f"labels_{flight.name}"
+    assert np.median(_gaps(truth, tmp_path / "calibrated")) < 1.5 < np.median(_gaps(truth, tmp_path / "plain"))
+
+
+def test_calibration_flag_clashes_and_missing_file(flight, tmp_path, capsys):
+    calib = tmp_path / "nope.json"
+    assert main(["label", "project", str(flight), "--out", str(tmp_path / "o"), "--calibration", str(calib)]) == 2
+    assert "calibration file not found" in capsys.readouterr().err
+    assert main(["label", "project", str(flight), "--out", str(tmp_path / "o"), "--calibration", str(calib),
+                 "--time-offset-ms", "3"]) == 3
+
+
+def test_map_labels_with_calibration(flight, tmp_path, capsys):
+    calib = tmp_path / "calib.json"
+    assert main(["calibrate", str(flight), "--labels", "--out", str(calib)]) == 0
+    capsys.readouterr()
+    errs = {}
+    for name, extra in (("plain", []), ("calibrated", ["--calibration", str(calib)])):
+        assert main(["map", str(flight), "--labels", "--mapper", "track", "--json", *extra]) == 0
+        errs[name] = json.loads(capsys.readouterr().out)["final_mean_t_cm"]
+    assert errs["calibrated"] < errs["plain"]
