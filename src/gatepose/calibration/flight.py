@@ -119,7 +119,8 @@ def calibrate_flight(flight_dir: str | Path, config: CalibrationConfig | None = 
         labels = detected_labels(flight, model, pipeline or PipelineConfig(), camera0, T_b_c0, stride, progress)
         source = str(model)
     obs = Observations.from_labels(labels, cfg.min_visibility)
-    fit = solve(obs, PoseTrack(flight), gate_poses(flight, inp.gate_source), camera0, T_b_c0, inp.gate_side, cfg)
+    track = PoseTrack(flight, smooth_s=cfg.smooth_ms / 1000.0)
+    fit = solve(obs, track, gate_poses(flight, inp.gate_source), camera0, T_b_c0, inp.gate_side, cfg)
     std = {}
     for name, s in zip(fit.names, fit.std):
         std[name] = float(np.degrees(s)) if name.startswith("rot_") else float(s)

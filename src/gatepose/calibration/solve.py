@@ -54,6 +54,8 @@ class CalibrationConfig:
         flag_deg: a result whose mount rotation differs from the file's by more than this
             is flagged (the file's quaternion is wrong for this camera).
         max_frames: use at most this many labelled frames, evenly spread (None: all).
+        smooth_ms: half-width of the MoCap smoothing
+            (:class:`~gatepose.calibration.model.PoseTrack`; 0: the rows as they are).
         seed: seed of the bootstrap.
     """
 
@@ -72,6 +74,7 @@ class CalibrationConfig:
     bootstrap: int = 0
     flag_deg: float = 5.0
     max_frames: int | None = None
+    smooth_ms: float = 40.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -88,6 +91,8 @@ class CalibrationConfig:
             raise ConfigError(f"loss must be one of linear, soft_l1, huber, cauchy, arctan, got {self.loss!r}")
         if int(self.rounds) < 1 or int(self.bootstrap) < 0:
             raise ConfigError("rounds must be >= 1 and bootstrap >= 0")
+        if not (np.isfinite(self.smooth_ms) and self.smooth_ms >= 0):
+            raise ConfigError(f"smooth_ms must be >= 0, got {self.smooth_ms}")
         if self.max_frames is not None and int(self.max_frames) < 1:
             raise ConfigError(f"max_frames must be >= 1, got {self.max_frames}")
 
