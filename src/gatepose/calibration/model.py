@@ -175,22 +175,31 @@ def _savgol_poses(ts: np.ndarray, T: np.ndarray, half: int, period: float) -> np
     return out
 
 
-def project_points(full: np.ndarray, R_b_c0: np.ndarray, camera0: Camera, track: PoseTrack,
-                   rows: np.ndarray, points_w: np.ndarray) -> np.ndarray:
-    """Pixels (M, 2) of world points ``points_w`` (M, 3) seen in frames ``rows`` (M,) under
-    the parameters ``full`` (11,). No validity test: the caller keeps points in front.
-
-    Frames are evaluated once each (``rows`` may repeat).
-    """
+def camera_points(full: np.ndarray, R_b_c0: np.ndarray, track: PoseTrack, rows: np.ndarray,
+                  points_w: np.ndarray) -> np.ndarray:
+    """Camera-frame points (M, 3) of world points ``points_w`` (M, 3) seen in frames ``rows``
+    (M,) under the parameters ``full`` (11,); frames are evaluated once each."""
     uniq, inv = np.unique(np.asarray(rows, int), return_inverse=True)
     R_w_b, p_w_b = track.at(track.t[uniq] + full[6])
     T_b_c = T_b_c_of(full, R_b_c0)
     R_w_c = R_w_b @ T_b_c[:3, :3]
     p_w_c = p_w_b + R_w_b @ T_b_c[:3, 3]
     d = np.asarray(points_w, dtype=float) - p_w_c[inv]
-    pc = np.einsum("mji,mj->mi", R_w_c[inv], d)  # R_c_w @ d
-    z = np.where(pc[:, 2] > 1e-6, pc[:, 2], 1e-6)
-    return camera_of(full, camera0).distort_normalized(pc[:, :2] / z[:, None])
+    return np.einsum("mji,mj->mi", R_w_c[inv], d)  # R_c_w @ d
+
+
+def pixels_of(full: np.ndarray, camera0: Camera, points_c: np.ndarray) -> np.ndarray:
+    """Pixels (M, 2) of camera-frame points (M, 3) with the intrinsics of ``full`` (11,). No
+    validity test: the caller keeps points in front."""
+    z = np.where(points_c[:, 2] > 1e-6, points_c[:, 2], 1e-6)
+    return camera_of(full, camera0).distort_normalized(points_c[:, :2] / z[:, None])
+
+
+def project_points(full: np.ndarray, R_b_c0: np.ndarray, camera0: Camera, track: PoseTrack,
+                   rows: np.ndarray, points_w: np.ndarray) -> np.ndarray:
+    """Pixels (M, 2) of world points ``points_w`` (M, 3) seen in frames ``rows`` (M,) under
+    the parameters ``full`` (11,): :func:`camera_points` then :func:`pixels_of`."""
+    return pixels_of(full, camera0, camera_points(full, R_b_c0, track, rows, points_w))
 
 
 def points_in_camera(full: np.ndarray, R_b_c0: np.ndarray, track: PoseTrack, rows: np.ndarray,

@@ -25,7 +25,8 @@ import numpy as np
 
 from gatepose import geometry as geo
 from gatepose.calibration.associate import associate, vote_rotation
-from gatepose.calibration.model import FOCAL_MODES, ParamLayout, PoseTrack, T_b_c_of, camera_of, project_points
+from gatepose.calibration.model import (FOCAL_MODES, ParamLayout, PoseTrack, T_b_c_of, camera_of, camera_points,
+                                        pixels_of, project_points)
 from gatepose.camera import Camera
 from gatepose.errors import ConfigError, InputError
 
@@ -55,7 +56,15 @@ class CalibrationConfig:
             is flagged (the file's quaternion is wrong for this camera).
         max_frames: use at most this many labelled frames, evenly spread (None: all).
         smooth_ms: half-width of the MoCap smoothing
-            (:class:`~gatepose.calibration.model.PoseTrack`; 0: the rows as they are).
+            (:class:`~gatepose.calibration.model.PoseTrack`; 0: the rows as they are;
+            it biases the mount by ~0.03 deg on the simulated flights: off by default).
+        attitude_noise_deg, pixel_noise_px: the MoCap's per-frame attitude noise and the
+            corners' pixel noise: their ratio weighs the per-frame rotations that are
+            profiled out (:class:`_Problem`); ``attitude_noise_deg: 0`` fits plain least squares.
+        gate_corner_mm: each gate corner may sit off the square in the gate's plane by
+            about this much (a prior): its offset is fitted too (real frames are not rigid
+            squares; a fixed per-gate shape error otherwise leaks into the principal point
+            and the mount). 0: the gates are exact squares.
         seed: seed of the bootstrap.
     """
 
@@ -74,7 +83,10 @@ class CalibrationConfig:
     bootstrap: int = 0
     flag_deg: float = 5.0
     max_frames: int | None = None
-    smooth_ms: float = 40.0
+    smooth_ms: float = 0.0
+    attitude_noise_deg: float = 0.2
+    pixel_noise_px: float = 0.5
+    gate_corner_mm: float = 5.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -91,6 +103,12 @@ class CalibrationConfig:
             raise ConfigError(f"loss must be one of linear, soft_l1, huber, cauchy, arctan, got {self.loss!r}")
         if int(self.rounds) < 1 or int(self.bootstrap) < 0:
             raise ConfigError("rounds must be >= 1 and bootstrap >= 0")
+        if not (np.isfinite(self.attitude_noise_deg) and self.attitude_noise_deg >= 0):
+            raise ConfigError(f"attitude_noise_deg must be >= 0, got {self.attitude_noise_deg}")
+        if not (np.isfinite(self.gate_corner_mm) and self.gate_corner_mm >= 0):
+            raise ConfigError(f"gate_corner_mm must be >= 0, got {self.gate_corner_mm}")
+        if not (np.isfinite(self.pixel_noise_px) and self.pixel_noise_px > 0):
+            raise ConfigError(f"pixel_noise_px must be positive, got {self.pixel_noise_px}")
         if not (np.isfinite(self.smooth_ms) and self.smooth_ms >= 0):
             raise ConfigError(f"smooth_ms must be >= 0, got {self.smooth_ms}")
         if self.max_frames is not None and int(self.max_frames) < 1:
@@ -168,31 +186,136 @@ def residual_stats(d: np.ndarray) -> dict:
 
 
 class _Problem:
-    """The residual function over a fixed set of corner observations."""
+    """The residual function over a fixed set of corner observations.
 
-    def __init__(self, layout: ParamLayout, base: np.ndarray, R_b_c0, camera0, track, rows, points_w, pixels):
+    With ``lam`` (``(pixel noise / attitude noise)^2``, px^2 / rad^2) each frame also gets a
+    small camera rotation ``phi_f`` (3,) with a zero-mean prior, solved in closed form
+    (Gauss-Newton, one step) for every parameter value and profiled out: the residuals are
+    ``r + J_phi phi_f`` and ``sqrt(lam) phi_f``. That is generalised least squares for
+    the MoCap's attitude noise, which moves all corners of a frame alike: the fit then
+    leans on what a per-frame rotation cannot explain (how a principal-point shift differs
+    from a mount rotation) instead of averaging that noise out slowly.
+    """
+
+    def __init__(self, layout: ParamLayout, base: np.ndarray, R_b_c0, camera0, track, rows, points_w, pixels,
+                 lam: float | None = None, gates: tuple | None = None):
         self.layout, self.base, self.R_b_c0, self.camera0, self.track = layout, base, R_b_c0, camera0, track
-        self.rows, self.points_w, self.pixels = rows, points_w, pixels
+        self.rows, self.points_w, self.pixels, self.lam = rows, points_w, pixels, lam
+        # gates: (corner id (M,), in-plane axes (C, 3, 2) in the world, prior weight px/m) or None
+        self.gates = gates
+        self.frames, self.frame_of = np.unique(rows, return_inverse=True)
 
-    def pixels_at(self, full: np.ndarray) -> np.ndarray:
-        return project_points(full, self.R_b_c0, self.camera0, self.track, self.rows, self.points_w)
+    @property
+    def n_corner_params(self) -> int:
+        return 0 if self.gates is None else 2 * len(self.gates[1])
 
-    def __call__(self, free: np.ndarray) -> np.ndarray:
-        return (self.pixels_at(self.layout.expand(free, self.base)) - self.pixels).ravel()
+    def subset(self, keep: np.ndarray) -> "_Problem":
+        g = None if self.gates is None else (self.gates[0][keep],) + tuple(self.gates[1:])
+        return _Problem(self.layout, self.base, self.R_b_c0, self.camera0, self.track, self.rows[keep],
+                        self.points_w[keep], self.pixels[keep], self.lam, g)
 
-    def fit(self, free0: np.ndarray, loss: str, f_scale: float, bounds):
+    def _points(self, u: np.ndarray | None) -> np.ndarray:
+        if u is None or self.gates is None:
+            return self.points_w
+        cid, axes, _ = self.gates
+        return self.points_w + np.einsum("mij,mj->mi", axes[cid], u.reshape(-1, 2)[cid])
+
+    def pixels_at(self, full: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
+        return project_points(full, self.R_b_c0, self.camera0, self.track, self.rows, self._points(u))
+
+    def residuals(self, full: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
+        """The stacked residual vector at a full parameter vector (11,) and corner offsets (2 C,)."""
+        pc = camera_points(full, self.R_b_c0, self.track, self.rows, self._points(u))
+        pix = pixels_of(full, self.camera0, pc)
+        r = pix - self.pixels
+        prior = [] if u is None or self.gates is None else [self.gates[2] * u]
+        if not self.lam:
+            return np.concatenate([r.ravel(), *prior])
+        eps = 1e-6
+        J = np.stack([(pixels_of(full, self.camera0, pc @ geo.axis_angle_to_matrix(eps * e)) - pix) / eps
+                      for e in np.eye(3)], axis=-1)  # (M, 2, 3): d pix / d phi (R_w_c exp(phi))
+        F = len(self.frames)
+        A = _frame_sums(np.einsum("mki,mkj->mij", J, J).reshape(-1, 9), self.frame_of, F).reshape(F, 3, 3)
+        b = _frame_sums(np.einsum("mki,mk->mi", J, r), self.frame_of, F)
+        phi = -np.linalg.solve(A + self.lam * np.eye(3), b[..., None])[..., 0]
+        r = r + np.einsum("mki,mi->mk", J, phi[self.frame_of])
+        return np.concatenate([r.ravel(), np.sqrt(self.lam) * phi.ravel(), *prior])
+
+    def entry_frames(self) -> np.ndarray:
+        """The frame row of every residual entry (for the clustered covariance); a corner
+        offset's prior entry gets a cluster of its own (-1 - index)."""
+        per = [np.repeat(self.rows, 2)] + ([np.repeat(self.frames, 3)] if self.lam else [])
+        return np.concatenate(per)
+
+    def entry_clusters(self, block_s: float) -> np.ndarray:
+        c = _clusters(self.track, self.entry_frames(), block_s)
+        return np.concatenate([c, -1 - np.arange(self.n_corner_params)])
+
+    def _split(self, x: np.ndarray):
+        n = len(self.layout.groups)
+        return self.layout.expand(x[:n], self.base), (x[n:] if self.n_corner_params else None)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.residuals(*self._split(x))
+
+    def jac(self, x: np.ndarray) -> np.ndarray:
+        """The Jacobian (E, n + 2 C) of :meth:`residuals` by forward differences of the plain
+        projection (one projection per global parameter, two for all corner offsets: each
+        corner moves only its own pixels), then projected per frame like the residuals
+        (Kaufman's variable projection: the per-frame rotations' own change is neglected)."""
+        full, u = self._split(x)
+        pts = self._points(u)
+        pc = camera_points(full, self.R_b_c0, self.track, self.rows, pts)
+        pix = pixels_of(full, self.camera0, pc)
+        M, n, C2 = len(pix), len(self.layout.groups), self.n_corner_params
+        J = np.zeros((M, 2, n + C2))
+        for j, g in enumerate(self.layout.groups):
+            h = 1e-4 if g[0] >= 9 else 1e-7
+            f2 = full.copy()
+            f2[list(g)] += h
+            pc2 = pc if g[0] >= 7 else camera_points(f2, self.R_b_c0, self.track, self.rows, pts)
+            J[:, :, j] = (pixels_of(f2, self.camera0, pc2) - pix) / h
+        if C2:
+            cid, axes, w = self.gates
+            for k in range(2):
+                d = np.zeros(C2)
+                d[k::2] = 1e-6
+                pc2 = camera_points(full, self.R_b_c0, self.track, self.rows, self._points(u + d))
+                J[np.arange(M), :, n + 2 * cid + k] = (pixels_of(full, self.camera0, pc2) - pix) / 1e-6
+        prior = [np.hstack([np.zeros((C2, n)), w * np.eye(C2)])] if C2 else []
+        if not self.lam:
+            return np.vstack([J.reshape(2 * M, -1), *prior])
+        eps = 1e-6
+        Jp = np.stack([(pixels_of(full, self.camera0, pc @ geo.axis_angle_to_matrix(eps * e)) - pix) / eps
+                       for e in np.eye(3)], axis=-1)  # (M, 2, 3)
+        F, P = len(self.frames), J.shape[2]
+        A = _frame_sums(np.einsum("mki,mkj->mij", Jp, Jp).reshape(-1, 9), self.frame_of, F).reshape(F, 3, 3)
+        B = _frame_sums(np.einsum("mki,mkp->mip", Jp, J).reshape(M, -1), self.frame_of, F).reshape(F, 3, P)
+        G = np.linalg.solve(A + self.lam * np.eye(3), B)  # (F, 3, P): d phi / d x = -G
+        Jr = J - np.einsum("mki,mip->mkp", Jp, G[self.frame_of])
+        return np.vstack([Jr.reshape(2 * M, P), -np.sqrt(self.lam) * G.reshape(3 * F, P), *prior])
+
+    def fit(self, free0: np.ndarray, loss: str, f_scale: float, bounds, exact: bool = False):
+        """SciPy's least squares from ``free0``; ``exact``: finite differences of the
+        profiled residuals themselves (slower) instead of :meth:`jac`."""
         from scipy.optimize import least_squares
 
-        return least_squares(self, free0, loss=loss, f_scale=f_scale, x_scale="jac", bounds=bounds,
+        return least_squares(self, free0, jac="2-point" if exact and self.lam else self.jac, loss=loss, f_scale=f_scale, x_scale="jac", bounds=bounds,
                              method="trf", max_nfev=200)
 
 
+def _frame_sums(values: np.ndarray, frame_of: np.ndarray, n: int) -> np.ndarray:
+    """Per-frame sums (n, k) of per-corner values (M, k)."""
+    return np.stack([np.bincount(frame_of, values[:, j], minlength=n) for j in range(values.shape[1])], axis=1)
+
+
 def _observations(obs: Observations, assoc, corners_w: np.ndarray):
-    """Flat corner observations ``(rows (M,), points_w (M, 3), pixels (M, 2), label (M,))``."""
+    """Flat corner observations ``(rows (M,), points_w (M, 3), pixels (M, 2), corner id (M,))``
+    (corner id: ``gate * 4 + gate corner``)."""
     li, k = np.nonzero(obs.mask & assoc.matched[:, None])
     g = assoc.gate[li]
     c = assoc.perm[li, k]
-    return obs.label_rows[li], corners_w[g, c], obs.corners_px[li, k], li
+    return obs.label_rows[li], corners_w[g, c], obs.corners_px[li, k], g * 4 + c
 
 
 def _bounds(layout: ParamLayout, base: np.ndarray, max_offset_s: float):
@@ -215,11 +338,10 @@ def _clusters(track: PoseTrack, rows: np.ndarray, block_s: float) -> np.ndarray:
 
 
 def _sandwich_cov(J: np.ndarray, r: np.ndarray, clusters: np.ndarray) -> np.ndarray:
-    """Cluster-robust covariance ``A^-1 B A^-1`` of a least-squares fit (J: (2M, n), r: (2M,),
-    clusters per corner (M,)), small-sample corrected."""
+    """Cluster-robust covariance ``A^-1 B A^-1`` of a least-squares fit (J: (E, n), r: (E,),
+    the cluster of every residual entry (E,)), small-sample corrected."""
     A_inv = np.linalg.pinv(J.T @ J)
-    cl = np.repeat(clusters, 2)
-    uniq, inv = np.unique(cl, return_inverse=True)
+    uniq, inv = np.unique(clusters, return_inverse=True)
     S = np.zeros((len(uniq), J.shape[1]))
     np.add.at(S, inv, J * r[:, None])
     C = len(uniq)
@@ -270,42 +392,42 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
     base[3:6] = T_b_c0[:3, 3]
     R0, init = _initial_rotation(cfg, T_b_c0[:3, :3], camera0, track, obs, T_w_g, corners_w, gate_side, base)
     lo, hi = _bounds(layout, base, max_off)
+    lam = (cfg.pixel_noise_px / np.radians(cfg.attitude_noise_deg)) ** 2 if cfg.attitude_noise_deg > 0 else None
+    n = len(layout.groups)
+    axes = np.repeat(T_w_g[:, :3, 1:3], 4, axis=0)  # (4 G, 3, 2): each corner's gate y and z in the world
+    u = np.zeros(2 * len(axes) if cfg.gate_corner_mm > 0 else 0)
+    lo = np.concatenate([lo, np.full(len(u), -0.05)])
+    hi = np.concatenate([hi, np.full(len(u), 0.05)])
     full = base.copy()
     reach = cfg.associate_px
-    keep_corner = None
-    n_out = 0
-    for rnd in range(int(cfg.rounds)):
+    for rnd in range(int(cfg.rounds) + 1):  # robust rounds, then plain least squares on the inliers
         assoc = associate(full, R0, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w, reach)
-        rows, pts, pix, _ = _observations(obs, assoc, corners_w)
-        if len(rows) < 2 * len(layout.groups):
+        rows, pts, pix, cid = _observations(obs, assoc, corners_w)
+        if len(rows) < 2 * n:
             raise InputError(f"only {len(rows)} labelled corners match a MoCap gate (within {reach:g} px): "
                              "too few to calibrate; is the flight's camera / extrinsics key right?")
-        prob = _Problem(layout, base, R0, camera0, track, rows, pts, pix)
+        final = rnd == int(cfg.rounds)
+        gates = (cid, axes, cfg.pixel_noise_px / (cfg.gate_corner_mm / 1000.0)) if len(u) else None
+        prob = _Problem(layout, base, R0, camera0, track, rows, pts, pix, lam, gates)
+        keep = np.ones(len(rows), bool)
         if rnd > 0:  # reject with the previous fit's residuals
-            d = np.linalg.norm(prob.pixels_at(full) - pix, axis=1)
-            keep_corner = d <= max(cfg.outlier_px, 4 * float(np.median(d)))
-            n_out = int(np.sum(~keep_corner))
-            prob = _Problem(layout, base, R0, camera0, track, rows[keep_corner], pts[keep_corner],
-                            pix[keep_corner])
-        res = prob.fit(np.clip(layout.pick(full), lo + 1e-12, hi - 1e-12), cfg.loss, cfg.f_scale_px, (lo, hi))
-        full = layout.expand(res.x, base)
+            d = np.linalg.norm(prob.pixels_at(full, u) - pix, axis=1)
+            keep = d <= max(cfg.outlier_px, 4 * float(np.median(d)))
+            prob = prob.subset(keep)
+        x0 = np.r_[layout.pick(full), u] if gates else layout.pick(full)
+        b = (lo, hi) if gates else (lo[:n], hi[:n])
+        res = prob.fit(np.clip(x0, b[0] + 1e-12, b[1] - 1e-12), "linear" if final else cfg.loss, cfg.f_scale_px, b,
+                       exact=final)
+        full = layout.expand(res.x[:n], base)
+        u = res.x[n:] if gates else u
         reach = cfg.inlier_px
-    # final: plain least squares on the inliers, then the uncertainty
-    assoc = associate(full, R0, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w, reach)
-    rows, pts, pix, _ = _observations(obs, assoc, corners_w)
-    prob = _Problem(layout, base, R0, camera0, track, rows, pts, pix)
-    d = np.linalg.norm(prob.pixels_at(full) - pix, axis=1)
-    keep = d <= max(cfg.outlier_px, 4 * float(np.median(d)))
     n_out = int(np.sum(~keep))
-    prob = _Problem(layout, base, R0, camera0, track, rows[keep], pts[keep], pix[keep])
-    res = prob.fit(np.clip(layout.pick(full), lo + 1e-12, hi - 1e-12), "linear", 1.0, (lo, hi))
-    full = layout.expand(res.x, base)
-    clusters = _clusters(track, prob.rows, cfg.block_s)
-    cov = _sandwich_cov(res.jac, res.fun, clusters)
+    cov = _sandwich_cov(res.jac, res.fun, prob.entry_clusters(cfg.block_s))[:n, :n]
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     source = ["jacobian"] * len(std)
     if cfg.bootstrap > 0:
-        b_std = _bootstrap(prob, res.x, clusters, (lo, hi), int(cfg.bootstrap), int(cfg.seed))
+        b_std = _bootstrap(prob, res.x, _clusters(track, prob.rows, cfg.block_s), b, int(cfg.bootstrap),
+                           int(cfg.seed))[:n]
         source = ["bootstrap" if b > s else "jacobian" for b, s in zip(b_std, std)]
         std = np.maximum(std, b_std)
     # the rotation was solved around R0: express it around the file's rotation
@@ -316,7 +438,7 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
     nominal = np.linalg.norm(project_points(base, T_b_c0[:3, :3], camera0, track, prob.rows, prob.points_w)
                              - prob.pixels, axis=1)
     return Fit(full=full_out, names=layout.names, std=std, cov=cov, T_b_c=T_b_c, camera=camera_of(full, camera0),
-               residuals_px=np.linalg.norm(res.fun.reshape(-1, 2), axis=1), nominal_px=nominal,
+               residuals_px=np.linalg.norm(prob.pixels_at(full, u) - prob.pixels, axis=1), nominal_px=nominal,
                n_labels=len(obs.label_rows), n_matched=int(assoc.matched.sum()),
                n_frames=len(np.unique(obs.label_rows)), n_outliers=n_out, init=init, rotation_change_deg=change,
                flagged=change > cfg.flag_deg, seconds=time.perf_counter() - t0, std_source=tuple(source))
@@ -342,7 +464,6 @@ def _bootstrap(prob: _Problem, x: np.ndarray, clusters: np.ndarray, bounds, n: i
     est = []
     for _ in range(n):
         pick = np.concatenate([members[i] for i in rng.integers(0, len(uniq), len(uniq))])
-        sub = _Problem(prob.layout, prob.base, prob.R_b_c0, prob.camera0, prob.track, prob.rows[pick],
-                       prob.points_w[pick], prob.pixels[pick])
-        est.append(least_squares(sub, x, x_scale="jac", bounds=bounds, method="trf", max_nfev=30).x)
+        sub = prob.subset(pick)
+        est.append(least_squares(sub, x, jac=sub.jac, x_scale="jac", bounds=bounds, method="trf", max_nfev=30).x)
     return np.std(np.array(est), axis=0, ddof=1) if n > 1 else np.zeros(len(x))
