@@ -31,11 +31,10 @@ MISSING_INPUT_OPTION = {
     "train": "--data",
     "bench speed": "--model",
     "demo": "--flight",
+    "synth flight": "--errors",
 }
 # Commands with no input file at all: only the inputs argparse refuses are fed.
-NO_MISSING_INPUT = {
-    "synth flight": "reads no input file: every argv argparse accepts renders a flight",
-}
+NO_MISSING_INPUT: dict = {}
 
 
 def _leaves(parser, path=()):

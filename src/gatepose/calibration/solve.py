@@ -52,6 +52,9 @@ class CalibrationConfig:
         rounds: robust fit + rejection rounds.
         block_s: cluster length (s) of the uncertainty.
         bootstrap: block-bootstrap resamples for the uncertainty (0: Jacobian only).
+        gate_jackknife: also a leave-one-gate-out jackknife (the gates' own MoCap errors,
+            which the Jacobian does not see; needs the gate corners fitted and 3+ gates);
+            each parameter reports the largest of its standard deviations.
         flag_deg: a result whose mount rotation differs from the file's by more than this
             is flagged (the file's quaternion is wrong for this camera).
         max_frames: use at most this many labelled frames, evenly spread (None: all).
@@ -87,6 +90,7 @@ class CalibrationConfig:
     attitude_noise_deg: float = 0.2
     pixel_noise_px: float = 0.5
     gate_corner_mm: float = 5.0
+    gate_jackknife: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -154,7 +158,7 @@ class Fit:
     inliers' final residual norms; ``nominal_px`` (M,) the same corners' distance at the
     nominal parameters; ``n_labels``, ``n_matched``, ``n_frames``, ``n_outliers``;
     ``init`` (``"nominal"`` or ``"vote"``); ``rotation_change_deg``; ``flagged``;
-    ``seconds``; ``std_source`` (``"jacobian"`` or ``"bootstrap"`` per parameter).
+    ``seconds``; ``std_source`` (``"jacobian"``, ``"gates"`` or ``"bootstrap"`` per parameter: which won).
     """
 
     full: np.ndarray
@@ -425,10 +429,14 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
     cov = _sandwich_cov(res.jac, res.fun, prob.entry_clusters(cfg.block_s))[:n, :n]
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     source = ["jacobian"] * len(std)
+    if cfg.gate_jackknife:
+        j_std = _gate_jackknife(prob, res.x, b)[:n]
+        source = ["gates" if j > s else "jacobian" for j, s in zip(j_std, std)]
+        std = np.maximum(std, j_std)
     if cfg.bootstrap > 0:
         b_std = _bootstrap(prob, res.x, _clusters(track, prob.rows, cfg.block_s), b, int(cfg.bootstrap),
                            int(cfg.seed))[:n]
-        source = ["bootstrap" if b > s else "jacobian" for b, s in zip(b_std, std)]
+        source = ["bootstrap" if bs > s else src for bs, s, src in zip(b_std, std, source)]
         std = np.maximum(std, b_std)
     # the rotation was solved around R0: express it around the file's rotation
     T_b_c = T_b_c_of(full, R0)
@@ -452,6 +460,27 @@ def _limit_frames(obs: Observations, max_frames: int | None) -> Observations:
         return obs
     pick = frames[np.round(np.linspace(0, len(frames) - 1, int(max_frames))).astype(int)]
     return obs.subset(np.isin(obs.label_rows, pick))
+
+
+def _gate_jackknife(prob: _Problem, x: np.ndarray, bounds) -> np.ndarray:
+    """Jackknife std (n,) over the gates: refits leaving each gate out. The MoCap's gate
+    poses carry fixed errors of their own (a rigid body not centred on the opening) that
+    no amount of frames averages out; how the estimate moves between gates measures them."""
+    from scipy.optimize import least_squares
+
+    if prob.gates is None:
+        return np.zeros(len(x))
+    gate = prob.gates[0] // 4
+    ids = np.unique(gate)
+    if len(ids) < 3:
+        return np.zeros(len(x))
+    est = []
+    for g in ids:
+        sub = prob.subset(gate != g)
+        est.append(least_squares(sub, x, jac=sub.jac, x_scale="jac", bounds=bounds, method="trf", max_nfev=30).x)
+    est = np.array(est)
+    k = len(ids)
+    return np.sqrt((k - 1) / k * np.sum((est - est.mean(axis=0)) ** 2, axis=0))
 
 
 def _bootstrap(prob: _Problem, x: np.ndarray, clusters: np.ndarray, bounds, n: int, seed: int) -> np.ndarray:
