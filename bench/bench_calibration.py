@@ -100,6 +100,9 @@ def calibrate_case(flight_dir: Path, gate_source: str = "rigid-body") -> dict:
         "rotation_change_deg": res.rotation_change_deg, "flagged": res.flagged, "init": res.init,
         "gap_before_px": label_gap(flight_dir, res.camera_nominal, res.T_b_c_nominal),
         "gap_after_px": label_gap(flight_dir, res.calibration.camera, res.T_b_c, res.time_offset_s),
+        # the floor: the true mount, offset and camera (what per-frame MoCap noise and gate shapes leave)
+        "gap_truth_px": label_gap(flight_dir, res.calibration.camera.with_intrinsics(K=K, dist=np.array(truth["dist"])),
+                                  T, truth["time_offset_s"]),
         "_result": res,
     }
 
