@@ -3,9 +3,8 @@
 import numpy as np
 
 from gatepose import geometry as geo
-from gatepose.calibration.associate import PERMS, SYMMETRIES, associate, vote_rotation
+from gatepose.calibration.associate import PERMS, SYMMETRIES, Observations, associate, vote_rotation
 from gatepose.calibration.model import PoseTrack
-from gatepose.calibration.solve import Observations
 from gatepose.camera import Camera
 from gatepose.dataset.tii import gate_poses, load_T_b_c, read_flight
 from gatepose.gate import GateModel
@@ -35,8 +34,7 @@ def test_association_of_error_free_labels_is_exact(flights):
     fl, tr, obs, T_w_g, corners_w, T0 = _setup(flights["none"], "ellipse")
     full = np.zeros(11)
     full[3:6] = T0[:3, 3]
-    a = associate(full, T0[:3, :3], Camera.preset("tii-ellipse-lemniscate"), tr, obs.label_rows, obs.corners_px,
-                  obs.mask, corners_w, 5.0)
+    a = associate(full, T0[:3, :3], Camera.preset("tii-ellipse-lemniscate"), tr, obs, corners_w, 5.0)
     assert a.matched.all()
     assert np.median(a.cost_px) < 0.02 and np.max(a.cost_px) < 0.5  # the labels are this projection
     # the association uses mirrored (seen from behind) and turned names too
@@ -47,7 +45,6 @@ def test_association_of_error_free_labels_is_exact(flights):
 def test_vote_finds_a_mount_30_deg_off(flights):
     fl, tr, obs, T_w_g, corners_w, T0 = _setup(flights["piloted"], "piloted")
     truth = np.array(__import__("json").loads((flights["piloted"] / "sim_truth.json").read_text())["T_b_c"])
-    R, n = vote_rotation(Camera.preset("tii-ellipse-lemniscate"), tr, obs.label_rows, obs.corners_px, obs.mask,
-                         T_w_g, GateModel().inner_side, T0[:3, 3])
+    R, n = vote_rotation(Camera.preset("tii-ellipse-lemniscate"), tr, obs, T_w_g, GateModel().inner_side, T0[:3, 3])
     assert np.degrees(geo.rotation_angle(T0[:3, :3].T @ truth[:3, :3])) > 25  # the file is far off
     assert np.degrees(geo.rotation_angle(R.T @ truth[:3, :3])) < 2.0 and n > 20

@@ -5,7 +5,7 @@ import numpy as np
 
 from gatepose.calibration.associate import associate
 from gatepose.calibration.model import ParamLayout, PoseTrack
-from gatepose.calibration.solve import Observations, _observations, _Problem, _sandwich_cov
+from gatepose.calibration.solve import Observations, _Model, _observations, _Problem, _sandwich_cov
 from gatepose.camera import Camera
 from gatepose.dataset.tii import gate_poses, load_T_b_c, read_flight
 
@@ -23,10 +23,10 @@ def _problem(flight_dir, lam, with_gates):
     base[3:6] = T0[:3, 3]
     keep = tr.usable(obs.label_rows, 0.02)
     obs = obs.subset(keep & (obs.label_rows < obs.label_rows[keep].min() + 60))  # ~0.5 s
-    a = associate(base, T0[:3, :3], cam, tr, obs.label_rows, obs.corners_px, obs.mask, cw, 40.0)
+    a = associate(base, T0[:3, :3], cam, tr, obs, cw, 40.0)
     rows, pts, pix, cid = _observations(obs, a, cw)
     gates = (cid, np.repeat(T_w_g[:, :3, 1:3], 4, axis=0), 100.0) if with_gates else None
-    return _Problem(ParamLayout.make(), base, T0[:3, :3], cam, tr, rows, pts, pix, lam, gates)
+    return _Problem(_Model(ParamLayout.make(), base, T0[:3, :3], cam, tr), rows, pts, pix, lam, gates)
 
 
 def test_jacobian_matches_central_differences(flights):

@@ -24,7 +24,7 @@ from gatepose import geometry as geo
 from gatepose.calibration.model import PoseTrack, camera_of, points_in_camera
 from gatepose.camera import Camera
 
-__all__ = ["PERMS", "SYMMETRIES", "Association", "associate", "vote_rotation"]
+__all__ = ["PERMS", "SYMMETRIES", "Observations", "Association", "associate", "vote_rotation"]
 
 _BASES = (np.arange(4), np.array([1, 0, 3, 2]))
 #: (8, 4) gate-frame corner index of image corner k, for each symmetry of the square.
@@ -33,6 +33,41 @@ PERMS = np.array([b[(np.arange(4) + s) % 4] for b in _BASES for s in range(4)])
 SYMMETRIES = np.array([geo.axis_angle_to_matrix(np.array([0.0, 0.0, np.pi * a])) @
                        geo.axis_angle_to_matrix(np.array([np.pi / 2 * b, 0.0, 0.0]))
                        for a in (0, 1) for b in range(4)])
+
+
+#: PnP voting: the largest labels used, the cluster radius, the translation gate.
+VOTE_LABELS, VOTE_RADIUS_DEG, VOTE_REACH_M = 150, 3.0, 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class Observations:
+    """Labelled image corners of a flight: per label (L) its frame row, corners and mask.
+
+    ``label_rows`` (L,) int, ``corners_px`` (L, 4, 2) image order tl tr br bl,
+    ``mask`` (L, 4) bool the corners to use.
+    """
+
+    label_rows: np.ndarray
+    corners_px: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def from_labels(cls, labels_per_row, min_visibility: int = 2) -> "Observations":
+        """From per-row lists of :class:`~gatepose.containers.GateLabel` (None: no label file);
+        labels with fewer than 2 corners at ``min_visibility`` are left out."""
+        rows, corners, mask = [], [], []
+        for r, labs in enumerate(labels_per_row):
+            for lab in labs or ():
+                m = np.asarray(lab.visibility) >= min_visibility
+                if m.sum() >= 2:
+                    rows.append(r)
+                    corners.append(lab.corners_px)
+                    mask.append(m)
+        return cls(np.array(rows, int), np.array(corners, float).reshape(-1, 4, 2),
+                   np.array(mask, bool).reshape(-1, 4))
+
+    def subset(self, keep: np.ndarray) -> "Observations":
+        return Observations(self.label_rows[keep], self.corners_px[keep], self.mask[keep])
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,18 +84,18 @@ class Association:
         return self.gate >= 0
 
 
-def associate(full: np.ndarray, R_b_c0: np.ndarray, camera0: Camera, track: PoseTrack, label_rows: np.ndarray,
-              corners_px: np.ndarray, mask: np.ndarray, corners_w: np.ndarray, max_px: float) -> Association:
+def associate(full: np.ndarray, R_b_c0: np.ndarray, camera0: Camera, track: PoseTrack, obs: Observations,
+              corners_w: np.ndarray, max_px: float) -> Association:
     """Match each label to the gate (and corner permutation) it projects closest to.
 
     Args:
         full: (11,) parameters (:mod:`gatepose.calibration.model`).
         R_b_c0: (3, 3) nominal mount rotation; camera0: nominal camera; track: body poses.
-        label_rows: (L,) frame row of each label; corners_px (L, 4, 2); mask (L, 4) the
-            corners used.
+        obs: the labels (:class:`Observations`, L of them).
         corners_w: (G, 4, 3) the gates' inner corners in the world (gate corner order).
         max_px: a label whose best mean corner distance exceeds this matches no gate.
     """
+    label_rows, corners_px, mask = obs.label_rows, obs.corners_px, obs.mask
     L, G = len(label_rows), len(corners_w)
     if L == 0 or G == 0:
         return Association(np.full(L, -1), np.zeros((L, 4), int), np.full(L, np.inf))
@@ -96,18 +131,19 @@ def _pnp_T_c_g(camera: Camera, corners_px: np.ndarray, side: float) -> np.ndarra
     return geo.se3(R_c_o @ R_g_o.T, tvec.ravel())
 
 
-def vote_rotation(camera0: Camera, track: PoseTrack, label_rows: np.ndarray, corners_px: np.ndarray,
-                  mask: np.ndarray, T_w_g: np.ndarray, gate_side: float, t_b_c0: np.ndarray,
-                  max_labels: int = 150, radius_deg: float = 3.0, reach_m: float = 0.5) -> tuple[np.ndarray | None, int]:
+def vote_rotation(camera0: Camera, track: PoseTrack, obs: Observations, T_w_g: np.ndarray, gate_side: float,
+                  t_b_c0: np.ndarray) -> tuple[np.ndarray | None, int]:
     """The mount rotation ``R_b_c`` (3, 3) most labels agree on, and how many agree.
 
-    Every label with 4 corners (``mask`` all True; the ``max_labels`` largest in the image,
-    where PnP is most accurate) gives, for each gate and symmetry, a candidate mount
-    ``inv(T_w_b) @ T_w_g @ S @ inv(T_c_g)``; candidates whose translation lies farther than
-    ``reach_m`` from the nominal ``t_b_c0`` (3,) are a wrong gate (a mount is known to a
-    few cm, a rotation maybe not at all). The densest rotation (within ``radius_deg``)
-    wins. Returns ``(None, 0)`` when no candidate is left.
+    Every label with 4 corners (the :data:`VOTE_LABELS` largest in the image, where PnP
+    is most accurate) gives, for each gate (``T_w_g`` (G, 4, 4)) and symmetry, a candidate
+    mount ``inv(T_w_b) @ T_w_g @ S @ inv(T_c_g)``; candidates whose translation lies farther
+    than :data:`VOTE_REACH_M` from the nominal ``t_b_c0`` (3,) are a wrong gate (a mount is
+    known to a few cm, a rotation maybe not at all). The densest rotation (within
+    :data:`VOTE_RADIUS_DEG`) wins. Returns ``(None, 0)`` when no candidate is left.
     """
+    label_rows, corners_px, mask = obs.label_rows, obs.corners_px, obs.mask
+    max_labels, radius_deg, reach_m = VOTE_LABELS, VOTE_RADIUS_DEG, VOTE_REACH_M
     full4 = np.flatnonzero(mask.all(axis=1))
     if len(full4) == 0:
         return None, 0

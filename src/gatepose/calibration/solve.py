@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gatepose import geometry as geo
-from gatepose.calibration.associate import associate, vote_rotation
+from gatepose.calibration.associate import Observations, associate, vote_rotation
 from gatepose.calibration.model import (FOCAL_MODES, ParamLayout, PoseTrack, T_b_c_of, camera_of, camera_points,
                                         pixels_of, project_points)
 from gatepose.camera import Camera
@@ -120,33 +120,15 @@ class CalibrationConfig:
 
 
 @dataclass(frozen=True, eq=False)
-class Observations:
-    """Labelled image corners of a flight: per label (L) its frame row, corners and mask.
+class _Model:
+    """What every residual evaluation shares: the free parameters' layout, the base vector
+    (11,), the rotation the mount is solved around (3, 3), the nominal camera, the poses."""
 
-    ``label_rows`` (L,) int, ``corners_px`` (L, 4, 2) image order tl tr br bl,
-    ``mask`` (L, 4) bool the corners to use.
-    """
-
-    label_rows: np.ndarray
-    corners_px: np.ndarray
-    mask: np.ndarray
-
-    @classmethod
-    def from_labels(cls, labels_per_row, min_visibility: int = 2) -> "Observations":
-        """From per-row lists of :class:`~gatepose.containers.GateLabel` (None: no label file)."""
-        rows, corners, mask = [], [], []
-        for r, labs in enumerate(labels_per_row):
-            for lab in labs or ():
-                m = np.asarray(lab.visibility) >= min_visibility
-                if m.sum() >= 2:
-                    rows.append(r)
-                    corners.append(lab.corners_px)
-                    mask.append(m)
-        return cls(np.array(rows, int), np.array(corners, float).reshape(-1, 4, 2),
-                   np.array(mask, bool).reshape(-1, 4))
-
-    def subset(self, keep: np.ndarray) -> "Observations":
-        return Observations(self.label_rows[keep], self.corners_px[keep], self.mask[keep])
+    layout: ParamLayout
+    base: np.ndarray
+    R_b_c0: np.ndarray
+    camera0: Camera
+    track: PoseTrack
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,9 +183,10 @@ class _Problem:
     from a mount rotation) instead of averaging that noise out slowly.
     """
 
-    def __init__(self, layout: ParamLayout, base: np.ndarray, R_b_c0, camera0, track, rows, points_w, pixels,
-                 lam: float | None = None, gates: tuple | None = None):
-        self.layout, self.base, self.R_b_c0, self.camera0, self.track = layout, base, R_b_c0, camera0, track
+    def __init__(self, model: _Model, rows, points_w, pixels, lam: float | None = None, gates: tuple | None = None):
+        self.model = model
+        self.layout, self.base, self.R_b_c0 = model.layout, model.base, model.R_b_c0
+        self.camera0, self.track = model.camera0, model.track
         self.rows, self.points_w, self.pixels, self.lam = rows, points_w, pixels, lam
         # gates: (corner id (M,), in-plane axes (C, 3, 2) in the world, prior weight px/m) or None
         self.gates = gates
@@ -215,8 +198,7 @@ class _Problem:
 
     def subset(self, keep: np.ndarray) -> "_Problem":
         g = None if self.gates is None else (self.gates[0][keep],) + tuple(self.gates[1:])
-        return _Problem(self.layout, self.base, self.R_b_c0, self.camera0, self.track, self.rows[keep],
-                        self.points_w[keep], self.pixels[keep], self.lam, g)
+        return _Problem(self.model, self.rows[keep], self.points_w[keep], self.pixels[keep], self.lam, g)
 
     def _points(self, u: np.ndarray | None) -> np.ndarray:
         if u is None or self.gates is None:
@@ -353,16 +335,14 @@ def _sandwich_cov(J: np.ndarray, r: np.ndarray, clusters: np.ndarray) -> np.ndar
     return A_inv @ B @ A_inv
 
 
-def _initial_rotation(cfg, R_b_c0, camera0, track, obs, T_w_g, corners_w, gate_side, base):
+def _initial_rotation(cfg, model: _Model, obs, T_w_g, corners_w, gate_side) -> tuple:
     """``(R_b_c start (3, 3), "nominal" | "vote")``: the vote wins when it matches more labels."""
-    R_vote, _ = vote_rotation(camera0, track, obs.label_rows, obs.corners_px, obs.mask, T_w_g, gate_side,
-                              base[3:6])
+    R_b_c0, base = model.R_b_c0, model.base
+    R_vote, _ = vote_rotation(model.camera0, model.track, obs, T_w_g, gate_side, base[3:6])
     if R_vote is None or geo.rotation_angle(R_b_c0.T @ R_vote) < np.radians(1.0):
         return R_b_c0, "nominal"
-    n_nom = associate(base, R_b_c0, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w,
-                      cfg.associate_px).matched.sum()
-    n_vote = associate(base, R_vote, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w,
-                       cfg.associate_px).matched.sum()
+    n_nom, n_vote = (associate(base, R, model.camera0, model.track, obs, corners_w, cfg.associate_px).matched.sum()
+                     for R in (R_b_c0, R_vote))
     return (R_vote, "vote") if n_vote > 1.2 * n_nom else (R_b_c0, "nominal")
 
 
@@ -394,7 +374,9 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
     layout = ParamLayout.make(time_offset=cfg.time_offset, focal=cfg.focal, principal_point=cfg.principal_point)
     base = np.zeros(11)
     base[3:6] = T_b_c0[:3, 3]
-    R0, init = _initial_rotation(cfg, T_b_c0[:3, :3], camera0, track, obs, T_w_g, corners_w, gate_side, base)
+    R0, init = _initial_rotation(cfg, _Model(layout, base, T_b_c0[:3, :3], camera0, track), obs, T_w_g, corners_w,
+                                 gate_side)
+    model = _Model(layout, base, R0, camera0, track)
     lo, hi = _bounds(layout, base, max_off)
     lam = (cfg.pixel_noise_px / np.radians(cfg.attitude_noise_deg)) ** 2 if cfg.attitude_noise_deg > 0 else None
     n = len(layout.groups)
@@ -405,14 +387,14 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
     full = base.copy()
     reach = cfg.associate_px
     for rnd in range(int(cfg.rounds) + 1):  # robust rounds, then plain least squares on the inliers
-        assoc = associate(full, R0, camera0, track, obs.label_rows, obs.corners_px, obs.mask, corners_w, reach)
+        assoc = associate(full, R0, camera0, track, obs, corners_w, reach)
         rows, pts, pix, cid = _observations(obs, assoc, corners_w)
         if len(rows) < 2 * n:
             raise InputError(f"only {len(rows)} labelled corners match a MoCap gate (within {reach:g} px): "
                              "too few to calibrate; is the flight's camera / extrinsics key right?")
         final = rnd == int(cfg.rounds)
         gates = (cid, axes, cfg.pixel_noise_px / (cfg.gate_corner_mm / 1000.0)) if len(u) else None
-        prob = _Problem(layout, base, R0, camera0, track, rows, pts, pix, lam, gates)
+        prob = _Problem(model, rows, pts, pix, lam, gates)
         keep = np.ones(len(rows), bool)
         if rnd > 0:  # reject with the previous fit's residuals
             d = np.linalg.norm(prob.pixels_at(full, u) - pix, axis=1)
@@ -426,18 +408,7 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
         u = res.x[n:] if gates else u
         reach = cfg.inlier_px
     n_out = int(np.sum(~keep))
-    cov = _sandwich_cov(res.jac, res.fun, prob.entry_clusters(cfg.block_s))[:n, :n]
-    std = np.sqrt(np.clip(np.diag(cov), 0, None))
-    source = ["jacobian"] * len(std)
-    if cfg.gate_jackknife:
-        j_std = _gate_jackknife(prob, res.x, b)[:n]
-        source = ["gates" if j > s else "jacobian" for j, s in zip(j_std, std)]
-        std = np.maximum(std, j_std)
-    if cfg.bootstrap > 0:
-        b_std = _bootstrap(prob, res.x, _clusters(track, prob.rows, cfg.block_s), b, int(cfg.bootstrap),
-                           int(cfg.seed))[:n]
-        source = ["bootstrap" if bs > s else src for bs, s, src in zip(b_std, std, source)]
-        std = np.maximum(std, b_std)
+    cov, std, source = _uncertainty(prob, res, cfg, b, n)
     # the rotation was solved around R0: express it around the file's rotation
     T_b_c = T_b_c_of(full, R0)
     full_out = full.copy()
@@ -449,7 +420,25 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
                residuals_px=np.linalg.norm(prob.pixels_at(full, u) - prob.pixels, axis=1), nominal_px=nominal,
                n_labels=len(obs.label_rows), n_matched=int(assoc.matched.sum()),
                n_frames=len(np.unique(obs.label_rows)), n_outliers=n_out, init=init, rotation_change_deg=change,
-               flagged=change > cfg.flag_deg, seconds=time.perf_counter() - t0, std_source=tuple(source))
+               flagged=change > cfg.flag_deg, seconds=time.perf_counter() - t0, std_source=source)
+
+
+def _uncertainty(prob: _Problem, res, cfg: CalibrationConfig, bounds, n: int) -> tuple:
+    """``(cov (n, n), std (n,), source per parameter)`` of the final fit: the clustered
+    Jacobian covariance, and the larger of it and the gate jackknife / bootstrap."""
+    cov = _sandwich_cov(res.jac, res.fun, prob.entry_clusters(cfg.block_s))[:n, :n]
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    source = ["jacobian"] * len(std)
+    if cfg.gate_jackknife:
+        j_std = _gate_jackknife(prob, res.x, bounds)[:n]
+        source = ["gates" if j > s else "jacobian" for j, s in zip(j_std, std)]
+        std = np.maximum(std, j_std)
+    if cfg.bootstrap > 0:
+        b_std = _bootstrap(prob, res.x, _clusters(prob.track, prob.rows, cfg.block_s), bounds, int(cfg.bootstrap),
+                           int(cfg.seed))[:n]
+        source = ["bootstrap" if bs > s else src for bs, s, src in zip(b_std, std, source)]
+        std = np.maximum(std, b_std)
+    return cov, std, tuple(source)
 
 
 def _limit_frames(obs: Observations, max_frames: int | None) -> Observations:
