@@ -190,3 +190,17 @@ def test_mapper_logic_ignores_non_finite_state_and_validates():
     assert m.mapper.name == "track"
     with pytest.raises(ConfigError):
         MapperLogic.from_kind("kalman", T_B_C)
+
+
+def test_sync_time_offset_takes_the_later_state():
+    """A calibration's time offset: the image at stamp t uses the state at t + offset."""
+    import numpy as np
+
+    from gatepose import geometry as geo
+    from gatepose.ros.logic import FrameDetections, MapperLogic, SyncConfig
+
+    logic = MapperLogic.from_kind("track", np.eye(4), SyncConfig(time_offset_s=0.005))
+    for ms in (0, 10):
+        logic.add_state(ms * 1_000_000, geo.se3(np.eye(3), [ms / 1000.0, 0.0, 0.0]))
+    ups = logic.add_detections(FrameDetections(0, (), ())) + logic.flush()
+    assert len(ups) == 1 and np.isclose(ups[0].T_w_c[0, 3], 0.005)  # halfway: 5 ms later
