@@ -361,11 +361,16 @@ def plan_flight(config: FlightSimConfig) -> FlightPlan:
 
 def _extra_columns(traj: Trajectory, t: np.ndarray, T_meas: np.ndarray, residual: np.ndarray,
                    rng: np.random.Generator) -> dict:
-    """IMU (true + noise + motor vibration), MoCap velocities, thrust, residual per row."""
+    """IMU (:mod:`gatepose.synth.imu`), MoCap velocities, thrust, residual per row."""
+    from gatepose.synth.imu import ImuNoise, simulate_imu
+
     s = traj.sample(t)
     n = len(t)
-    f_b = s.specific_force_b + rng.normal(0, 0.05, (n, 3)) + rng.normal(0, 0.6, (n, 3))  # noise + vibration
-    gyro = s.omega_b + rng.normal(0, 0.01, (n, 3))
+    # the IMU's seed is the flight's (not what rng has drawn so far): the camera rows and
+    # the 500 Hz rows then read one sensor realisation
+    seed = np.random.SeedSequence(rng.bit_generator.seed_seq.entropy, spawn_key=(19,))
+    imu = simulate_imu(traj, t, ImuNoise(), seed=seed)
+    f_b, gyro = imu.accel_b, imu.gyro_b
     bad = ~np.isfinite(T_meas[:, 0, 3])
     vel = s.velocity + rng.normal(0, 0.01, (n, 3))
     ang = s.omega_b + rng.normal(0, 0.02, (n, 3))
