@@ -17,7 +17,7 @@ from gatepose.errors import ConfigError, GateposeError
 
 # Order of the groups in --help.
 GROUPS = ("label", "synth", "dataset", "train", "val", "export", "map", "bench", "report",
-          "bag", "demo")
+          "bag", "demo", "localize")
 
 
 class GateposeArgumentParser(argparse.ArgumentParser):

@@ -1,0 +1,121 @@
+"""The known map the drone localises on: gate poses ``T_w_g`` in the world frame.
+
+Three sources, one container (:class:`GateMap`):
+
+- the flight's **MoCap gates** (:func:`map_from_flight`, ``--map mocap``): the static
+  rigid-body poses of :func:`gatepose.dataset.tii.gate_poses`;
+- a **``gatepose map`` result** (``map_<mapper>.json`` written by ``gatepose map --out``:
+  its ``map_T_w_g``), i.e. the map our own mapper built;
+- a **track file**: JSON ``{"gates": [{"id": 1, "T_w_g": [[...4x4...]]}, ...]}`` or, per
+  gate, ``"position": [x, y, z]`` and ``"yaw_deg"`` (gate normal's heading, upright gate).
+
+A gate's pose is known only modulo its symmetries (docs/frames.md): the filter matches
+the corners under all of them, so any representative will do.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gatepose import geometry as geo
+from gatepose.errors import InputError
+from gatepose.gate import GateModel
+
+__all__ = ["GateMap", "load_gate_map", "map_from_flight"]
+
+
+@dataclass(frozen=True, eq=False)
+class GateMap:
+    """Gates ``T_w_g`` (G, 4, 4), their ids (G,) and where the map came from."""
+
+    T_w_g: np.ndarray
+    gate_ids: np.ndarray
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        T = np.array(self.T_w_g, dtype=float).reshape(-1, 4, 4)
+        ok = np.all(np.isfinite(T.reshape(len(T), -1)), axis=1)
+        ids = np.asarray(self.gate_ids, dtype=int).reshape(-1)
+        if len(ids) != len(T):
+            raise ValueError(f"GateMap: {len(T)} gates but {len(ids)} ids")
+        object.__setattr__(self, "T_w_g", T[ok])
+        object.__setattr__(self, "gate_ids", ids[ok])
+
+    def __len__(self) -> int:
+        return int(len(self.T_w_g))
+
+    def corners_w(self, gate_model: GateModel) -> np.ndarray:
+        """Inner corners (G, 4, 3) in the world frame, gate order tl, tr, br, bl."""
+        c = gate_model.inner_corners()
+        return np.einsum("gij,kj->gki", self.T_w_g[:, :3, :3], c) + self.T_w_g[:, None, :3, 3]
+
+    def to_dict(self) -> dict:
+        return {"source": self.source,
+                "gates": [{"id": int(i), "T_w_g": T.tolist()} for i, T in zip(self.gate_ids, self.T_w_g)]}
+
+
+def map_from_flight(flight, gate_source: str = "rigid-body") -> GateMap:
+    """The flight's MoCap gates (:func:`gatepose.dataset.tii.gate_poses`) as a :class:`GateMap`."""
+    from gatepose.dataset.tii import gate_poses
+
+    return GateMap(gate_poses(flight, source=gate_source), flight.gate_ids, f"mocap ({gate_source})")
+
+
+def _gate_from_entry(entry, where: str) -> np.ndarray:
+    if not isinstance(entry, dict):
+        raise InputError(f"{where}: a gate must be an object with 'T_w_g' or 'position'")
+    try:
+        if "T_w_g" in entry:
+            T = np.asarray(entry["T_w_g"], dtype=float)
+            if T.shape != (4, 4):
+                raise InputError(f"{where}.T_w_g: must be 4x4, got shape {T.shape}")
+            return T
+        if "position" in entry:
+            p = np.asarray(entry["position"], dtype=float).reshape(-1)
+            if p.shape != (3,):
+                raise InputError(f"{where}.position: must have 3 values")
+            return geo.se3(geo.rpy_to_matrix(np.array([0.0, 0.0, np.radians(float(entry.get("yaw_deg", 0.0)))])), p)
+    except (TypeError, ValueError) as e:
+        if isinstance(e, InputError):
+            raise
+        raise InputError(f"{where}: not numeric ({e})") from None
+    raise InputError(f"{where}: a gate needs 'T_w_g' or 'position'")
+
+
+def load_gate_map(path: str | Path) -> GateMap:
+    """A :class:`GateMap` from a ``gatepose map`` result JSON or a track file (module docstring).
+
+    Raises:
+        InputError: the file is missing, not JSON, or a field is missing or malformed
+            (the message names the file and the field).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: map file not found")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"{path}: not a JSON map ({e})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: a map must be a JSON object with 'gates' or 'map_T_w_g'")
+    if "map_T_w_g" in data:  # gatepose map result: gates in the mapper's order, no ids
+        T = [_gate_from_entry({"T_w_g": T}, f"{path}: map_T_w_g[{i}]") for i, T in enumerate(data["map_T_w_g"])]
+        src = f"gatepose map ({data.get('mapper', '?')}, {data.get('source', '?')})"
+        ids = list(range(len(T)))
+    elif isinstance(data.get("gates"), list):
+        T = [_gate_from_entry(g, f"{path}: gates[{i}]") for i, g in enumerate(data["gates"])]
+        ids = [int(g.get("id", i)) if isinstance(g.get("id", i), (int, float)) else i
+               for i, g in enumerate(data["gates"])]
+        src = str(data.get("source", "track file"))
+    else:
+        raise InputError(f"{path}: a map needs a 'gates' list or 'map_T_w_g' (a gatepose map result)")
+    if not T:
+        raise InputError(f"{path}: the map has no gates")
+    m = GateMap(np.array(T), ids, f"{src}: {path.name}")
+    if len(m) == 0:
+        raise InputError(f"{path}: no gate of the map is finite")
+    return m

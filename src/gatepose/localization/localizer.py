@@ -1,0 +1,277 @@
+"""The online localiser: IMU samples and gate detections in, the drone's pose out.
+
+:class:`GateLocalizer` wraps the :class:`~gatepose.localization.eskf.Eskf` with what a
+frame needs: where each map gate should appear (the prediction), the matching of the
+detections to those gates (:mod:`gatepose.localization.matching`, gate symmetry
+included), the recovery of gates the detector missed (a detection made of the predicted
+corners, refined by the crop model centred on the prediction) and the per-corner update.
+The ROS 2 node and the offline flight runner drive the same object.
+
+Timing: ``add_imu(t, ...)`` holds each sample over the interval centred on it (the
+midpoint rule); ``update(t, ...)`` first propagates to ``t - camera_delay_s`` (the exposure time on
+the IMU clock). A frame older than the filter's time is applied at the current state
+(online, the IMU runs a few ms ahead of the images; the offline runner interleaves exactly).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gatepose.containers import Detection
+from gatepose.errors import ConfigError
+from gatepose.gate import GateModel
+from gatepose.localization.eskf import Eskf, FilterConfig
+from gatepose.localization.gatemap import GateMap
+from gatepose.localization.matching import MatchConfig, match_detections, predict_gate_corners
+
+__all__ = ["LocalizerConfig", "FrameReport", "GateLocalizer", "image_order"]
+
+_TARGET_DIRS = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])  # tl, tr, br, bl in the image
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """Settings of :class:`GateLocalizer`.
+
+    Attributes:
+        filter: the ESKF's noise model; match: the prediction matching.
+        camera_delay_s: the image's exposure is this long before its timestamp on the IMU
+            clock (5 ms: the simulator's camera latency; a real rig's comes from a
+            camera-IMU calibration). Uncompensated, it costs 10 cm at 20 m/s.
+        recover_missed: refine a missed gate's predicted corners with ``refine`` (when given).
+        imu_lowpass_hz: (accelerometer, gyro) cutoffs (Hz) of the flight controller's PT1
+            filters, undone before integration (0 = not filtered); the simulator's FC
+            (:mod:`gatepose.synth.imu`) filters at 30 and 100 Hz.
+        max_imu_gap_s: a longer gap between IMU samples is integrated in steps of this length.
+    """
+
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    match: MatchConfig = field(default_factory=MatchConfig)
+    camera_delay_s: float = 0.005
+    recover_missed: bool = True
+    imu_lowpass_hz: tuple = (30.0, 100.0)
+    max_imu_gap_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.camera_delay_s) and abs(self.camera_delay_s) < 1.0):
+            raise ConfigError(f"camera_delay_s must be finite and under 1 s, got {self.camera_delay_s}")
+        if not self.max_imu_gap_s > 0:
+            raise ConfigError("max_imu_gap_s must be positive")
+
+
+@dataclass
+class FrameReport:
+    """What one frame's update did.
+
+    ``spurious``: detections matched to no predicted gate (dropped); ``low_score``:
+    detections under ``match.min_score`` (dropped first); ``few_corners``:
+    detections with fewer than ``match.min_corners`` usable corners; ``missed``: gates
+    predicted fully in the image with no detection; ``recovered``: of those, gates whose
+    prediction-centred refinement fed the update; ``gated``: corners rejected by the
+    chi-square gate; ``update_ms`` the time of matching and update (without the IMU
+    propagation and the crop model); ``matches``: ``(detection index, map gate index, perm (4,))`` per match.
+    """
+
+    t_s: float
+    detections: int = 0
+    matched: int = 0
+    spurious: int = 0
+    few_corners: int = 0
+    low_score: int = 0
+    missed: int = 0
+    recovered: int = 0
+    corners_used: int = 0
+    gated: int = 0
+    update_ms: float = 0.0
+    matches: list = field(default_factory=list)
+
+    COUNTS = ("detections", "matched", "spurious", "low_score", "few_corners", "missed", "recovered",
+              "corners_used", "gated")
+
+
+def image_order(px: np.ndarray) -> np.ndarray:
+    """The permutation (4,) of a gate's corners (4, 2) that names them as they look in the
+    image (tl, tr, br, bl: the one of the square's symmetries closest to those directions)."""
+    from gatepose.localization.matching import DIHEDRAL
+
+    d = px - px.mean(axis=0)
+    scores = [np.sum(d[perm] * _TARGET_DIRS) for perm in DIHEDRAL]
+    return DIHEDRAL[int(np.argmax(scores))]
+
+
+class GateLocalizer:
+    """ESKF + prediction matching for one camera (see the module docstring).
+
+    Args:
+        gate_map: the known gates; camera: the image's intrinsics; T_b_c: (4, 4).
+        gate_model: the gates' geometry (inner side); config: :class:`LocalizerConfig`.
+    """
+
+    def __init__(self, gate_map: GateMap, camera, T_b_c: np.ndarray, gate_model: GateModel | None = None,
+                 config: LocalizerConfig = LocalizerConfig()):
+        self.map = gate_map
+        self.camera = camera
+        self.T_b_c = np.asarray(T_b_c, float)
+        self.gate_model = gate_model or GateModel()
+        self.cfg = config
+        self.corners_w = gate_map.corners_w(self.gate_model)  # (G, 4, 3)
+        self.ekf = Eskf(self.T_b_c, config.filter, focal_px=float(camera.K[0, 0]))
+        self.t: float | None = None
+        self._imu: tuple[np.ndarray, np.ndarray] | None = None
+        self._t_imu: float | None = None
+        self._raw: tuple | None = None
+
+    @property
+    def initialized(self) -> bool:
+        return self.t is not None
+
+    def initialize(self, t_s: float, T_w_b: np.ndarray, v_w: np.ndarray | None = None) -> None:
+        """Start at time ``t_s`` from pose ``T_w_b`` (4, 4) and velocity ``v_w`` (3,)."""
+        self.ekf.initialize(T_w_b, v_w)
+        self.t = float(t_s)
+
+    def propagate_to(self, t_s: float) -> None:
+        """Integrate the held IMU sample up to ``t_s`` (no-op for a time in the past)."""
+        if self.t is None or self._imu is None or t_s <= self.t:
+            return
+        a, w = self._imu
+        while t_s - self.t > 1e-12:
+            dt = min(t_s - self.t, self.cfg.max_imu_gap_s)
+            self.ekf.propagate(dt, a, w)
+            self.t += dt
+
+    def add_imu(self, t_s: float, accel_b: np.ndarray, gyro_b: np.ndarray) -> None:
+        """One IMU sample at ``t_s``: specific force (3,) m/s^2 and rate (3,) rad/s, body FLU.
+
+        A sample stands for the interval centred on it (the midpoint rule): the previous
+        one is integrated up to half-way between the two. Holding each sample over the
+        interval after it instead lags the motion by half a sample (1 ms at 500 Hz),
+        which in a 4 g turn is centimetres within a second."""
+        t_s = float(t_s)
+        a, w = np.asarray(accel_b, float), np.asarray(gyro_b, float)
+        raw = (a, w)
+        if self._t_imu is not None and t_s > self._t_imu:
+            self.propagate_to(0.5 * (self._t_imu + t_s))
+            a, w = self._unfilter(t_s - self._t_imu, raw)
+        self._imu = (a, w)
+        self._raw = raw
+        self._t_imu = t_s
+
+    def _unfilter(self, dt: float, raw: tuple) -> tuple:
+        """Undo the flight controller's PT1 low-pass (``y += alpha (x - y)``) of each sensor:
+        ``x = y + (y - y_prev) (1 - alpha) / alpha``. Its 5 ms accelerometer lag, in a
+        4 g turn at 12 rad/s, is a 2.5 m/s^2 error: 10 cm within a 0.3 s gap."""
+        out = []
+        for y, y_prev, fc in zip(raw, self._raw, self.cfg.imu_lowpass_hz):
+            if fc > 0:
+                alpha = dt / (1.0 / (2 * np.pi * fc) + dt)
+                y = y + (y - y_prev) * (1 - alpha) / alpha
+            out.append(y)
+        return tuple(out)
+
+    @property
+    def T_w_b(self) -> np.ndarray:
+        return self.ekf.T_w_b
+
+    def predict(self, margin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted corners (G, 4, 2) px (gate order) and in-image mask (G, 4) of every map gate."""
+        pc = self.ekf.camera_points(self.corners_w.reshape(-1, 3)).reshape(-1, 4, 3)
+        return predict_gate_corners(self.camera, pc, margin_px)
+
+    def _match_limit_px(self) -> float:
+        """Pixel slack from the state's uncertainty (3 sigma of position at 3 m and of attitude)."""
+        P = self.ekf.P
+        f = float(self.camera.K[0, 0])
+        return 3.0 * f * (np.sqrt(np.trace(P[0:3, 0:3])) / 3.0 + np.sqrt(np.trace(P[6:9, 6:9])))
+
+    def update(self, t_s: float, detections: Sequence[Detection],
+               refine: Callable | None = None, image: np.ndarray | None = None) -> FrameReport:
+        """Fold one frame's detections (taken at timestamp ``t_s``) into the state."""
+        import time
+
+        rep = FrameReport(float(t_s), detections=len(detections))
+        if self.t is None:
+            return rep
+        self.propagate_to(float(t_s) - self.cfg.camera_delay_s)
+        tic = time.perf_counter()
+        pred_px, pred_ok = self.predict(margin_px=np.inf)
+        in_image = pred_ok & self.camera.in_image(np.nan_to_num(pred_px, nan=-1.0).reshape(-1, 2)).reshape(-1, 4)
+        mc = self.cfg.match
+        limit = replace(mc, max_px=mc.max_px + self._match_limit_px())
+        dets = [d for d in detections if d.score >= mc.min_score]
+        rep.low_score = len(detections) - len(dets)
+        det_px = np.array([d.corners_px for d in dets]).reshape(-1, 4, 2)
+        det_vis = np.array([d.corner_conf >= mc.kpt_conf for d in dets], dtype=bool).reshape(-1, 4)
+        # a corner on the image border is where the detector clamps one it cannot see
+        b = mc.border_px
+        det_vis &= ((det_px[..., 0] >= b) & (det_px[..., 0] <= self.camera.width - 1 - b)
+                    & (det_px[..., 1] >= b) & (det_px[..., 1] <= self.camera.height - 1 - b))
+        matches = match_detections(det_px, det_vis, pred_px, pred_ok, limit)
+        rep.matched = len(matches)
+        rep.few_corners = int(np.sum(det_vis.sum(axis=1) < mc.min_corners))
+        rep.spurious = len(dets) - len(matches) - rep.few_corners
+        seen = {m.gate for m in matches}
+        missing = [g for g in range(len(pred_px)) if g not in seen and in_image[g].all()]
+        rep.missed = len(missing)
+        X, px = [], []
+        # a corner is measured only where the prediction puts it in the image (give or take
+        # the border): the detector also names corners it cannot see, off the lens' field
+        m_px = mc.max_px
+        near = pred_ok & ((pred_px[..., 0] > -m_px) & (pred_px[..., 0] < self.camera.width + m_px)
+                          & (pred_px[..., 1] > -m_px) & (pred_px[..., 1] < self.camera.height + m_px))
+        for m in matches:
+            v = det_vis[m.det] & near[m.gate][m.perm]
+            X.append(self.corners_w[m.gate][m.perm][v])
+            px.append(det_px[m.det][v])
+        rec = []
+        if missing and refine is not None and image is not None and self.cfg.recover_missed:
+            t_rec = time.perf_counter()
+            rec = self._recover(missing, pred_px, refine, image, limit)
+            tic += time.perf_counter() - t_rec  # the crop model's time is the refinement's, not the filter's
+            for g, perm, corners in rec:
+                X.append(self.corners_w[g][perm])
+                px.append(corners)
+        rep.matches = [(m.det, m.gate, m.perm) for m in matches]
+        if X:
+            Xa, pa = np.concatenate(X), np.concatenate(px)
+            xy, stretch = self._undistort(pa)
+            used = self.ekf.update_corners(Xa, xy, stretch)
+            rep.corners_used = int(used.sum())
+            rep.gated = int(len(used) - used.sum())
+            n_det = sum(int(x.shape[0]) for x in X[:len(X) - len(rec)])
+            rep.recovered = sum(1 for k in range(len(rec)) if used[n_det + 4 * k:n_det + 4 * k + 4].any())
+        rep.update_ms = (time.perf_counter() - tic) * 1e3
+        return rep
+
+    def _undistort(self, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised coordinates (M, 2) of pixels (M, 2) and how much the lens stretches a
+        pixel of noise there once undistorted, relative to the centre (fx) (M,): the wide
+        lens' edges carry less. One call for the points and their 1-px neighbours."""
+        M = len(px)
+        xy = self.camera.undistort_points(np.concatenate([px, px + [1.0, 0.0], px + [0.0, 1.0]]))
+        dx, dy = xy[M:2 * M] - xy[:M], xy[2 * M:] - xy[:M]
+        s = np.sqrt(0.5 * (np.sum(dx * dx, axis=1) + np.sum(dy * dy, axis=1))) * float(self.camera.K[0, 0])
+        return xy[:M], np.where(np.isfinite(s), np.maximum(s, 1.0), 1.0)
+
+    def _recover(self, gates: list, pred_px: np.ndarray, refine: Callable, image: np.ndarray,
+                 limit: MatchConfig) -> list:
+        """``[(gate, perm (4,), refined corners (4, 2))]`` for missed gates whose
+        prediction-centred refinement moved onto a gate (its quality > 0 at every corner)."""
+        out = []
+        dets, perms = [], []
+        for g in gates:
+            perm = image_order(pred_px[g])
+            c = pred_px[g][perm]
+            box = np.r_[c.min(axis=0), c.max(axis=0)]
+            dets.append(Detection(box, 0.0, c, np.ones(4)))
+            perms.append((g, perm))
+        refined = refine(image, dets)
+        for (g, perm), d in zip(perms, refined):
+            q = np.nan_to_num(np.asarray(d.corner_quality, float))
+            moved = np.linalg.norm(d.corners_px - pred_px[g][perm], axis=1)
+            if np.all(q > 0) and np.mean(moved) < limit.max_px:
+                out.append((g, perm, np.asarray(d.corners_px)))
+        return out

@@ -1,0 +1,127 @@
+"""Detections matched to map gates by where the state predicts each gate in the image.
+
+A detection names its corners as they look in the image (docs/frames.md): seen from
+behind, or in a banked turn, its ``tl`` is another of the gate's corners. The square
+opening looks the same under the 8 symmetries of the square (4 turns about the normal,
+times the 180 deg flip), so a detection is compared with a predicted gate under every
+one of them and keeps the best: the symmetry is resolved by the prediction, never by a
+convention. Detections and predicted gates are then paired one-to-one by the Hungarian
+algorithm (``scipy.optimize.linear_sum_assignment``) on that mean corner distance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gatepose.errors import ConfigError
+
+__all__ = ["MatchConfig", "GateMatch", "DIHEDRAL", "match_detections", "predict_gate_corners"]
+
+#: (8, 4): detection corner k <-> gate corner DIHEDRAL[s, k] for the 8 symmetries of a square
+DIHEDRAL = np.array([[(k + s) % 4 for k in range(4)] for s in range(4)]
+                    + [[(s - k) % 4 for k in range(4)] for s in range(4)])
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    """When a detection is the predicted gate.
+
+    Attributes:
+        max_px: a pair is a match when its mean corner distance is below
+            ``max(max_px, max_rel * predicted side length in px)``.
+        max_rel: see ``max_px``.
+        min_corners: corners both visible in the detection and predicted in the image.
+        kpt_conf: a detection's corner counts when its confidence is at least this.
+        border_px: ... and when it is farther than this from the image border.
+        min_score: detections scoring less are not matched (the shipped detector's false
+            positives on the test flights score 0.45 in the median, its true ones 0.9).
+    """
+
+    max_px: float = 40.0
+    max_rel: float = 0.5
+    min_corners: int = 2
+    kpt_conf: float = 0.5
+    border_px: float = 1.0
+    min_score: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (self.max_px > 0 and self.max_rel >= 0 and 1 <= self.min_corners <= 4):
+            raise ConfigError("match: max_px > 0, max_rel >= 0, 1 <= min_corners <= 4")
+
+
+@dataclass(frozen=True)
+class GateMatch:
+    """Detection ``det`` is map gate ``gate``; its corner k is the gate's ``perm[k]``;
+    ``cost_px`` the mean corner distance to the prediction."""
+
+    det: int
+    gate: int
+    perm: np.ndarray
+    cost_px: float
+
+
+def predict_gate_corners(camera, points_c: np.ndarray, margin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (G, 4, 2) and in-image mask (G, 4) of gate corners given in the camera frame (G, 4, 3).
+
+    ``margin_px`` also keeps corners that far outside the image (a detector's corner may be)."""
+    pc = np.asarray(points_c, float)
+    G = pc.shape[0]
+    px, ok = camera.project(pc.reshape(-1, 3), require_in_image=False)
+    px = px.reshape(G, 4, 2)
+    ok = ok.reshape(G, 4)
+    with np.errstate(invalid="ignore"):
+        inside = ((px[..., 0] >= -margin_px) & (px[..., 0] < camera.width + margin_px)
+                  & (px[..., 1] >= -margin_px) & (px[..., 1] < camera.height + margin_px))
+    return px, ok & inside
+
+
+def _pair_costs(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarray, pred_ok: np.ndarray,
+                min_corners: int, penalty_px: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
+    """Mean corner distance (D, G) px and best symmetry index (D, G) of every detection
+    against every predicted gate (inf where fewer than ``min_corners`` corners compare)."""
+    P = pred_px[:, DIHEDRAL]                      # (G, 8, 4, 2): gate corner of detection corner k
+    O = pred_ok[:, DIHEDRAL]                      # (G, 8, 4)
+    m = det_vis[:, None, None, :] & O[None]      # (D, G, 8, 4)
+    dist = np.linalg.norm(det_px[:, None, None] - P[None], axis=-1)  # (D, G, 8, 4)
+    # a detected corner whose partner is not predicted (beyond the lens model: the detector
+    # puts such corners on the image border) costs a moderate penalty, so that among the
+    # symmetries the one comparing more corners wins without losing the gate
+    tot = np.where(m, np.nan_to_num(dist, nan=penalty_px), 0.0).sum(-1) \
+        + penalty_px * (det_vis[:, None, None, :] & ~m).sum(-1)
+    cost = tot / np.maximum(det_vis.sum(-1), 1)[:, None, None]
+    cost = np.where(m.sum(-1) >= min_corners, cost, np.inf)
+    s = np.argmin(cost, axis=-1)
+    return np.take_along_axis(cost, s[..., None], -1)[..., 0], s
+
+
+def match_detections(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarray, pred_ok: np.ndarray,
+                     config: MatchConfig = MatchConfig()) -> list[GateMatch]:
+    """Pair detections with predicted gates.
+
+    Args:
+        det_px: (D, 4, 2) detected corners (image order); det_vis: (D, 4) bool, used corners.
+        pred_px: (G, 4, 2) predicted corners (gate order); pred_ok: (G, 4) bool, projected
+            (in front of the camera, inside the lens model; in the image or not: a detector
+            places corners just outside it too).
+
+    Returns:
+        The matches, one per paired detection (unpaired detections: spurious).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    D, G = len(det_px), len(pred_px)
+    if D == 0 or G == 0:
+        return []
+    cost, sym = _pair_costs(det_px, det_vis, pred_px, pred_ok, config.min_corners)
+    side = np.mean(np.linalg.norm(pred_px - np.roll(pred_px, 1, axis=1), axis=-1), axis=-1)  # (G,)
+    side = np.where(pred_ok.all(axis=1), np.nan_to_num(side), 0.0)
+    limit = np.maximum(config.max_px, config.max_rel * side)
+    cost = np.where((cost < limit[None, :]) & (pred_ok.sum(axis=1) >= config.min_corners)[None, :], cost, np.inf)
+    finite = np.isfinite(cost)
+    if not finite.any():
+        return []
+    rows, cols = linear_sum_assignment(np.where(finite, cost, 1e9))
+    return [GateMatch(int(d), int(g), DIHEDRAL[sym[d, g]].copy(), float(cost[d, g]))
+            for d, g in zip(rows, cols) if finite[d, g]]

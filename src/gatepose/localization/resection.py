@@ -1,0 +1,71 @@
+"""Multi-gate resection: one PnP of every matched corner of every visible gate, in the world.
+
+The filter-free baseline. The corners (world points from the map, pixels from the
+detections) are undistorted with the project's exact model (:meth:`Camera.undistort_points`;
+OpenCV's fixed-point undistortion is approximate on this wide lens) and handed to OpenCV
+in normalised coordinates: SQPnP (``cv2.SOLVEPNP_SQPNP``, globally optimal, any point
+layout) and, when a guess is given, the iterative solver started from it; the better by
+reprojection error is refined with Levenberg-Marquardt (``cv2.solvePnPRefineLM``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gatepose import geometry as geo
+
+__all__ = ["resect"]
+
+
+def _reproj_rms(obj: np.ndarray, xy: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> float:
+    import cv2
+
+    p, _ = cv2.projectPoints(obj, rvec, tvec, np.eye(3), None)
+    return float(np.sqrt(np.mean(np.sum((p.reshape(-1, 2) - xy) ** 2, axis=1))))
+
+
+def resect(points_w: np.ndarray, corners_px: np.ndarray, camera, T_b_c: np.ndarray,
+           T_w_b_guess: np.ndarray | None = None, max_rms_px: float = 5.0,
+           min_points: int = 4) -> np.ndarray | None:
+    """Body pose ``T_w_b`` (4, 4) from world points (M, 3) seen at pixels (M, 2), or None.
+
+    None when fewer than ``min_points`` points, when OpenCV fails, when the RMS
+    reprojection error exceeds ``max_rms_px`` or when the camera ends up behind a point.
+    ``T_w_b_guess`` (4, 4) seeds the iterative solver and picks between PnP's mirror
+    solutions of a single planar gate.
+    """
+    import cv2
+
+    X = np.ascontiguousarray(points_w, dtype=np.float64).reshape(-1, 3)
+    if len(X) < min_points:
+        return None
+    xy = np.ascontiguousarray(camera.undistort_points(np.asarray(corners_px, float).reshape(-1, 2)))
+    K = np.eye(3)
+    cands = []
+    try:
+        ok, rvec, tvec = cv2.solvePnP(X, xy, K, None, flags=cv2.SOLVEPNP_SQPNP)
+        if ok:
+            cands.append((rvec, tvec))
+        if T_w_b_guess is not None and np.all(np.isfinite(T_w_b_guess)):
+            T_c_w = geo.invert(np.asarray(T_w_b_guess, float) @ T_b_c)
+            r0 = cv2.Rodrigues(T_c_w[:3, :3])[0]
+            t0 = T_c_w[:3, 3].reshape(3, 1).copy()
+            ok, rvec, tvec = cv2.solvePnP(X, xy, K, None, r0, t0, useExtrinsicGuess=True,
+                                          flags=cv2.SOLVEPNP_ITERATIVE)
+            if ok:
+                cands.append((rvec, tvec))
+    except cv2.error:
+        return None
+    if not cands:
+        return None
+    f = float(camera.K[0, 0])
+    errs = [_reproj_rms(X, xy, r, t) for r, t in cands]
+    rvec, tvec = cands[int(np.argmin(errs))]
+    rvec, tvec = cv2.solvePnPRefineLM(X, xy, K, None, rvec, tvec)
+    if _reproj_rms(X, xy, rvec, tvec) * f > max_rms_px:
+        return None
+    R = cv2.Rodrigues(rvec)[0]
+    if np.any((X @ R.T + tvec.reshape(1, 3))[:, 2] <= 0):
+        return None
+    T_w_c = geo.invert(geo.se3(R, tvec.reshape(3)))
+    return T_w_c @ geo.invert(np.asarray(T_b_c, float))

@@ -1,0 +1,79 @@
+"""Matching under the square's symmetries, maps from every source, evo scoring, the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from gatepose import geometry as geo
+from gatepose.errors import InputError
+from gatepose.evaluation.trajectory import trajectory_error
+from gatepose.localization.gatemap import load_gate_map
+from gatepose.localization.matching import DIHEDRAL, MatchConfig, match_detections
+
+
+def test_dihedral_is_the_square_group():
+    assert len({tuple(p) for p in DIHEDRAL}) == 8
+    assert all(sorted(p) == [0, 1, 2, 3] for p in DIHEDRAL)
+
+
+@pytest.mark.parametrize("s", range(8))
+def test_a_detection_named_under_any_symmetry_matches_its_gate(s):
+    rng = np.random.default_rng(s)
+    pred = np.array([[[100, 100], [200, 100], [200, 200], [100, 200]],
+                     [[400, 100], [500, 100], [500, 200], [400, 200]]], float)
+    perm = DIHEDRAL[s]
+    det = pred[1][perm] + rng.normal(0, 2, (4, 2))  # detection corner k is gate corner perm[k]
+    m = match_detections(det[None], np.ones((1, 4), bool), pred, np.ones((2, 4), bool))
+    assert len(m) == 1 and m[0].gate == 1 and list(m[0].perm) == list(perm)
+
+
+def test_far_detection_is_spurious():
+    pred = np.array([[[100, 100], [200, 100], [200, 200], [100, 200]]], float)
+    det = pred + 300.0
+    assert match_detections(det, np.ones((1, 4), bool), pred, np.ones((1, 4), bool), MatchConfig(max_px=40)) == []
+
+
+def test_maps_from_a_map_result_a_track_file_and_errors(tmp_path):
+    T = geo.se3(geo.rpy_to_matrix(np.array([0, 0, 0.5])), [1.0, 2.0, 1.15])
+    (tmp_path / "m.json").write_text(json.dumps({"mapper": "track", "source": "x", "map_T_w_g": [T.tolist()]}))
+    m = load_gate_map(tmp_path / "m.json")
+    np.testing.assert_allclose(m.T_w_g[0], T)
+    (tmp_path / "t.json").write_text(json.dumps({"gates": [{"id": 7, "position": [1, 2, 1.15],
+                                                           "yaw_deg": float(np.degrees(0.5))}]}))
+    t = load_gate_map(tmp_path / "t.json")
+    assert t.gate_ids.tolist() == [7]
+    np.testing.assert_allclose(t.T_w_g[0], T, atol=1e-12)
+    (tmp_path / "bad.json").write_text(json.dumps({"gates": [{"id": 1, "position": [1, 2]}]}))
+    with pytest.raises(InputError, match=r"gates\[0\]\.position"):
+        load_gate_map(tmp_path / "bad.json")
+    with pytest.raises(InputError, match="not found"):
+        load_gate_map(tmp_path / "none.json")
+
+
+def test_evo_scores_an_offset_trajectory_zero_after_alignment():
+    t = np.linspace(0, 10, 200)
+    T = np.stack([geo.se3(geo.rpy_to_matrix(np.array([0, 0, a])), [3 * np.cos(a), np.sin(a), 1.0])
+                  for a in t * 0.6])
+    shifted = T.copy()
+    shifted[:, :3, 3] += [0.3, -0.2, 0.1]  # a constant world offset: SE(3) alignment removes it
+    e = trajectory_error("x", t, shifted, T)
+    assert e.ape_rms_m < 1e-9 and e.frames == 200
+    raw = trajectory_error("x", t, shifted, T, align=False)
+    assert raw.ape_rms_m == pytest.approx(np.linalg.norm([0.3, -0.2, 0.1]))
+    shifted[50:60] = np.nan
+    assert trajectory_error("x", t, shifted, T).coverage == pytest.approx(0.95)
+
+
+def test_cli_localize_on_a_labels_only_flight(tmp_path):
+    from gatepose.cli.main import main
+    from gatepose.synth.flight import FlightErrors, FlightSimConfig, simulate_flight
+
+    res = simulate_flight(tmp_path, FlightSimConfig(duration_s=1.0, start_s=2.0, render=False, seed=1,
+                                                    errors=FlightErrors.none(), progress=False))
+    out = tmp_path / "out"
+    assert main(["localize", str(res.flight_dir), "--labels", "--camera-delay-ms", "0", "--out", str(out), "--json"]) == 0
+    d = json.loads((out / "localize.json").read_text())
+    rows = {r["name"]: r for r in d["rows"]}
+    assert rows["filter"]["ape_max_m"] < 0.05
+    assert (out / "localize.png").stat().st_size > 1000
