@@ -1,4 +1,4 @@
-"""The two onboard nodes' logic (thesis 4.5) as plain Python, without ROS.
+"""The onboard nodes' logic (thesis 4.5, and the localiser) as plain Python, without ROS.
 
 - :class:`DetectorLogic`: (image, stamp) -> :class:`FrameDetections` (the gate
   detections of one image with their PnP poses in the camera frame), with the runtime
@@ -7,6 +7,8 @@
 - :class:`MapperLogic`: detections + a state estimate ``T_w_b`` stream -> map updates,
   time-synchronised (exact stamp, interpolation between two states, or the nearest
   state, each within a tolerance), then ``T_w_c = T_w_b @ T_b_c`` and ``mapper.update``.
+- :class:`LocalizerLogic`: IMU + detections on a known gate map -> body poses (the ESKF
+  of :mod:`gatepose.localization`).
 
 The rclpy nodes (``nodes.py``) and the bag replay (``bags.py``) only convert messages
 and call these classes, so the same code runs live, on bags and in tests.
@@ -30,7 +32,7 @@ from gatepose.gate import GateModel
 from gatepose.runtime.config import DetectorConfig, PipelineConfig
 from gatepose.runtime.pipeline import REFINE_MODES
 
-__all__ = ["FrameDetections", "DetectorLogic", "SyncConfig", "MapUpdate", "MapperLogic",
+__all__ = ["FrameDetections", "DetectorLogic", "SyncConfig", "MapUpdate", "MapperLogic", "LocalizerLogic", "LocalizedPose",
            "REFINE_MODES", "SYNC_MODES"]
 
 SYNC_MODES = ("interpolate", "nearest")
@@ -310,3 +312,63 @@ def gate_model_from_side(inner_side_m: float | None) -> GateModel:
     import dataclasses
 
     return GateModel() if inner_side_m is None else dataclasses.replace(GateModel(), inner_side=float(inner_side_m))
+
+
+# --------------------------------------------------------------------------- localizer
+@dataclass(frozen=True)
+class LocalizedPose:
+    """The localiser's state after one image: ``stamp_ns``, ``T_w_b`` (4, 4), velocity
+    ``v_w`` (3,) m/s, position sigma ``sigma_m`` (3,) and the frame's
+    :class:`~gatepose.localization.localizer.FrameReport`."""
+
+    stamp_ns: int
+    T_w_b: np.ndarray
+    v_w: np.ndarray
+    sigma_m: np.ndarray
+    report: Any = None
+
+
+class LocalizerLogic:
+    """The localizer node's logic: IMU samples and gate detections in, body poses out.
+
+    The first state message (``set_start``: e.g. the MoCap pose on the start pad)
+    initialises the filter; afterwards only the IMU and the detections drive it (a
+    :class:`~gatepose.localization.localizer.GateLocalizer` on a known map). Stamps are
+    integer ns; the filter runs in seconds since the first one.
+    """
+
+    def __init__(self, gate_map: Any, camera: Camera, T_b_c: np.ndarray, gate_model: GateModel | None = None,
+                 config: Any = None):
+        from gatepose.localization.localizer import GateLocalizer, LocalizerConfig
+
+        self.localizer = GateLocalizer(gate_map, camera, T_b_c, gate_model, config or LocalizerConfig())
+        self._t0: int | None = None
+
+    @property
+    def started(self) -> bool:
+        return self.localizer.initialized
+
+    def _s(self, stamp_ns: int) -> float:
+        if self._t0 is None:
+            self._t0 = int(stamp_ns)
+        return (int(stamp_ns) - self._t0) * 1e-9
+
+    def set_start(self, stamp_ns: int, T_w_b: np.ndarray, v_w: np.ndarray | None = None) -> bool:
+        """Initialise from a pose (4, 4) (and velocity (3,)) once; later calls are ignored."""
+        if self.started or not np.all(np.isfinite(T_w_b)):
+            return False
+        self.localizer.initialize(self._s(stamp_ns), T_w_b, v_w)
+        return True
+
+    def add_imu(self, stamp_ns: int, accel_b: np.ndarray, gyro_b: np.ndarray) -> None:
+        """One IMU sample: specific force (3,) m/s^2, rate (3,) rad/s, body FLU."""
+        self.localizer.add_imu(self._s(stamp_ns), accel_b, gyro_b)
+
+    def add_detections(self, frame: FrameDetections) -> LocalizedPose | None:
+        """Update with one image's detections; the pose at its stamp (None before the start)."""
+        if not self.started:
+            return None
+        loc = self.localizer
+        rep = loc.update(self._s(frame.stamp_ns), list(frame.detections))
+        P = loc.ekf.P
+        return LocalizedPose(int(frame.stamp_ns), loc.T_w_b, loc.ekf.v.copy(), np.sqrt(np.diag(P)[:3]), rep)

@@ -38,8 +38,8 @@ from gatepose.mapping.paper import PaperMapperConfig
 from gatepose.ros.topics import FRAMES, TOPICS
 from gatepose.runtime.config import DetectorConfig, MapperConfig, RefinementConfig
 
-__all__ = ["RclpyFactory", "DetectorNode", "MapperNode", "write_msgs_package", "main",
-           "DETECTOR_PARAMS", "MAPPER_PARAMS"]
+__all__ = ["RclpyFactory", "DetectorNode", "MapperNode", "LocalizerNode", "write_msgs_package", "main",
+           "DETECTOR_PARAMS", "MAPPER_PARAMS", "LOCALIZER_PARAMS"]
 
 #: Detector node parameters and defaults (``--ros-args -p name:=value``).
 DETECTOR_PARAMS = {
@@ -78,6 +78,22 @@ MAPPER_PARAMS = {
     "map_topic": TOPICS["map"],
     "gate_map_topic": TOPICS["gate_map"],
     "markers_topic": TOPICS["markers"],
+}
+
+#: Localizer node parameters and defaults.
+LOCALIZER_PARAMS = {
+    "map": "",                         # gate map JSON: a `gatepose map` result or a track file (required)
+    "camera": "tii-ellipse-lemniscate",
+    "extrinsics": "",                  # drone_to_camera.json ("" = the built-in copy)
+    "extrinsics_key": "ellipse",
+    "gate_side": 1.524,
+    "camera_delay_ms": 5.0,            # exposure before the image stamp, on the IMU clock
+    "imu_topic": TOPICS["imu"],
+    "detections_topic": TOPICS["detections"],
+    "start_topic": TOPICS["drone_pose"],  # the first pose received initialises the filter
+    "start_type": "geometry_msgs/msg/PoseStamped",
+    "pose_topic": "/gatepose/pose",
+    "world_frame": FRAMES["world"],
 }
 
 _TYPECODES = {"uint8": "B", "int8": "b", "uint16": "H", "int16": "h", "uint32": "I", "int32": "i",
@@ -282,6 +298,54 @@ class MapperNode:
             self.pub_gate_map.publish(M.gate_map_msg(f, u.stamp_ns, W, gates))
 
 
+class LocalizerNode:
+    """The localizer node: IMU + detections on a known map -> PoseStamped (body in the world)."""
+
+    def __init__(self, node: Any):
+        from dataclasses import replace
+
+        from gatepose.dataset.tii import load_T_b_c
+        from gatepose.errors import ConfigError
+        from gatepose.localization.gatemap import load_gate_map
+        from gatepose.localization.localizer import LocalizerConfig
+        from gatepose.ros import msgs as M
+        from gatepose.ros.logic import FrameDetections, LocalizerLogic, gate_model_from_side
+
+        self.node, self.M, self.FrameDetections = node, M, FrameDetections
+        p = _params(node, LOCALIZER_PARAMS)
+        self.p = p
+        if not p["map"]:
+            raise ConfigError("parameter 'map' (gate map JSON) is required: -p map:=/path/map_track.json")
+        cfg = replace(LocalizerConfig(), camera_delay_s=float(p["camera_delay_ms"]) / 1000.0)
+        self.logic = LocalizerLogic(load_gate_map(p["map"]), _load_camera(p["camera"]),
+                                    load_T_b_c(p["extrinsics"] or None, key=p["extrinsics_key"]),
+                                    gate_model_from_side(float(p["gate_side"])), cfg)
+        self.f = RclpyFactory()
+        self.pub = node.create_publisher(self.f.cls(M.TYPES["pose_stamped"]), p["pose_topic"], sensor_qos())
+        node.create_subscription(self.f.cls("sensor_msgs/msg/Imu"), p["imu_topic"], self.on_imu, sensor_qos())
+        node.create_subscription(self.f.cls(M.TYPES["detections"]), p["detections_topic"], self.on_detections,
+                                 sensor_qos())
+        node.create_subscription(self.f.cls(p["start_type"]), p["start_topic"], self.on_start, sensor_qos())
+        node.get_logger().info(f"gatepose localizer: {p['imu_topic']} + {p['detections_topic']} on "
+                               f"{p['map']} -> {p['pose_topic']}")
+
+    def on_start(self, msg: Any) -> None:
+        if not self.logic.started:
+            stamp, T_w_b = self.M.state_from_msg(msg)
+            self.logic.set_start(stamp if stamp is not None else self.node.get_clock().now().nanoseconds, T_w_b)
+
+    def on_imu(self, msg: Any) -> None:
+        a, w = msg.linear_acceleration, msg.angular_velocity
+        self.logic.add_imu(self.M.stamp_ns(msg.header.stamp), np.array([a.x, a.y, a.z]), np.array([w.x, w.y, w.z]))
+
+    def on_detections(self, msg: Any) -> None:
+        M = self.M
+        dets, poses = M.detections_from_msg(msg)
+        out = self.logic.add_detections(self.FrameDetections(M.stamp_ns(msg.header.stamp), dets, poses))
+        if out is not None:
+            self.pub.publish(M.pose_stamped_msg(self.f, out.stamp_ns, self.p["world_frame"], out.T_w_b))
+
+
 # --------------------------------------------------------------------------- msgs package
 _PACKAGE_XML = """<?xml version="1.0"?>
 <package format="3">
@@ -335,7 +399,7 @@ def _spin(kind: str, ros_args: list[str]) -> int:
     rclpy.init(args=["gatepose-ros", *ros_args])
     node = rclpy.create_node(f"gatepose_{kind}")
     try:
-        holder = DetectorNode(node) if kind == "detector" else MapperNode(node)  # noqa: F841
+        holder = {"detector": DetectorNode, "mapper": MapperNode, "localizer": LocalizerNode}[kind](node)  # noqa: F841
         rclpy.spin(node)
     except KeyboardInterrupt:
         pass
@@ -347,7 +411,7 @@ def _spin(kind: str, ros_args: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``gatepose-ros detector|mapper [--ros-args ...]`` or ``gatepose-ros msgs-package DIR``."""
+    """``gatepose-ros detector|mapper|localizer [--ros-args ...]`` or ``gatepose-ros msgs-package DIR``."""
     from gatepose.errors import GateposeError
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -362,6 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="cmd", metavar="COMMAND")
     sub.add_parser("detector", help="images -> Detection2DArray + GatePoseList")
     sub.add_parser("mapper", help="detections + PoseStamped state -> map")
+    sub.add_parser("localizer", help="IMU + detections on a known gate map -> PoseStamped")
     mp = sub.add_parser("msgs-package", help="write the gatepose_msgs colcon package")
     mp.add_argument("out_dir", metavar="DIR")
     args = parser.parse_args(argv)
