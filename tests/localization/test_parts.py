@@ -77,3 +77,22 @@ def test_cli_localize_on_a_labels_only_flight(tmp_path):
     rows = {r["name"]: r for r in d["rows"]}
     assert rows["filter"]["ape_max_m"] < 0.05
     assert (out / "localize.png").stat().st_size > 1000
+
+
+def test_lens_jacobian_against_opencv_finite_differences():
+    import cv2
+
+    from gatepose.camera import Camera
+    from gatepose.localization.eskf import Eskf
+
+    cam = Camera.preset("tii-ellipse-lemniscate")
+    ekf = Eskf(np.eye(4), cam)
+    xy = np.array([[0.0, 0.0], [0.4, -0.3], [-0.7, 0.5], [0.9, 0.6]])
+    J = ekf._lens_jacobian(xy)
+    h = 1e-6
+
+    def px(p):
+        out, _ = cv2.projectPoints(np.c_[p, np.ones(len(p))], np.zeros(3), np.zeros(3), cam.K, cam.dist)
+        return out.reshape(-1, 2)
+    num = np.stack([(px(xy + [h, 0]) - px(xy - [h, 0])) / (2 * h), (px(xy + [0, h]) - px(xy - [0, h])) / (2 * h)], -1)
+    np.testing.assert_allclose(J, num, rtol=1e-5, atol=1e-3)

@@ -11,7 +11,7 @@ filter", 2017, sec. 7, local angular error).
 - :meth:`Eskf.propagate`: one IMU sample (specific force, body rate, both FLU) held over
   ``dt``; world gravity ``(0, 0, -g)``.
 - :meth:`Eskf.update_corners`: ``M`` gate corners known in the world, measured in the
-  image as normalised undistorted coordinates ``(x/z, y/z)``; each corner is its own
+  image's (distorted) pixels through the lens model and its Jacobian; each corner is its own
   2-row measurement, so 2 corners of a gate still correct the state. Every corner is
   chi-square gated on its own innovation (2 DoF) before the joint update.
 
@@ -44,7 +44,7 @@ class FilterConfig:
     Attributes:
         accel_noise: m/s^2/sqrt(Hz); gyro_noise: rad/s/sqrt(Hz).
         accel_bias_walk: m/s^3/sqrt(Hz); gyro_bias_walk: rad/s^2/sqrt(Hz).
-        pixel_sigma: corner measurement noise (px), mapped to normalised coordinates by fx.
+        pixel_sigma: corner measurement noise (px).
         chi2_gate: per-corner Mahalanobis threshold (2 DoF; 13.8 = 99.9 %).
         init_pos_sigma (m), init_vel_sigma (m/s), init_att_sigma_deg,
         init_accel_bias_sigma (m/s^2), init_gyro_bias_sigma (rad/s): initial sigmas.
@@ -86,14 +86,15 @@ class Eskf:
     Args:
         T_b_c: (4, 4) camera pose in the body frame.
         config: :class:`FilterConfig`.
-        focal_px: the camera's fx (px): pixel noise -> normalised-coordinate noise.
+        camera: the image's :class:`~gatepose.camera.Camera` (corners are measured in its
+            distorted pixels: no undistortion, the lens' Jacobian in the measurement model).
     """
 
-    def __init__(self, T_b_c: np.ndarray, config: FilterConfig = FilterConfig(), focal_px: float = 300.0):
+    def __init__(self, T_b_c: np.ndarray, camera, config: FilterConfig = FilterConfig()):
         self.cfg = config
+        self.camera = camera
         self.R_b_c = np.asarray(T_b_c, float)[:3, :3].copy()
         self.t_b_c = np.asarray(T_b_c, float)[:3, 3].copy()
-        self.sigma_n = config.pixel_sigma / float(focal_px)
         self.g = np.array([0.0, 0.0, -GRAVITY])
         self.p = np.zeros(3)
         self.v = np.zeros(3)
@@ -153,29 +154,43 @@ class Eskf:
         q_b = (np.asarray(points_w, float) - self.p) @ self.R  # R^T (X - p), row-wise
         return (q_b - self.t_b_c) @ self.R_b_c
 
-    def update_corners(self, points_w: np.ndarray, xy_n: np.ndarray, sigma_scale: np.ndarray | None = None
-                       ) -> np.ndarray:
-        """Correct the state with ``M`` corners: world points (M, 3) seen at normalised
-        undistorted image coordinates (M, 2); ``sigma_scale`` (M,) multiplies each one's noise.
+    def _lens_jacobian(self, xy: np.ndarray) -> np.ndarray:
+        """d pixel / d (x/z, y/z) (M, 2, 2) of the plumb-bob model at normalised points (M, 2)."""
+        k1, k2, p1, p2, k3 = self.camera.dist
+        K = self.camera.K
+        x, y = xy[:, 0], xy[:, 1]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dr = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r2
+        J = np.empty((len(xy), 2, 2))
+        J[:, 0, 0] = radial + 2 * x * x * dr + 2 * p1 * y + 6 * p2 * x
+        J[:, 0, 1] = J[:, 1, 0] = 2 * x * y * dr + 2 * p1 * x + 2 * p2 * y
+        J[:, 1, 1] = radial + 2 * y * y * dr + 6 * p1 * y + 2 * p2 * x
+        return np.einsum("ij,mjk->mik", K[:2, :2], J)
+
+    def update_corners(self, points_w: np.ndarray, corners_px: np.ndarray) -> np.ndarray:
+        """Correct the state with ``M`` corners: world points (M, 3) seen at pixels (M, 2).
 
         Returns the (M,) mask of corners that passed the chi-square gate and were used.
         """
         X = np.asarray(points_w, float).reshape(-1, 3)
-        z = np.asarray(xy_n, float).reshape(-1, 2)
+        z = np.asarray(corners_px, float).reshape(-1, 2)
         M = len(X)
         used = np.zeros(M, bool)
         if M == 0:
             return used
         q_b = (X - self.p) @ self.R
         pc = (q_b - self.t_b_c) @ self.R_b_c
-        front = pc[:, 2] > 0.1
-        if not np.any(front):
+        zc = np.where(pc[:, 2] > 0.1, pc[:, 2], 1.0)
+        xy = pc[:, :2] / zc[:, None]
+        # in front, and inside the radius where the lens model is monotonic
+        ok = (pc[:, 2] > 0.1) & (np.sum(xy * xy, axis=1) < self.camera.r2_max) & np.all(np.isfinite(z), axis=1)
+        if not np.any(ok):
             return used
-        zc = np.where(front, pc[:, 2], 1.0)
-        h = pc[:, :2] / zc[:, None]
         Jp = np.zeros((M, 2, 3))
         Jp[:, 0, 0] = Jp[:, 1, 1] = 1.0 / zc
-        Jp[:, :, 2] = -h / zc[:, None]
+        Jp[:, :, 2] = -xy / zc[:, None]
+        Jp = np.einsum("mij,mjk->mik", self._lens_jacobian(xy), Jp)  # d pixel / d pc
         RcbT = self.R_b_c.T
         A_p = -RcbT @ self.R.T  # d pc / d p
         A_th = np.einsum("ij,mjk->mik", RcbT, geo.skew(q_b))  # d pc / d theta (right perturbation)
@@ -183,11 +198,11 @@ class Eskf:
         H[:, :, 0:3] = Jp @ A_p
         H[:, :, 6:9] = np.einsum("mij,mjk->mik", Jp, A_th)
         H[:, :, 15:18] = np.einsum("mij,mjk->mik", Jp, geo.skew(pc))  # d pc / d phi
-        r = z - h
-        s2 = (self.sigma_n * (np.ones(M) if sigma_scale is None else np.asarray(sigma_scale, float)))**2
+        r = z - self.camera.distort_normalized(xy)
+        s2 = np.full(M, self.cfg.pixel_sigma ** 2)
         S = np.einsum("mij,jk,mlk->mil", H, self.P, H) + s2[:, None, None] * np.eye(2)
         d2 = np.einsum("mi,mij,mj->m", r, np.linalg.inv(S), r)
-        used = front & (d2 < self.cfg.chi2_gate) & np.all(np.isfinite(z), axis=1)
+        used = ok & (d2 < self.cfg.chi2_gate)
         if not np.any(used):
             return used
         Hs = H[used].reshape(-1, N_ERR)

@@ -219,22 +219,25 @@ def _best_hypothesis(loc: GateLocalizer, det_px, det_vis, T_prev: np.ndarray, ma
 
 
 def _resect_associated(loc: GateLocalizer, det_px, det_vis, matches, T_prev, max_rms_px: float) -> np.ndarray:
-    """Resection of the corners of ``matches`` ``[(det, gate, perm)]``; NaN (4, 4) when it fails."""
+    """Resection of the corners of ``matches`` ``[(det, gate, perm, measured (4,))]``; NaN (4, 4)
+    when it fails."""
     if not matches:
         return np.full((4, 4), np.nan)
-    X = np.concatenate([loc.corners_w[g][perm][det_vis[d]] for d, g, perm in matches])
-    px = np.concatenate([det_px[d][det_vis[d]] for d, g, perm in matches])
+    X = np.concatenate([loc.corners_w[g][perm][v] for d, g, perm, v in matches])
+    px = np.concatenate([det_px[d][v] for d, g, perm, v in matches])
     T = resect(X, px, loc.camera, loc.T_b_c, T_prev, max_rms_px=max_rms_px)
     return np.full((4, 4), np.nan) if T is None else T
 
 
 def run_resection(localizer: GateLocalizer, t_s: np.ndarray, detections: Sequence,
                   start: tuple[int, np.ndarray, np.ndarray], max_rms_px: float = 5.0,
-                  associations: Sequence | None = None) -> np.ndarray:
+                  associations: Sequence | None = None, max_speed_m_s: float = 30.0) -> np.ndarray:
     """The filter-free baseline: per frame one PnP of every matched gate corner (N, 4, 4).
 
-    ``associations``: per frame the filter's matches ``[(det, gate, perm)]``
-    (:attr:`FrameReport.matches`): the same data association, PnP instead of the filter.
+    ``associations``: per frame the filter's matches ``[(det, gate, perm, measured)]``
+    (:attr:`FrameReport.matches`): the same data association and the same corners, PnP
+    instead of the filter; a pose farther from the last one than ``max_speed_m_s`` allows
+    (plus 0.1 m) is dropped (a 4-corner gate's mirror solution, a bad corner).
     Without them the baseline associates on its own, as follows.
 
     No motion model and no IMU: detections are matched to the map by the last resected
@@ -256,8 +259,11 @@ def run_resection(localizer: GateLocalizer, t_s: np.ndarray, detections: Sequenc
         det_px = np.array([d.corners_px for d in dets]).reshape(-1, 4, 2)
         det_vis = np.array([d.corner_conf >= kc for d in dets]).reshape(-1, 4)
         if associations is not None:
-            out[k] = _resect_associated(loc, det_px, det_vis, associations[k], T_prev, max_rms_px)
-            T_prev = out[k] if np.isfinite(out[k, 0, 0]) else T_prev
+            T = _resect_associated(loc, det_px, det_vis, associations[k], T_prev, max_rms_px)
+            # no motion model, only physics: nothing flies faster than max_speed
+            if np.isfinite(T[0, 0]) and np.linalg.norm(T[:3, 3] - T_prev[:3, 3]) <= \
+                    max_speed_m_s * (t_s[k] - t_s[k_prev]) + 0.1:
+                out[k], T_prev, k_prev = T, T, k
             continue
         T = _match_and_resect(loc, det_px, det_vis, T_prev, max_rms_px)
         if T is None or k - k_prev > 2:  # the last pose is stale: let every hypothesis compete

@@ -72,7 +72,8 @@ class FrameReport:
     predicted fully in the image with no detection; ``recovered``: of those, gates whose
     prediction-centred refinement fed the update; ``gated``: corners rejected by the
     chi-square gate; ``update_ms`` the time of matching and update (without the IMU
-    propagation and the crop model); ``matches``: ``(detection index, map gate index, perm (4,))`` per match.
+    propagation and the crop model); ``matches``: ``(detection index, map gate index, perm (4,), measured corners (4,) bool)``
+    per match.
     """
 
     t_s: float
@@ -118,7 +119,7 @@ class GateLocalizer:
         self.gate_model = gate_model or GateModel()
         self.cfg = config
         self.corners_w = gate_map.corners_w(self.gate_model)  # (G, 4, 3)
-        self.ekf = Eskf(self.T_b_c, config.filter, focal_px=float(camera.K[0, 0]))
+        self.ekf = Eskf(self.T_b_c, camera, config.filter)
         self.t: float | None = None
         self._imu: tuple[np.ndarray, np.ndarray] | None = None
         self._t_imu: float | None = None
@@ -226,6 +227,7 @@ class GateLocalizer:
             v = det_vis[m.det] & near[m.gate][m.perm]
             X.append(self.corners_w[m.gate][m.perm][v])
             px.append(det_px[m.det][v])
+            rep.matches.append((m.det, m.gate, m.perm, v))
         rec = []
         if missing and refine is not None and image is not None and self.cfg.recover_missed:
             t_rec = time.perf_counter()
@@ -234,27 +236,15 @@ class GateLocalizer:
             for g, perm, corners in rec:
                 X.append(self.corners_w[g][perm])
                 px.append(corners)
-        rep.matches = [(m.det, m.gate, m.perm) for m in matches]
         if X:
             Xa, pa = np.concatenate(X), np.concatenate(px)
-            xy, stretch = self._undistort(pa)
-            used = self.ekf.update_corners(Xa, xy, stretch)
+            used = self.ekf.update_corners(Xa, pa)
             rep.corners_used = int(used.sum())
             rep.gated = int(len(used) - used.sum())
             n_det = sum(int(x.shape[0]) for x in X[:len(X) - len(rec)])
             rep.recovered = sum(1 for k in range(len(rec)) if used[n_det + 4 * k:n_det + 4 * k + 4].any())
         rep.update_ms = (time.perf_counter() - tic) * 1e3
         return rep
-
-    def _undistort(self, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalised coordinates (M, 2) of pixels (M, 2) and how much the lens stretches a
-        pixel of noise there once undistorted, relative to the centre (fx) (M,): the wide
-        lens' edges carry less. One call for the points and their 1-px neighbours."""
-        M = len(px)
-        xy = self.camera.undistort_points(np.concatenate([px, px + [1.0, 0.0], px + [0.0, 1.0]]))
-        dx, dy = xy[M:2 * M] - xy[:M], xy[2 * M:] - xy[:M]
-        s = np.sqrt(0.5 * (np.sum(dx * dx, axis=1) + np.sum(dy * dy, axis=1))) * float(self.camera.K[0, 0])
-        return xy[:M], np.where(np.isfinite(s), np.maximum(s, 1.0), 1.0)
 
     def _recover(self, gates: list, pred_px: np.ndarray, refine: Callable, image: np.ndarray,
                  limit: MatchConfig) -> list:
