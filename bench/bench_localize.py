@@ -2,7 +2,8 @@
 
 A simulated ellipse flight without images (labels projected through the true camera,
 the simulator's IMU; ``tests/localization/helpers.py``), so it needs no data. Prints the
-per-frame update time (mean, median, p99, ms) over frames with gates and the IMU step
+per-frame update time (wall: mean, median, p99, ms; and the process' CPU time, which the
+other jobs on a shared machine do not inflate) over frames with gates and the IMU step
 (µs), and writes ``runs/bench/localize.json``.
 
     .venv/bin/python bench/bench_localize.py [--seconds 6]
@@ -39,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     loc = make_localizer(f.gate_map, f.camera, f.T_b_c, f.gate_model)
     loc.initialize(0.0, f.T_w_b[0], f.velocity[0])
     loc.update(0.0, f.detections[0])  # warm-up: first calls import SciPy
-    ms, i = [], 0
+    ms, cpu, i = [], [], 0
     t_prop = 0.0
     n_prop = 0
     for k in range(1, len(f.t_s)):
@@ -49,13 +50,17 @@ def main(argv: list[str] | None = None) -> int:
             t_prop += time.perf_counter() - tic
             n_prop += 1
             i += 1
+        c0 = time.process_time()
         rep = loc.update(float(f.t_s[k]), f.detections[k])
         if rep.matched:
             ms.append(rep.update_ms)
+            cpu.append(time.process_time() - c0)
     ms = np.array(ms)
     out = {"frames_with_gates": int(len(ms)), "update_ms_mean": float(ms.mean()),
            "update_ms_median": float(np.median(ms)), "update_ms_p99": float(np.percentile(ms, 99)),
-           "imu_step_us": 1e6 * t_prop / max(n_prop, 1), "machine": machine_label()}
+           "update_cpu_ms_mean": 1e3 * float(np.mean(cpu)),  # CPU time: what other jobs' load does not inflate
+           "imu_step_us": 1e6 * t_prop / max(n_prop, 1), "load_average_1min": os.getloadavg()[0],
+           "machine": machine_label()}
     print(json.dumps(out, indent=2))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")

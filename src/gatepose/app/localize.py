@@ -75,9 +75,13 @@ class LocalizeResult:
                          f"{r['rpe_rms_m']:.3f} | {100 * r['coverage']:.0f}% |")
         t = self.tracking
         lines += ["", f"tracking: {t['detections']} detections, {t['matched']} matched, {t['spurious']} spurious "
-                      f"dropped, {t['few_corners']} with < 2 corners, {t['missed']} gates missed by the detector, "
+                      f"dropped, {t['low_score']} under the score gate, {t['few_corners']} with < 2 corners, "
+                      f"{t['missed']} gates missed by the detector, "
                       f"{t['recovered']} recovered, {t['gated']} corners gated out; filter update "
                       f"{self.update_ms_mean:.3f} ms mean, {self.update_ms_p99:.3f} ms p99; {self.seconds:.1f} s"]
+        if "kept_true" in t:
+            lines.append(f"against the labels (IoU >= 0.5): kept {t['kept_true']} true / {t['kept_false']} false "
+                         f"detections, dropped {t['dropped_true']} true / {t['dropped_false']} false")
         return "\n".join(lines)
 
     def summary(self) -> str:
@@ -174,6 +178,8 @@ def localize_flight(flight_dir: str | Path, config=None, *, model=None, use_labe
     rows = [trajectory_error(name, t_s, T, T_ref) for name, T in
             (("filter", T_f), ("resection", T_r), ("imu only", T_i))]
     ms = np.array([r.update_ms for r in reports if r is not None]) if any(reports) else np.zeros(1)
+    if not use_labels:
+        counts.totals.update(_against_labels(flight_dir, dets, reports, lcfg.match.min_score))
     res = LocalizeResult(flight=flight.name, map=gmap.source, source="labels" if use_labels else str(model),
                          refine="none" if use_labels else config.refine.mode, frames=n,
                          rows=[r.to_dict() for r in rows], tracking=counts.to_dict(),
@@ -182,6 +188,37 @@ def localize_flight(flight_dir: str | Path, config=None, *, model=None, use_labe
     if options.out_dir is not None:
         _write_outputs(Path(options.out_dir), res, rows, T_ref, gmap)
     return res
+
+
+def _against_labels(flight_dir, dets: list, reports: list, min_score: float) -> dict:
+    """How the matching's choices compare with the flight's labels, when it has them: a
+    detection is a true gate when a label box overlaps it with IoU >= 0.5.
+
+    ``{kept_true, kept_false, dropped_true, dropped_false}`` over the frames the filter
+    updated (empty when the flight has no labels)."""
+    from gatepose.boxes import box_iou_matrix
+    from gatepose.dataset.tii import read_flight
+
+    try:
+        labels = read_flight(flight_dir, read_labels=True).labels
+    except InputError:
+        return {}
+    if labels is None or not any(labels):
+        return {}
+    out = dict.fromkeys(("kept_true", "kept_false", "dropped_true", "dropped_false"), 0)
+    for k, r in enumerate(reports):
+        if r is None or not dets[k]:
+            continue
+        boxes = np.array([lab.box_xyxy for lab in (labels[k] or [])]).reshape(-1, 4)
+        kept = {m[0] for m in r.matches}  # indices into the frame's detections over the score gate
+        j = 0
+        for d in dets[k]:
+            true = bool(len(boxes)) and float(box_iou_matrix(d.box_xyxy[None], boxes).max()) >= 0.5
+            used = False
+            if d.score >= min_score:
+                used, j = j in kept, j + 1
+            out[f"{'kept' if used else 'dropped'}_{'true' if true else 'false'}"] += 1
+    return out
 
 
 def _write_outputs(out: Path, res: LocalizeResult, rows: list, T_ref: np.ndarray, gmap) -> None:

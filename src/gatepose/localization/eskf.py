@@ -168,8 +168,11 @@ class Eskf:
         J[:, 1, 1] = radial + 2 * y * y * dr + 6 * p1 * y + 2 * p2 * x
         return np.einsum("ij,mjk->mik", K[:2, :2], J)
 
-    def update_corners(self, points_w: np.ndarray, corners_px: np.ndarray) -> np.ndarray:
+    def update_corners(self, points_w: np.ndarray, corners_px: np.ndarray, map_sigma_m: float = 0.0) -> np.ndarray:
         """Correct the state with ``M`` corners: world points (M, 3) seen at pixels (M, 2).
+
+        ``map_sigma_m``: the world points' own uncertainty (m, per axis), added to the pixel
+        noise as ``fx sigma / depth`` (a map from our mapper is good to ~5 cm, MoCap to mm).
 
         Returns the (M,) mask of corners that passed the chi-square gate and were used.
         """
@@ -199,16 +202,19 @@ class Eskf:
         H[:, :, 6:9] = np.einsum("mij,mjk->mik", Jp, A_th)
         H[:, :, 15:18] = np.einsum("mij,mjk->mik", Jp, geo.skew(pc))  # d pc / d phi
         r = z - self.camera.distort_normalized(xy)
-        s2 = np.full(M, self.cfg.pixel_sigma ** 2)
-        S = np.einsum("mij,jk,mlk->mil", H, self.P, H) + s2[:, None, None] * np.eye(2)
-        d2 = np.einsum("mi,mij,mj->m", r, np.linalg.inv(S), r)
+        s2 = self.cfg.pixel_sigma ** 2 + (float(self.camera.K[0, 0]) * map_sigma_m / zc) ** 2  # (M,)
+        HP = (H.reshape(-1, N_ERR) @ self.P).reshape(M, 2, N_ERR)
+        S = np.einsum("mij,mkj->mik", HP, H)  # the per-corner 2x2 blocks of H P H^T
+        s2 = np.broadcast_to(s2, (M,))
+        a, b, d = S[:, 0, 0] + s2, S[:, 0, 1], S[:, 1, 1] + s2
+        d2 = (d * r[:, 0] ** 2 - 2 * b * r[:, 0] * r[:, 1] + a * r[:, 1] ** 2) / (a * d - b * b)
         used = ok & (d2 < self.cfg.chi2_gate)
         if not np.any(used):
             return used
         Hs = H[used].reshape(-1, N_ERR)
         rs = r[used].reshape(-1)
         Rn = np.repeat(s2[used], 2)
-        PHt = self.P @ Hs.T
+        PHt = HP[used].reshape(-1, N_ERR).T  # P symmetric: (H P)^T = P H^T
         Sa = Hs @ PHt
         Sa[np.diag_indices(len(rs))] += Rn
         K = np.linalg.solve(Sa, PHt.T).T

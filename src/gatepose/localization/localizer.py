@@ -16,7 +16,7 @@ the IMU clock). A frame older than the filter's time is applied at the current s
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -201,7 +201,7 @@ class GateLocalizer:
         pred_px, pred_ok = self.predict(margin_px=np.inf)
         in_image = pred_ok & self.camera.in_image(np.nan_to_num(pred_px, nan=-1.0).reshape(-1, 2)).reshape(-1, 4)
         mc = self.cfg.match
-        limit = replace(mc, max_px=mc.max_px + self._match_limit_px())
+        slack = self._match_limit_px()
         dets = [d for d in detections if d.score >= mc.min_score]
         rep.low_score = len(detections) - len(dets)
         det_px = np.array([d.corners_px for d in dets]).reshape(-1, 4, 2)
@@ -210,7 +210,7 @@ class GateLocalizer:
         b = mc.border_px
         det_vis &= ((det_px[..., 0] >= b) & (det_px[..., 0] <= self.camera.width - 1 - b)
                     & (det_px[..., 1] >= b) & (det_px[..., 1] <= self.camera.height - 1 - b))
-        matches = match_detections(det_px, det_vis, pred_px, pred_ok, limit)
+        matches = match_detections(det_px, det_vis, pred_px, pred_ok, mc, slack)
         rep.matched = len(matches)
         rep.few_corners = int(np.sum(det_vis.sum(axis=1) < mc.min_corners))
         rep.spurious = len(dets) - len(matches) - rep.few_corners
@@ -231,14 +231,14 @@ class GateLocalizer:
         rec = []
         if missing and refine is not None and image is not None and self.cfg.recover_missed:
             t_rec = time.perf_counter()
-            rec = self._recover(missing, pred_px, refine, image, limit)
+            rec = self._recover(missing, pred_px, refine, image, mc.max_px + slack)
             tic += time.perf_counter() - t_rec  # the crop model's time is the refinement's, not the filter's
             for g, perm, corners in rec:
                 X.append(self.corners_w[g][perm])
                 px.append(corners)
         if X:
             Xa, pa = np.concatenate(X), np.concatenate(px)
-            used = self.ekf.update_corners(Xa, pa)
+            used = self.ekf.update_corners(Xa, pa, self.map.sigma_m)
             rep.corners_used = int(used.sum())
             rep.gated = int(len(used) - used.sum())
             n_det = sum(int(x.shape[0]) for x in X[:len(X) - len(rec)])
@@ -247,7 +247,7 @@ class GateLocalizer:
         return rep
 
     def _recover(self, gates: list, pred_px: np.ndarray, refine: Callable, image: np.ndarray,
-                 limit: MatchConfig) -> list:
+                 limit_px: float) -> list:
         """``[(gate, perm (4,), refined corners (4, 2))]`` for missed gates whose
         prediction-centred refinement moved onto a gate (its quality > 0 at every corner)."""
         out = []
@@ -262,6 +262,6 @@ class GateLocalizer:
         for (g, perm), d in zip(perms, refined):
             q = np.nan_to_num(np.asarray(d.corner_quality, float))
             moved = np.linalg.norm(d.corners_px - pred_px[g][perm], axis=1)
-            if np.all(q > 0) and np.mean(moved) < limit.max_px:
+            if np.all(q > 0) and np.mean(moved) < limit_px:
                 out.append((g, perm, np.asarray(d.corners_px)))
         return out

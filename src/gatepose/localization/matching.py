@@ -97,11 +97,12 @@ def _pair_costs(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarray, pr
 
 
 def match_detections(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarray, pred_ok: np.ndarray,
-                     config: MatchConfig = MatchConfig()) -> list[GateMatch]:
+                     config: MatchConfig = MatchConfig(), extra_px: float = 0.0) -> list[GateMatch]:
     """Pair detections with predicted gates.
 
     Args:
         det_px: (D, 4, 2) detected corners (image order); det_vis: (D, 4) bool, used corners.
+        extra_px: added to ``config.max_px`` (the prediction's own uncertainty).
         pred_px: (G, 4, 2) predicted corners (gate order); pred_ok: (G, 4) bool, projected
             (in front of the camera, inside the lens model; in the image or not: a detector
             places corners just outside it too).
@@ -117,7 +118,7 @@ def match_detections(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarra
     cost, sym = _pair_costs(det_px, det_vis, pred_px, pred_ok, config.min_corners)
     side = np.mean(np.linalg.norm(pred_px - np.roll(pred_px, 1, axis=1), axis=-1), axis=-1)  # (G,)
     side = np.where(pred_ok.all(axis=1), np.nan_to_num(side), 0.0)
-    limit = np.maximum(config.max_px, config.max_rel * side)
+    limit = np.maximum(config.max_px + extra_px, config.max_rel * side)
     cost = np.where((cost < limit[None, :]) & (pred_ok.sum(axis=1) >= config.min_corners)[None, :], cost, np.inf)
     finite = np.isfinite(cost)
     if not finite.any():
