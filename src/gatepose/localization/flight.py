@@ -98,7 +98,7 @@ class TrackingCounts:
 
     def to_dict(self) -> dict:
         return {"frames": self.frames, "frames_updated": self.frames_updated,
-                **{k: self.totals.get(k, 0) for k in FrameReport.COUNTS}}
+                **{k: self.totals.get(k, 0) for k in FrameReport.COUNTS}, **self.totals}
 
 
 def _start(loc: GateLocalizer, imu: ImuLog, t0: float, T0: np.ndarray, v0: np.ndarray) -> int:
