@@ -42,10 +42,10 @@ def _position_sigma(obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, sigma_n
 
 def resect(points_w: np.ndarray, corners_px: np.ndarray, camera, T_b_c: np.ndarray,
            T_w_b_guess: np.ndarray | None = None, max_rms_px: float = 5.0,
-           min_points: int = 4, max_sigma_m: float = 0.25, pixel_sigma: float = 2.0) -> np.ndarray | None:
+           max_sigma_m: float = 0.25, pixel_sigma: float = 2.0) -> np.ndarray | None:
     """Body pose ``T_w_b`` (4, 4) from world points (M, 3) seen at pixels (M, 2), or None.
 
-    None when fewer than ``min_points`` points, when OpenCV fails, when the RMS
+    None when fewer than 4 points, when OpenCV fails, when the RMS
     reprojection error exceeds ``max_rms_px``, when the camera ends up behind a point, or
     when the geometry is too weak: the translation's sigma for ``pixel_sigma`` px of noise
     (from the PnP's Jacobian) over ``max_sigma_m`` (a small far gate, 2 + 2 corners).
@@ -55,7 +55,7 @@ def resect(points_w: np.ndarray, corners_px: np.ndarray, camera, T_b_c: np.ndarr
     import cv2
 
     X = np.ascontiguousarray(points_w, dtype=np.float64).reshape(-1, 3)
-    if len(X) < min_points:
+    if len(X) < 4:
         return None
     xy = np.ascontiguousarray(camera.undistort_points(np.asarray(corners_px, float).reshape(-1, 2)))
     K = np.eye(3)
