@@ -96,19 +96,23 @@ def make_flight_dir(tmp_path, name: str = "flight-01a-ellipse", n_frames: int = 
     Returns the flight folder ``tmp_path/name``. ``with_images`` writes a plain gray
     640x480 JPEG per frame (same name as ``img_filename``) so image paths exist;
     ``with_labels`` writes the projection labels (real ellipse calibration and extrinsics
-    chosen from ``name``) into ``labels_<name>/`` (none for dropout rows).
+    chosen from ``name``) into ``label_<name>/`` (none for dropout rows).
     """
+    import dataclasses
+
     from gatepose.dataset.tii import write_flight
 
     flight = make_flight(n_frames, name=name, **kwargs)
     if with_labels:
-        import dataclasses
-
         from gatepose.dataset.tii import camera_for_flight, load_T_b_c
         from gatepose.labelling.projection import project_flight
 
         p = project_flight(flight, camera_for_flight(name), load_T_b_c(flight_name=name), kwargs.get("gate_model"))
         flight = dataclasses.replace(flight, labels=[lb if ok else None for lb, ok in zip(p.labels, p.frame_ok)])
+    # fixed, name-independent image names (readers take whatever img_filename holds);
+    # the released {IMG_NUM:05d}_{TIMESTAMP}.jpg naming is tested in tests/dataset
+    cam_dir = Path(tmp_path) / name / f"camera_{name}"
+    flight = dataclasses.replace(flight, image_paths=[cam_dir / f"frame_{k:06d}.jpg" for k in range(n_frames)])
     layout = write_flight(flight, Path(tmp_path), write_500hz=write_500hz)
     if with_images:
         import cv2

@@ -287,3 +287,58 @@ def test_a_csv_cut_off_mid_line_is_an_input_error(tmp_path):
     csv.write_text(text.rstrip("\n")[: -len(last) // 2])  # the last row cut in the middle
     with pytest.raises(InputError, match=rf"^{csv}:6: last row cut off \(\d+ of {n_cols} fields"):
         tii.read_flight(d)
+
+
+# ------------------------------------------------------------------ layout as released
+def test_released_names_label_folder_and_500hz_image_column(tmp_path):
+    src = make_flight(30, n_gates=4, nan_rows=[7, 8])
+    lab = GateLabel(box_xywh=[320, 240, 100, 80], corners_px=[[280, 210], [360, 210], [360, 270], [280, 270]],
+                    visibility=[2, 2, 2, 2])
+    src = Flight(**{**{k: getattr(src, k) for k in ("name", "timestamps_us", "T_w_b", "valid", "gate_ids",
+                                                    "T_w_g_rigid", "gate_markers")}, "labels": [[lab]] * 30})
+    layout = tii.write_flight(src, tmp_path)
+    cam = pd.read_csv(layout.csv_cam)
+    ts = src.timestamps_us
+    # {IMG_NUM:05d}_{TIMESTAMP}.jpg, and the timestamp after the last "_" is the row's (create_std_bag.py)
+    assert cam["img_filename"].tolist() == [f"{k:05d}_{t}.jpg" for k, t in enumerate(ts)]
+    assert [int(f.rsplit("_", 1)[-1].split(".")[0]) for f in cam["img_filename"]] == ts.tolist()
+    assert (layout.dir / f"label_{src.name}" / f"00000_{ts[0]}.txt").is_file()
+    assert not (layout.dir / f"labels_{src.name}").exists()
+    hz = pd.read_csv(layout.csv_500hz)
+    assert list(hz.columns) == tii.column_order([1, 2, 3, 4])
+    # each 500 Hz row names its nearest frame; no empty pose field (interpolated over valid rows)
+    k = np.abs(hz["timestamp"].to_numpy()[:, None] - ts[None, :]).argmin(axis=1)
+    assert hz["img_filename"].tolist() == cam["img_filename"].to_numpy()[k].tolist()
+    pose = [f"drone_{a}" for a in "xyz"] + [f"drone_rot[{i}]" for i in range(9)]
+    assert cam[pose].isna().any(axis=1).sum() == 2 and not hz[pose].isna().any().any()
+
+
+@pytest.mark.parametrize("prefix", ["label_", "labels_"])
+def test_both_label_folder_spellings_are_read(tmp_path, prefix):
+    d = make_flight_dir(tmp_path, n_frames=20, with_labels=True)
+    written = d / f"label_{d.name}"
+    if prefix != "label_":
+        written.rename(d / f"{prefix}{d.name}")
+    fl = tii.read_flight(d)
+    assert fl.labels is not None and sum(len(x or []) for x in fl.labels) > 0
+    assert tii.FlightLayout.from_dir(d).labels_dir == d / f"{prefix}{d.name}"
+
+
+def test_no_label_folder_says_which_names_were_tried(tmp_path, caplog):
+    d = make_flight_dir(tmp_path, n_frames=10)
+    with caplog.at_level("WARNING"):
+        fl = tii.read_flight(d)
+    assert fl.labels is None
+    assert f"label_{d.name}/" in caplog.text and f"labels_{d.name}/" in caplog.text
+
+
+def test_map_labels_reads_a_label_folder_flight(tmp_path, capsys):
+    from gatepose.cli.main import main
+
+    d = make_flight_dir(tmp_path, name="flight-06a-ellipse", n_frames=60, with_labels=True, with_images=True)
+    assert (d / "label_flight-06a-ellipse").is_dir()
+    assert main(["map", str(d), "--labels", "--mapper", "track", "--json"]) == 0
+    import json
+
+    data = json.loads(capsys.readouterr().out)
+    assert data["source"] == "labels" and len(data["gates"]) == 4

@@ -49,7 +49,7 @@ def test_refined_labels_match_truth(tmp_path, scene):
     det = FakeDetector(gt)
     res = label_flight_with_model(d, detector=det, refine="edge")
     assert res.n_written == 2 and res.n_gates == 2 and res.n_corners_refined == 8
-    labels = read_labels(d / f"labels_{NAME}" / "image_00000.txt")
+    labels = read_labels(d / f"label_{NAME}" / "image_00000.txt")
     assert len(labels) == 1
     # Label files store 6 decimals of the normalised coordinate (<= 0.0005 px here).
     err = np.linalg.norm(labels[0].corners_px - gt, axis=1)
@@ -141,9 +141,9 @@ def test_tii_flight_into_review_folder(tmp_path, scene):
     assert np.linalg.norm(lab.corners_px - gt, axis=1).max() < TOL_PX["close-rolled"]
     coco = json.loads((tmp_path / "rev" / "annotations.coco.json").read_text())
     assert coco["images"][0]["file_name"] == f"camera_{NAME}/image_00000.png"
-    assert not (d / f"labels_{NAME}").exists()
+    assert not (d / f"label_{NAME}").exists()
     # SRC's own label folder, or a folder inside SRC, is refused
-    for bad in (d / f"labels_{NAME}", d / "review"):
+    for bad in (d / f"label_{NAME}", d / "review"):
         with pytest.raises(ConfigError):
             label_with_model(d, bad, detector=FakeDetector(gt), config=ModelLabelConfig(refine="none"))
     res = label_with_model(d, d / "review", detector=FakeDetector(gt),

@@ -91,7 +91,7 @@ def test_same_seed_same_bytes_and_resume(tiny, tmp_path):
     cams = sorted((d1 / f"camera_{cfg.flight_name}").glob("*.jpg"))
     for p in cams[5:15]:
         p.unlink()
-    (d1 / f"labels_{cfg.flight_name}" / cams[20].with_suffix(".txt").name).unlink()
+    (d1 / f"label_{cfg.flight_name}" / cams[20].with_suffix(".txt").name).unlink()
     resumed = simulate_flight(tmp_path / "a", cfg)
     assert resumed.rendered == 11
     for f in _files(d0):

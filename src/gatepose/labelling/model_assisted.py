@@ -396,7 +396,7 @@ def _truth_label_dirs(src: Path, tii_layout) -> list[Path]:
     """Folders that hold SRC's own (truth) labels by the conventions gatepose reads."""
     dirs = []
     if tii_layout is not None:
-        dirs.append(tii_layout.labels_dir.resolve())
+        dirs += [d.resolve() for d in tii_layout.label_dir_candidates]  # both spellings
     parts = src.parts
     if "images" in parts:  # Ultralytics: .../images/<split> -> .../labels/<split>
         i = len(parts) - 1 - parts[::-1].index("images")

@@ -287,7 +287,10 @@ class FlightPlan:
 
     @property
     def img_filenames(self) -> list[str]:
-        return [f"{int(ts)}.jpg" for ts in self.timestamps_us]
+        """The released JPEG names ``{IMG_NUM:05d}_{TIMESTAMP}.jpg`` (µs), one per frame."""
+        from gatepose.dataset.tii_layout import frame_filename
+
+        return [frame_filename(k, ts) for k, ts in enumerate(self.timestamps_us)]
 
 
 def _calibration_errors(errors: FlightErrors, kind: str, camera, n_gates: int, gate_side: float):

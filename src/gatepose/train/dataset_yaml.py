@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from gatepose.atomic import atomic_write_text
+from gatepose.dataset.tii_layout import FlightLayout
 from gatepose.dataset.yolo_yaml import load_yaml_mapping
 from gatepose.errors import ConfigError, InputError
 from gatepose.gate import CORNER_NAMES, FLIP_LR
@@ -217,7 +218,7 @@ def build_dataset(flights: Sequence[str | Path] = (), scenes: Sequence[str | Pat
     sources: list[tuple[str, str, Path, Path, int]] = []  # name, split, images, labels, stride
     for f in flight_dirs:
         split = "val" if f.name in val else "train"
-        sources.append((f.name, split, f / f"camera_{f.name}", f / f"labels_{f.name}",
+        sources.append((f.name, split, f / f"camera_{f.name}", FlightLayout.from_dir(f).labels_dir,
                         int(val_stride if split == "val" else stride)))
     for s in scene_dirs:
         sources.append((s.name, "train", s / "images", s / "labels", 1))
