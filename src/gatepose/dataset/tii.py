@@ -39,7 +39,8 @@ from gatepose.dataset.tii_calib import (EXTRINSICS_KEYS, camera_for_flight, came
                                         extrinsics_key_for, load_T_b_c)
 from gatepose.dataset.tii_layout import CAM_SUFFIX, HZ_SUFFIX, LABEL_DIR_PREFIXES, FlightLayout, frame_filename
 from gatepose.dataset.tii_table import (DRONE_COLUMNS, IMU_COLUMNS, RC_COLUMNS, THRUST_COLUMNS, build_table,
-                                        column_order, gate_marker_columns, nearest_names)
+                                        column_order, gate_marker_columns,
+                                        markers_from_gate_pose, nearest_names)
 
 __all__ = [
     "FlightLayout", "read_flight", "write_flight", "build_table", "gate_poses", "gate_pose_from_markers",
@@ -52,20 +53,6 @@ log = logging.getLogger(__name__)
 
 
 # ------------------------------------------------------------------- gate geometry
-def markers_from_gate_pose(T_w_g: np.ndarray, gate_model: Any = None) -> np.ndarray:
-    """Marker positions (..., 4, 3) in the world of gate poses (..., 4, 4).
-
-    Markers 1..4 sit at the outer frame corners tl, tr, br, bl (front view) at mid-depth,
-    so their mean is the gate origin. ``gate_model`` defaults to ``GateModel()``.
-    """
-    if gate_model is None:
-        from gatepose.gate import GateModel
-        gate_model = GateModel()
-    P = gate_model.outer_corners()  # (4, 3)
-    T = np.asarray(T_w_g, dtype=float)
-    return np.einsum("...ij,kj->...ki", T[..., :3, :3], P) + T[..., None, :3, 3]
-
-
 def gate_pose_from_markers(markers_w: np.ndarray, x_hint: np.ndarray | None = None) -> np.ndarray:
     """Gate poses (..., 4, 4) from 4 markers (..., 4, 3) in the world (NaN where any is NaN).
 

@@ -15,7 +15,8 @@ from gatepose import geometry as geo
 from gatepose.dataset.tii_layout import frame_filename
 
 __all__ = ["column_order", "build_table", "IMU_COLUMNS", "THRUST_COLUMNS", "RC_COLUMNS", "DRONE_COLUMNS",
-           "gate_int_columns", "gate_marker_columns", "nearest_names"]
+           "gate_int_columns", "gate_marker_columns", "nearest_names",
+           "markers_from_gate_pose"]
 
 # Column groups in released order (the order inside a group is ours, documented in docs/dataset.md).
 _HEAD = ["elapsed_time", "timestamp", "img_filename"]
@@ -62,6 +63,20 @@ def column_order(gate_ids: Sequence[int], with_image: bool = True) -> list[str]:
     for i in gate_ids:
         cols += gate_marker_columns(int(i))
     return cols
+
+
+def markers_from_gate_pose(T_w_g: np.ndarray, gate_model: Any = None) -> np.ndarray:
+    """Marker positions (..., 4, 3) in the world of gate poses (..., 4, 4).
+
+    Markers 1..4 sit at the outer frame corners tl, tr, br, bl (front view) at mid-depth,
+    so their mean is the gate origin. ``gate_model`` defaults to ``GateModel()``.
+    """
+    if gate_model is None:
+        from gatepose.gate import GateModel
+        gate_model = GateModel()
+    P = gate_model.outer_corners()  # (4, 3)
+    T = np.asarray(T_w_g, dtype=float)
+    return np.einsum("...ij,kj->...ki", T[..., :3, :3], P) + T[..., None, :3, 3]
 
 
 def nearest_names(t_query: np.ndarray, t_frames: np.ndarray, names: Sequence[str]) -> list[str]:
@@ -139,8 +154,6 @@ def build_table(name: str, timestamps_us: np.ndarray, T_w_b: np.ndarray, T_w_g_r
     if T_g.shape != (n, g, 4, 4):
         raise ValueError(f"{name}: T_w_g_rigid must be ({n}, {g}, 4, 4) or ({g}, 4, 4), got {T_g.shape}")
     if gate_markers is None:
-        from gatepose.dataset.tii import markers_from_gate_pose
-
         M = markers_from_gate_pose(T_g)
     else:
         M = np.asarray(gate_markers, dtype=float)
