@@ -256,72 +256,6 @@ def test_interrupted_processing_leaves_no_output(gate_flight, tmp_path):
         bags.process_bag(bag, HashDetector(), out, progress=False)
 
 
-def test_dataset_style_bag_with_custom_messages(tmp_path):
-    """A bag like the dataset's: drone_racing_msgs types, no definitions embedded; the
-    reader registers them from .msg text (bundled, or a user's --msg-dir)."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
-
-    # a user's "real" package: a DroneState with an extra field our reconstruction lacks
-    pkg = tmp_path / "drone_racing_msgs" / "msg"
-    pkg.mkdir(parents=True)
-    (pkg / "DroneState.msg").write_text("std_msgs/Header header\ngeometry_msgs/Pose pose\n"
-                                        "geometry_msgs/Twist twist\nfloat32 battery\n")
-    store = get_typestore(Stores.ROS2_HUMBLE)
-    store.register(get_types_from_msg((pkg / "DroneState.msg").read_text(), "drone_racing_msgs/msg/DroneState"))
-    f = M.RosbagsFactory(store)
-    T = np.eye(4)
-    T[:3, 3] = [1.0, 2.0, 3.0]
-    path = tmp_path / "ros2bag_flight-01a-ellipse"
-    w = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
-    w.open()
-    # no definition in the bag, as in Humble-era sqlite3 bags
-    conn = w.add_connection("/drone/state", "drone_racing_msgs/msg/DroneState", msgdef="", rihs01="x")
-    msg = f.new("drone_racing_msgs/msg/DroneState", header=M.header_msg(f, 5_000, "world"),
-                pose=M.pose_msg(f, T), battery=15.5)
-    w.write(conn, 5_000, store.serialize_cdr(msg, "drone_racing_msgs/msg/DroneState"))
-    w.close()
-    # with the user's definitions the state reads back exactly
-    ((_, _, got),) = bags.read_bag_messages(path, ["/drone/state"], msg_dirs=[tmp_path / "drone_racing_msgs"])
-    assert got.battery == pytest.approx(15.5)
-    stamp, T_w_b = M.state_from_msg(got)
-    assert stamp == 5_000
-    np.testing.assert_allclose(T_w_b, T)
-    with pytest.raises(InputError, match="message folder not found"):
-        bags.read_bag_messages(path, ["/drone/state"], msg_dirs=[tmp_path / "nope"])
-
-
-def test_bundled_drone_racing_like_definitions_decode_a_definitionless_bag(tmp_path):
-    """The onboard gate-pose list (bundled reconstruction) written without definitions in the
-    bag, as a Humble recorder would, decodes through the bundled .msg text."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    from gatepose.containers import GatePose
-    from gatepose.geometry import axis_angle_to_matrix, se3
-
-    store = get_typestore(Stores.ROS2_HUMBLE)
-    store.register(M.types_from_msg_dir(M.MSG_DIR / "drone_racing_msgs"))
-    f = M.RosbagsFactory(store)
-    typ = "drone_racing_msgs/msg/GatePoseList"
-    T = se3(axis_angle_to_matrix([0.1, -0.2, 0.3]), [0.5, -0.25, 7.0])
-    det = Detection([100, 50, 300, 260], 0.8, [[110.4, 60.6], [290, 55], [295, 250], [105, 255.5]], np.ones(4))
-    msg = M.gate_pose_list_msg(f, 1_234_567_000, "camera", [det], [GatePose(T)], (640, 480), typename=typ)
-    path = tmp_path / "dataset_like.db3"
-    w = Writer(tmp_path / "bagdir", version=9, storage_plugin=StoragePlugin.SQLITE3)
-    w.open()
-    conn = w.add_connection("/yolo/gates", typ, msgdef="", rihs01="x")
-    w.write(conn, 1_234_567_000, store.serialize_cdr(msg, typ))
-    w.close()
-    (tmp_path / "bagdir" / "bagdir.db3").rename(path)
-    ((_, t, got),) = bags.read_bag_messages(path, ["/yolo/gates"])
-    assert t == 1_234_567_000 and got.timestamp == 1_234_567 and got.image_width == 640
-    (g,) = M.gate_pose_list_from_msg(got)
-    np.testing.assert_array_equal(g["corners_px_int"], [[110, 61], [290, 55], [295, 250], [105, 256]])
-    np.testing.assert_allclose(g["T_c_g"], T, atol=1e-6)
-    np.testing.assert_allclose(g["box_cxcywh"], [200, 155, 200, 210])
-
-
 def test_500hz_state_stream_is_interpolated_to_the_images(tmp_path):
     """States from the 500 Hz CSV (as a recorder sees MoCap): every image finds its state by
     interpolation and the map matches the camera-row pipeline to within 1 mm."""
@@ -393,7 +327,7 @@ def test_a_corrupt_image_in_the_bag_is_skipped_and_counted(gate_flight, tmp_path
 
     flight = tmp_path / gate_flight.name
     shutil.copytree(gate_flight, flight)
-    jpgs = sorted(flight.rglob("frame_*.jpg"))
+    jpgs = sorted((flight / f"camera_{flight.name}").glob("*.jpg"))
     data = jpgs[3].read_bytes()
     jpgs[3].write_bytes(data[: len(data) // 3])
     jpgs[7].write_bytes(b"garbage")

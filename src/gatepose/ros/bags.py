@@ -35,14 +35,14 @@ from gatepose.ros import msgs as M
 from gatepose.ros.topics import FRAMES, TOPICS
 
 __all__ = ["TOPICS", "FRAMES", "STORAGE_FORMATS", "ExportBagResult", "ProcessBagResult", "BagOptions",
-           "export_bag", "process_bag", "read_bag_messages", "bag_topics", "open_bag"]
+           "export_bag", "process_bag", "read_bag_messages", "bag_topics", "open_bag", "decode"]
 
 log = logging.getLogger(__name__)
 
 STORAGE_FORMATS = ("mcap", "sqlite3")
 _IMAGE_TYPES = (M.TYPES["image"], M.TYPES["compressed_image"])
 _POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped",
-               "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped")
+               "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped", "drone_racing_msgs/msg/DroneState")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -76,11 +76,14 @@ def _atomic_bag(out: Path, storage: str, overwrite: bool) -> Iterator[Any]:
         if not overwrite:
             raise InputError(f"{out}: exists already (pass --overwrite to replace it)")
     out.parent.mkdir(parents=True, exist_ok=True)
+    # the bag is written as <tmp>/<out.name>, so its storage file (named after its folder)
+    # and metadata.yaml carry the final name when the folder is moved to ``out``
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
+    tmp.mkdir()
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    writer = Writer(tmp, version=9, storage_plugin=plugin)
+    writer = Writer(tmp / out.name, version=9, storage_plugin=plugin)
     ok = False
     try:
         writer.open()
@@ -101,11 +104,10 @@ def _atomic_bag(out: Path, storage: str, overwrite: bool) -> Iterator[Any]:
         out.unlink()
     if single:
         ext = ".mcap" if storage == "mcap" else ".db3"
-        files = sorted(tmp.glob(f"*{ext}"))
-        os.replace(files[0], out)
-        shutil.rmtree(tmp, ignore_errors=True)
+        os.replace(sorted((tmp / out.name).glob(f"*{ext}"))[0], out)
     else:
-        os.replace(tmp, out)
+        os.replace(tmp / out.name, out)
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 class _Out:
@@ -301,8 +303,27 @@ def open_bag(bag: str | Path, msg_dirs: Iterable[str | Path] = (), distro: str =
 
 
 def bag_topics(reader: Any) -> dict[str, tuple[str, int]]:
-    """``{topic: (msgtype, message count)}`` of an open reader."""
-    return {t: (info.msgtype or "?", info.msgcount) for t, info in sorted(reader.topics.items())}
+    """``{topic: (msgtype, message count)}`` of an open reader; types as ``pkg/msg/Name``
+    (a ROS 1-style ``pkg/Name`` is normalised, :func:`gatepose.ros.msgs.normalize_msgtype`)."""
+    return {t: (M.normalize_msgtype(info.msgtype) if info.msgtype else "?", info.msgcount)
+            for t, info in sorted(reader.topics.items())}
+
+
+def decode(bag: str | Path, ts: Any, conn: Any, raw: bytes | memoryview) -> Any:
+    """Deserialise one CDR message of connection ``conn``; InputError in one line (topic, type,
+    what to pass) when its type is unknown or the bytes do not match its definition."""
+    typ = M.normalize_msgtype(conn.msgtype)
+    if typ not in ts.types:
+        raise InputError(f"{bag}: topic {conn.topic}: unknown message type {typ} (defined neither in the "
+                         "bag nor in the bundled or standard packages): pass its package's .msg folder "
+                         "with --msg-dir")
+    try:
+        return ts.deserialize_cdr(raw, typ)
+    except Exception as e:  # rosbags raises SerdeError, struct.error, IndexError, ... on a mismatch
+        why = (str(e).splitlines() or [type(e).__name__])[0][:120]
+        raise InputError(f"{bag}: topic {conn.topic}: cannot decode {typ} ({type(e).__name__}: {why}): the "
+                         "bag was recorded with other definitions of it; pass the package's .msg folder "
+                         "with --msg-dir") from None
 
 
 def _listing(bag: Path, reader: Any) -> str:
@@ -336,8 +357,7 @@ def read_bag_messages(bag: str | Path, topics: Sequence[str] | None = None,
             missing = [t for t in topics if t not in {c.topic for c in conns}]
             if missing:
                 raise InputError(f"{bag}: no topic '{missing[0]}'; the bag has: {_listing(Path(bag), reader)}")
-        return [(c.topic, t, ts.deserialize_cdr(raw, c.msgtype))
-                for c, t, raw in reader.messages(connections=conns)]
+        return [(c.topic, t, decode(bag, ts, c, raw)) for c, t, raw in reader.messages(connections=conns)]
 
 
 # --------------------------------------------------------------------------- process
@@ -450,6 +470,7 @@ class _BagInputs:
     T_b_c: np.ndarray
     n_images: int
     connections: dict
+    bag: Path = Path()
 
 
 def process_bag(bag: str | Path, model: Any, out: str | Path, config: Any = None, *,
@@ -498,11 +519,11 @@ def process_bag(bag: str | Path, model: Any, out: str | Path, config: Any = None
                             n_bad_images=n_bad)
 
 
-def _first_msgs(reader: Any, ts: Any, topic: str, n: int = 1) -> list:
+def _first_msgs(bag: Path, reader: Any, ts: Any, topic: str, n: int = 1) -> list:
     cs = [c for c in reader.connections if c.topic == topic]
     got = []
     for c, _, raw in reader.messages(connections=cs):
-        got.append(ts.deserialize_cdr(raw, c.msgtype))
+        got.append(decode(bag, ts, c, raw))
         if len(got) >= n:
             break
     return got
@@ -521,15 +542,15 @@ def _bag_inputs(bag: Path, reader: Any, ts: Any, opt: BagOptions) -> _BagInputs:
     if img_type not in _IMAGE_TYPES:
         raise InputError(f"{bag}: topic '{img_t}' is {img_type}, not an image ({' or '.join(_IMAGE_TYPES)})")
     conns = {c.topic: c for c in reader.connections}
-    first_pose = _first_msgs(reader, ts, pose_t)
+    first_pose = _first_msgs(bag, reader, ts, pose_t)
     if first_pose:  # a wrong pose topic fails here, before any output is written
         M.states_from_msg(first_pose[0], FRAMES["body"])
     name_hint = bag.stem.replace("ros2bag_", "")
     camera = opt.camera  # explicit > CameraInfo in the bag > the flight name's preset
     if camera is None:
-        info = _first_msgs(reader, ts, TOPICS["camera_info"]) if TOPICS["camera_info"] in conns else []
+        info = _first_msgs(bag, reader, ts, TOPICS["camera_info"]) if TOPICS["camera_info"] in conns else []
         camera = _camera_from_info(info[0]) if info else camera_for_flight(name_hint)
-    first_img = _first_msgs(reader, ts, img_t)
+    first_img = _first_msgs(bag, reader, ts, img_t)
     cam_frame = first_img[0].header.frame_id if first_img else FRAMES["camera"]
     # T_b_c: explicit > extrinsics file/key > /tf_static body -> camera > the name's key
     T_b_c = opt.T_b_c
@@ -537,12 +558,12 @@ def _bag_inputs(bag: Path, reader: Any, ts: Any, opt: BagOptions) -> _BagInputs:
         T_b_c = load_T_b_c(opt.extrinsics, flight_name=name_hint if opt.extrinsics_key is None else None,
                            key=opt.extrinsics_key)
     if T_b_c is None and TOPICS["tf_static"] in conns:
-        T_b_c = _static_T_b_c(_first_msgs(reader, ts, TOPICS["tf_static"], 10), FRAMES["body"], cam_frame)
+        T_b_c = _static_T_b_c(_first_msgs(bag, reader, ts, TOPICS["tf_static"], 10), FRAMES["body"], cam_frame)
     if T_b_c is None:
         extrinsics_key_for(name_hint)  # ConfigError naming --extrinsics-key when unknown
         T_b_c = load_T_b_c(None, flight_name=name_hint)
     n_images = topics[img_t][1] if opt.max_frames is None else min(topics[img_t][1], opt.max_frames)
-    return _BagInputs(img_t, pose_t, camera, T_b_c, n_images, conns)
+    return _BagInputs(img_t, pose_t, camera, T_b_c, n_images, conns, bag)
 
 
 def _copy_connections(writer: Any, ts: Any, o: _Out, src: _BagInputs, opt: BagOptions) -> list[str]:
@@ -554,8 +575,10 @@ def _copy_connections(writer: Any, ts: Any, o: _Out, src: _BagInputs, opt: BagOp
                                                        if TOPICS[k] in conns]
     for t in copy_topics:
         c = conns[t]
+        typ = M.normalize_msgtype(c.msgtype)  # a ROS 1-style name would not open in Foxglove
         o.conns[t] = writer.add_connection(
-            t, c.msgtype, msgdef=c.msgdef.data or None, rihs01=c.digest or None, typestore=ts,
+            t, typ, msgdef=(c.msgdef.data or None) if typ == c.msgtype else None,
+            rihs01=(c.digest or None) if typ == c.msgtype else None, typestore=ts,
             offered_qos_profiles=list(getattr(c.ext, "offered_qos_profiles", []) or []))
         o.counts[t] = 0
     return copy_topics
@@ -587,7 +610,7 @@ def _replay(reader: Any, ts: Any, o: _Out, src: _BagInputs, dlogic: Any, mlogic:
                 o.write_raw(c.topic, t_ns, raw)
                 if c.topic not in (img_t, pose_t):
                     continue
-            msg = ts.deserialize_cdr(raw, c.msgtype)
+            msg = decode(src.bag, ts, c, raw)
             if c.topic == pose_t:
                 for stamp, T_w_b in M.states_from_msg(msg, FRAMES["body"]):
                     emit(mlogic.add_state(stamp if stamp is not None else t_ns, T_w_b))

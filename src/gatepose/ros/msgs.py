@@ -8,10 +8,12 @@ rclpy one in ``nodes.py``. Readers (``*_from_msg``) accept either kind.
 Message definitions that rosbags' built-in stores lack are bundled as ``.msg`` text in
 ``ros/msg/<package>/``: ``vision_msgs`` (4.x, as in Humble/Jazzy), ``gatepose_msgs``
 (ours: the onboard stack's gate-pose list plus sub-pixel values, and the map with hits)
-and a ``drone_racing_msgs``-like reconstruction from the field description of the
-onboard stack. The real ``drone_racing_msgs`` definitions can be registered from a
-folder of ``.msg`` files (:func:`types_from_msg_dir`); definitions embedded in a bag
-take precedence over both (:func:`build_typestore`).
+and TII's public ``drone_racing_msgs`` (unchanged, MIT: ``DroneState``, ``SensorImu``,
+``GatePoses``, ...; the types of the dataset's ``ros2bag_<flight>/``). Other packages
+can be registered from a folder of ``.msg`` files (:func:`types_from_msg_dir`);
+definitions embedded in a bag take precedence (:func:`build_typestore`). Type names are
+accepted as ``pkg/msg/Name`` and ROS 1-style ``pkg/Name`` (:func:`normalize_msgtype`;
+TII's ``create_std_bag.py`` writes ``geometry_msgs/PoseStamped``).
 
 Frames and units (``docs/ros2.md``): stamps are ``builtin_interfaces/Time`` from
 integer nanoseconds; poses are ``T_a_b`` (4, 4) -> ``geometry_msgs/Pose`` of ``b`` in
@@ -22,16 +24,17 @@ z forward).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Iterable, Protocol, Sequence
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
 from gatepose.containers import Detection, GatePose, MapGate
-from gatepose.errors import InputError, MissingDependencyError
+from gatepose.errors import InputError
 from gatepose.gate import CORNER_NAMES as _GATE_CORNER_NAMES
 from gatepose.geometry import (matrix_to_axis_angle, matrix_to_quat_wxyz, quat_wxyz_to_matrix, se3,
                                axis_angle_to_matrix)
+from gatepose.ros.typestore import (BUNDLED_PACKAGES, DISTROS, MSG_DIR, _rosbags,  # noqa: F401 (re-exported)
+                                    build_typestore, bundled_types, normalize_msgtype, types_from_msg_dir)
 
 __all__ = [
     "MSG_DIR", "BUNDLED_PACKAGES", "DISTROS", "TYPES", "CORNER_NAMES",
@@ -40,15 +43,9 @@ __all__ = [
     "image_msg", "compressed_image_msg", "image_from_msg", "camera_info_msg", "imu_msg",
     "detection_array_msg", "gate_pose_list_msg", "pose_array_msg", "gate_map_msg",
     "marker_array_msg", "image_marker_msg", "detections_from_msg", "gate_pose_list_from_msg", "map_from_msgs",
-    "state_from_msg", "states_from_msg", "pose_stamped_msg", "tf_msg",
+    "state_from_msg", "states_from_msg", "pose_stamped_msg", "tf_msg", "normalize_msgtype",
+    "drone_state_msg", "gate_poses_from_msg",
 ]
-
-#: Folder of the bundled ``.msg`` files, one sub-folder per ROS package.
-MSG_DIR = Path(__file__).resolve().parent / "msg"
-BUNDLED_PACKAGES = ("vision_msgs", "gatepose_msgs", "drone_racing_msgs")
-#: rosbags type stores per ROS 2 distribution name.
-DISTROS = {"humble": "ROS2_HUMBLE", "jazzy": "ROS2_JAZZY", "iron": "ROS2_IRON",
-           "kilted": "ROS2_KILTED"}
 
 #: The message types gatepose reads and writes.
 TYPES = {
@@ -69,98 +66,6 @@ TYPES = {
 #: Class ids of the four corner hypotheses in a Detection2D (after the gate's own).
 CORNER_NAMES = _GATE_CORNER_NAMES
 GATE_CLASS = "gate"
-
-
-# --------------------------------------------------------------------------- typestore
-def types_from_msg_dir(path: str | Path, package: str | None = None) -> dict:
-    """Parse every ``*.msg`` file of a folder into rosbags' type dictionary.
-
-    Accepts ``<pkg>/msg/*.msg`` (a ROS package, e.g. a clone of ``drone_racing_msgs``),
-    ``<pkg>/*.msg`` or a folder of package folders (like ``ros/msg``). The package name
-    is ``package`` or the folder's name (the parent's when the folder is ``msg``).
-
-    Returns:
-        ``{"pkg/msg/Name": parsetree}`` for ``Typestore.register``.
-    """
-    _rosbags()
-    from rosbags.typesys import get_types_from_msg
-
-    path = Path(path)
-    if not path.is_dir():
-        raise InputError(f"{path}: message folder not found")
-    if (path / "msg").is_dir():
-        path = path / "msg"
-    files = sorted(path.glob("*.msg"))
-    types: dict = {}
-    if not files:  # a folder of packages
-        subs = [p for p in sorted(path.iterdir()) if p.is_dir()]
-        for sub in subs:
-            types.update(types_from_msg_dir(sub))
-        if not types:
-            raise InputError(f"{path}: no .msg files found")
-        return types
-    pkg = package or (path.parent.name if path.name == "msg" else path.name)
-    for f in files:
-        try:
-            types.update(get_types_from_msg(f.read_text(encoding="utf-8"), f"{pkg}/msg/{f.stem}"))
-        except Exception as e:  # rosbags raises its own parser errors
-            raise InputError(f"{f}: cannot parse message definition ({e})") from None
-    return types
-
-
-def bundled_types(packages: Sequence[str] = BUNDLED_PACKAGES) -> dict:
-    """Type dictionary of the bundled ``.msg`` packages (see :data:`BUNDLED_PACKAGES`)."""
-    types: dict = {}
-    for pkg in packages:
-        types.update(types_from_msg_dir(MSG_DIR / pkg, package=pkg))
-    return types
-
-
-def _rosbags():
-    try:
-        import rosbags  # noqa: F401
-    except ImportError:
-        raise MissingDependencyError("bags need rosbags: pip install 'gatepose[ros]'") from None
-
-
-def build_typestore(distro: str = "humble", msg_dirs: Iterable[str | Path] = (),
-                    connections: Iterable[Any] = ()):
-    """A rosbags ``Typestore`` with the distro's standard types and gatepose's own.
-
-    Precedence (later wins): the distro's types < bundled ``.msg`` packages < the
-    ``.msg`` folders in ``msg_dirs`` (e.g. the real ``drone_racing_msgs``) < definitions
-    embedded in a bag's ``connections`` (rosbags ``Connection`` objects).
-    """
-    _rosbags()
-    from rosbags.interfaces import MessageDefinitionFormat
-    from rosbags.typesys import Stores, get_typestore, get_types_from_idl, get_types_from_msg
-
-    if distro not in DISTROS:
-        raise InputError(f"unknown ROS 2 distro '{distro}'; choose from {sorted(DISTROS)}")
-    if not hasattr(Stores, DISTROS[distro]):
-        raise InputError(f"this rosbags version has no '{distro}' type store; upgrade rosbags")
-    base = get_typestore(getattr(Stores, DISTROS[distro]))
-    types = dict(base.fielddefs)
-    types.update(bundled_types())
-    for d in msg_dirs:
-        types.update(types_from_msg_dir(d))
-    sep = "=" * 80 + "\n"
-    for conn in connections:
-        fmt, text = conn.msgdef.format, conn.msgdef.data
-        try:
-            if fmt == MessageDefinitionFormat.MSG and text:
-                types.update(get_types_from_msg(text, conn.msgtype))
-            elif fmt == MessageDefinitionFormat.IDL and text:
-                parts = text.split(sep)[1:] if text.startswith(f"{sep}IDL: ") else [text]
-                for part in parts:
-                    types.update(get_types_from_idl(part.split("\n", 1)[1] if part.startswith("IDL: ")
-                                                    else part))
-        except Exception as e:
-            raise InputError(f"topic {conn.topic}: cannot parse the bag's definition of "
-                             f"{conn.msgtype} ({e})") from None
-    store = get_typestore(Stores.EMPTY)
-    store.register(types)
-    return store
 
 
 # --------------------------------------------------------------------------- factories
@@ -438,62 +343,64 @@ def detections_from_msg(msg: Any) -> tuple[list[Detection], list[GatePose]]:
 
 
 def gate_pose_list_msg(f: MessageFactory, ns: int, frame_id: str, detections: Sequence[Detection],
-                       poses: Sequence[GatePose], image_size: tuple[int, int],
-                       typename: str = TYPES["gate_poses"]) -> Any:
+                       poses: Sequence[GatePose], image_size: tuple[int, int]) -> Any:
     """``gatepose_msgs/GatePoseList``: the onboard stack's gate-pose list for one image.
 
     ``image_size`` is (width, height). Rotation is the axis-angle of ``R_c_g``, translation
     ``t_c_g`` (float32, camera frame); rejected poses carry zeros and ``pose_valid`` false.
     """
-    pkg = typename.split("/")[0]
-    full = pkg == "gatepose_msgs"
     gates = []
     for det, gp in zip(detections, poses):
         c = np.rint(det.corners_px).astype(np.int32)
         x1, y1, x2, y2 = (float(v) for v in det.box_xyxy)
         rot = matrix_to_axis_angle(gp.T_c_g[:3, :3]) if gp.ok else np.zeros(3)
         trans = gp.T_c_g[:3, 3] if gp.ok else np.zeros(3)
-        fields = dict(top_left=c[0], top_right=c[1], bottom_right=c[2], bottom_left=c[3],
-                      rotation=np.asarray(rot, np.float32), translation=np.asarray(trans, np.float32),
-                      center_x=(x1 + x2) / 2, center_y=(y1 + y2) / 2, width=x2 - x1, height=y2 - y1,
-                      label=GATE_CLASS)
-        if full:
-            fields.update(score=float(det.score),
-                          corners=np.asarray(det.corners_px, np.float32).reshape(8),
-                          corner_confidence=np.asarray(det.corner_conf, np.float32),
-                          pose_valid=bool(gp.ok), reprojection_error=float(gp.reprojection_error_px))
-        gates.append(f.new(f"{pkg}/msg/GatePose", **fields))
-    extra = {"header": header_msg(f, ns, frame_id)} if full else {}
-    return f.new(typename, timestamp=int(ns) // 1000, image_width=int(image_size[0]),
-                 image_height=int(image_size[1]), gates=gates, **extra)
+        gates.append(f.new(
+            "gatepose_msgs/msg/GatePose", top_left=c[0], top_right=c[1], bottom_right=c[2], bottom_left=c[3],
+            rotation=np.asarray(rot, np.float32), translation=np.asarray(trans, np.float32),
+            center_x=(x1 + x2) / 2, center_y=(y1 + y2) / 2, width=x2 - x1, height=y2 - y1, label=GATE_CLASS,
+            score=float(det.score), corners=np.asarray(det.corners_px, np.float32).reshape(8),
+            corner_confidence=np.asarray(det.corner_conf, np.float32), pose_valid=bool(gp.ok),
+            reprojection_error=float(gp.reprojection_error_px)))
+    return f.new(TYPES["gate_poses"], header=header_msg(f, ns, frame_id), timestamp=int(ns) // 1000,
+                 image_width=int(image_size[0]), image_height=int(image_size[1]), gates=gates)
 
 
 def gate_pose_list_from_msg(msg: Any) -> list[dict]:
-    """The gates of a ``GatePoseList`` (ours or the drone_racing_msgs-like one) as dicts.
+    """The gates of a ``gatepose_msgs/GatePoseList`` as dicts.
 
-    Keys: ``corners_px`` (4, 2) (sub-pixel when present, else the int32 pairs),
-    ``T_c_g`` (4, 4) from rotation/translation (float32 values), ``box_cxcywh`` (4,),
-    ``label``, and when present ``score``, ``corner_conf`` (4,), ``pose_valid``.
+    Keys: ``corners_px`` (4, 2) sub-pixel, ``corners_px_int`` (4, 2) the int32 pairs,
+    ``T_c_g`` (4, 4) from rotation/translation (float32 values), ``rotation``,
+    ``translation``, ``box_cxcywh`` (4,), ``label``, ``score``, ``corner_conf`` (4,),
+    ``pose_valid``, ``reprojection_error_px``.
     """
     out = []
     for g in msg.gates:
         ints = np.array([g.top_left, g.top_right, g.bottom_right, g.bottom_left], dtype=float)
-        item = {"corners_px_int": ints.astype(int),
-                "rotation": np.asarray(g.rotation, np.float32),
-                "translation": np.asarray(g.translation, np.float32),
-                "T_c_g": se3(axis_angle_to_matrix(np.asarray(g.rotation, float)),
-                             np.asarray(g.translation, float)),
-                "box_cxcywh": np.array([g.center_x, g.center_y, g.width, g.height], float),
-                "label": str(g.label)}
-        if hasattr(g, "corners"):
-            item.update(corners_px=np.asarray(g.corners, float).reshape(4, 2),
-                        corner_conf=np.asarray(g.corner_confidence, float), score=float(g.score),
-                        pose_valid=bool(g.pose_valid),
-                        reprojection_error_px=float(g.reprojection_error))
-        else:
-            item["corners_px"] = ints
-        out.append(item)
+        out.append({"corners_px_int": ints.astype(int),
+                    "rotation": np.asarray(g.rotation, np.float32),
+                    "translation": np.asarray(g.translation, np.float32),
+                    "T_c_g": se3(axis_angle_to_matrix(np.asarray(g.rotation, float)),
+                                 np.asarray(g.translation, float)),
+                    "box_cxcywh": np.array([g.center_x, g.center_y, g.width, g.height], float),
+                    "label": str(g.label), "corners_px": np.asarray(g.corners, float).reshape(4, 2),
+                    "corner_conf": np.asarray(g.corner_confidence, float), "score": float(g.score),
+                    "pose_valid": bool(g.pose_valid), "reprojection_error_px": float(g.reprojection_error)})
     return out
+
+
+def gate_poses_from_msg(msg: Any) -> tuple[int, float, np.ndarray]:
+    """``(timestamp µs, inner size m, T_w_g (G, 4, 4))`` of a ``drone_racing_msgs/GatePoses``."""
+    T = np.stack([T_from_pose(p) for p in msg.poses]) if len(msg.poses) else np.zeros((0, 4, 4))
+    return int(msg.timestamp), float(msg.size), T
+
+
+def drone_state_msg(f: MessageFactory, timestamp_us: int, T_w_b: np.ndarray, velocity_w: np.ndarray,
+                    omega: np.ndarray) -> Any:
+    """``drone_racing_msgs/DroneState``: stamp (µs), pose ``T_w_b`` (4, 4), twist (3,) + (3,)."""
+    v3 = lambda v: f.new("geometry_msgs/msg/Vector3", x=float(v[0]), y=float(v[1]), z=float(v[2]))  # noqa: E731
+    return f.new("drone_racing_msgs/msg/DroneState", timestamp=int(timestamp_us), pose=pose_msg(f, T_w_b),
+                 velocity=f.new("geometry_msgs/msg/Twist", linear=v3(velocity_w), angular=v3(omega)))
 
 
 # --------------------------------------------------------------------------- map
@@ -569,10 +476,14 @@ def state_from_msg(msg: Any) -> tuple[int | None, np.ndarray]:
 
     Accepts ``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``,
     ``TransformStamped``, ``nav_msgs/Odometry`` and any message with a ``pose`` field
-    holding a ``geometry_msgs/Pose`` (e.g. a drone-state message); the stamp comes from
-    ``header.stamp`` when the message has a header.
+    holding a ``geometry_msgs/Pose`` (e.g. ``drone_racing_msgs/DroneState``); the stamp
+    comes from ``header.stamp`` when the message has a header, else from a
+    ``drone_racing_msgs``-style ``timestamp`` (µs).
     """
-    stamp = stamp_ns(msg.header.stamp) if hasattr(msg, "header") else None
+    if hasattr(msg, "header"):
+        stamp = stamp_ns(msg.header.stamp)
+    else:
+        stamp = int(msg.timestamp) * 1000 if hasattr(msg, "timestamp") else None
     node = msg
     for _ in range(3):
         if hasattr(node, "position") and hasattr(node, "orientation"):
