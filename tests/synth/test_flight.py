@@ -6,6 +6,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from gatepose.camera import Camera
@@ -147,7 +148,11 @@ def test_default_errors_give_dropouts_and_noise(tmp_path):
     cfg, fl = _labels_only(tmp_path, replace(FlightErrors(), mocap=replace(MocapConfig(), dropout_rate_hz=6.0)),
                            duration_s=3.0)
     counts = dropout_counts(fl)
-    assert counts.nan > 0 and counts.frozen > 0
+    # NaN dropouts are gaps in csv_raw/mocap (the sync CSVs interpolate across them, as TII's
+    # data_interpolation.py does); frozen ones stay repeated rows
+    assert counts.nan == 0 and counts.frozen > 0
+    raw = pd.read_csv(Path(fl.root) / "csv_raw" / f"mocap_{fl.name}.csv")
+    assert np.diff(raw["timestamp"]).max() > 3 * np.median(np.diff(raw["timestamp"]))
     plan = plan_flight(cfg)
     ok = fl.valid
     err = np.linalg.norm(fl.T_w_b[ok, :3, 3] - plan.trajectory.sample(plan.t_traj_s[ok] + 0.005).T_w_b[:, :3, 3], axis=1)

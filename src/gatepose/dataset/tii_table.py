@@ -15,7 +15,7 @@ from gatepose import geometry as geo
 from gatepose.dataset.tii_layout import frame_filename
 
 __all__ = ["column_order", "build_table", "IMU_COLUMNS", "THRUST_COLUMNS", "RC_COLUMNS", "DRONE_COLUMNS",
-           "gate_int_columns", "gate_marker_columns", "nearest_names",
+           "gate_int_columns", "gate_marker_columns", "nearest_names", "DEFAULT_SIGNALS",
            "markers_from_gate_pose"]
 
 # Column groups in released order (the order inside a group is ours, documented in docs/dataset.md).
@@ -28,7 +28,7 @@ DRONE_COLUMNS = ([f"drone_{a}" for a in "xyz"] + [f"drone_{a}" for a in ("roll",
           + ["drone_residual"] + [f"drone_rot[{k}]" for k in range(9)])
 
 # Constants for signals a simulator cannot derive (plausible values of a hovering quad).
-_DEFAULTS = {"thrust[0]": 0.45, "thrust[1]": 0.45, "thrust[2]": 0.45, "thrust[3]": 0.45,
+DEFAULT_SIGNALS = {"thrust[0]": 0.45, "thrust[1]": 0.45, "thrust[2]": 0.45, "thrust[3]": 0.45,
              "channels_roll": 1500.0, "channels_pitch": 1500.0, "channels_thrust": 1500.0,
              "channels_yaw": 1500.0, "aux1": 2000.0, "aux2": 1000.0, "aux3": 1000.0, "aux4": 1000.0,
              "vbat": 16.2, "drone_residual": 0.0005}
@@ -179,7 +179,7 @@ def build_table(name: str, timestamps_us: np.ndarray, T_w_b: np.ndarray, T_w_g_r
     for k, ax in enumerate("xyz"):
         data[f"gyro_{ax}"] = w_b[:, k]
     for c in THRUST_COLUMNS + RC_COLUMNS + ["vbat"]:
-        data[c] = _DEFAULTS[c]
+        data[c] = DEFAULT_SIGNALS[c]
     rpy = geo.matrix_to_rpy(R)
     for k, ax in enumerate("xyz"):
         data[f"drone_{ax}"] = p[:, k]
@@ -189,7 +189,7 @@ def build_table(name: str, timestamps_us: np.ndarray, T_w_b: np.ndarray, T_w_g_r
         data[f"drone_velocity_linear_{ax}"] = v[:, k]
     for k, ax in enumerate("xyz"):
         data[f"drone_velocity_angular_{ax}"] = w_b[:, k]
-    data["drone_residual"] = np.where(np.isfinite(p[:, 0]), _DEFAULTS["drone_residual"], np.nan)
+    data["drone_residual"] = np.where(np.isfinite(p[:, 0]), DEFAULT_SIGNALS["drone_residual"], np.nan)
     rot = geo.rotation_to_column_major(R)
     for k in range(9):
         data[f"drone_rot[{k}]"] = rot[:, k]

@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-__all__ = ["TOPICS", "FRAMES"]
+__all__ = ["TOPICS", "FRAMES", "TII_TOPICS"]
 
 #: Default topic names.
 TOPICS = {
@@ -27,3 +27,15 @@ TOPICS = {
 }
 #: Frame ids.
 FRAMES = {"world": "world", "body": "base_link", "camera": "camera", "gate": "gate{i}"}
+
+#: Topics and ``drone_racing_msgs`` types of the dataset's ``ros2bag_<flight>/`` as gatepose
+#: writes it. ``/sensors/imu`` and ``/perception/drone_state`` are the names TII's
+#: ``create_std_bag.py`` reads; the other three are ours (the released bags' names for
+#: them are not published; ``csv_raw/ros2bag_dump/`` holds the same streams as CSV).
+TII_TOPICS = {
+    "imu": ("/sensors/imu", "drone_racing_msgs/msg/SensorImu"),
+    "drone_state": ("/perception/drone_state", "drone_racing_msgs/msg/DroneState"),
+    "battery": ("/sensors/battery", "drone_racing_msgs/msg/SensorBattery"),
+    "motors_thrust": ("/actuators/motors_thrust", "drone_racing_msgs/msg/SetpointMotorsThrust"),
+    "channels": ("/actuators/rc_channels", "drone_racing_msgs/msg/RcChannels"),
+}

@@ -33,8 +33,6 @@ and label exist is skipped), written atomically.
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -627,36 +625,10 @@ def _run_tasks(fn, tasks, workers, scheduler, desc, total_frames):
 
 # --------------------------------------------------------------------------- main
 def _write_csvs(plan: FlightPlan, out_root: Path):
-    """Camera CSV (via write_flight) and 500 Hz CSV (build_table); returns the layout."""
-    import pandas as pd
+    """``csv_raw/``, the two sync CSVs built from it and ``ros2bag_<flight>/``; returns the layout."""
+    from gatepose.synth.tii_export import write_tii_files
 
-    from gatepose.containers import Flight
-    from gatepose.dataset.tii import FlightLayout, build_table, write_flight
-
-    cfg = plan.config
-    name = cfg.flight_name
-    layout = FlightLayout.of(out_root, name)
-    n = len(plan.t_s)
-    table = pd.DataFrame(plan.extra)
-    fl = Flight(name, plan.timestamps_us, plan.T_w_b_meas, plan.valid, plan.track.gate_ids, plan.T_w_g_meas,
-                plan.markers_meas, image_paths=[layout.camera_dir / f for f in plan.img_filenames], table=table)
-    write_flight(fl, out_root, write_500hz=False, write_labels=False)
-    if cfg.write_500hz and len(plan.t500_s) >= 2:
-        ts500 = T0_US + np.round(plan.t500_s * 1e6).astype(np.int64)
-        df = build_table(name, ts500, plan.T_w_b_500, plan.T_w_g_500, plan.markers_500, plan.track.gate_ids,
-                         extra=plan.extra500, with_image=False)
-        layout.dir.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{layout.csv_500hz.name}.", suffix=".tmp", dir=layout.dir)
-        os.close(fd)
-        try:
-            df.to_csv(tmp, index=False)
-            os.replace(tmp, layout.csv_500hz)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-    del n
-    return layout
+    return write_tii_files(plan, Path(out_root), write_500hz=plan.config.write_500hz)
 
 
 def simulate_flight(out_root: str | Path, config: FlightSimConfig = FlightSimConfig()) -> FlightSimResult:
