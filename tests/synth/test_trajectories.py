@@ -119,3 +119,39 @@ def test_wobble_seed_varies_the_path_and_none_keeps_it():
     assert np.array_equal(a, b) and np.array_equal(c, d)
     diff = np.linalg.norm(a - c, axis=1)
     assert 0.002 < diff.max() < 0.1  # cm-level, a different tracking error
+
+
+# --------------------------------------------------- as TII's generators fly them
+def test_start_point_and_direction_are_the_generators(traj):
+    s = traj.sample(np.array([traj.config.hover_s, traj.config.hover_s + 0.5]))
+    if traj.config.kind == "ellipse":  # ellipse.py: phi from -pi/2 (0, -1.5), phi increasing
+        np.testing.assert_allclose(s.position[0], [0.0, -1.5, 0.7], atol=5e-3)
+        assert s.velocity[1, 0] > 0 and s.position[1, 1] < -1.4
+    else:  # lemniscate.py: from the centre crossing to the +x tip over y > 0
+        np.testing.assert_allclose(s.position[0], [0.0, 0.0, 0.7], atol=5e-3)
+        assert s.position[1, 0] > 0 and s.position[1, 1] > 0
+
+
+def test_reference_speeds_sit_where_the_generators_put_them():
+    lem = make_trajectory("lemniscate")
+    half = lem.lap_length_m / 4
+    # lemniscate.py: 0, 4, 8, 6, 10 at the half-lobe ends of lap 1, reversed on lap 2
+    np.testing.assert_allclose(lem.reference_speed(half * np.arange(9)), [0, 4, 8, 6, 10, 6, 8, 4, 0], atol=1e-4)
+    ell = make_trajectory("ellipse")
+    lap = ell.lap_length_m
+    # ellipse.py: the angular rate ramps 0 -> top / 9 m over lap 1 and back over lap 2; at the
+    # start point (the long side, |dp/du| = 9 m) the lap-1 end is the top speed
+    assert ell.reference_speed(np.array([0.0, lap, 2 * lap])) == pytest.approx([0.0, 21.8, 0.0], abs=1e-3)
+    s = np.linspace(0.05, lap - 0.05, 50)
+    np.testing.assert_allclose(ell.reference_speed(lap + s), ell.reference_speed(lap - s), rtol=1e-3)  # lap 2 mirrors lap 1
+    assert ell.reference_speed(np.array([lap / 4]))[0] < 0.25 * ell.reference_speed(np.array([lap / 2]))[0]  # tip vs side
+
+
+@pytest.mark.parametrize("kind,cap", [("ellipse", 40.0), ("lemniscate", 40.0), ("ellipse", 20.0)])
+def test_acceleration_cap_holds(kind, cap):
+    tr = make_trajectory(kind, wobble_m=0.0, max_lateral_accel=cap)
+    t = np.arange(0.0, tr.duration_s, 0.0007)
+    s = tr.sample(t)
+    assert np.linalg.norm(s.acceleration, axis=1).max() <= cap * 1.005
+    # never faster than the generator, but for the 0.1 s smoothing where it brakes hard (< 1 m/s)
+    assert np.all(s.speed <= tr.reference_speed(s.s) + 1.0)

@@ -1,21 +1,28 @@
-"""The dataset's two autonomous trajectories, their speed profiles and a quadrotor attitude.
+"""The dataset's two autonomous trajectories, flown as TII's generators fly them, and a quadrotor attitude.
 
-Paths (``../shared/spec/tii-dataset.md``, the dataset's own generator parameters), both
-in the world (MoCap) frame ``w``, centred at (0, 0, 0.7) m, flown counter-clockwise seen
-from above at the gates on the +y side:
+Paths (``../shared/spec/tii-dataset.md``; TII's ``trajectory_generation/ellipse.py`` and
+``lemniscate.py``), in the world (MoCap) frame ``w``, centred at (0, 0, 0.7) m:
 
-- **ellipse**: x = 9 cos u, y = 1.5 sin u (semi-axes 9 x 1.5 m), two laps, speed ramped
-  with a constant jerk from 0 to the top speed (21.8 m/s autonomous) and back;
+- **ellipse**: x = 9 cos u, y = 1.5 sin u, starting at u = -pi/2, i.e. (0, -1.5), with u
+  increasing (counter-clockwise seen from above). Two laps; the speed profile is TII's:
+  the angular rate du/dt ramps with a constant jerk from 0 to its top over the first
+  lap and back to 0 over the second, so the path speed is du/dt |dp/du| (fast on the
+  long sides, slow at the tips). The top rate is ``top_speed`` / 9 m (21.8 m/s on the
+  long side: thesis Table 3.1; TII's generator asks for 22.8);
 - **lemniscate** (Bernoulli): x = a cos u / (1 + sin^2 u), y = a b sin u cos u / (1 + sin^2 u),
-  a = 6 m, b = 0.708, two laps, speed knots 0, 4, 8, 6, 10 m/s at successive half-lobes
-  (constant-jerk transitions between them), back to 0 over the last half-lobe.
+  a = 6 m, b = 0.708, starting at the centre crossing (u = pi/2) with u decreasing (first
+  to the +x tip over y > 0). Speeds at the half-lobe ends (tips and centre crossings),
+  constant-jerk in arc length between them: 0, 4, 8, 6, 10 m/s over the first lap, the
+  same reversed over the second (10, 6, 8, 4, 0).
 
-The speed is a function of arc length: the constant-jerk envelope, capped by a lateral
-acceleration limit (the ellipse's tips have a 0.25 m radius of curvature: no quadrotor
-takes them at 21.8 m/s) and a tangential acceleration limit, then the arc length over
-time is smoothed with a Gaussian (sigma 0.1 s) so that velocity and acceleration are
-continuous. The attitude is a quadrotor's: thrust axis (body z) along acceleration plus
-gravity, body x (forward, FLU) along the path tangent projected onto the thrust plane.
+That reference profile (speed over arc length) is then what a quadrotor can fly: capped
+by an acceleration budget ``max_lateral_accel`` (4 g) on the lateral part v^2 kappa,
+``max_tangential_accel`` on dv/dt, smoothed (the arc length over time, Gaussian sigma
+0.1 s: continuous velocity and acceleration) and slowed again wherever the smoothed total
+|acceleration| would exceed ``max_lateral_accel`` (iterated until it holds: the ellipse's
+0.25 m tip radius would otherwise see 100 m/s^2). The attitude is a quadrotor's: thrust
+axis (body z) along acceleration plus gravity, body x (forward, FLU) along the path
+tangent projected onto the thrust plane.
 
 Everything is sampled at arbitrary times ``t`` (s, 0 = start of the flight, which
 begins and ends with a hover of ``hover_s`` seconds).
@@ -54,12 +61,13 @@ class TrajectoryConfig:
         kind: ``"ellipse"`` or ``"lemniscate"``.
         centre: (3,) path centre in the world frame (m); spec: (0, 0, 0.7).
         laps: number of laps (2 in the dataset's generator).
-        top_speed: ellipse top speed (m/s); thesis Table 3.1: 21.83 autonomous.
-        knots: lemniscate speeds (m/s) at the start of successive half-lobes; the last
-            one is held until the final half-lobe, which ramps to 0.
+        top_speed: ellipse top speed (m/s) on the long sides; thesis Table 3.1: 21.83 autonomous.
+        knots: lemniscate speeds (m/s) at the ends of the first lap's half-lobes (TII's
+            0, 4, 8, 6, 10); the last lap flies them reversed, laps between repeat them.
         speed_scale: multiplies every speed (short, slow test flights).
-        max_lateral_accel: cap on v^2 * curvature (m/s^2); 4 g, a racing quadrotor's.
-        max_tangential_accel: cap on dv/dt (m/s^2).
+        max_lateral_accel: cap (m/s^2) on the flown |acceleration| (lateral v^2 kappa and
+            tangential together, smoothing included, wobble excluded); 4 g, a racing quadrotor's.
+        max_tangential_accel: cap on dv/dt (m/s^2) of the profile before smoothing.
         smooth_s: Gaussian sigma (s) applied to the arc length over time.
         hover_s: hover before and after the motion (s).
         wobble_m: amplitude (m) of a smooth position error added along the whole flight
@@ -169,18 +177,25 @@ def path_points(kind: str, n: int = 2000, centre=(0.0, 0.0, 0.7)) -> np.ndarray:
     return _curve(kind, u, centre)[0]
 
 
+#: Start (curve parameter u) and direction of travel (+1: u increasing) of TII's generators.
+_START = {"ellipse": (-np.pi / 2, 1.0), "lemniscate": (np.pi / 2, -1.0)}
+_ELLIPSE_A = 9.0  # semi-major axis (m): the top angular rate is top_speed / A
+
+
 @lru_cache(maxsize=8)
 def _arc_table(kind: str) -> tuple[np.ndarray, np.ndarray]:
-    """Parameter ``u`` (M,) and arc length ``s`` (M,) for one lap, fine enough for 0.1 mm."""
-    u = np.linspace(0, 2 * np.pi, 400001)
-    _, d1, _ = _curve(kind, u, (0, 0, 0))
+    """Travel parameter ``tau`` (M,) (u = u0 + dir tau, from the start point) and arc
+    length ``s`` (M,) over one lap, fine enough for 0.1 mm."""
+    tau = np.linspace(0, 2 * np.pi, 400001)
+    u0, d = _START[kind]
+    _, d1, _ = _curve(kind, u0 + d * tau, (0, 0, 0))
     speed = np.linalg.norm(d1, axis=1)
-    s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(u))])
-    return u, s
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(tau))])
+    return tau, s
 
 
 def _scurve(v0: float, v1: float, length: float, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
-    """Constant-jerk transition from ``v0`` to ``v1`` over ``length`` metres.
+    """Constant-jerk transition from ``v0`` to ``v1`` over ``length`` (TII's profile).
 
     Jerk +j for the first half of the time, -j for the second (acceleration a triangle),
     so the mean speed is (v0 + v1) / 2 and the duration ``T = 2 length / (v0 + v1)``.
@@ -200,6 +215,82 @@ def _scurve(v0: float, v1: float, length: float, n: int = 400) -> tuple[np.ndarr
     return np.where(first, s_first, s_second), v
 
 
+def _lemniscate_knots(knots: tuple, laps: int) -> list[float]:
+    """Speeds at the 4 * laps + 1 half-lobe ends: the first lap's knots, the last lap's
+    reversed (TII's second lap), laps between repeating the first's."""
+    up = [float(v) for v in knots][:5] + [float(knots[-1])] * max(0, 5 - len(knots))
+    seq = list(up)
+    for _ in range(laps - 2):
+        seq += up[1:]
+    if laps >= 2:
+        seq += up[::-1][1:]
+    else:
+        seq[-1] = 0.0
+    return seq
+
+
+def _envelope(config: TrajectoryConfig, s: np.ndarray, lap: float) -> np.ndarray:
+    """The generator's speed (N,) at arc lengths ``s`` (before any cap)."""
+    kind, laps = config.kind, int(config.laps)
+    tau_tab, s_tab = _arc_table(kind)
+    if kind == "lemniscate":
+        v_knots = _lemniscate_knots(config.knots, laps)
+        segs = [(v_knots[k], v_knots[k + 1], lap / 4) for k in range(4 * laps)]
+        ss, vv, off = [], [], 0.0
+        for v0, v1, length in segs:
+            a, v = _scurve(v0, v1, length)
+            ss.append(off + a)
+            vv.append(v)
+            off += length
+        return np.interp(s, np.concatenate(ss), np.concatenate(vv))
+    # ellipse: the angular rate du/dt ramps over whole laps (tau-space constant jerk)
+    w1 = float(config.top_speed) / _ELLIPSE_A
+    if laps == 1:
+        segs = [(0.0, w1, np.pi), (w1, 0.0, np.pi)]
+    else:
+        segs = [(0.0, w1, 2 * np.pi)] + [(w1, w1, 2 * np.pi)] * (laps - 2) + [(w1, 0.0, 2 * np.pi)]
+    u0, d = _START[kind]
+    ss, vv, off = [], [], 0.0
+    for w0, w_end, dtau in segs:
+        tau, om = _scurve(w0, w_end, dtau, n=4000)
+        tau = off + tau
+        _, d1, _ = _curve(kind, u0 + d * tau, (0, 0, 0))
+        ss.append(np.interp(np.mod(tau, 2 * np.pi), tau_tab, s_tab) + lap * np.floor(tau / (2 * np.pi) + 1e-12))
+        vv.append(om * np.linalg.norm(d1, axis=1))
+        off += dtau
+    s_e, v_e = np.concatenate(ss), np.concatenate(vv)
+    order = np.argsort(s_e, kind="stable")
+    return np.interp(s, s_e[order], v_e[order])
+
+
+def _speed_limits(v_env: np.ndarray, kappa: np.ndarray, a_lat, a_tan: float, ds: float) -> np.ndarray:
+    """``v_env`` capped by ``v^2 kappa <= a_lat`` (scalar or per sample) and ``|dv/dt| <= a_tan``."""
+    v2 = np.minimum(v_env, np.sqrt(a_lat / np.maximum(kappa, 1e-9))) ** 2
+    step = 2 * a_tan * ds * np.arange(len(v2))  # v^2 grows by at most 2 a ds per sample
+    v2 = np.minimum.accumulate(v2 - step) + step
+    v2 = (np.minimum.accumulate((v2[::-1] - step)) + step)[::-1]
+    return np.sqrt(np.maximum(v2, 0.0))
+
+
+def _timing(s: np.ndarray, v: np.ndarray, hover: float, smooth_s: float, dt: float):
+    """Arc length on a fine time grid, Gaussian-smoothed: ``(t, s(t), v(t), a(t), motion_s)``."""
+    ds = np.diff(s)
+    vm = np.maximum(0.5 * (v[1:] + v[:-1]), 1e-3)  # midpoint speeds: finite at the v = 0 ends
+    t_of_s = np.concatenate([[0.0], np.cumsum(ds / vm)])
+    motion = float(t_of_s[-1])
+    pad = 5 * smooth_s
+    tg = np.arange(-pad, motion + 2 * hover + pad + dt, dt)
+    sg = np.interp(tg - hover, t_of_s, s, left=0.0, right=float(s[-1]))
+    sig = smooth_s / dt
+    kx = np.arange(-int(4 * sig), int(4 * sig) + 1)
+    kern = np.exp(-0.5 * (kx / sig) ** 2)
+    kern /= kern.sum()
+    padded = np.concatenate([np.full(len(kx) // 2, sg[0]), sg, np.full(len(kx) // 2, sg[-1])])
+    sm = np.convolve(padded, kern, mode="valid")
+    vg = np.gradient(sm, dt)
+    return tg, sm, vg, np.gradient(vg, dt), motion
+
+
 class Trajectory:
     """A flown trajectory: call :meth:`sample` at any times (s).
 
@@ -209,68 +300,36 @@ class Trajectory:
     def __init__(self, config: TrajectoryConfig, dt: float = 1e-3):
         self.config = config
         kind = config.kind
-        u_tab, s_tab = _arc_table(kind)
+        tau_tab, s_tab = _arc_table(kind)
         lap = float(s_tab[-1])
         self.lap_length_m = lap
         L = lap * int(config.laps)
         self.length_m = L
-        scale = float(config.speed_scale)
-        # 1) envelope over arc length
         s = np.linspace(0.0, L, int(round(L / 0.002)) + 1)  # every sample inside [0, L]
         ds = float(s[1] - s[0])
-        if kind == "ellipse":
-            knots_s = np.array([0.0, L / 2, L])
-            knots_v = np.array([0.0, config.top_speed, 0.0])
-        else:
-            half = lap / 4  # half-lobe
-            n_half = 4 * int(config.laps)
-            kv = list(config.knots)
-            v_list = [kv[min(i, len(kv) - 1)] for i in range(n_half)] + [0.0]
-            knots_s = np.arange(n_half + 1) * half
-            knots_v = np.array(v_list, dtype=float)
-        env = np.zeros_like(s)
-        for k in range(len(knots_s) - 1):
-            ss, vv = _scurve(knots_v[k], knots_v[k + 1], knots_s[k + 1] - knots_s[k])
-            m = (s >= knots_s[k]) & (s <= knots_s[k + 1])
-            env[m] = np.interp(s[m] - knots_s[k], ss, vv)
-        env *= scale
-        # 2) lateral acceleration cap from the curvature
-        u = np.interp(np.mod(s, lap), s_tab, u_tab)
-        _, d1, d2 = _curve(kind, u, (0, 0, 0))
-        cross = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-        kappa = cross / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-12)
-        v = np.minimum(env, np.sqrt(config.max_lateral_accel / np.maximum(kappa, 1e-9)))
-        # 3) tangential acceleration limit: forward and backward passes (v^2 <= v0^2 + 2 a ds)
-        a2 = 2 * config.max_tangential_accel * ds
-        v2 = v**2
-        for i in range(1, len(v2)):
-            if v2[i] > v2[i - 1] + a2:
-                v2[i] = v2[i - 1] + a2
-        for i in range(len(v2) - 2, -1, -1):
-            if v2[i] > v2[i + 1] + a2:
-                v2[i] = v2[i + 1] + a2
-        v = np.sqrt(v2)
-        # 4) time of each arc-length sample (midpoint speeds: finite at the v = 0 ends)
-        vm = np.maximum(0.5 * (v[1:] + v[:-1]), 1e-3)
-        t_of_s = np.concatenate([[0.0], np.cumsum(ds / vm)])
-        self.motion_s = float(t_of_s[-1])
-        hover = float(config.hover_s)
-        self.duration_s = self.motion_s + 2 * hover
-        # 5) arc length on a fine time grid, Gaussian-smoothed (continuous v and a)
-        pad = 5 * config.smooth_s
-        tg = np.arange(-pad, self.duration_s + pad + dt, dt)
-        sg = np.interp(tg - hover, t_of_s, s, left=0.0, right=L)
-        sig = config.smooth_s / dt
-        kx = np.arange(-int(4 * sig), int(4 * sig) + 1)
-        kern = np.exp(-0.5 * (kx / sig) ** 2)
-        kern /= kern.sum()
-        padded = np.concatenate([np.full(len(kx) // 2, sg[0]), sg, np.full(len(kx) // 2, sg[-1])])
-        sm = np.convolve(padded, kern, mode="valid")
-        self._t = tg
-        self._s = sm
-        self._v = np.gradient(sm, dt)
-        self._a = np.gradient(self._v, dt)
-        self._u_tab, self._s_tab = u_tab, s_tab
+        env = _envelope(config, s, lap) * float(config.speed_scale)
+        _, d1, d2 = _curve(kind, self._u(np.mod(s, lap), tau_tab, s_tab), (0, 0, 0))
+        kappa = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-12)
+        budget, hover = float(config.max_lateral_accel), float(config.hover_s)
+        slow = np.ones_like(s)
+        # lateral and tangential shares of the budget (0.6^2 + 0.8^2 = 1): their sum fits it
+        a_lat, a_tan = 0.6 * budget, min(float(config.max_tangential_accel), 0.8 * budget)
+        for _ in range(30):  # smoothing can overshoot the caps: slow down where it does, again
+            v = _speed_limits(env * slow, kappa, a_lat * slow**2, a_tan, ds)
+            tg, sm, vg, ag, motion = _timing(s, v, hover, config.smooth_s, dt)
+            a_tot = np.hypot(ag, vg**2 * np.interp(sm, s, kappa))
+            over = np.flatnonzero(a_tot > budget)
+            if len(over) == 0:
+                break
+            for i in over[:: max(1, len(over) // 200)]:
+                w = abs(vg[i]) * 2 * config.smooth_s + 0.05  # what the smoothing reaches
+                m = np.abs(s - sm[i]) <= w
+                slow[m] = np.minimum(slow[m], 0.97 * np.sqrt(budget / a_tot[i]))
+        self.motion_s = motion
+        self.duration_s = motion + 2 * hover
+        self._ref_s, self._ref_v = s, env
+        self._t, self._s, self._v, self._a = tg, sm, vg, ag
+        self._tau_tab, self._s_tab = tau_tab, s_tab
         self._wf, self._wp = self._WOBBLE_F, self._WOBBLE_P
         if config.wobble_seed is not None:
             rng = np.random.default_rng([int(config.wobble_seed), 11])
@@ -278,12 +337,22 @@ class Trajectory:
             self._wp = rng.uniform(0.0, 2 * np.pi, self._WOBBLE_P.shape)
         self.top_speed_m_s = float(self._v.max())
 
+    def reference_speed(self, s: np.ndarray) -> np.ndarray:
+        """The generator's speed (m/s) at arc lengths ``s`` (m, from the start point), before
+        the acceleration caps and the smoothing (``speed_scale`` applied)."""
+        return np.interp(np.asarray(s, dtype=float), self._ref_s, self._ref_v)
+
+    def _u(self, s_lap: np.ndarray, tau_tab: np.ndarray, s_tab: np.ndarray) -> np.ndarray:
+        """Curve parameter u at arc lengths (from the start point) within one lap."""
+        u0, d = _START[self.config.kind]
+        return u0 + d * np.interp(s_lap, s_tab, tau_tab)
+
     def _geometry(self, s: np.ndarray):
         lap = self.lap_length_m
-        u = np.interp(np.mod(s, lap), self._s_tab, self._u_tab)
+        u = self._u(np.mod(s, lap), self._tau_tab, self._s_tab)
         p, d1, d2 = _curve(self.config.kind, u, self.config.centre)
         n1 = np.linalg.norm(d1, axis=1, keepdims=True)
-        T = d1 / n1
+        T = _START[self.config.kind][1] * d1 / n1  # along the direction of travel
         # curvature vector d^2p/ds^2 = (d2 - (d2.T) T) / |d1|^2
         k_vec = (d2 - np.sum(d2 * T, axis=1, keepdims=True) * T) / n1**2
         return p, T, k_vec
