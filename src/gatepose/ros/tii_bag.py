@@ -53,7 +53,7 @@ def write_tii_bag(raw: RawStreams, out: str | Path, *, distro: str = "humble", o
     Raises MissingDependencyError without rosbags, InputError when ``out`` exists and not
     ``overwrite``. Atomic: written under a temporary name, renamed when complete.
     """
-    from gatepose.ros.bags import _atomic_bag, _Out
+    from gatepose.ros.bag_write import BagOut as _Out, atomic_bag as _atomic_bag
 
     store = M.build_typestore(distro)
     f = M.RosbagsFactory(store)
