@@ -132,9 +132,9 @@ def test_tii_flight_into_review_folder(tmp_path, scene):
     assert np.linalg.norm(lab.corners_px - gt, axis=1).max() < TOL_PX["close-rolled"]
     coco = json.loads((tmp_path / "rev" / "annotations.coco.json").read_text())
     assert coco["images"][0]["file_name"] == f"camera_{NAME}/image_00000.png"
-    assert not (d / f"labels_{NAME}").exists()
+    assert not (d / f"label_{NAME}").exists()
     # SRC's own label folder, or a folder inside SRC, is refused
-    for bad in (d / f"labels_{NAME}", d / "review"):
+    for bad in (d / f"label_{NAME}", d / "review"):
         with pytest.raises(ConfigError):
             label_with_model(d, bad, detector=FakeDetector(gt), pipeline=_pipe("none"))
     res = label_with_model(d, d / "review", detector=FakeDetector(gt),
