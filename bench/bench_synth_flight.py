@@ -77,10 +77,10 @@ def grid(path: Path, seconds: float) -> None:
                                       start_s=4.2, name=f"flight-grid-{lighting}-{blur}-ellipse", progress=False)
                 res = simulate_flight(tmp, cfg)
                 cams = sorted((res.flight_dir / f"camera_{cfg.flight_name}").glob("*.jpg"))
-                best = max(cams, key=lambda p: len(read_labels(res.flight_dir / f"labels_{cfg.flight_name}"
+                best = max(cams, key=lambda p: len(read_labels(res.flight_dir / f"label_{cfg.flight_name}"
                                                                / (p.stem + ".txt"))))
                 img = cv2.imread(str(best))
-                labs = read_labels(res.flight_dir / f"labels_{cfg.flight_name}" / (best.stem + ".txt"))
+                labs = read_labels(res.flight_dir / f"label_{cfg.flight_name}" / (best.stem + ".txt"))
                 tile = draw_labels(img, labs)
                 cv2.putText(tile, f"lighting {lighting}, blur {blur}", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7,
                             (255, 255, 255), 2, cv2.LINE_AA)

@@ -52,7 +52,7 @@ def test_label_project_with_calibration_matches_the_images(flight, tmp_path):
     assert main(["calibrate", str(flight), "--labels", "--out", str(calib)]) == 0
     for name, extra in (("plain", []), ("calibrated", ["--calibration", str(calib)])):
         assert main(["label", "project", str(flight), "--out", str(tmp_path / name), "--no-coco", *extra]) == 0
-    truth = flight / f"labels_{flight.name}"
+    truth = flight / f"label_{flight.name}"
     assert np.median(_gaps(truth, tmp_path / "calibrated")) < 1.5 < np.median(_gaps(truth, tmp_path / "plain"))
 
 

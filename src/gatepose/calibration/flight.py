@@ -111,7 +111,7 @@ def calibrate_flight(flight_dir: str | Path, config: CalibrationConfig | None = 
     if model is None:
         labels = flight.labels
         if labels is None or not any(labels):
-            raise InputError(f"{flight_dir}: no labels to calibrate from (labels_{flight.name}/ is empty)")
+            raise InputError(f"{flight_dir}: no labels to calibrate from (label_{flight.name}/ is empty)")
         source = "labels"
     else:
         from gatepose.runtime.config import PipelineConfig

@@ -115,7 +115,7 @@ def find_test_flights(benchmark_dir: str | Path, patterns: Sequence[str] = ("fli
     if not root.is_dir():
         raise InputError(f"{root}: benchmark folder not found")
     found = sorted(p for p in root.rglob("flight-*") if p.is_dir() and any(p.name.startswith(s) for s in patterns)
-                   and not p.name.startswith(("camera_", "labels_")))
+                   and not p.name.startswith(("camera_", "label_", "labels_")))
     # Keep only real flight folders (with a CSV of their own name).
     return [p for p in found if any(p.glob(f"{p.name}*.csv"))]
 
