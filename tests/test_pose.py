@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -176,7 +178,7 @@ def test_good_corners_accepted_with_visibility():
 def test_solution_behind_camera_rejected(monkeypatch):
     # Force IPPE to return only a mirrored solution behind the camera (z < 0).
     def fake(xy_n, side):
-        return [(np.zeros(3), np.array([0.0, 0.0, -4.0]))]
+        return [(np.zeros(3), np.array([0.0, 0.0, -4.0]), 1.0)]
 
     monkeypatch.setattr(pose_mod, "_solve_ippe", fake)
     monkeypatch.setattr(pose_mod, "_refine_lm", lambda c, cam, s, r, t, it: (r, t))
@@ -214,3 +216,69 @@ def test_random_corners_never_raise():
         else:
             assert est.reason
     assert n_ok > 0
+
+
+# ------------------------------------------------------------------ batched PnP
+
+REFERENCE = Path(__file__).resolve().parent / "data" / "pnp-reference-flight06a.npz"
+
+
+def test_batched_poses_match_the_reference_flight():
+    """All gates of a frame in one pass give the poses that the one-gate-at-a-time PnP before
+    it gave (tests/data/pnp-reference-flight06a.npz, written by that code: detector and
+    crop-model corners of 120 frames of flight-06a, plus 200 random quadruples), to 1e-6,
+    with the same rejections."""
+    from gatepose.pose import estimate_gate_poses
+
+    ref = np.load(REFERENCE)
+    got = estimate_gate_poses(ref["corners_px"], CAM, GATE, ref["visibility"])
+    reasons = np.array([p.reason for p in got])
+    assert (reasons == ref["reason"]).all()
+    ok = reasons == ""
+    assert ok.sum() > 250
+    T = np.array([p.T_c_g for p in got])
+    assert np.abs(T[ok] - ref["T_c_g"][ok]).max() < 1e-6
+    err = np.array([p.reprojection_error_px for p in got])
+    assert np.allclose(err[ok], ref["error_px"][ok], atol=1e-6)
+
+
+def test_batched_equals_one_gate_at_a_time():
+    from gatepose.pose import estimate_gate_poses
+
+    ref = np.load(REFERENCE)
+    C, V = ref["corners_px"][::7], ref["visibility"][::7]
+    batch = estimate_gate_poses(C, CAM, GATE, V)
+    for c, v, b in zip(C, V, batch):
+        one = estimate_gate_pose(c, CAM, GATE, visibility=v)
+        assert one.reason == b.reason
+        if one.ok:
+            assert np.abs(one.T_c_g - b.T_c_g).max() < 1e-12
+
+
+def test_grouped_undistortion_is_bit_identical_to_one_group_alone():
+    ref = np.load(REFERENCE)["corners_px"][:40]
+    together = CAM.undistort_points(ref.reshape(-1, 2), group=4).reshape(-1, 4, 2)
+    alone = np.array([CAM.undistort_points(c) for c in ref])
+    assert np.array_equal(np.isnan(together), np.isnan(alone))
+    assert np.array_equal(np.nan_to_num(together), np.nan_to_num(alone))
+
+
+def test_noise_free_input_skips_refinement(monkeypatch):
+    # IPPE on exactly undistorted, noise-free corners is exact: only its other (mirrored,
+    # inexact) solution is refined
+    calls = []
+    real = pose_mod._refine_lm
+    monkeypatch.setattr(pose_mod, "_refine_lm", lambda *a: calls.append(1) or real(*a))
+    T_true = random_visible_poses(1, seed=4)[0]
+    est = estimate_gate_pose(project_corners(T_true), CAM, GATE, config=PnPConfig(refine_above_px=1e-6))
+    assert est.ok and np.allclose(est.T_c_g, T_true, atol=1e-7) and len(calls) == 1
+    estimate_gate_pose(project_corners(T_true) + 0.3, CAM, GATE, config=PnPConfig(refine_above_px=1e-6))
+    assert len(calls) == 3  # noisy corners: both solutions are refined
+
+
+def test_batch_of_nothing_and_of_rejections():
+    from gatepose.pose import estimate_gate_poses
+
+    assert estimate_gate_poses(np.zeros((0, 4, 2)), CAM, GATE) == []
+    got = estimate_gate_poses(np.stack([_nan(), GOOD, _repeated()]), CAM, GATE)
+    assert [p.reason for p in got] == ["non-finite corners", "", "repeated corners"]

@@ -191,12 +191,14 @@ class Camera:
             ok = ok & self.in_image(np.nan_to_num(pix, nan=-1.0))
         return pix, ok
 
-    def undistort_points(self, pixels: np.ndarray, iterations: int = 20) -> np.ndarray:
+    def undistort_points(self, pixels: np.ndarray, iterations: int = 20, group: int = 0) -> np.ndarray:
         """Normalised undistorted coordinates (N, 2) (x/z, y/z) of distorted pixels (N, 2).
 
         Starts from the distorted coordinates and runs Newton steps on the full model
         (exact to ~1e-12 inside the monotonic radius; OpenCV's fixed-point
-        ``undistortPoints`` is only approximate on this wide lens).
+        ``undistortPoints`` is only approximate on this wide lens). ``group`` > 0: the
+        points are groups of that many (a gate's 4 corners) that stop iterating each on
+        its own, so every group comes out bit for bit as if undistorted alone.
         """
         p = np.asarray(pixels, dtype=float).reshape(-1, 2)
         K = self.K
@@ -205,6 +207,8 @@ class Camera:
         target = np.stack([xd, yd], axis=1)
         k1, k2, p1, p2, k3 = self.dist
         xy = target.copy()
+        g = int(group) if group and len(p) % int(group) == 0 else len(p) or 1
+        active = np.ones(len(p) // g, dtype=bool)
         for _ in range(iterations):
             x, y = xy[:, 0], xy[:, 1]
             r2 = x * x + y * y
@@ -220,9 +224,19 @@ class Camera:
             det = np.where(np.abs(det) < 1e-12, 1e-12, det)
             dx = (j11 * fx - j01 * fy) / det
             dy = (-j10 * fx + j00 * fy) / det
-            xy = xy - np.stack([dx, dy], axis=1)
-            # 1e-12 in normalised coordinates is ~3e-10 px: converged
-            if len(xy) == 0 or not np.nanmax(np.abs(dx) + np.abs(dy)) >= 1e-12:
+            step = np.abs(dx) + np.abs(dy)
+            if g == len(p) or len(p) == 0:
+                xy = xy - np.stack([dx, dy], axis=1)
+                # 1e-12 in normalised coordinates is ~3e-10 px: converged
+                if len(xy) == 0 or not np.nanmax(step) >= 1e-12:
+                    break
+                continue
+            live = np.repeat(active, g)
+            xy[live] -= np.stack([dx, dy], axis=1)[live]
+            with np.errstate(invalid="ignore"):
+                big = np.where(np.isnan(step), -np.inf, step).reshape(-1, g).max(axis=1) >= 1e-12
+            active &= big
+            if not active.any():
                 break
         return xy
 

@@ -1,17 +1,24 @@
 """Gate pose from its 4 inner corners by PnP (thesis 4.6), exact on the wide TII lens.
 
-Pipeline of :func:`estimate_gate_pose`:
+Pipeline of :func:`estimate_gate_poses` (all gates of a frame in one pass; the single-gate
+:func:`estimate_gate_pose` is the same with one gate):
 
 1. Validate the input (4 finite corners, all visible, no repeated or collinear corners,
-   inside the radius the calibration models). Anything else returns
-   ``GatePose.rejected(reason)``; the per-frame loop never sees an exception.
+   inside the radius the calibration models), as array operations over all gates.
+   Anything else returns ``GatePose.rejected(reason)``; the per-frame loop never sees an
+   exception.
 2. Undistort the pixels exactly (``Camera.undistort_points``: Newton on the full
-   plumb-bob model; OpenCV's fixed-point ``undistortPoints`` is only approximate on this
-   lens) and solve ``cv2.SOLVEPNP_IPPE_SQUARE`` in normalised coordinates (identity K,
-   no distortion). IPPE returns up to two solutions; both are refined.
-3. Refine with ``cv2.solvePnPRefineLM`` on the *full distorted model* in pixels (K and
-   the 5 distortion coefficients), which minimises the true pixel reprojection error.
-   On noise-free input the result is exact (the true pose has zero residual).
+   plumb-bob model, one call for every corner of the frame; OpenCV's fixed-point
+   ``undistortPoints`` is only approximate on this lens) and solve
+   ``cv2.SOLVEPNP_IPPE_SQUARE`` in normalised coordinates (identity K, no distortion).
+   IPPE returns up to two solutions (the planar ambiguity); both are kept.
+3. Refine every candidate at once with a vectorised Levenberg-Marquardt on the *full
+   distorted model* in pixels (K and the 5 distortion coefficients, analytic Jacobian),
+   which minimises the true pixel reprojection error, the cost
+   ``cv2.solvePnPRefineLM`` minimises (same minimum to ~1e-9; tests/test_pose.py checks it
+   against OpenCV). A candidate whose IPPE pose already re-projects within
+   ``PnPConfig.refine_above_px`` is not refined (noise-free input: exact already).
+   The candidate with the smaller pixel error wins.
 
 Frames (``docs/frames.md``): ``T_c_g`` maps gate-frame points (x = gate normal, y left,
 z up, origin at the opening's centre) to the camera frame (OpenCV RDF). IPPE_SQUARE
@@ -32,7 +39,8 @@ from gatepose.containers import GatePose
 from gatepose.gate import GateModel
 from gatepose.geometry import axis_angle_to_matrix, se3
 
-__all__ = ["estimate_gate_pose", "PnPConfig", "R_G_Q", "square_object_points", "reprojection_error_px"]
+__all__ = ["estimate_gate_pose", "estimate_gate_poses", "PnPConfig", "R_G_Q", "square_object_points",
+           "reprojection_error_px"]
 
 #: Rotation taking IPPE_SQUARE's square frame q to the gate frame g (columns: q axes in g).
 R_G_Q = np.array([[0.0, 0.0, -1.0],
@@ -54,13 +62,16 @@ class PnPConfig:
         max_undistort_residual_px: the undistorted corner must re-project onto the input
             pixel to within this; otherwise the pixel lies outside the radius the
             calibration models.
-        lm_iterations: cap of ``solvePnPRefineLM``'s iterations.
+        lm_iterations: cap of the pixel-space refinement's iterations.
+        refine_above_px: an IPPE pose whose RMS pixel error is at most this is kept as it
+            is (refinement could not move it by more than rounding).
     """
 
     min_corner_distance_px: float = 1.0
     min_angle_deg: float = 3.0
     max_undistort_residual_px: float = 1e-3
     lm_iterations: int = 50
+    refine_above_px: float = 1e-9
 
 
 def square_object_points(side: float) -> np.ndarray:
@@ -79,38 +90,72 @@ def reprojection_error_px(T_c_g: np.ndarray, corners_px: np.ndarray, camera: Cam
     return float(np.sqrt(np.mean(np.sum((pix - corners_px) ** 2, axis=1))))
 
 
-def _check_geometry(corners_px: np.ndarray, xy_n: np.ndarray, cfg: PnPConfig) -> str:
-    d = np.linalg.norm(corners_px[:, None] - corners_px[None], axis=-1)
-    if np.min(d[np.triu_indices(4, 1)]) < cfg.min_corner_distance_px:
-        return "repeated corners"
-    # Interior angles of the quadrilateral in undistorted (perspective) coordinates.
+# ---------------------------------------------------------------- input checks
+
+def _geometry_reasons(c: np.ndarray, xy_n: np.ndarray, cfg: PnPConfig) -> np.ndarray:
+    """Rejection reason per gate ("" = fine) for corners ``c`` (D, 4, 2) px and ``xy_n`` (D, 4, 2)."""
+    out = np.full(len(c), "", dtype=object)
+    if len(c) == 0:
+        return out
+    iu, ju = np.triu_indices(4, 1)
+    d = np.linalg.norm(c[:, iu] - c[:, ju], axis=-1)
+    repeated = d.min(axis=1) < cfg.min_corner_distance_px
+    # interior angles of the quadrilateral in undistorted (perspective) coordinates
+    a = np.roll(xy_n, 1, axis=1) - xy_n  # previous corner - this one
+    b = np.roll(xy_n, -1, axis=1) - xy_n  # next corner - this one
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+    ang = np.arccos(np.clip(cos, -1.0, 1.0))
     lo = np.deg2rad(cfg.min_angle_deg)
-    cross_signs = []
-    for i in range(4):
-        a = xy_n[i - 1] - xy_n[i]
-        b = xy_n[(i + 1) % 4] - xy_n[i]
-        cos = np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b))
-        ang = np.arccos(np.clip(cos, -1.0, 1.0))
-        if ang < lo or ang > np.pi - lo:
-            return "collinear corners"
-        cross_signs.append(np.sign(a[0] * b[1] - a[1] * b[0]))
-    if len(set(cross_signs)) != 1:
-        return "not a convex quadrilateral"
-    return ""
+    collinear = np.any((ang < lo) | (ang > np.pi - lo), axis=1)
+    sign = np.sign(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
+    convex = np.all(sign == sign[:, :1], axis=1)
+    out[~convex] = "not a convex quadrilateral"
+    out[collinear] = "collinear corners"
+    out[repeated] = "repeated corners"
+    return out
 
 
-def _solve_ippe(xy_n: np.ndarray, side: float) -> list[tuple[np.ndarray, np.ndarray]]:
+def _input_reasons(c: np.ndarray, vis: np.ndarray | None, camera: Camera, cfg: PnPConfig
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(reason per gate (D,) "" = fine, undistorted corners (D, 4, 2) NaN where rejected early)."""
+    reasons = np.full(len(c), "", dtype=object)
+    finite = np.all(np.isfinite(c), axis=(1, 2))
+    if vis is not None:
+        reasons[~np.all(np.nan_to_num(vis, nan=0.0) > 0, axis=1)] = "fewer than 4 visible corners"
+    reasons[~finite] = "non-finite corners"
+    xy_n = np.full_like(c, np.nan)
+    live = np.flatnonzero(reasons == "")
+    if len(live) == 0:
+        return reasons, xy_n
+    xy = camera.undistort_points(c[live].reshape(-1, 2), group=4).reshape(-1, 4, 2)
+    xy_n[live] = xy
+    with np.errstate(invalid="ignore"):
+        inside = np.all(np.isfinite(xy), axis=(1, 2)) & (np.sum(xy**2, axis=2).max(axis=1) < camera.r2_max)
+        resid = np.linalg.norm(camera.distort_normalized(xy.reshape(-1, 2)).reshape(-1, 4, 2) - c[live], axis=2)
+        inside &= np.all(resid <= cfg.max_undistort_residual_px, axis=1)
+    geo = _geometry_reasons(c[live], xy, cfg)
+    reasons[live] = np.where(inside, geo, "outside calibrated radius")
+    return reasons, xy_n
+
+
+def _solve_ippe(xy_n: np.ndarray, side: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """IPPE_SQUARE's solutions ``[(rvec (3,), tvec (3,), RMS error in normalised units), ...]``
+    for undistorted corners (4, 2)."""
     import cv2
 
     obj = square_object_points(side)
     try:
-        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, xy_n.reshape(4, 1, 2), np.eye(3), np.zeros(5),
-                                                 flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, xy_n.reshape(4, 1, 2), np.eye(3), np.zeros(5),
+                                                    flags=cv2.SOLVEPNP_IPPE_SQUARE)
     except cv2.error:
         return []
-    return [(np.asarray(rvecs[i], float).reshape(3), np.asarray(tvecs[i], float).reshape(3))
-            for i in range(int(n))]
+    errs = np.asarray(errs, float).reshape(-1) if errs is not None else np.zeros(0)
+    return [(np.asarray(rvecs[i], float).reshape(3), np.asarray(tvecs[i], float).reshape(3),
+             float(errs[i]) if i < len(errs) else float("inf")) for i in range(int(n))]
 
+
+# ---------------------------------------------------------------- refinement
 
 def _refine_lm(corners_px: np.ndarray, camera: Camera, side: float, rvec: np.ndarray, tvec: np.ndarray,
                iterations: int) -> tuple[np.ndarray, np.ndarray]:
@@ -121,6 +166,90 @@ def _refine_lm(corners_px: np.ndarray, camera: Camera, side: float, rvec: np.nda
                                 np.asarray(camera.K, float), np.asarray(camera.dist, float),
                                 rvec.reshape(3, 1).copy(), tvec.reshape(3, 1).copy(), crit)
     return np.asarray(r, float).reshape(3), np.asarray(t, float).reshape(3)
+
+
+def _candidate_errors(gi: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray, c: np.ndarray, camera: Camera,
+                      gate_model: GateModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(T_c_g (M, 4, 4), RMS pixel error (M,) (inf where a corner does not project),
+    in front (M,) bool)`` of candidate poses (rvecs, tvecs (M, 3), q frame) of gates ``gi``."""
+    T_c_q = np.zeros((len(gi), 4, 4))
+    T_c_q[:, :3, :3], T_c_q[:, :3, 3], T_c_q[:, 3, 3] = axis_angle_to_matrix(rvecs), tvecs, 1.0
+    T_c_g = T_c_q @ _T_Q_G
+    P = np.einsum("mij,pj->mpi", T_c_g[:, :3, :3], gate_model.inner_corners()) + T_c_g[:, None, :3, 3]
+    with np.errstate(invalid="ignore"):
+        front = np.all(np.isfinite(T_c_g), axis=(1, 2)) & np.all(P[..., 2] > 1e-6, axis=1)
+    pix, ok = camera.project(P.reshape(-1, 3), require_in_image=False)
+    ok = ok.reshape(-1, 4).all(axis=1)
+    d2 = np.sum((pix.reshape(-1, 4, 2) - c[gi]) ** 2, axis=2)
+    err = np.where(ok, np.sqrt(np.mean(np.where(ok[:, None], d2, 0.0), axis=1)), np.inf)
+    return T_c_g, err, front
+
+
+def _best_pose(c: np.ndarray, xy_n: np.ndarray, camera: Camera, gate_model: GateModel, cfg: PnPConfig
+               ) -> list[GatePose]:
+    """Per gate of corners ``c`` (D, 4, 2), undistorted ``xy_n`` (D, 4, 2): the IPPE solutions,
+    each refined on the pixels unless it re-projects within ``cfg.refine_above_px`` already,
+    and the one with the smaller pixel error (the first on ties, as IPPE orders them)."""
+    side = gate_model.inner_side
+    gi, rv, tv, e0 = [], [], [], []
+    for k in range(len(c)):
+        for rvec, tvec, err_n in _solve_ippe(xy_n[k], side):
+            if np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
+                gi.append(k)
+                rv.append(rvec)
+                tv.append(tvec)
+                e0.append(err_n)
+    if not gi:
+        return [GatePose.rejected("no PnP solution")] * len(c)
+    gi, rv, tv = np.array(gi), np.array(rv), np.array(tv)
+    # IPPE's own error is in normalised units; the focal makes it (about) pixels
+    err0 = np.asarray(e0) * float(max(abs(camera.K[0, 0]), abs(camera.K[1, 1])))
+    for j in np.flatnonzero(~(err0 <= cfg.refine_above_px)):  # NaN/inf: refine too
+        try:
+            rv[j], tv[j] = _refine_lm(c[gi[j]], camera, side, rv[j], tv[j], cfg.lm_iterations)
+        except Exception:  # cv2.error on a numerically broken start: keep the IPPE pose
+            pass
+    T_c_g, err, front = _candidate_errors(gi, rv, tv, c, camera, gate_model)
+    out = []
+    for k in range(len(c)):
+        rows = np.flatnonzero((gi == k) & front)
+        if len(rows) == 0:
+            out.append(GatePose.rejected("behind camera" if np.any(gi == k) else "no PnP solution"))
+            continue
+        j = rows[np.argmin(err[rows])]
+        out.append(GatePose(T_c_g[j], float(err[j]), ok=True, reason="") if np.isfinite(err[j])
+                   else GatePose.rejected("outside calibrated radius"))
+    return out
+
+
+# ---------------------------------------------------------------- pose
+
+def estimate_gate_poses(corners_px: np.ndarray, camera: Camera, gate_model: GateModel,
+                        visibility: np.ndarray | None = None, config: PnPConfig | None = None
+                        ) -> list[GatePose]:
+    """Poses of many gates in the camera frame from their inner corners, in one pass.
+
+    Args:
+        corners_px: (D, 4, 2) distorted pixels, each gate's order tl, tr, br, bl as seen.
+        camera: intrinsics and distortion of the image.
+        gate_model: gives the inner side ``s``.
+        visibility: optional (D, 4); a corner counts as visible when its value is > 0. As
+            in the thesis (Algorithm 1, line 10) all 4 must be visible.
+        config: thresholds (:class:`PnPConfig`).
+
+    Returns:
+        D ``GatePose`` objects, each as :func:`estimate_gate_pose` returns it.
+    """
+    cfg = config or PnPConfig()
+    c = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)
+    vis = None if visibility is None else np.asarray(visibility, dtype=float).reshape(len(c), 4)
+    reasons, xy_n = _input_reasons(c, vis, camera, cfg)
+    live = np.flatnonzero(reasons == "")
+    out = [GatePose.rejected(str(r)) for r in reasons]
+    if len(live):
+        for k, p in zip(live, _best_pose(c[live], xy_n[live], camera, gate_model, cfg)):
+            out[k] = p
+    return out
 
 
 def estimate_gate_pose(corners_px: np.ndarray, camera: Camera, gate_model: GateModel,
@@ -143,51 +272,16 @@ def estimate_gate_pose(corners_px: np.ndarray, camera: Camera, gate_model: GateM
         ``"not a convex quadrilateral"``, ``"outside calibrated radius"``,
         ``"no PnP solution"``, ``"behind camera"``). Never raises on bad values.
     """
-    cfg = config or PnPConfig()
     try:
         c = np.asarray(corners_px, dtype=float)
     except (TypeError, ValueError):
         return GatePose.rejected("bad shape")
     if c.shape != (4, 2):
         return GatePose.rejected("bad shape")
-    if not np.all(np.isfinite(c)):
-        return GatePose.rejected("non-finite corners")
     if visibility is not None:
         v = np.asarray(visibility, dtype=float).reshape(-1)
-        if v.shape != (4,) or not np.all(np.nan_to_num(v, nan=0.0) > 0):
-            return GatePose.rejected("fewer than 4 visible corners")
-    xy_n = camera.undistort_points(c)
-    if not np.all(np.isfinite(xy_n)) or np.sum(xy_n**2, axis=1).max() >= camera.r2_max:
-        return GatePose.rejected("outside calibrated radius")
-    resid = np.linalg.norm(camera.distort_normalized(xy_n) - c, axis=1)
-    if not np.all(resid <= cfg.max_undistort_residual_px):
-        return GatePose.rejected("outside calibrated radius")
-    reason = _check_geometry(c, xy_n, cfg)
-    if reason:
-        return GatePose.rejected(reason)
-
-    side = gate_model.inner_side
-    obj_g = gate_model.inner_corners()
-    best: tuple[float, np.ndarray] | None = None
-    behind = False
-    for rvec, tvec in _solve_ippe(xy_n, side):
-        if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
-            continue
-        try:
-            rvec, tvec = _refine_lm(c, camera, side, rvec, tvec, cfg.lm_iterations)
-        except Exception:  # cv2.error on a numerically broken start: keep the IPPE pose
-            pass
-        T_c_q = se3(axis_angle_to_matrix(rvec), tvec)
-        T_c_g = T_c_q @ _T_Q_G
-        z = (obj_g @ T_c_g[:3, :3].T + T_c_g[:3, 3])[:, 2]
-        if not np.all(np.isfinite(T_c_g)) or np.any(z <= 1e-6):
-            behind = True
-            continue
-        err = reprojection_error_px(T_c_g, c, camera, gate_model)
-        if best is None or err < best[0]:
-            best = (err, T_c_g)
-    if best is None:
-        return GatePose.rejected("behind camera" if behind else "no PnP solution")
-    if not np.isfinite(best[0]):
-        return GatePose.rejected("outside calibrated radius")
-    return GatePose(best[1], best[0], ok=True, reason="")
+        if v.shape != (4,):
+            return GatePose.rejected("fewer than 4 visible corners") if np.all(np.isfinite(c)) \
+                else GatePose.rejected("non-finite corners")
+        visibility = v[None]
+    return estimate_gate_poses(c[None], camera, gate_model, visibility, config)[0]

@@ -15,7 +15,7 @@ from gatepose.camera import Camera
 from gatepose.containers import Detection, GateLabel, GatePose
 from gatepose.errors import ConfigError
 from gatepose.gate import GateModel
-from gatepose.pose import PnPConfig, estimate_gate_pose
+from gatepose.pose import PnPConfig, estimate_gate_poses
 from gatepose.runtime.config import DetectorConfig, PipelineConfig, RefinementConfig
 from gatepose.runtime.refine.modes import REFINE_MODES
 
@@ -116,10 +116,16 @@ class FramePipeline:
         dets = list(detections)
         if self._refine_fn is not None and image_bgr is not None:
             dets = self._refine_fn(image_bgr, dets)
-        poses = [estimate_gate_pose(d.corners_px, self.camera, self.gate_model,
-                                    visibility=(d.corner_conf >= self.kpt_conf).astype(float),
-                                    config=self.pnp_config) for d in dets]
-        return dets, poses
+        return dets, self.poses_of(dets)
+
+    def poses_of(self, detections: Sequence[Detection]) -> list[GatePose]:
+        """PnP of every detection in one pass (:func:`gatepose.pose.estimate_gate_poses`); a
+        corner is visible when its confidence is >= ``kpt_conf``."""
+        if not detections:
+            return []
+        corners = np.stack([np.asarray(d.corners_px, float).reshape(4, 2) for d in detections])
+        vis = np.stack([(np.asarray(d.corner_conf, float).reshape(4) >= self.kpt_conf) for d in detections])
+        return estimate_gate_poses(corners, self.camera, self.gate_model, vis.astype(float), self.pnp_config)
 
     def camera_pose(self, T_w_b: np.ndarray) -> np.ndarray:
         """``T_w_c = T_w_b @ T_b_c`` (4, 4); NaN when ``T_w_b`` is missing or not finite."""
