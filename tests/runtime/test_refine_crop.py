@@ -221,3 +221,23 @@ def test_openvino_backend_agrees_with_onnx_runtime():
     np.testing.assert_allclose(b, a, atol=1e-3)
     c, _, _ = CropRefiner(backend="openvino").predict(img, pts, kinds)  # bf16 on AMX CPUs
     assert np.abs(c - a).max() < 0.5
+
+
+def test_crops_equal_padded_slices():
+    """Every crop == the slice of a zero-padded image, flipped as its corner says."""
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 255, (61, 83, 3), np.uint8)
+    S = 16
+    centres = np.concatenate([rng.uniform(-20, 100, (40, 2)), [[np.nan, 5.0], [0.0, 0.0], [82.0, 60.0]]])
+    kind = rng.integers(0, 4, len(centres))
+    crops, origin = corner_crops(img, centres, kind, S)
+    pad = 12 * S
+    padded = np.pad(img, ((pad, pad), (pad, pad), (0, 0)))
+    for c, o, k in zip(crops, origin, kind):
+        want = padded[o[1] + pad:o[1] + pad + S, o[0] + pad:o[0] + pad + S]
+        if k in (1, 2):  # tr, br: mirrored left-right
+            want = want[:, ::-1]
+        if k in (2, 3):  # br, bl: mirrored top-bottom
+            want = want[::-1]
+        np.testing.assert_array_equal(c, want)
+    assert corner_crops(img, np.zeros((0, 2)), np.zeros(0, int), S)[0].shape == (0, S, S, 3)

@@ -45,3 +45,31 @@ def test_missing_file(tmp_path, capfd):
     with pytest.raises(InputError, match="nope.jpg: image not found"):
         read_image(tmp_path / "nope.jpg")
     assert "WARN" not in capfd.readouterr().err
+
+
+def _encode(img, *params):
+    ok, buf = cv2.imencode(".jpg", img, list(params))
+    assert ok
+    return buf.tobytes()
+
+
+@pytest.mark.parametrize("make", [
+    lambda rng: _encode(rng.integers(0, 255, (37, 53, 3), np.uint8)),  # odd size, 4:2:0
+    lambda rng: _encode(rng.integers(0, 255, (40, 64, 3), np.uint8), cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+                        cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444),
+    lambda rng: _encode(rng.integers(0, 255, (40, 64), np.uint8)),  # greyscale JPEG
+    lambda rng: _encode(rng.integers(0, 255, (40, 64, 3), np.uint8), cv2.IMWRITE_JPEG_PROGRESSIVE, 1),
+    lambda rng: cv2.imencode(".png", rng.integers(0, 255, (20, 30, 3), np.uint8))[1].tobytes(),
+])
+@pytest.mark.parametrize("fast", [True, False])
+def test_decode_gives_opencvs_pixels_with_and_without_simplejpeg(monkeypatch, make, fast):
+    import gatepose.runtime.stream as stream
+
+    if fast:
+        pytest.importorskip("simplejpeg")
+    monkeypatch.setattr(stream, "_SIMPLEJPEG", None if fast else False)
+    data = make(np.random.default_rng(1))
+    want = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    got = decode_jpeg(data)
+    assert got.dtype == np.uint8 and got.flags.c_contiguous
+    np.testing.assert_array_equal(got, want)

@@ -71,12 +71,31 @@ def encoded_image_problem(data: bytes | np.ndarray) -> str | None:
     return None
 
 
+def _simplejpeg():
+    """The ``simplejpeg`` module (the ``fastjpeg`` extra), or None when it is not installed."""
+    global _SIMPLEJPEG
+    if _SIMPLEJPEG is None:
+        try:
+            import simplejpeg
+        except ImportError:
+            simplejpeg = False
+        _SIMPLEJPEG = simplejpeg
+    return _SIMPLEJPEG or None
+
+
+_SIMPLEJPEG = None
+
+
 def decode_jpeg(data: bytes | np.ndarray, reduce: int = 1) -> np.ndarray:
     """Encoded image bytes (JPEG/PNG) -> (H / reduce, W / reduce, 3) uint8 BGR.
 
     ``reduce`` 2/4/8 decodes a JPEG directly at that fraction of its size (see
     :data:`REDUCE_FLAGS`); detections on it map back with ``scale=reduce``. InputError if
     empty, truncated (see :func:`encoded_image_problem`) or not decodable.
+
+    A full-size JPEG goes through libjpeg-turbo by ``simplejpeg`` where it is installed
+    (the ``fastjpeg`` extra: the same pixels as OpenCV's libjpeg-turbo build, without its
+    copies); anything it cannot read (PNG, CMYK, ...) goes to ``cv2.imdecode``.
     """
     import cv2
 
@@ -84,6 +103,12 @@ def decode_jpeg(data: bytes | np.ndarray, reduce: int = 1) -> np.ndarray:
     problem = encoded_image_problem(buf)
     if problem is not None:
         raise InputError(problem)
+    fast = _simplejpeg() if reduce == 1 and bytes(buf[:2]) == b"\xff\xd8" else None
+    if fast is not None:
+        try:
+            return fast.decode_jpeg(buf, colorspace="BGR")
+        except (ValueError, RuntimeError):  # not a baseline/progressive YCbCr JPEG it knows
+            pass
     img = cv2.imdecode(buf, _flag(reduce))
     if img is None:
         raise InputError("cannot decode image bytes (not a JPEG/PNG?)")
