@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gatepose.evaluation.speed import SpeedConfig, find_models, run_speed_benchmark
+    from gatepose.app.speed import run_speed_benchmark
+    from gatepose.evaluation.speed import SpeedConfig, find_models
     from gatepose.train.export import build_untrained_pose_pt, export_sizes
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])

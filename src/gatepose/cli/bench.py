@@ -1,7 +1,7 @@
 """``gatepose bench``: measured benchmarks. ``gatepose bench speed``: per-stage pipeline latency.
 
 ``gatepose bench speed --model-dir models/ --imgsz 192 224 448 640 --backend ort openvino
-[--max-frames N] [--out DIR] [--json]``
+[--max-frames N] [--refine crop] [--versus-ultralytics] [--out DIR] [--json]``
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ def _export_missing(args) -> str | None:
 
 
 def _speed(args) -> int:
-    from gatepose.evaluation.speed import SpeedConfig, run_speed_benchmark
+    from gatepose.app.speed import run_speed_benchmark
+    from gatepose.evaluation.speed import SpeedConfig
 
     for model in args.model or ():
         if not Path(model).is_file():
@@ -40,17 +41,20 @@ def _speed(args) -> int:
     config = SpeedConfig(frames=args.max_frames, warmup=args.warmup, threads=pipe.detector.threads,
                          precision=args.precision, mapper=pipe.mapper.kind, refine=pipe.refine.mode,
                          crop_backend=pipe.refine.crop_backend, overlap=not args.no_overlap,
-                         conf=pipe.detector.conf, decode_reduce=args.decode_reduce)
+                         conf=pipe.detector.conf, decode_reduce=args.decode_reduce,
+                         versus_ultralytics=args.versus_ultralytics)
+    if args.ultralytics_pt is not None and not Path(args.ultralytics_pt).is_file():
+        raise InputError(f"{args.ultralytics_pt}: .pt not found (--ultralytics-pt)")
     result = run_speed_benchmark(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend,
                                  config=config, models=args.model, images=args.images,
                                  out_dir=args.out, progress=not args.json,
-                                 extra_model_dir=_export_missing(args))
+                                 extra_model_dir=_export_missing(args), ultralytics_pt=args.ultralytics_pt)
     emit(result, args)
     return 0
 
 
 def _precision(args) -> int:
-    from gatepose.evaluation.speed import precision_check
+    from gatepose.evaluation.precision import precision_check
 
     result = precision_check(args.model, args.data, sigmas=args.sigmas, max_images=args.max_images,
                              threads=args.threads, out_dir=args.out,
@@ -94,6 +98,11 @@ def register(subparsers) -> None:
                         "does not upsample into the network; default 1 = Ultralytics' path)")
     s.add_argument("--images", nargs="+", default=None, metavar="JPG",
                    help="JPEG frames to use instead of the synthetic ones")
+    s.add_argument("--versus-ultralytics", action="store_true",
+                   help="also time Ultralytics' YOLO(...).predict on the same network (ONNX and "
+                        "OpenVINO exports) and images, and print gatepose fps / Ultralytics fps")
+    s.add_argument("--ultralytics-pt", default=None, metavar="M.pt",
+                   help="the .pt Ultralytics predicts with (default: the shipped one)")
     s.add_argument("--export-from", default=None, metavar="M.pt",
                    help="export sizes missing from --model-dir from this .pt (speed only)")
     s.add_argument("--out", default="runs/bench", metavar="DIR",

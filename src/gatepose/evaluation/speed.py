@@ -1,15 +1,16 @@
-"""Speed benchmark of the per-frame pipeline: JPEG decode -> detector -> PnP -> map update.
+"""Speed benchmark data: settings, frames, model discovery, per-stage statistics, tables, plot.
 
-For every (input size, backend) it times each stage per frame, sequentially, after a
-warm-up: ``decode`` (cv2.imdecode of in-memory JPEG bytes), ``preprocess`` (letterbox +
-tensor), ``inference`` (the network), ``postprocess`` (decode + NMS + rescale),
-``refine`` (H7's corner refinement, only with ``refine=True``), ``pnp``
-(:func:`gatepose.pose.estimate_gate_pose` per detection) and ``map`` (mapper update).
-It reports median and p99 latency per stage and for the whole frame, frames/s
-(1000 / median frame ms), the share of the frame outside the network, and a second,
-**overlapped** run where decode + preprocess of frame i+1 run in a background thread
-(:class:`gatepose.runtime.stream.ImageStream`) while frame i is inferred: its frames/s is
-wall-clock throughput over all frames.
+The timing itself runs through the pipeline a user runs
+(:class:`gatepose.runtime.pipeline.FramePipeline` with a
+:class:`gatepose.runtime.timing.StageTimer`) in :mod:`gatepose.app.speed`; this module holds
+what it reports. Stages per frame: ``decode`` (JPEG bytes in memory -> BGR), ``preprocess``
+(letterbox + tensor), ``inference`` (the network), ``postprocess`` (decode + NMS +
+rescale), ``refine`` (corner refinement, when on), ``pnp`` (all gates of the frame in one
+pass) and ``map`` (mapper update). A row reports median and p99 latency per stage and per
+frame, frames/s sequential (1000 / median frame ms) and **overlapped** (decode +
+preprocess of frame i+1 in a background thread while frame i runs: wall-clock throughput),
+and the ratios of the speed goals: whole frame / network inference, and with
+``--versus-ultralytics`` gatepose frames/s / Ultralytics predict frames/s.
 
 Frames: by default synthetic 640x480 JPEGs of a gate in front of the TII camera (a
 quad drawn from the projected gate corners on a textured background, camera moving
@@ -27,7 +28,6 @@ from __future__ import annotations
 
 import os
 import platform
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -37,11 +37,11 @@ import numpy as np
 from gatepose.atomic import atomic_path
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.config import DetectorConfig, MapperConfig
-from gatepose.jsonio import write_json
+from gatepose.evaluation.precision import PrecisionResult, PrecisionRow, precision_check  # noqa: F401 (moved)
 
 __all__ = ["SpeedConfig", "StageStats", "SpeedRow", "SpeedResult", "synthetic_frames",
-           "find_models", "time_detector_pipeline", "run_speed_benchmark", "plot_speed",
-           "truth_corners", "STAGES"]
+           "find_models", "plot_speed", "truth_corners", "machine_info", "machine_label", "STAGES",
+           "PrecisionRow", "PrecisionResult", "precision_check"]
 
 STAGES = ("decode", "preprocess", "inference", "postprocess", "refine", "pnp", "map")
 DEFAULT_SIZES = (192, 224, 448, 640)
@@ -59,12 +59,13 @@ class SpeedConfig:
     precision: str | None = None
     mapper: str = MapperConfig.kind
     refine: bool | str = False  # False / "none", True / "edge", "crop", "crop+edge"
-    crop_backend: str | None = None  # the crop model's backend: "ort" (default) or "openvino"
+    crop_backend: str | None = None  # the crop model's backend; None: the row's own backend
     overlap: bool = True
     jpeg_quality: int = 90
     conf: float = DetectorConfig.conf
     seed: int = 0
     decode_reduce: int = 1  # 2/4/8: JPEG decoded at that fraction (DCT scaling); 0 = auto
+    versus_ultralytics: bool = False  # also time Ultralytics' predict on the same model and images
 
     def __post_init__(self) -> None:
         if self.frames < 1 or self.warmup < 0:
@@ -79,7 +80,6 @@ class SpeedConfig:
             raise ConfigError(f"refine must be one of {list(REFINE_MODES)}, got {self.refine!r}")
         if self.refine_mode != "none" and self.decode_reduce != 1:
             raise ConfigError("refinement needs the full-resolution image: use decode_reduce 1")
-
 
     @property
     def refine_mode(self) -> str:
@@ -127,6 +127,25 @@ class SpeedRow:
     untrained: bool = False
     outside_network_share_median: float = 0.0
     decode_reduce: int = 1
+    crop_backend: str | None = None
+    max_gates_per_frame: int = 0
+
+    @property
+    def frame_over_inference(self) -> float:
+        """Whole frame (median, sequential) / network inference (median): the 1.25 x goal."""
+        return self.frame.median_ms / self.stages["inference"].median_ms
+
+    @property
+    def overlapped_over_inference(self) -> float | None:
+        """Wall-clock ms per frame of the overlapped run / network inference (median)."""
+        if not self.fps_overlapped:
+            return None
+        return 1e3 / self.fps_overlapped / self.stages["inference"].median_ms
+
+    @property
+    def fps_best(self) -> float:
+        """The faster of the sequential and the overlapped frames/s."""
+        return max(self.fps_sequential, self.fps_overlapped or 0.0)
 
     def to_dict(self) -> dict:
         return {"imgsz": self.imgsz, "backend": self.backend, "model": self.model,
@@ -140,7 +159,12 @@ class SpeedRow:
                 "detections_per_frame": round(self.detections_per_frame, 3),
                 "poses_ok_per_frame": round(self.poses_ok_per_frame, 3), "frames": self.frames,
                 "pose_from_truth_share": round(self.pose_from_truth_share, 3),
-                "untrained": self.untrained}
+                "untrained": self.untrained, "crop_backend": self.crop_backend,
+                "max_gates_per_frame": self.max_gates_per_frame,
+                "frame_over_inference": round(self.frame_over_inference, 3),
+                "overlapped_over_inference": (None if self.overlapped_over_inference is None
+                                              else round(self.overlapped_over_inference, 3)),
+                "fps_best": round(self.fps_best, 2)}
 
 
 @dataclass
@@ -152,12 +176,45 @@ class SpeedResult:
     json_path: Path | None = None
     plot_path: Path | None = None
     seconds: float = 0.0
+    #: Ultralytics predict timings (``--versus-ultralytics``): one dict per (imgsz, format)
+    #: with ``imgsz``, ``format``, ``model``, ``fps``, ``median_ms``, ``frames``.
+    ultralytics: list[dict] = field(default_factory=list)
+
+    def versus(self) -> list[dict]:
+        """Per gatepose row: its best frames/s over Ultralytics' fastest at the same size."""
+        out = []
+        for r in self.rows:
+            same = [u for u in self.ultralytics if u["imgsz"] == r.imgsz and u.get("fps")]
+            if not same:
+                continue
+            best = max(same, key=lambda u: u["fps"])
+            out.append({"imgsz": r.imgsz, "backend": r.backend, "precision": r.precision,
+                        "gatepose_fps": round(r.fps_best, 2), "ultralytics_fps": round(best["fps"], 2),
+                        "ultralytics_format": best["format"], "ratio": round(r.fps_best / best["fps"], 3)})
+        return out
+
+    def ratios(self) -> str:
+        """The goals' ratios, one line each (frame / inference; gatepose / Ultralytics)."""
+        lines = []
+        for r in self.rows:
+            ov = r.overlapped_over_inference
+            lines.append(f"{r.imgsz} {r.backend} {r.precision}: whole frame / inference = "
+                         f"{r.frame_over_inference:.2f} x sequential"
+                         + ("" if ov is None else f", {ov:.2f} x overlapped")
+                         + f" (goal <= 1.25; {r.detections_per_frame:.1f} gates/frame, "
+                           f"max {r.max_gates_per_frame}, refine {self.config.refine_mode})")
+        for v in self.versus():
+            lines.append(f"{v['imgsz']} {v['backend']} {v['precision']}: gatepose {v['gatepose_fps']:.0f} fps / "
+                         f"Ultralytics predict ({v['ultralytics_format']}) {v['ultralytics_fps']:.0f} fps = "
+                         f"{v['ratio']:.2f} x (goal >= 1.5)")
+        return "\n".join(lines)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
 
         return {"rows": [r.to_dict() for r in self.rows], "config": asdict(self.config),
-                "machine": self.machine, "skipped": self.skipped,
+                "machine": self.machine, "skipped": self.skipped, "ultralytics": self.ultralytics,
+                "versus_ultralytics": self.versus(),
                 "json_path": str(self.json_path) if self.json_path else None,
                 "plot_path": str(self.plot_path) if self.plot_path else None,
                 "seconds": round(self.seconds, 1)}
@@ -178,7 +235,7 @@ class SpeedResult:
         return "\n".join(lines)
 
     def summary(self) -> str:
-        out = [self.table()]
+        out = [self.table(), self.ratios()]
         if self.skipped:
             out.append("skipped: " + "; ".join(self.skipped))
         out.append(f"machine: {self.machine.get('cpu', '?')}, {self.machine.get('cores')} cores, "
@@ -330,126 +387,6 @@ def machine_label() -> str:
     return f"{m['cores']}-core {m['cpu'] or platform.machine()}" + (" (AMX)" if m["amx_bf16"] else "")
 
 
-# ---------------------------------------------------------------- timing
-
-def time_detector_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, T_b_c: np.ndarray,
-                           camera, gate_model, config: SpeedConfig = SpeedConfig(),
-                           truth_corners_px: np.ndarray | None = None) -> SpeedRow:
-    """Time every stage for ``config.frames`` frames (cycling ``jpegs``) after a warm-up.
-
-    ``truth_corners_px`` (n, 4, 2): when given, a frame where the detector finds no gate
-    runs PnP and the map update on the true corners instead, so those stages are timed
-    with one gate per frame even for an untrained (speed-only) model; the share of such
-    frames is reported as ``pose_from_truth_share``.
-    """
-    from gatepose.containers import Detection
-    from gatepose.mapping import make_mapper
-    from gatepose.pose import estimate_gate_pose
-    from gatepose.runtime.stream import ImageStream, decode_jpeg
-
-    refine_fn = None
-    if config.refine_mode != "none":
-        from gatepose.runtime.refine.modes import make_refiner
-
-        refine_fn = make_refiner(config.refine_mode, camera, gate_model, threads=config.threads,
-                                 crop_backend=config.crop_backend)
-    kpt_conf = DetectorConfig.kpt_conf  # a corner is visible for PnP at this confidence
-    n_src = len(jpegs)
-    if n_src == 0:
-        raise InputError("no frames to time")
-    pc = time.perf_counter
-
-    def one_frame(i: int, mapper, record: dict | None):
-        b = jpegs[i % n_src]
-        t0 = pc()
-        img = decode_jpeg(b, red)
-        t1 = pc()
-        x, params = detector.preprocess(img)
-        t2 = pc()
-        raw = detector.infer(x)
-        t3 = pc()
-        dets = detector.postprocess(raw[0], params, red)
-        t4 = pc()
-        if refine_fn is not None:
-            dets = refine_fn(img, dets)
-        t5 = pc()
-        if not dets and truth_corners_px is not None:
-            c = truth_corners_px[i % n_src]
-            dets = [Detection(np.r_[c.min(0), c.max(0)], 1.0, c, np.ones(4))]
-            if record is not None:
-                record["truth"].append(1)
-        poses = [estimate_gate_pose(d.corners_px, camera, gate_model,
-                                    visibility=(d.corner_conf >= kpt_conf).astype(float))
-                 for d in dets]
-        t6 = pc()
-        mapper.update(T_w_b[i % n_src] @ T_b_c, poses)
-        t7 = pc()
-        if record is not None:
-            for k, a, z in (("decode", t0, t1), ("preprocess", t1, t2), ("inference", t2, t3),
-                            ("postprocess", t3, t4), ("refine", t4, t5), ("pnp", t5, t6),
-                            ("map", t6, t7)):
-                record[k].append((z - a) * 1e3)
-            record["frame"].append((t7 - t0) * 1e3)
-            record["dets"].append(len(dets))
-            record["ok"].append(sum(p.ok for p in poses))
-
-    from gatepose.runtime.stream import auto_reduce
-
-    red = config.decode_reduce
-    if red == 0:
-        h0, w0 = decode_jpeg(jpegs[0]).shape[:2]
-        red = auto_reduce((w0, h0), detector.input_hw)
-    mapper = make_mapper(config.mapper)
-    for i in range(config.warmup):
-        one_frame(i, mapper, None)
-    mapper = make_mapper(config.mapper)  # the timed run maps from scratch
-    rec: dict[str, list] = {k: [] for k in (*STAGES, "frame", "dets", "ok", "truth")}
-    for i in range(config.frames):
-        one_frame(i, mapper, rec)
-
-    fps_overlap = None
-    if config.overlap:
-        mapper = make_mapper(config.mapper)
-        frames = [jpegs[i % n_src] for i in range(config.frames)]
-        t0 = pc()
-        def prep(im):
-            return (im, *detector.preprocess(im))
-
-        with ImageStream(frames, transform=prep, depth=3, reduce=red) as stream:
-            for i, (_, (img, x, params)) in enumerate(stream):
-                raw = detector.infer(x)
-                dets = detector.postprocess(raw[0], params, red)
-                if refine_fn is not None:
-                    dets = refine_fn(img, dets)
-                if not dets and truth_corners_px is not None:
-                    c = truth_corners_px[i % n_src]
-                    dets = [Detection(np.r_[c.min(0), c.max(0)], 1.0, c, np.ones(4))]
-                poses = [estimate_gate_pose(d.corners_px, camera, gate_model,
-                                            visibility=(d.corner_conf >= kpt_conf).astype(float))
-                         for d in dets]
-                mapper.update(T_w_b[i % n_src] @ T_b_c, poses)
-        fps_overlap = config.frames / (pc() - t0)
-
-    stages = {k: StageStats.of(rec[k]) for k in STAGES if k != "refine" or config.refine_mode != "none"}
-    frame = StageStats.of(rec["frame"])
-    # share of the frame outside the network, from means (they add up; medians do not)
-    net = float(np.mean(rec["inference"]))
-    outside = max(0.0, 1.0 - net / frame.mean_ms) if frame.mean_ms > 0 else 0.0
-    # the same from stage medians: robust to preemption spikes on a shared machine
-    med_sum = sum(v.median_ms for v in stages.values())
-    outside_med = 1.0 - stages["inference"].median_ms / med_sum if med_sum > 0 else 0.0
-    desc = detector.describe()
-    return SpeedRow(imgsz=int(detector.input_hw[0]), backend=detector.backend_name,
-                    model=str(detector.model_path), precision=str(desc.get("precision")),
-                    stages=stages, frame=frame, fps_sequential=1e3 / frame.median_ms,
-                    fps_overlapped=fps_overlap, outside_network_share=outside,
-                    detections_per_frame=float(np.mean(rec["dets"])),
-                    poses_ok_per_frame=float(np.mean(rec["ok"])), frames=config.frames,
-                    pose_from_truth_share=len(rec["truth"]) / config.frames,
-                    untrained=bool(detector.metadata.get("untrained", False)),
-                    outside_network_share_median=outside_med, decode_reduce=red)
-
-
 def plot_speed(result: SpeedResult, path: str | Path) -> Path:
     """Stacked median stage latency per (size, backend) with frames/s (thesis Fig. 4.4 analog)."""
     import matplotlib
@@ -485,190 +422,3 @@ def plot_speed(result: SpeedResult, path: str | Path) -> Path:
         fig.savefig(tmp, dpi=120, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
     return path
-
-
-def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int] = DEFAULT_SIZES,
-                        backends: Sequence[str] = DEFAULT_BACKENDS, config: SpeedConfig = SpeedConfig(),
-                        models: Sequence[str | Path] | None = None, images: Sequence[str | Path] | None = None,
-                        out_dir: str | Path | None = None, progress: bool = True,
-                        extra_model_dir: str | Path | None = None) -> SpeedResult:
-    """Run the speed benchmark over sizes x backends and write JSON + plot to ``out_dir``.
-
-    Args:
-        model_dir: folder searched by :func:`find_models` (ignored when ``models`` given).
-        imgsz: input sizes to time.
-        backends: ``ort`` and/or ``openvino``.
-        config: frames, warm-up, threads, OpenVINO precision, mapper, refinement, overlap.
-        models: explicit model files instead of a folder (each timed with every backend).
-        images: JPEG files to use instead of the synthetic frames (T_w_b = identity).
-        out_dir: where ``speed.json`` and ``speed.png`` go (None: nothing written).
-        extra_model_dir: a second folder searched for the sizes ``model_dir`` lacks (where
-            ``gatepose.train.export.export_sizes`` put models exported for speed only).
-    """
-    from gatepose.camera import Camera
-    from gatepose.gate import GateModel
-    from gatepose.runtime.backends import resolve_backend
-    from gatepose.runtime.detector import GateDetector
-
-    t_start = time.perf_counter()
-    backends = [resolve_backend(".", b) for b in backends]
-    skipped: list[str] = []
-    if models:
-        jobs = [(None, b, Path(m)) for m in models for b in backends]
-    else:
-        if model_dir is None:
-            raise ConfigError("give --model-dir or --model")
-        found, missing = find_models(model_dir, list(imgsz), backends)
-        if missing and extra_model_dir is not None and Path(extra_model_dir).is_dir():
-            extra, missing = find_models(extra_model_dir, list(imgsz), backends)
-            found = {**extra, **found}
-            missing = [m for m in missing if tuple((int(m.split("/")[0]), m.split("/")[1])) not in found]
-        skipped += [f"{m}: no model of that size in {model_dir}" for m in missing]
-        jobs = [(s, b, found[(s, b)]) for s in imgsz for b in backends if (s, b) in found]
-    if not jobs:  # an empty table with exit 0 would look like a result
-        raise InputError(f"nothing to time: {'; '.join(skipped)}")
-    camera = Camera.preset("tii-ellipse-lemniscate")
-    gate_model = GateModel()
-    truth = None
-    if images:
-        jpegs = [Path(p).read_bytes() for p in images]
-        T_w_b = np.repeat(np.eye(4)[None], len(jpegs), axis=0)
-        T_b_c = np.eye(4)
-    else:
-        jpegs, T_w_b, T_b_c = synthetic_frames(min(config.frames, 120), camera, gate_model,
-                                               seed=config.seed, jpeg_quality=config.jpeg_quality)
-        truth = truth_corners(T_w_b, T_b_c, camera, gate_model)
-    rows: list[SpeedRow] = []
-    try:
-        from tqdm import tqdm
-
-        it = tqdm(jobs, desc="speed", disable=not progress)
-    except ImportError:  # pragma: no cover
-        it = jobs
-    for _, backend, path in it:
-        try:
-            det = GateDetector(path, backend=backend, threads=config.threads, conf=config.conf,
-                               precision=config.precision if backend == "openvino" else None)
-        except Exception as e:  # report and go on with the other models
-            skipped.append(f"{path}/{backend}: {e}")
-            continue
-        det.warmup(3)
-        rows.append(time_detector_pipeline(det, jpegs, T_w_b, T_b_c, camera, gate_model, config,
-                                           truth_corners_px=truth))
-    if not rows:
-        raise InputError(f"no model could be timed: {'; '.join(skipped)}")
-    result = SpeedResult(rows=rows, config=config, machine=machine_info(), skipped=skipped)
-    if out_dir is not None and rows:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        result.plot_path = plot_speed(result, out / "speed.png")
-        result.json_path = out / "speed.json"
-    result.seconds = time.perf_counter() - t_start
-    if result.json_path is not None:
-        write_json(result.json_path, result.to_dict())
-    return result
-
-
-# ---------------------------------------------------------------- precision vs fp32
-
-@dataclass
-class PrecisionRow:
-    """Accuracy of one backend/precision on a validation split, against ORT fp32."""
-
-    backend: str
-    precision: str
-    decode_reduce: int
-    pose_map50_95: float
-    pose_map50: float
-    delta_map_points: float  # (this - fp32) * 100
-    corner_shift_median_px: float  # vs fp32, on detections matched by best score
-    corner_shift_max_px: float
-    n_images: int
-
-    def to_dict(self) -> dict:
-        return {k: (round(v, 5) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
-
-
-@dataclass
-class PrecisionResult:
-    model: str
-    data: str
-    sigmas: list
-    rows: list[PrecisionRow]
-    json_path: Path | None = None
-
-    def to_dict(self) -> dict:
-        return {"model": self.model, "data": self.data, "sigmas": self.sigmas,
-                "rows": [r.to_dict() for r in self.rows],
-                "json_path": str(self.json_path) if self.json_path else None}
-
-    def summary(self) -> str:
-        lines = [f"{self.model} on {self.data} (sigmas {self.sigmas})",
-                 "| backend | precision | decode | pose mAP50-95 | mAP50 | delta vs fp32 (points) | corner shift median / max (px) |",
-                 "|---|---|---|---|---|---|---|"]
-        for r in self.rows:
-            lines.append(f"| {r.backend} | {r.precision} | 1/{r.decode_reduce} | {100 * r.pose_map50_95:.2f} | "
-                         f"{100 * r.pose_map50:.2f} | {r.delta_map_points:+.2f} | "
-                         f"{r.corner_shift_median_px:.3f} / {r.corner_shift_max_px:.3f} |")
-        if self.json_path:
-            lines.append(f"json -> {self.json_path}")
-        return "\n".join(lines)
-
-
-def precision_check(model: str | Path, data: str | Path,
-                    variants: Sequence[tuple] = (("ort", None), ("openvino", "f32"), ("openvino", None)),
-                    sigmas=None, max_images: int | None = 300, threads: int = 2,
-                    conf: float = 0.001, out_dir: str | Path | None = None,
-                    decode_reduce: int = 1) -> PrecisionResult:
-    """Pose mAP of each (backend, OpenVINO precision hint[, decode reduce]) vs ORT fp32.
-
-    The first variant is the reference (ORT fp32, full decode). ``None`` as hint is
-    OpenVINO's device default (bf16 on AMX CPUs). ``decode_reduce`` > 1 adds a variant:
-    OpenVINO default precision on images decoded at 1/decode_reduce size. Corner shifts
-    compare each variant's best detection per image with the reference's (original px).
-    """
-    from gatepose.dataset.labels import read_labels
-    from gatepose.evaluation.keypoint_val import dataset_images
-    from gatepose.evaluation.oks import evaluate_keypoints
-    from gatepose.runtime.detector import GateDetector
-    from gatepose.runtime.stream import read_image
-
-    images, d = dataset_images(data, "val")
-    if max_images is not None:
-        images = images[:max_images]
-    s = sigmas if sigmas is not None else (d.get("kpt_oks_sigmas") or 0.025)
-    variants = [tuple(v) + (1,) * (3 - len(v)) for v in variants]
-    if decode_reduce > 1:
-        variants.append(("openvino", None, int(decode_reduce)))
-    imgs = [read_image(p) for p in images]
-    gts = []
-    for p, im in zip(images, imgs):
-        lab = Path(str(p).replace("/images/", "/labels/")).with_suffix(".txt")
-        gts.append(read_labels(lab, im.shape[1], im.shape[0]) if lab.is_file() else [])
-    preds_by = []
-    for backend, hint, red in variants:
-        det = GateDetector(model, backend=backend, threads=threads, conf=conf,
-                           precision=hint if backend == "openvino" else None)
-        ims = imgs if red == 1 else [read_image(p, red) for p in images]
-        preds_by.append((backend, det.describe()["precision"], red,
-                         [det.detect(im, scale=red) for im in ims]))
-    rows = []
-    ref_map = None
-    ref_preds = preds_by[0][3]
-    for backend, prec, red, preds in preds_by:
-        k = evaluate_keypoints(preds, gts, s)
-        if ref_map is None:
-            ref_map = k.map50_95
-        shifts = [np.abs(a[0].corners_px - b[0].corners_px).max()
-                  for a, b in zip(preds, ref_preds) if a and b]
-        rows.append(PrecisionRow(backend, prec, red, float(k.map50_95), float(k.map50),
-                                 100 * (float(k.map50_95) - ref_map),
-                                 float(np.median(shifts)) if shifts else float("nan"),
-                                 float(np.max(shifts)) if shifts else float("nan"), len(imgs)))
-    res = PrecisionResult(str(model), str(data), np.atleast_1d(np.asarray(s, float)).tolist(), rows)
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        res.json_path = out / "precision.json"
-        write_json(res.json_path, res.to_dict())
-    return res

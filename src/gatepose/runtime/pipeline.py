@@ -104,19 +104,88 @@ class FramePipeline:
         return cls(detector, camera, gate_model, T_b_c, config.mapper.make() if mapper else None,
                    refine=config.refine, kpt_conf=config.detector.kpt_conf, pnp_config=config.pnp)
 
-    def process(self, image_bgr: np.ndarray, T_w_b: np.ndarray) -> FrameResult:
-        """Run the detector on ``image_bgr`` (H, W, 3) uint8, then :meth:`process_detections`."""
+    def process(self, image_bgr: np.ndarray, T_w_b: np.ndarray, timer=None) -> FrameResult:
+        """Run the detector on ``image_bgr`` (H, W, 3) uint8, then :meth:`process_detections`.
+
+        ``timer``: a :class:`gatepose.runtime.timing.StageTimer` that gets a lap after every
+        stage (``preprocess``, ``inference``, ``postprocess``, ``refine``, ``pnp``, ``map``).
+        """
         if self.detector is None:
             raise ConfigError("FramePipeline.process needs a detector")
-        return self.process_detections(self.detector.detect(image_bgr), T_w_b, image_bgr)
+        if timer is None or not hasattr(self.detector, "preprocess"):
+            return self.process_detections(self.detector.detect(image_bgr), T_w_b, image_bgr, timer)
+        x, params = self.detector.preprocess(image_bgr)
+        timer.lap("preprocess")
+        return self.process_prepared(image_bgr, x, params, T_w_b, timer)
 
-    def estimate_poses(self, detections: Sequence[Detection], image_bgr: np.ndarray | None = None
-                       ) -> tuple[list[Detection], list[GatePose]]:
+    def process_jpeg(self, data: bytes, T_w_b: np.ndarray, timer=None) -> FrameResult:
+        """Decode encoded image bytes (:func:`gatepose.runtime.stream.decode_jpeg`), then :meth:`process`."""
+        from gatepose.runtime.stream import decode_jpeg
+
+        image = decode_jpeg(data)
+        if timer is not None:
+            timer.lap("decode")
+        return self.process(image, T_w_b, timer)
+
+    def process_prepared(self, image_bgr: np.ndarray, x: np.ndarray, params, T_w_b: np.ndarray,
+                         timer=None) -> FrameResult:
+        """The frame from its network input ``x`` (1, 3, H, W) and letterbox ``params`` (from
+        ``detector.preprocess(image_bgr)``, e.g. made ahead in a background thread): inference,
+        postprocess, then :meth:`process_detections`."""
+        raw = self.detector.infer(x)
+        if timer is not None:
+            timer.lap("inference")
+        dets = self.detector.postprocess(raw[0], params)
+        if timer is not None:
+            timer.lap("postprocess")
+        return self.process_detections(dets, T_w_b, image_bgr, timer)
+
+    def stream(self, sources, T_w_b, overlap: bool = True, depth: int = 2, timer=None):
+        """:class:`FrameResult` per source (image paths or encoded bytes), in order, with
+        ``T_w_b`` (n, 4, 4) per source. ``overlap``: decode and preprocess frame i+1 in a
+        background thread while frame i runs (:class:`gatepose.runtime.stream.ImageStream`);
+        the ``timer`` then sees only the main thread's stages (``wait``: time blocked on the
+        background thread)."""
+        from gatepose.runtime.stream import ImageStream, decode_jpeg, read_image
+
+        poses = iter(T_w_b)
+        if not overlap:
+            for src in sources:
+                if timer is not None:
+                    timer.start()
+                image = decode_jpeg(src) if isinstance(src, (bytes, bytearray, memoryview)) else read_image(src)
+                if timer is not None:
+                    timer.lap("decode")
+                yield self.process(image, next(poses), timer)
+                if timer is not None:
+                    timer.end_frame()
+            return
+
+        def prep(image):
+            return (image, *self.detector.preprocess(image))
+
+        with ImageStream(sources, transform=prep, depth=depth) as frames:
+            if timer is not None:
+                timer.start()
+            for _, (image, x, params) in frames:
+                if timer is not None:
+                    timer.lap("wait")
+                yield self.process_prepared(image, x, params, next(poses), timer)
+                if timer is not None:
+                    timer.end_frame()
+
+    def estimate_poses(self, detections: Sequence[Detection], image_bgr: np.ndarray | None = None,
+                       timer=None) -> tuple[list[Detection], list[GatePose]]:
         """Refine (if enabled and an image is given) and PnP every detection."""
         dets = list(detections)
         if self._refine_fn is not None and image_bgr is not None:
             dets = self._refine_fn(image_bgr, dets)
-        return dets, self.poses_of(dets)
+        if timer is not None:
+            timer.lap("refine")
+        poses = self.poses_of(dets)
+        if timer is not None:
+            timer.lap("pnp")
+        return dets, poses
 
     def poses_of(self, detections: Sequence[Detection]) -> list[GatePose]:
         """PnP of every detection in one pass (:func:`gatepose.pose.estimate_gate_poses`); a
@@ -135,10 +204,12 @@ class FramePipeline:
         return T_w_b @ self.T_b_c
 
     def process_detections(self, detections: Sequence[Detection], T_w_b: np.ndarray,
-                           image_bgr: np.ndarray | None = None) -> FrameResult:
+                           image_bgr: np.ndarray | None = None, timer=None) -> FrameResult:
         """PnP the given detections (e.g. labels via :func:`labels_to_detections`) and update the map."""
-        dets, poses = self.estimate_poses(detections, image_bgr)
+        dets, poses = self.estimate_poses(detections, image_bgr, timer)
         T_w_c = self.camera_pose(T_w_b)
         if self.mapper is not None:
             self.mapper.update(T_w_c, poses)  # NaN T_w_c: the mapper only runs its own bookkeeping
+        if timer is not None:
+            timer.lap("map")
         return FrameResult(dets, poses, T_w_c)

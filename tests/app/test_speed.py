@@ -1,4 +1,5 @@
-"""Speed benchmark plumbing (frames, model discovery, stage timing, outputs) and the prefetch stream."""
+"""Speed benchmark (frames, model discovery, stage timing through FramePipeline, ratios,
+outputs) and the prefetch stream."""
 
 from __future__ import annotations
 
@@ -12,9 +13,8 @@ import numpy as np
 import pytest
 
 from gatepose.errors import ConfigError, InputError
-from gatepose.evaluation.speed import (STAGES, SpeedConfig, StageStats, find_models,
-                                       run_speed_benchmark, synthetic_frames,
-                                       time_detector_pipeline)
+from gatepose.app.speed import run_speed_benchmark, time_pipeline
+from gatepose.evaluation.speed import STAGES, SpeedConfig, SpeedResult, StageStats, find_models, synthetic_frames
 from gatepose.runtime.stream import ImageStream, Prefetcher, decode_jpeg
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -82,7 +82,7 @@ def test_stage_timing_adds_up(tiny_detector_speed):
     cam, gate = Camera.preset("tii-ellipse-lemniscate"), GateModel()
     jpegs, T_w_b, T_b_c = synthetic_frames(6, cam, gate)
     cfg = SpeedConfig(frames=12, warmup=2, overlap=True)
-    row = time_detector_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate, cfg)
+    row = time_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate, cfg)
     assert set(row.stages) == set(STAGES) - {"refine"}
     assert all(v.median_ms >= 0 for v in row.stages.values())
     mean_sum = sum(v.mean_ms for v in row.stages.values())
@@ -179,7 +179,7 @@ def test_precision_check_on_tiny_dataset(tmp_path):
     pytest.importorskip("openvino")
     from tests.data.make_tiny_model import write_dataset
 
-    from gatepose.evaluation.speed import precision_check
+    from gatepose.evaluation.precision import precision_check
 
     data = write_dataset(tmp_path / "ds", seed=5)
     res = precision_check(TINY_ONNX, data, sigmas=0.25, max_images=8, threads=1, out_dir=tmp_path)
@@ -259,9 +259,9 @@ def test_refine_stage_is_timed(tiny_detector_speed, refine):
     jpegs, T_w_b, T_b_c = synthetic_frames(3, cam, gate)
     cfg = SpeedConfig(frames=3, warmup=1, refine=refine)
     assert cfg.refine_mode == ("edge" if refine is True else refine)
-    row = time_detector_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate, cfg)
+    row = time_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate, cfg)
     assert "refine" in row.stages and row.fps_overlapped > 0
-    assert "refine" not in time_detector_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate,
+    assert "refine" not in time_pipeline(tiny_detector_speed, jpegs, T_w_b, T_b_c, cam, gate,
                                                   SpeedConfig(frames=2, warmup=0)).stages
     with pytest.raises(ConfigError):
         SpeedConfig(refine=True, decode_reduce=2)
@@ -298,3 +298,72 @@ def test_nothing_to_time_is_an_error_not_an_empty_table(tmp_path):
     with pytest.raises(InputError, match=r"no model could be timed: .*crop model.*--crop-model"):
         run_speed_benchmark(models=[shipped_model(CROP_MODEL)], backends=["ort"], config=cfg,
                             progress=False)
+
+
+# ------------------------------------------------------------------ through FramePipeline, ratios
+
+def _pipe(detector, refine="none"):
+    from gatepose.camera import Camera
+    from gatepose.gate import GateModel
+    from gatepose.mapping.paper import PaperMapper
+    from gatepose.runtime.pipeline import FramePipeline
+
+    cam = Camera.preset("tii-ellipse-lemniscate")
+    return FramePipeline(detector, cam, GateModel(), np.eye(4), PaperMapper(), refine=refine), cam
+
+
+def test_pipeline_timer_laps_every_stage(tiny_detector_speed):
+    from gatepose.runtime.timing import PIPELINE_STAGES, StageTimer
+
+    pipe, cam = _pipe(tiny_detector_speed)
+    jpegs, T_w_b, _ = synthetic_frames(3, cam)
+    timer = StageTimer()
+    plain = [pipe.process_jpeg(b, T) for b, T in zip(jpegs, T_w_b)]
+    pipe2, _ = _pipe(tiny_detector_speed)
+    for b, T, want in zip(jpegs, T_w_b, plain):
+        timer.start()
+        got = pipe2.process_jpeg(b, T, timer)
+        timer.end_frame()
+        assert len(got.detections) == len(want.detections)
+        for p, q in zip(got.poses, want.poses):
+            assert p.reason == q.reason and np.array_equal(np.isnan(p.T_c_g), np.isnan(q.T_c_g))
+    assert set(timer.stages) == set(PIPELINE_STAGES)
+    assert len(timer.frames) == 3 and all(len(v) == 3 for v in timer.stages.values())
+    total = sum(timer.ms(s) for s in PIPELINE_STAGES)
+    assert np.all(total <= np.asarray(timer.frames) + 1e-9) and np.all(total >= 0.95 * np.asarray(timer.frames))
+
+
+def test_overlapped_stream_gives_the_sequential_results(tiny_detector_speed):
+    pipe_a, cam = _pipe(tiny_detector_speed)
+    pipe_b, _ = _pipe(tiny_detector_speed)
+    jpegs, T_w_b, _ = synthetic_frames(5, cam)
+    seq = list(pipe_a.stream(jpegs, T_w_b, overlap=False))
+    ovl = list(pipe_b.stream(jpegs, T_w_b, overlap=True))
+    assert len(seq) == len(ovl) == 5
+    for a, b in zip(seq, ovl):
+        assert [d.score for d in a.detections] == [d.score for d in b.detections]
+        for p, q in zip(a.poses, b.poses):
+            assert p.reason == q.reason
+            if p.ok:
+                assert np.array_equal(p.T_c_g, q.T_c_g)
+
+
+def test_ratios_and_versus_ultralytics_hand_case():
+    st = {k: StageStats(1.0, 1.0, 1.0) for k in STAGES if k != "refine"}
+    st["inference"] = StageStats(8.0, 9.0, 8.0)
+    from gatepose.evaluation.speed import SpeedRow
+
+    row = SpeedRow(224, "openvino", "m.onnx", "f32", st, StageStats(10.0, 12.0, 10.0), 100.0, 125.0, 0.2,
+                   2.0, 2.0, 10, max_gates_per_frame=4)
+    assert row.frame_over_inference == pytest.approx(10 / 8)
+    assert row.overlapped_over_inference == pytest.approx(8.0 / 8)  # 125 fps = 8 ms per frame
+    res = SpeedResult([row], SpeedConfig(frames=10), {"cpu": "x"},
+                      ultralytics=[{"imgsz": 224, "format": "onnx", "fps": 50.0},
+                                   {"imgsz": 224, "format": "openvino", "fps": 62.5},
+                                   {"imgsz": 640, "format": "onnx", "fps": 9.0},
+                                   {"imgsz": 224, "format": "engine", "error": "no GPU"}])
+    (v,) = res.versus()
+    assert v["ultralytics_format"] == "openvino" and v["ratio"] == pytest.approx(125 / 62.5)
+    text = res.ratios()
+    assert "1.25 x sequential" in text and "1.00 x overlapped" in text and "= 2.00 x (goal >= 1.5)" in text
+    assert res.to_dict()["versus_ultralytics"][0]["ratio"] == 2.0

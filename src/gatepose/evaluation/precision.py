@@ -1,0 +1,122 @@
+"""Accuracy cost of the faster backends and precisions: pose mAP of each against ONNX Runtime fp32.
+
+``gatepose bench precision`` (:func:`precision_check`): on a dataset YAML's val split, the
+pose OKS mAP of ONNX Runtime fp32 (the reference), OpenVINO f32, OpenVINO's device default
+(bf16 on AMX CPUs), an int8 model (:mod:`gatepose.runtime.quantize`) and optionally a
+reduced JPEG decode, each with the same corner refinement, and how far corners move.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from gatepose.jsonio import write_json
+
+__all__ = ["PrecisionRow", "PrecisionResult", "precision_check"]
+
+
+@dataclass
+class PrecisionRow:
+    """Accuracy of one backend/precision on a validation split, against ORT fp32."""
+
+    backend: str
+    precision: str
+    decode_reduce: int
+    pose_map50_95: float
+    pose_map50: float
+    delta_map_points: float  # (this - fp32) * 100
+    corner_shift_median_px: float  # vs fp32, on detections matched by best score
+    corner_shift_max_px: float
+    n_images: int
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 5) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
+
+
+@dataclass
+class PrecisionResult:
+    model: str
+    data: str
+    sigmas: list
+    rows: list[PrecisionRow]
+    json_path: Path | None = None
+
+    def to_dict(self) -> dict:
+        return {"model": self.model, "data": self.data, "sigmas": self.sigmas,
+                "rows": [r.to_dict() for r in self.rows],
+                "json_path": str(self.json_path) if self.json_path else None}
+
+    def summary(self) -> str:
+        lines = [f"{self.model} on {self.data} (sigmas {self.sigmas})",
+                 "| backend | precision | decode | pose mAP50-95 | mAP50 | delta vs fp32 (points) | corner shift median / max (px) |",
+                 "|---|---|---|---|---|---|---|"]
+        for r in self.rows:
+            lines.append(f"| {r.backend} | {r.precision} | 1/{r.decode_reduce} | {100 * r.pose_map50_95:.2f} | "
+                         f"{100 * r.pose_map50:.2f} | {r.delta_map_points:+.2f} | "
+                         f"{r.corner_shift_median_px:.3f} / {r.corner_shift_max_px:.3f} |")
+        if self.json_path:
+            lines.append(f"json -> {self.json_path}")
+        return "\n".join(lines)
+
+
+def precision_check(model: str | Path, data: str | Path,
+                    variants: Sequence[tuple] = (("ort", None), ("openvino", "f32"), ("openvino", None)),
+                    sigmas=None, max_images: int | None = 300, threads: int = 2,
+                    conf: float = 0.001, out_dir: str | Path | None = None,
+                    decode_reduce: int = 1) -> PrecisionResult:
+    """Pose mAP of each (backend, OpenVINO precision hint[, decode reduce]) vs ORT fp32.
+
+    The first variant is the reference (ORT fp32, full decode). ``None`` as hint is
+    OpenVINO's device default (bf16 on AMX CPUs). ``decode_reduce`` > 1 adds a variant:
+    OpenVINO default precision on images decoded at 1/decode_reduce size. Corner shifts
+    compare each variant's best detection per image with the reference's (original px).
+    """
+    from gatepose.dataset.labels import read_labels
+    from gatepose.evaluation.keypoint_val import dataset_images
+    from gatepose.evaluation.oks import evaluate_keypoints
+    from gatepose.runtime.detector import GateDetector
+    from gatepose.runtime.stream import read_image
+
+    images, d = dataset_images(data, "val")
+    if max_images is not None:
+        images = images[:max_images]
+    s = sigmas if sigmas is not None else (d.get("kpt_oks_sigmas") or 0.025)
+    variants = [tuple(v) + (1,) * (3 - len(v)) for v in variants]
+    if decode_reduce > 1:
+        variants.append(("openvino", None, int(decode_reduce)))
+    imgs = [read_image(p) for p in images]
+    gts = []
+    for p, im in zip(images, imgs):
+        lab = Path(str(p).replace("/images/", "/labels/")).with_suffix(".txt")
+        gts.append(read_labels(lab, im.shape[1], im.shape[0]) if lab.is_file() else [])
+    preds_by = []
+    for backend, hint, red in variants:
+        det = GateDetector(model, backend=backend, threads=threads, conf=conf,
+                           precision=hint if backend == "openvino" else None)
+        ims = imgs if red == 1 else [read_image(p, red) for p in images]
+        preds_by.append((backend, det.describe()["precision"], red,
+                         [det.detect(im, scale=red) for im in ims]))
+    rows = []
+    ref_map = None
+    ref_preds = preds_by[0][3]
+    for backend, prec, red, preds in preds_by:
+        k = evaluate_keypoints(preds, gts, s)
+        if ref_map is None:
+            ref_map = k.map50_95
+        shifts = [np.abs(a[0].corners_px - b[0].corners_px).max()
+                  for a, b in zip(preds, ref_preds) if a and b]
+        rows.append(PrecisionRow(backend, prec, red, float(k.map50_95), float(k.map50),
+                                 100 * (float(k.map50_95) - ref_map),
+                                 float(np.median(shifts)) if shifts else float("nan"),
+                                 float(np.max(shifts)) if shifts else float("nan"), len(imgs)))
+    res = PrecisionResult(str(model), str(data), np.atleast_1d(np.asarray(s, float)).tolist(), rows)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        res.json_path = out / "precision.json"
+        write_json(res.json_path, res.to_dict())
+    return res
