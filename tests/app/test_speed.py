@@ -367,3 +367,26 @@ def test_ratios_and_versus_ultralytics_hand_case():
     text = res.ratios()
     assert "1.25 x sequential" in text and "1.00 x overlapped" in text and "= 2.00 x (goal >= 1.5)" in text
     assert res.to_dict()["versus_ultralytics"][0]["ratio"] == 2.0
+
+
+def test_auto_overlap_keeps_the_faster_way(tiny_detector_speed, monkeypatch):
+    pipe, cam = _pipe(tiny_detector_speed)
+    jpegs, T_w_b, _ = synthetic_frames(4, cam)
+    srcs, poses = jpegs * 6, np.concatenate([T_w_b] * 6)
+    got = list(pipe.stream(srcs, poses, overlap="auto", probe=4))
+    assert len(got) == 24 and pipe.overlap_chosen in (True, False)
+    # a background decode that is slow makes the overlapped probe lose
+    import gatepose.runtime.stream as stream
+
+    real = stream.decode_jpeg
+
+    def slow(data, reduce=1):
+        time.sleep(0.02)
+        return real(data, reduce)
+
+    monkeypatch.setattr(stream, "decode_jpeg", slow)
+    pipe2, _ = _pipe(tiny_detector_speed)
+    monkeypatch.setattr(pipe2, "_overlapped_stream",
+                        lambda s, p, d, t: (time.sleep(0.05) or r for r in pipe2._sequential_stream(s, p, t)))
+    assert len(list(pipe2.stream(srcs, poses, overlap="auto", probe=4))) == 24
+    assert pipe2.overlap_chosen is False

@@ -127,7 +127,22 @@ def time_pipeline(detector, jpegs: Sequence[bytes], T_w_b: np.ndarray, T_b_c: np
         for p, _res in enumerate(pipe.stream([jpegs[i] for i in idx[:-1]], T_w_b[idx[:-1]], overlap=True)):
             det.frame = idx[p + 1]  # postprocess runs in this thread, frame after frame
         fps_overlap = config.frames / (time.perf_counter() - t0)
-    return _row(detector, timer, config, gates, used, red, fps_overlap, crop_backend)
+        fps_auto, chosen = _auto_stream(detector, camera, gate_model, T_b_c, config, truth_corners_px, jpegs, T_w_b)
+    row = _row(detector, timer, config, gates, used, red, fps_overlap, crop_backend)
+    if config.overlap and red == 1:
+        row.fps_auto, row.overlap_chosen = fps_auto, chosen
+    return row
+
+
+def _auto_stream(detector, camera, gate_model, T_b_c, config, truth_px, jpegs, T_w_b) -> tuple[float, bool]:
+    """Frames/s of ``FramePipeline.stream(overlap="auto")`` (its probe frames included)."""
+    pipe, det, _ = _pipeline(detector, camera, gate_model, T_b_c, config, truth_px)
+    idx = [i % len(jpegs) for i in range(config.frames)] + [0]
+    t0 = time.perf_counter()
+    det.frame = idx[0]
+    for p, _res in enumerate(pipe.stream([jpegs[i] for i in idx[:-1]], T_w_b[idx[:-1]], overlap="auto")):
+        det.frame = idx[p + 1]
+    return config.frames / (time.perf_counter() - t0), bool(pipe.overlap_chosen)
 
 
 def _row(detector, timer, config: SpeedConfig, gates, used: int, red: int, fps_overlap, crop_backend) -> SpeedRow:

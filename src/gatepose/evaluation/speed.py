@@ -129,6 +129,8 @@ class SpeedRow:
     decode_reduce: int = 1
     crop_backend: str | None = None
     max_gates_per_frame: int = 0
+    fps_auto: float | None = None  # FramePipeline.stream(overlap="auto"), what a user runs
+    overlap_chosen: bool | None = None
 
     @property
     def frame_over_inference(self) -> float:
@@ -144,7 +146,10 @@ class SpeedRow:
 
     @property
     def fps_best(self) -> float:
-        """The faster of the sequential and the overlapped frames/s."""
+        """Frames/s of the stream a user runs (``overlap="auto"``), else the faster of the
+        sequential and the overlapped runs."""
+        if self.fps_auto:
+            return self.fps_auto
         return max(self.fps_sequential, self.fps_overlapped or 0.0)
 
     def to_dict(self) -> dict:
@@ -164,7 +169,8 @@ class SpeedRow:
                 "frame_over_inference": round(self.frame_over_inference, 3),
                 "overlapped_over_inference": (None if self.overlapped_over_inference is None
                                               else round(self.overlapped_over_inference, 3)),
-                "fps_best": round(self.fps_best, 2)}
+                "fps_auto": None if self.fps_auto is None else round(self.fps_auto, 2),
+                "overlap_chosen": self.overlap_chosen, "fps_best": round(self.fps_best, 2)}
 
 
 @dataclass
@@ -223,13 +229,14 @@ class SpeedResult:
         """Markdown table: median ms per stage, frame median/p99, frames/s, share outside the net."""
         stages = [s for s in STAGES if any(s in r.stages for r in self.rows)]
         head = (["imgsz", "backend", "precision"] + [f"{s} ms" for s in stages]
-                + ["frame ms (med / p99)", "fps seq", "fps overlap", "outside net"])
+                + ["frame ms (med / p99)", "fps seq", "fps overlap", "fps auto", "outside net"])
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in self.rows:
             cells = [str(r.imgsz), r.backend, r.precision]
             cells += [f"{r.stages[s].median_ms:.2f}" if s in r.stages else "-" for s in stages]
             cells += [f"{r.frame.median_ms:.2f} / {r.frame.p99_ms:.2f}", f"{r.fps_sequential:.0f}",
                       "-" if r.fps_overlapped is None else f"{r.fps_overlapped:.0f}",
+                      "-" if r.fps_auto is None else f"{r.fps_auto:.0f} ({'overlap' if r.overlap_chosen else 'seq'})",
                       f"{100 * r.outside_network_share_median:.0f}%"]
             lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines)

@@ -6,6 +6,8 @@ list[Detection]`` (normally :class:`gatepose.runtime.detector.GateDetector`).
 
 from __future__ import annotations
 
+import itertools
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -86,6 +88,7 @@ class FramePipeline:
         self.kpt_conf = float(kpt_conf)
         self.pnp_config = pnp_config
         self._refine_fn = None
+        self.overlap_chosen: bool | None = None  # what the last stream(overlap="auto") ran
         if refine.mode != "none":
             from gatepose.runtime.refine.modes import make_refiner  # lazy: only when asked for
 
@@ -140,26 +143,54 @@ class FramePipeline:
             timer.lap("postprocess")
         return self.process_detections(dets, T_w_b, image_bgr, timer)
 
-    def stream(self, sources, T_w_b, overlap: bool = True, depth: int = 2, timer=None):
+    def stream(self, sources, T_w_b, overlap: bool | str = "auto", depth: int = 2, timer=None,
+               probe: int = 10):
         """:class:`FrameResult` per source (image paths or encoded bytes), in order, with
-        ``T_w_b`` (n, 4, 4) per source. ``overlap``: decode and preprocess frame i+1 in a
-        background thread while frame i runs (:class:`gatepose.runtime.stream.ImageStream`);
-        the ``timer`` then sees only the main thread's stages (``wait``: time blocked on the
-        background thread)."""
-        from gatepose.runtime.stream import ImageStream, decode_jpeg, read_image
+        ``T_w_b`` (n, 4, 4) per source.
 
-        poses = iter(T_w_b)
-        if not overlap:
-            for src in sources:
-                if timer is not None:
-                    timer.start()
-                image = decode_jpeg(src) if isinstance(src, (bytes, bytearray, memoryview)) else read_image(src)
-                if timer is not None:
-                    timer.lap("decode")
-                yield self.process(image, next(poses), timer)
-                if timer is not None:
-                    timer.end_frame()
-            return
+        ``overlap``: True decodes and preprocesses frame i+1 in a background thread while
+        frame i runs (:class:`gatepose.runtime.stream.ImageStream`); False runs each frame
+        start to end; ``"auto"`` times ``probe`` frames each way and keeps the faster (on
+        a machine whose cores the network's threads already fill, the background decode
+        preempts them and overlap can lose: then this is sequential). :attr:`overlap_chosen`
+        says what ran. With overlap the ``timer`` sees only the main thread's stages
+        (``wait``: time blocked on the background thread).
+        """
+        src, poses = iter(sources), iter(T_w_b)
+        if overlap == "auto":
+            t0 = time.perf_counter()
+            n_seq = 0
+            for res in self._sequential_stream(itertools.islice(src, probe), poses, timer):
+                n_seq += 1
+                yield res
+            t1 = time.perf_counter()
+            n_ovl = 0
+            for res in self._overlapped_stream(itertools.islice(src, probe), poses, depth, timer):
+                n_ovl += 1
+                yield res
+            t2 = time.perf_counter()
+            overlap = n_ovl > 0 and n_seq > 0 and (t2 - t1) / n_ovl < (t1 - t0) / n_seq
+        self.overlap_chosen = bool(overlap)
+        if overlap:
+            yield from self._overlapped_stream(src, poses, depth, timer)
+        else:
+            yield from self._sequential_stream(src, poses, timer)
+
+    def _sequential_stream(self, sources, poses, timer):
+        from gatepose.runtime.stream import decode_jpeg, read_image
+
+        for src in sources:
+            if timer is not None:
+                timer.start()
+            image = decode_jpeg(src) if isinstance(src, (bytes, bytearray, memoryview)) else read_image(src)
+            if timer is not None:
+                timer.lap("decode")
+            yield self.process(image, next(poses), timer)
+            if timer is not None:
+                timer.end_frame()
+
+    def _overlapped_stream(self, sources, poses, depth: int, timer):
+        from gatepose.runtime.stream import ImageStream
 
         def prep(image):
             return (image, *self.detector.preprocess(image))

@@ -1,0 +1,153 @@
+"""int8 post-training quantisation of the detector and the crop model, torch-free.
+
+ONNX Runtime's static quantisation (``onnxruntime.quantization.quantize_static``, QDQ
+format: int8 weights per output channel, uint8 activations calibrated by min/max on our own
+images) writes an ``.onnx`` that both backends run in int8: ONNX Runtime fuses the QDQ
+pairs into integer convolutions, OpenVINO turns them into its FakeQuantize and runs int8
+kernels. Only convolutions are quantised: the pose head's decoding after them (box
+distribution, grid offsets, sigmoid scores and keypoint visibilities concatenated into one
+tensor whose rows span 0..1 and 0..imgsz) stays float, where one 8-bit scale would erase the
+scores. The detector's DFL convolution (fixed 0..15 weights on a softmax) stays float too.
+
+Calibration: :func:`detector_calibration` letterboxes images exactly as
+:meth:`GateDetector.preprocess` does; :func:`crop_calibration` cuts the crop model's crops
+around the labelled corners (with the shifts the network's corners have) as
+:class:`CropRefiner` does. :func:`faster_model` times fp32 against int8 on a backend and
+returns the faster file: int8 pays only where the CPU has fast int8 dot products.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from gatepose.errors import InputError, MissingDependencyError
+
+__all__ = ["quantize_model", "detector_calibration", "crop_calibration", "faster_model", "int8_path"]
+
+
+def int8_path(model: str | Path) -> Path:
+    """``<stem>_int8.onnx`` next to ``model`` (the naming of :mod:`gatepose.runtime.metadata`)."""
+    p = Path(model)
+    return p.with_name(p.stem + "_int8.onnx")
+
+
+def detector_calibration(images: Sequence[np.ndarray], input_hw: tuple[int, int]) -> list[np.ndarray]:
+    """(1, 3, H, W) float32 network inputs of BGR ``images``, letterboxed as the detector does."""
+    from gatepose.runtime.letterbox import letterbox, to_input_tensor
+
+    return [to_input_tensor(letterbox(im, input_hw)[0], np.float32) for im in images]
+
+
+def crop_calibration(images: Sequence[np.ndarray], corners_px: Sequence[np.ndarray], crop_px: int,
+                     shift_px: float = 6.0, seed: int = 0) -> list[np.ndarray]:
+    """(n, 3, S, S) float32 crop batches, one per image, around its corners (k, 4, 2) px,
+    shifted by N(0, ``shift_px``) like the network's coarse corners."""
+    from gatepose.runtime.refine.crop import corner_crops
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for im, c in zip(images, corners_px):
+        c = np.asarray(c, float).reshape(-1, 4, 2)
+        if len(c) == 0:
+            continue
+        pts = c.reshape(-1, 2) + rng.normal(0, shift_px, (c.size // 2, 2))
+        crops, _ = corner_crops(im, pts, np.tile(np.arange(4), len(c)), crop_px)
+        out.append(np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0))
+    return out
+
+
+def _excluded_nodes(model_path: Path) -> list[str]:
+    """Nodes kept float: the detector's DFL convolution (its name ends in ``dfl/conv/Conv``)."""
+    import onnx
+
+    graph = onnx.load(str(model_path), load_external_data=False).graph
+    return [n.name for n in graph.node if n.op_type == "Conv" and n.name.endswith("dfl/conv/Conv")]
+
+
+def quantize_model(model: str | Path, batches: Sequence[np.ndarray], out: str | Path | None = None) -> Path:
+    """Write an int8 (QDQ) copy of the fp32 ``.onnx`` ``model`` calibrated on ``batches``.
+
+    Args:
+        model: fp32 ONNX (the detector or the crop model).
+        batches: inputs the model sees in use (:func:`detector_calibration`,
+            :func:`crop_calibration`); dozens of images are enough for min/max.
+        out: output ``.onnx`` (default :func:`int8_path`); its sidecar ``.json`` is the
+            fp32 model's with ``precision: int8`` and the calibration size.
+
+    Returns:
+        The written path.
+    """
+    try:
+        import onnxruntime as ort
+        from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
+                                              quantize_static)
+        from onnxruntime.quantization.shape_inference import quant_pre_process
+    except ImportError as e:  # pragma: no cover - onnxruntime is a core dependency
+        raise MissingDependencyError(f"int8 quantisation needs onnxruntime.quantization ({e})") from None
+    src = Path(model)
+    if not src.is_file() or src.suffix != ".onnx":
+        raise InputError(f"{src}: an fp32 .onnx model is needed to quantise")
+    if not batches:
+        raise InputError("no calibration data")
+    dst = Path(out) if out is not None else int8_path(src)
+    name = ort.InferenceSession(str(src), providers=["CPUExecutionProvider"]).get_inputs()[0].name
+
+    class Reader(CalibrationDataReader):
+        def __init__(self):
+            self._it = iter(batches)
+
+        def get_next(self):
+            x = next(self._it, None)
+            return None if x is None else {name: x}
+
+    tmp = dst.with_name(dst.stem + ".pre.onnx")
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        quant_pre_process(str(src), str(tmp), skip_symbolic_shape=True)
+        quantize_static(str(tmp), str(dst), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                        op_types_to_quantize=["Conv"], nodes_to_exclude=_excluded_nodes(tmp),
+                        calibrate_method=CalibrationMethod.MinMax)
+    finally:
+        tmp.unlink(missing_ok=True)
+    _write_sidecar(src, dst, len(batches))
+    return dst
+
+
+def _write_sidecar(src: Path, dst: Path, n: int) -> None:
+    from gatepose.atomic import atomic_write_text
+
+    side = src.with_name(src.name + ".json")
+    meta = json.loads(side.read_text()) if side.is_file() else {}
+    meta.update(precision="int8", quantized_from=src.name, calibration_batches=int(n),
+                quantization="onnxruntime static QDQ, per-channel int8 weights, uint8 activations, Conv only")
+    atomic_write_text(dst.with_name(dst.name + ".json"), json.dumps(meta, indent=2) + "\n")
+
+
+def _median_run_ms(path: Path, backend: str, x: np.ndarray, threads: int, n: int) -> float:
+    from gatepose.runtime.backends import open_backend
+
+    b = open_backend(path, backend, threads=threads)
+    for _ in range(3):
+        b.run(x)
+    ms = []
+    for _ in range(n):
+        t = time.perf_counter()
+        b.run(x)
+        ms.append((time.perf_counter() - t) * 1e3)
+    return float(np.median(ms))
+
+
+def faster_model(fp32: str | Path, int8: str | Path, backend: str, x: np.ndarray, threads: int = 2,
+                 runs: int = 20, min_gain: float = 1.1) -> tuple[Path, dict]:
+    """The int8 model where it runs at least ``min_gain`` x faster than fp32 on ``backend``
+    for input ``x`` (else fp32), and both median latencies (ms)."""
+    t32 = _median_run_ms(Path(fp32), backend, x, threads, runs)
+    t8 = _median_run_ms(Path(int8), backend, x, threads, runs)
+    pick = Path(int8) if t32 / t8 >= min_gain else Path(fp32)
+    return pick, {"fp32_ms": t32, "int8_ms": t8, "speedup": t32 / t8, "chosen": pick.name}
