@@ -86,7 +86,7 @@ def test_stage_timing_adds_up(tiny_detector_speed):
     assert set(row.stages) == set(STAGES) - {"refine"}
     assert all(v.median_ms >= 0 for v in row.stages.values())
     mean_sum = sum(v.mean_ms for v in row.stages.values())
-    assert mean_sum <= row.frame.mean_ms * 1.001 and mean_sum >= 0.9 * row.frame.mean_ms
+    assert mean_sum <= row.frame.mean_ms * 1.001 and mean_sum >= 0.8 * row.frame.mean_ms  # a GC pause between laps is in no stage
     assert row.stages["inference"].median_ms > 0 and row.frame.median_ms >= row.stages["inference"].median_ms
     assert row.fps_sequential == pytest.approx(1e3 / row.frame.median_ms)
     assert row.fps_overlapped is not None and row.fps_overlapped > 0
@@ -390,3 +390,18 @@ def test_auto_overlap_keeps_the_faster_way(tiny_detector_speed, monkeypatch):
                         lambda s, p, d, t: (time.sleep(0.05) or r for r in pipe2._sequential_stream(s, p, t)))
     assert len(list(pipe2.stream(srcs, poses, overlap="auto", probe=4))) == 24
     assert pipe2.overlap_chosen is False
+
+
+def test_cli_bench_int8_on_a_tiny_dataset(tmp_path, capsys):
+    from tests.data.make_tiny_model import write_dataset
+
+    from gatepose.cli.main import main
+
+    data = write_dataset(tmp_path / "ds", seed=6)
+    rc = main(["bench", "int8", "--data", str(data), "--model", str(TINY_ONNX), "--crop-model", "none",
+               "--max-images", "4", "--threads", "1", "--out", str(tmp_path / "q"), "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert Path(out["detector_int8"]).is_file() and out["crop_int8"] is None
+    assert {r["backend"] for r in out["rows"]} <= {"ort", "openvino"} and out["calibration_images"] == 4
+    assert main(["bench", "int8", "--data", str(data), "--model", str(tmp_path / "nope.onnx")]) == InputError.exit_code

@@ -56,9 +56,26 @@ def _speed(args) -> int:
 def _precision(args) -> int:
     from gatepose.evaluation.precision import precision_check
 
+    for flag, path in (("--int8-model", args.int8_model), ("--int8-crop-model", args.int8_crop_model),
+                       ("--crop-model", args.crop_model)):
+        if path is not None and not Path(path).is_file():
+            raise InputError(f"{path}: model file not found ({flag})")
     result = precision_check(args.model, args.data, sigmas=args.sigmas, max_images=args.max_images,
                              threads=args.threads, out_dir=args.out,
-                             decode_reduce=args.decode_reduce)
+                             decode_reduce=args.decode_reduce, refine=args.refine, crop_model=args.crop_model,
+                             int8_model=args.int8_model, int8_crop_model=args.int8_crop_model)
+    emit(result, args)
+    return 0
+
+
+def _int8(args) -> int:
+    from gatepose.app.int8 import quantize_and_pick
+
+    for flag, path in (("--model", args.model), ("--crop-model", args.crop_model)):
+        if path is not None and path != "none" and not Path(path).is_file():
+            raise InputError(f"{path}: model file not found ({flag})")
+    result = quantize_and_pick(args.data, args.out, detector=args.model, crop_model=args.crop_model,
+                               n_images=args.max_images, threads=args.threads)
     emit(result, args)
     return 0
 
@@ -125,6 +142,28 @@ def register(subparsers) -> None:
     q.add_argument("--threads", type=int_at_least(1), default=2)
     q.add_argument("--decode-reduce", type=int, default=1, choices=(1, 2, 4, 8),
                    help="also score OpenVINO on images decoded at 1/N size")
+    q.add_argument("--refine", default="none", choices=("none", "edge", "crop", "crop+edge"),
+                   help="refine every variant's corners before scoring (default none)")
+    q.add_argument("--crop-model", default=None, metavar="C", help="fp32 crop model (default: the shipped one)")
+    q.add_argument("--int8-model", default=None, metavar="M8",
+                   help="an int8 detector (gatepose bench int8) scored on ort and openvino too")
+    q.add_argument("--int8-crop-model", default=None, metavar="C8", help="the int8 crop model for those rows")
     q.add_argument("--out", default="runs/bench", metavar="DIR", help="precision.json goes here")
     add_output_flags(q)
     q.set_defaults(func=_precision)
+
+    n = sub.add_parser(
+        "int8", help="int8 detector and crop model (static quantisation), timed against fp32",
+        description="Quantise the detector and the crop model to int8 (ONNX Runtime static "
+                    "quantisation, QDQ, calibrated on a dataset YAML's train images), time each "
+                    "against fp32 on ONNX Runtime and OpenVINO and name the faster per backend. "
+                    "Score the int8 models with `gatepose bench precision --int8-model`.")
+    n.add_argument("--data", required=True, metavar="D", help="dataset YAML (calibration: its train split)")
+    n.add_argument("--model", default=None, metavar="M", help="fp32 detector .onnx (default: the shipped one)")
+    n.add_argument("--crop-model", default=None, metavar="C",
+                   help="fp32 crop model .onnx (default: the shipped one; 'none' skips it)")
+    add_count_flag(n, "--max-images", "calibration images (default 64)", default=64)
+    n.add_argument("--threads", type=int_at_least(1), default=2)
+    n.add_argument("--out", default="runs/bench/int8", metavar="DIR", help="int8 models and int8.json go here")
+    add_output_flags(n)
+    n.set_defaults(func=_int8)

@@ -44,14 +44,15 @@ class PrecisionResult:
     sigmas: list
     rows: list[PrecisionRow]
     json_path: Path | None = None
+    refine: str = "none"
 
     def to_dict(self) -> dict:
-        return {"model": self.model, "data": self.data, "sigmas": self.sigmas,
+        return {"model": self.model, "data": self.data, "sigmas": self.sigmas, "refine": self.refine,
                 "rows": [r.to_dict() for r in self.rows],
                 "json_path": str(self.json_path) if self.json_path else None}
 
     def summary(self) -> str:
-        lines = [f"{self.model} on {self.data} (sigmas {self.sigmas})",
+        lines = [f"{self.model} on {self.data} (sigmas {self.sigmas}, refine {self.refine})",
                  "| backend | precision | decode | pose mAP50-95 | mAP50 | delta vs fp32 (points) | corner shift median / max (px) |",
                  "|---|---|---|---|---|---|---|"]
         for r in self.rows:
@@ -63,57 +64,70 @@ class PrecisionResult:
         return "\n".join(lines)
 
 
+def _predict(model, backend: str, hint, red: int, images, imgs, threads: int, conf: float) -> tuple[str, list]:
+    from gatepose.runtime.detector import GateDetector
+    from gatepose.runtime.stream import read_image
+
+    det = GateDetector(model, backend=backend, threads=threads, conf=conf,
+                       precision=hint if backend == "openvino" else None)
+    ims = imgs if red == 1 else [read_image(p, red) for p in images]
+    prec = det.describe()["precision"]
+    return prec, [det.detect(im, scale=red) for im in ims]
+
+
 def precision_check(model: str | Path, data: str | Path,
                     variants: Sequence[tuple] = (("ort", None), ("openvino", "f32"), ("openvino", None)),
                     sigmas=None, max_images: int | None = 300, threads: int = 2,
                     conf: float = 0.001, out_dir: str | Path | None = None,
-                    decode_reduce: int = 1) -> PrecisionResult:
+                    decode_reduce: int = 1, refine: str = "none", crop_model: str | Path | None = None,
+                    int8_model: str | Path | None = None, int8_crop_model: str | Path | None = None
+                    ) -> PrecisionResult:
     """Pose mAP of each (backend, OpenVINO precision hint[, decode reduce]) vs ORT fp32.
 
     The first variant is the reference (ORT fp32, full decode). ``None`` as hint is
     OpenVINO's device default (bf16 on AMX CPUs). ``decode_reduce`` > 1 adds a variant:
-    OpenVINO default precision on images decoded at 1/decode_reduce size. Corner shifts
-    compare each variant's best detection per image with the reference's (original px).
+    OpenVINO default precision on images decoded at 1/decode_reduce size. ``int8_model``
+    (:mod:`gatepose.runtime.quantize`) adds it on ONNX Runtime and on OpenVINO, refined with
+    ``int8_crop_model`` where given. ``refine`` (e.g. ``"crop"``): every variant's corners
+    are refined as ``gatepose val --refine`` does (the crop model on ONNX Runtime) before
+    scoring. Corner shifts compare each variant's best detection per image with the
+    reference's (original px).
     """
     from gatepose.dataset.labels import read_labels
-    from gatepose.evaluation.keypoint_val import dataset_images
+    from gatepose.evaluation.keypoint_val import _refine_all, dataset_images
     from gatepose.evaluation.oks import evaluate_keypoints
-    from gatepose.runtime.detector import GateDetector
     from gatepose.runtime.stream import read_image
 
     images, d = dataset_images(data, "val")
     if max_images is not None:
         images = images[:max_images]
     s = sigmas if sigmas is not None else (d.get("kpt_oks_sigmas") or 0.025)
-    variants = [tuple(v) + (1,) * (3 - len(v)) for v in variants]
+    jobs = [(*v, *(1,) * (3 - len(v)), model, crop_model) for v in variants]
     if decode_reduce > 1:
-        variants.append(("openvino", None, int(decode_reduce)))
+        jobs.append(("openvino", None, int(decode_reduce), model, crop_model))
+    if int8_model is not None:
+        jobs += [(b, None, 1, int8_model, int8_crop_model or crop_model) for b in ("ort", "openvino")]
     imgs = [read_image(p) for p in images]
     gts = []
     for p, im in zip(images, imgs):
         lab = Path(str(p).replace("/images/", "/labels/")).with_suffix(".txt")
         gts.append(read_labels(lab, im.shape[1], im.shape[0]) if lab.is_file() else [])
-    preds_by = []
-    for backend, hint, red in variants:
-        det = GateDetector(model, backend=backend, threads=threads, conf=conf,
-                           precision=hint if backend == "openvino" else None)
-        ims = imgs if red == 1 else [read_image(p, red) for p in images]
-        preds_by.append((backend, det.describe()["precision"], red,
-                         [det.detect(im, scale=red) for im in ims]))
-    rows = []
-    ref_map = None
-    ref_preds = preds_by[0][3]
-    for backend, prec, red, preds in preds_by:
+    rows, ref = [], None
+    for backend, hint, red, m, crop in jobs:
+        prec, preds = _predict(m, backend, hint, red, images, imgs, threads, conf)
+        if refine != "none":
+            preds = _refine_all(images, preds, refine, crop_model=crop)
+        if m != model:
+            prec = f"{prec} ({Path(m).stem.rsplit('_', 1)[-1]})"
         k = evaluate_keypoints(preds, gts, s)
-        if ref_map is None:
-            ref_map = k.map50_95
-        shifts = [np.abs(a[0].corners_px - b[0].corners_px).max()
-                  for a, b in zip(preds, ref_preds) if a and b]
+        ref = ref or (float(k.map50_95), preds)
+        shifts = [np.abs(a[0].corners_px - b[0].corners_px).max() for a, b in zip(preds, ref[1]) if a and b]
         rows.append(PrecisionRow(backend, prec, red, float(k.map50_95), float(k.map50),
-                                 100 * (float(k.map50_95) - ref_map),
+                                 100 * (float(k.map50_95) - ref[0]),
                                  float(np.median(shifts)) if shifts else float("nan"),
                                  float(np.max(shifts)) if shifts else float("nan"), len(imgs)))
-    res = PrecisionResult(str(model), str(data), np.atleast_1d(np.asarray(s, float)).tolist(), rows)
+    res = PrecisionResult(str(model), str(data), np.atleast_1d(np.asarray(s, float)).tolist(), rows,
+                          refine=refine)
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,86 @@
+"""int8 static quantisation: the QDQ model runs on both backends, stays close to fp32, keeps the
+pose head's decoding float, and the faster model is picked by measurement."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gatepose.errors import InputError
+from gatepose.runtime.quantize import (crop_calibration, detector_calibration, faster_model, int8_path,
+                                       quantize_model)
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+TINY_ONNX = DATA / "tiny-pose.onnx"
+
+
+@pytest.fixture(scope="module")
+def tiny_int8(tmp_path_factory):
+    from tests.runtime.conftest import make_gate_images
+
+    images, _ = make_gate_images(seed=4)
+    batches = detector_calibration(images, (128, 128))
+    out = tmp_path_factory.mktemp("q") / int8_path(TINY_ONNX).name
+    return quantize_model(TINY_ONNX, batches, out), images
+
+
+def test_int8_detector_is_close_to_fp32_and_keeps_the_head_float(tiny_int8):
+    import onnx
+
+    from gatepose.runtime.detector import GateDetector
+
+    q, images = tiny_int8
+    assert q.name == "tiny-pose_int8.onnx"
+    meta = json.loads(q.with_name(q.name + ".json").read_text())
+    assert meta["precision"] == "int8" and meta["kpt_shape"] == [4, 3]
+    ops = [n.op_type for n in onnx.load(str(q)).graph.node]
+    assert "QuantizeLinear" in ops and "DequantizeLinear" in ops
+    # the graph's output (boxes, scores and corners in one tensor) comes out of a float op
+    g = onnx.load(str(q)).graph
+    producer = {o: n for n in g.node for o in n.output}[g.output[0].name]
+    assert producer.op_type not in ("DequantizeLinear", "QuantizeLinear")
+    a, b = GateDetector(TINY_ONNX, threads=1), GateDetector(q, threads=1)
+    for im in images[:3]:
+        da, db = a.detect(im), b.detect(im)
+        assert da and db
+        assert abs(da[0].score - db[0].score) < 0.1  # the tiny model's corners are too loose to compare
+        size = np.max(da[0].box_xyxy[2:] - da[0].box_xyxy[:2])
+        assert np.abs(da[0].box_xyxy - db[0].box_xyxy).max() < 0.1 * size
+
+
+def test_int8_runs_on_openvino(tiny_int8):
+    pytest.importorskip("openvino")
+    from gatepose.runtime.detector import GateDetector
+
+    q, images = tiny_int8
+    assert GateDetector(q, backend="openvino", threads=1).detect(images[0])
+
+
+def test_faster_model_picks_by_measurement(tiny_int8):
+    q, _ = tiny_int8
+    x = np.full((1, 3, 128, 128), 0.5, np.float32)
+    pick, t = faster_model(TINY_ONNX, q, "ort", x, threads=1, runs=3)
+    assert pick in (TINY_ONNX, q) and t["fp32_ms"] > 0 and t["int8_ms"] > 0
+    assert (pick == q) == (t["speedup"] >= 1.1)
+    never, _ = faster_model(TINY_ONNX, q, "ort", x, threads=1, runs=3, min_gain=1e9)
+    assert never == TINY_ONNX
+
+
+def test_crop_calibration_cuts_flipped_crops_around_corners():
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (100, 120, 3), np.uint8)
+    corners = np.array([[[30, 30], [80, 30], [80, 70], [30, 70]]], float)
+    (b,) = crop_calibration([img, img], [corners, np.zeros((0, 4, 2))], 16, shift_px=0.0)
+    assert b.shape == (4, 3, 16, 16) and b.dtype == np.float32 and 0 <= b.min() and b.max() <= 1
+    # tl's crop (not flipped): its pixel (8, 8) is the corner pixel
+    np.testing.assert_allclose(b[0, :, 8, 8], img[30, 30] / 255.0, atol=1e-7)
+
+
+def test_quantize_errors(tmp_path):
+    with pytest.raises(InputError, match="fp32 .onnx"):
+        quantize_model(tmp_path / "missing.onnx", [np.zeros((1, 3, 8, 8), np.float32)])
+    with pytest.raises(InputError, match="calibration"):
+        quantize_model(TINY_ONNX, [])
