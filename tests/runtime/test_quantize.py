@@ -84,3 +84,13 @@ def test_quantize_errors(tmp_path):
         quantize_model(tmp_path / "missing.onnx", [np.zeros((1, 3, 8, 8), np.float32)])
     with pytest.raises(InputError, match="calibration"):
         quantize_model(TINY_ONNX, [])
+
+
+def test_float_scopes_and_raw_outputs_stay_float():
+    from gatepose.runtime.quantize import _excluded_nodes
+
+    names = _excluded_nodes(TINY_ONNX)
+    assert any(n.endswith("dfl/conv/Conv") for n in names)
+    assert any("/cv4." in n for n in names)  # the keypoint branch
+    assert all("/cv2." not in n or n.endswith("2/Conv") for n in names)  # box branch: only its raw output conv
+    assert not any(n.startswith("/model.0/") for n in names)

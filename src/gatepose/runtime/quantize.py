@@ -7,7 +7,9 @@ pairs into integer convolutions, OpenVINO turns them into its FakeQuantize and r
 kernels. Only convolutions are quantised: the pose head's decoding after them (box
 distribution, grid offsets, sigmoid scores and keypoint visibilities concatenated into one
 tensor whose rows span 0..1 and 0..imgsz) stays float, where one 8-bit scale would erase the
-scores. The detector's DFL convolution (fixed 0..15 weights on a softmax) stays float too.
+scores, and so do the convolutions without an activation after them (the raw outputs), the
+DFL and the keypoint branch (:data:`FLOAT_SCOPES`): the backbone, neck and box/class
+branches, most of the multiply-adds, run int8.
 
 Calibration: :func:`detector_calibration` letterboxes images exactly as
 :meth:`GateDetector.preprocess` does; :func:`crop_calibration` cuts the crop model's crops
@@ -27,7 +29,8 @@ import numpy as np
 
 from gatepose.errors import InputError, MissingDependencyError
 
-__all__ = ["quantize_model", "detector_calibration", "crop_calibration", "faster_model", "int8_path"]
+__all__ = ["quantize_model", "detector_calibration", "crop_calibration", "faster_model", "int8_path",
+           "FLOAT_SCOPES"]
 
 
 def int8_path(model: str | Path) -> Path:
@@ -61,15 +64,37 @@ def crop_calibration(images: Sequence[np.ndarray], corners_px: Sequence[np.ndarr
     return out
 
 
-def _excluded_nodes(model_path: Path) -> list[str]:
-    """Nodes kept float: the detector's DFL convolution (its name ends in ``dfl/conv/Conv``)."""
+#: Convolutions kept float by name: the detector's DFL (fixed 0..15 weights on a softmax) and
+#: the pose head's keypoint branch (Ultralytics' ``Pose.cv4``): int8 there cost 1.3 mAP50-95
+#: points at sigma 0.025 on the test flights, float there costs nothing measurable.
+FLOAT_SCOPES = ("dfl/conv/Conv", "/cv4.")
+
+
+def _excluded_nodes(model_path: Path, linear_outputs: bool = True) -> list[str]:
+    """Convolutions kept float: those named in :data:`FLOAT_SCOPES` and, with
+    ``linear_outputs``, every convolution no activation follows (the raw head outputs:
+    box distributions, class logits, the crop model's heatmap), where 8 bits over the
+    whole range cost the corners most."""
     import onnx
 
     graph = onnx.load(str(model_path), load_external_data=False).graph
-    return [n.name for n in graph.node if n.op_type == "Conv" and n.name.endswith("dfl/conv/Conv")]
+    users: dict[str, list[str]] = {}
+    for n in graph.node:
+        for i in n.input:
+            users.setdefault(i, []).append(n.op_type)
+    out = []
+    for n in graph.node:
+        if n.op_type != "Conv":
+            continue
+        after = users.get(n.output[0], [])
+        linear = not any(u in ("Sigmoid", "Relu", "Mul", "LeakyRelu", "HardSwish") for u in after)
+        if any(k in n.name for k in FLOAT_SCOPES) or (linear_outputs and linear):
+            out.append(n.name)
+    return out
 
 
-def quantize_model(model: str | Path, batches: Sequence[np.ndarray], out: str | Path | None = None) -> Path:
+def quantize_model(model: str | Path, batches: Sequence[np.ndarray], out: str | Path | None = None,
+                   linear_outputs_float: bool = True) -> Path:
     """Write an int8 (QDQ) copy of the fp32 ``.onnx`` ``model`` calibrated on ``batches``.
 
     Args:
@@ -78,6 +103,8 @@ def quantize_model(model: str | Path, batches: Sequence[np.ndarray], out: str | 
             :func:`crop_calibration`); dozens of images are enough for min/max.
         out: output ``.onnx`` (default :func:`int8_path`); its sidecar ``.json`` is the
             fp32 model's with ``precision: int8`` and the calibration size.
+        linear_outputs_float: keep the convolutions without an activation after them float
+            (:func:`_excluded_nodes`).
 
     Returns:
         The written path.
@@ -111,7 +138,8 @@ def quantize_model(model: str | Path, batches: Sequence[np.ndarray], out: str | 
         quant_pre_process(str(src), str(tmp), skip_symbolic_shape=True)
         quantize_static(str(tmp), str(dst), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        op_types_to_quantize=["Conv"], nodes_to_exclude=_excluded_nodes(tmp),
+                        op_types_to_quantize=["Conv"],
+                        nodes_to_exclude=_excluded_nodes(tmp, linear_outputs_float),
                         calibrate_method=CalibrationMethod.MinMax)
     finally:
         tmp.unlink(missing_ok=True)
@@ -125,7 +153,8 @@ def _write_sidecar(src: Path, dst: Path, n: int) -> None:
     side = src.with_name(src.name + ".json")
     meta = json.loads(side.read_text()) if side.is_file() else {}
     meta.update(precision="int8", quantized_from=src.name, calibration_batches=int(n),
-                quantization="onnxruntime static QDQ, per-channel int8 weights, uint8 activations, Conv only")
+                quantization="onnxruntime static QDQ, per-channel int8 weights, uint8 activations, Conv only",
+                float_convs=_excluded_nodes(src))
     atomic_write_text(dst.with_name(dst.name + ".json"), json.dumps(meta, indent=2) + "\n")
 
 
