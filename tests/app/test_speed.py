@@ -405,3 +405,15 @@ def test_cli_bench_int8_on_a_tiny_dataset(tmp_path, capsys):
     assert Path(out["detector_int8"]).is_file() and out["crop_int8"] is None
     assert {r["backend"] for r in out["rows"]} <= {"ort", "openvino"} and out["calibration_images"] == 4
     assert main(["bench", "int8", "--data", str(data), "--model", str(tmp_path / "nope.onnx")]) == InputError.exit_code
+
+
+def test_an_int8_detector_refines_with_the_int8_crop_model_beside_it(tmp_path):
+    from types import SimpleNamespace
+
+    from gatepose.app.speed import _crop_model_for
+
+    det = SimpleNamespace(metadata={"precision": "int8"}, model_path=tmp_path / "gate_224_int8.onnx")
+    assert _crop_model_for(det) is None  # none beside it: the shipped fp32 one
+    (tmp_path / "gatepose-corner-crop_int8.onnx").write_bytes(b"x")
+    assert _crop_model_for(det) == str(tmp_path / "gatepose-corner-crop_int8.onnx")
+    assert _crop_model_for(SimpleNamespace(metadata={}, model_path=tmp_path / "gate_224.onnx")) is None

@@ -58,15 +58,29 @@ class _TruthFallback:
         return self.postprocess(self.infer(x)[0], params)
 
 
+def _crop_model_for(detector) -> str | None:
+    """An int8 detector refines with the int8 crop model beside it, where there is one
+    (``gatepose bench int8`` writes both into one folder); else the shipped crop model."""
+    from gatepose.runtime.metadata import CROP_MODEL
+    from gatepose.runtime.quantize import int8_path
+
+    if detector.metadata.get("precision") != "int8":
+        return None
+    cand = Path(detector.model_path).parent / int8_path(CROP_MODEL).name
+    return str(cand) if cand.is_file() else None
+
+
 def _pipeline(detector, camera, gate_model, T_b_c, config: SpeedConfig, truth_px):
     from gatepose.runtime.config import MapperConfig, RefinementConfig
     from gatepose.runtime.pipeline import FramePipeline
 
     crop_backend = config.crop_backend or detector.backend_name
-    refine = RefinementConfig(mode=config.refine_mode, crop_backend=crop_backend)
+    refine = RefinementConfig(mode=config.refine_mode, crop_backend=crop_backend, crop_model=_crop_model_for(detector))
     det = _TruthFallback(detector, truth_px)
     pipe = FramePipeline(det, camera, gate_model, T_b_c, MapperConfig(kind=config.mapper).make(), refine=refine)
-    return pipe, det, crop_backend if config.refine_mode != "none" else None
+    if config.refine_mode == "none":
+        return pipe, det, None
+    return pipe, det, f"{crop_backend} {Path(refine.crop_model).stem if refine.crop_model else 'fp32'}"
 
 
 def _sequential(pipe, det: _TruthFallback, jpegs, T_w_b, frames: int, reduce: int, timer) -> list[tuple[int, int]]:
