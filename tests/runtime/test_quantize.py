@@ -94,3 +94,11 @@ def test_float_scopes_and_raw_outputs_stay_float():
     assert any("/cv4." in n for n in names)  # the keypoint branch
     assert all("/cv2." not in n or n.endswith("2/Conv") for n in names)  # box branch: only its raw output conv
     assert not any(n.startswith("/model.0/") for n in names)
+
+
+def test_an_int8_model_reports_int8(tiny_int8):
+    from gatepose.runtime.detector import GateDetector
+
+    q, _ = tiny_int8
+    assert GateDetector(q, threads=1).describe()["precision"] == "int8"
+    assert GateDetector(TINY_ONNX, threads=1).describe()["precision"] == "fp32"

@@ -117,8 +117,6 @@ def precision_check(model: str | Path, data: str | Path,
         prec, preds = _predict(m, backend, hint, red, images, imgs, threads, conf)
         if refine != "none":
             preds = _refine_all(images, preds, refine, crop_model=crop)
-        if m != model:
-            prec = f"{prec} ({Path(m).stem.rsplit('_', 1)[-1]})"
         k = evaluate_keypoints(preds, gts, s)
         ref = ref or (float(k.map50_95), preds)
         shifts = [np.abs(a[0].corners_px - b[0].corners_px).max() for a, b in zip(preds, ref[1]) if a and b]

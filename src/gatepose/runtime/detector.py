@@ -280,9 +280,13 @@ class GateDetector:
             self.infer(x)
 
     def describe(self) -> dict:
-        """Backend, precision, threads, input size and model file (for reports)."""
-        return {**self.backend.describe(), "imgsz": list(self.input_hw), "conf": self.conf,
-                "iou": self.iou, "model_file": str(resolve_model_file(self.model_path))}
+        """Backend, precision (``int8`` for a quantised model, by its sidecar), threads,
+        input size and model file (for reports)."""
+        d = {**self.backend.describe(), "imgsz": list(self.input_hw), "conf": self.conf,
+             "iou": self.iou, "model_file": str(resolve_model_file(self.model_path))}
+        if self.metadata.get("precision") == "int8":
+            d["precision"] = "int8"
+        return d
 
     def letterbox_params(self, image_hw: tuple[int, int]) -> LetterboxParams:
         """Letterbox geometry this detector uses for an image of ``image_hw`` (h, w)."""
