@@ -129,6 +129,11 @@ def register(subparsers) -> None:
     add_output_flags(s)
     s.set_defaults(func=_speed)
 
+    _register_precision_and_int8(sub)
+
+
+def _register_precision_and_int8(sub) -> None:
+    """``bench precision`` and ``bench int8``."""
     q = sub.add_parser(
         "precision", help="pose mAP of ORT fp32 vs OpenVINO f32 vs OpenVINO default (bf16)",
         description="Accuracy cost of the faster precisions: pose OKS mAP50-95 on the val split "
