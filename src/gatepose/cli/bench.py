@@ -1,7 +1,7 @@
 """``gatepose bench``: measured benchmarks. ``gatepose bench speed``: per-stage pipeline latency.
 
 ``gatepose bench speed --model-dir models/ --imgsz 192 224 448 640 --backend ort openvino
-[--max-frames N] [--out DIR] [--json]``
+[--max-frames N] [--refine crop] [--versus-ultralytics] [--out DIR] [--json]``
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ def _export_missing(args) -> str | None:
 
 
 def _speed(args) -> int:
-    from gatepose.evaluation.speed import SpeedConfig, run_speed_benchmark
+    from gatepose.app.speed import run_speed_benchmark
+    from gatepose.evaluation.speed import SpeedConfig
 
     for model in args.model or ():
         if not Path(model).is_file():
@@ -40,21 +41,41 @@ def _speed(args) -> int:
     config = SpeedConfig(frames=args.max_frames, warmup=args.warmup, threads=pipe.detector.threads,
                          precision=args.precision, mapper=pipe.mapper.kind, refine=pipe.refine.mode,
                          crop_backend=pipe.refine.crop_backend, overlap=not args.no_overlap,
-                         conf=pipe.detector.conf, decode_reduce=args.decode_reduce)
+                         conf=pipe.detector.conf, decode_reduce=args.decode_reduce,
+                         versus_ultralytics=args.versus_ultralytics)
+    if args.ultralytics_pt is not None and not Path(args.ultralytics_pt).is_file():
+        raise InputError(f"{args.ultralytics_pt}: .pt not found (--ultralytics-pt)")
     result = run_speed_benchmark(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend,
                                  config=config, models=args.model, images=args.images,
                                  out_dir=args.out, progress=not args.json,
-                                 extra_model_dir=_export_missing(args))
+                                 extra_model_dir=_export_missing(args), ultralytics_pt=args.ultralytics_pt)
     emit(result, args)
     return 0
 
 
 def _precision(args) -> int:
-    from gatepose.evaluation.speed import precision_check
+    from gatepose.evaluation.precision import precision_check
 
+    for flag, path in (("--int8-model", args.int8_model), ("--int8-crop-model", args.int8_crop_model),
+                       ("--crop-model", args.crop_model)):
+        if path is not None and not Path(path).is_file():
+            raise InputError(f"{path}: model file not found ({flag})")
     result = precision_check(args.model, args.data, sigmas=args.sigmas, max_images=args.max_images,
                              threads=args.threads, out_dir=args.out,
-                             decode_reduce=args.decode_reduce)
+                             decode_reduce=args.decode_reduce, refine=args.refine, crop_model=args.crop_model,
+                             int8_model=args.int8_model, int8_crop_model=args.int8_crop_model)
+    emit(result, args)
+    return 0
+
+
+def _int8(args) -> int:
+    from gatepose.app.int8 import quantize_and_pick
+
+    for flag, path in (("--model", args.model), ("--crop-model", args.crop_model)):
+        if path is not None and path != "none" and not Path(path).is_file():
+            raise InputError(f"{path}: model file not found ({flag})")
+    result = quantize_and_pick(args.data, args.out, detector=args.model, crop_model=args.crop_model,
+                               n_images=args.max_images, threads=args.threads)
     emit(result, args)
     return 0
 
@@ -94,6 +115,11 @@ def register(subparsers) -> None:
                         "does not upsample into the network; default 1 = Ultralytics' path)")
     s.add_argument("--images", nargs="+", default=None, metavar="JPG",
                    help="JPEG frames to use instead of the synthetic ones")
+    s.add_argument("--versus-ultralytics", action="store_true",
+                   help="also time Ultralytics' YOLO(...).predict on the same network (ONNX and "
+                        "OpenVINO exports) and images, and print gatepose fps / Ultralytics fps")
+    s.add_argument("--ultralytics-pt", default=None, metavar="M.pt",
+                   help="the .pt Ultralytics predicts with (default: the shipped one)")
     s.add_argument("--export-from", default=None, metavar="M.pt",
                    help="export sizes missing from --model-dir from this .pt (speed only)")
     s.add_argument("--out", default="runs/bench", metavar="DIR",
@@ -103,6 +129,11 @@ def register(subparsers) -> None:
     add_output_flags(s)
     s.set_defaults(func=_speed)
 
+    _register_precision_and_int8(sub)
+
+
+def _register_precision_and_int8(sub) -> None:
+    """``bench precision`` and ``bench int8``."""
     q = sub.add_parser(
         "precision", help="pose mAP of ORT fp32 vs OpenVINO f32 vs OpenVINO default (bf16)",
         description="Accuracy cost of the faster precisions: pose OKS mAP50-95 on the val split "
@@ -116,6 +147,28 @@ def register(subparsers) -> None:
     q.add_argument("--threads", type=int_at_least(1), default=2)
     q.add_argument("--decode-reduce", type=int, default=1, choices=(1, 2, 4, 8),
                    help="also score OpenVINO on images decoded at 1/N size")
+    q.add_argument("--refine", default="none", choices=("none", "edge", "crop", "crop+edge"),
+                   help="refine every variant's corners before scoring (default none)")
+    q.add_argument("--crop-model", default=None, metavar="C", help="fp32 crop model (default: the shipped one)")
+    q.add_argument("--int8-model", default=None, metavar="M8",
+                   help="an int8 detector (gatepose bench int8) scored on ort and openvino too")
+    q.add_argument("--int8-crop-model", default=None, metavar="C8", help="the int8 crop model for those rows")
     q.add_argument("--out", default="runs/bench", metavar="DIR", help="precision.json goes here")
     add_output_flags(q)
     q.set_defaults(func=_precision)
+
+    n = sub.add_parser(
+        "int8", help="int8 detector and crop model (static quantisation), timed against fp32",
+        description="Quantise the detector and the crop model to int8 (ONNX Runtime static "
+                    "quantisation, QDQ, calibrated on a dataset YAML's train images), time each "
+                    "against fp32 on ONNX Runtime and OpenVINO and name the faster per backend. "
+                    "Score the int8 models with `gatepose bench precision --int8-model`.")
+    n.add_argument("--data", required=True, metavar="D", help="dataset YAML (calibration: its train split)")
+    n.add_argument("--model", default=None, metavar="M", help="fp32 detector .onnx (default: the shipped one)")
+    n.add_argument("--crop-model", default=None, metavar="C",
+                   help="fp32 crop model .onnx (default: the shipped one; 'none' skips it)")
+    add_count_flag(n, "--max-images", "calibration images (default 64)", default=64)
+    n.add_argument("--threads", type=int_at_least(1), default=2)
+    n.add_argument("--out", default="runs/bench/int8", metavar="DIR", help="int8 models and int8.json go here")
+    add_output_flags(n)
+    n.set_defaults(func=_int8)
