@@ -17,14 +17,15 @@ MAX_LINES = 600
 
 # (file under src/gatepose, function) -> why it still takes more than MAX_PARAMS.
 ALLOWED_PARAMS = {
-    # modules another engineer is changing now (their owner folds the settings into a config)
-    ("dataset/tii.py", "build_table"): "lane 14 owns dataset/tii.py",
-    ("ros/bags.py", "export_bag"): "lane 14 owns ros/bags.py",
-    ("ros/bags.py", "_replay"): "lane 14 owns ros/bags.py",
-    ("synth/benchmark.py", "generate_benchmark"): "lane 14 owns synth/benchmark.py",
-    ("evaluation/speed.py", "run_speed_benchmark"): "lane 17 owns evaluation/speed.py",
-    ("evaluation/speed.py", "precision_check"): "lane 17 owns evaluation/speed.py",
-    ("runtime/detector.py", "__init__"): "lane 17 owns runtime/",
+    # to fold into config dataclasses next (landed this round with their settings loose)
+    ("dataset/tii_table.py", "build_table"): "next: a table-columns config",
+    ("ros/bags.py", "export_bag"): "next: an ExportConfig",
+    ("ros/bags.py", "_replay"): "next: an ExportConfig",
+    ("synth/benchmark.py", "generate_benchmark"): "next: a BenchmarkConfig",
+    ("app/speed.py", "run_speed_benchmark"): "next: a SpeedConfig",
+    ("evaluation/precision.py", "precision_check"): "next: a PrecisionConfig",
+    ("runtime/detector.py", "__init__"): "next: built from DetectorConfig only",
+    ("train/ultralytics_predict.py", "time_predict"): "next: a PredictTiming config",
     # public signatures whose callers live in those modules (synth/flight.py: lane 14)
     ("labelling/projection.py", "project_flight"): "called by synth/flight.py with its keywords",
     ("labelling/projection.py", "project_labels"): "the same keywords as project_flight",
@@ -37,10 +38,7 @@ ALLOWED_PARAMS = {
 }
 # file -> why it is still over MAX_LINES.
 ALLOWED_LINES = {
-    "dataset/tii.py": "lane 14 moves IMU synthesis and calibration lookup out",
-    "ros/bags.py": "lane 14 owns it",
-    "synth/flight.py": "lane 14 owns it",
-    "evaluation/speed.py": "lane 17 times through FramePipeline instead",
+    "synth/flight.py": "next: split planning, rendering and writing",
 }
 
 

@@ -21,7 +21,7 @@ def _err(T, f):
 
 @pytest.fixture(scope="module")
 def exact_flight():
-    return sim_flight(start_s=2.0, duration_s=3.0)
+    return sim_flight(start_s=3.5, duration_s=3.0)  # gates in view over the whole window
 
 
 def test_noise_free_flight_followed_within_1cm(exact_flight):

@@ -69,7 +69,7 @@ def test_cli_localize_on_a_labels_only_flight(tmp_path):
     from gatepose.cli.main import main
     from gatepose.synth.flight import FlightErrors, FlightSimConfig, simulate_flight
 
-    res = simulate_flight(tmp_path, FlightSimConfig(duration_s=1.0, start_s=2.0, render=False, seed=1,
+    res = simulate_flight(tmp_path, FlightSimConfig(duration_s=1.0, start_s=3.5, render=False, seed=1,
                                                     errors=FlightErrors.none(), progress=False))
     out = tmp_path / "out"
     assert main(["localize", str(res.flight_dir), "--labels", "--camera-delay-ms", "0", "--out", str(out), "--json"]) == 0
