@@ -56,10 +56,10 @@ def label_gap(flight_dir: Path, camera, T_b_c, time_offset_s: float = 0.0) -> di
     of its CSV with this camera, mount and offset (gates matched by their box)."""
     from gatepose.calibration.solve import residual_stats
     from gatepose.dataset.tii import read_flight
-    from gatepose.labelling.projection import project_flight
+    from gatepose.labelling.projection import ProjectionConfig, project_flight
 
     fl = read_flight(flight_dir)
-    proj = project_flight(fl, camera, T_b_c, time_offset_s=time_offset_s)
+    proj = project_flight(fl, camera, T_b_c, ProjectionConfig(time_offset_s=time_offset_s))
     d = []
     for truth, mine in zip(fl.labels, proj.labels):
         for la in truth or []:

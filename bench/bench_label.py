@@ -40,14 +40,14 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from gatepose.dataset.tii import camera_for_flight, load_T_b_c
-    from gatepose.gate import GateModel
-    from gatepose.labelling.projection import label_flight, project_labels
+    from gatepose.labelling.flight_labels import label_flight
+    from gatepose.labelling.projection import ProjectionConfig, project_labels
     from tests.factories import make_flight, make_flight_dir
 
     flight = make_flight(args.frames, n_gates=args.gates)
     cam = camera_for_flight(flight.name)
     T_b_c = load_T_b_c(flight_name=flight.name)
-    gm = GateModel()
+    gm = ProjectionConfig()
     project_labels(flight, cam, T_b_c, gm)  # warm-up (imports, caches)
     proj_s, proj_cpu = [], []
     for _ in range(args.repeat):

@@ -103,11 +103,12 @@ def projection_gap_px(flight_dir: Path, trajectory: str) -> float:
     its CSV with the published calibration, over corners labelled in both."""
     from gatepose.camera import Camera
     from gatepose.dataset.tii import load_T_b_c, read_flight
-    from gatepose.labelling.projection import project_labels
+    from gatepose.labelling.projection import ProjectionConfig, project_labels
     from gatepose.synth.track import FLIGHT_GATE_MODEL
 
     fl = read_flight(flight_dir)
-    proj = project_labels(fl, Camera.preset("tii-ellipse-lemniscate"), load_T_b_c(key=trajectory), FLIGHT_GATE_MODEL)
+    proj = project_labels(fl, Camera.preset("tii-ellipse-lemniscate"), load_T_b_c(key=trajectory),
+                          ProjectionConfig(gate_model=FLIGHT_GATE_MODEL))
     d = []
     for a, b in zip(fl.labels, proj):
         for la in a or []:

@@ -105,9 +105,11 @@ def make_flight_dir(tmp_path, name: str = "flight-01a-ellipse", n_frames: int = 
         import dataclasses
 
         from gatepose.dataset.tii import camera_for_flight, load_T_b_c
-        from gatepose.labelling.projection import project_flight
+        from gatepose.gate import GateModel
+        from gatepose.labelling.projection import ProjectionConfig, project_flight
 
-        p = project_flight(flight, camera_for_flight(name), load_T_b_c(flight_name=name), kwargs.get("gate_model"))
+        cfg = ProjectionConfig(gate_model=kwargs.get("gate_model") or GateModel())
+        p = project_flight(flight, camera_for_flight(name), load_T_b_c(flight_name=name), cfg)
         flight = dataclasses.replace(flight, labels=[lb if ok else None for lb, ok in zip(p.labels, p.frame_ok)])
     layout = write_flight(flight, Path(tmp_path), write_500hz=write_500hz)
     if with_images:

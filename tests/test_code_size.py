@@ -25,10 +25,6 @@ ALLOWED_PARAMS = {
     ("evaluation/speed.py", "run_speed_benchmark"): "lane 17 owns evaluation/speed.py",
     ("evaluation/speed.py", "precision_check"): "lane 17 owns evaluation/speed.py",
     ("runtime/detector.py", "__init__"): "lane 17 owns runtime/",
-    # public signatures whose callers live in those modules (synth/flight.py: lane 14)
-    ("labelling/projection.py", "project_flight"): "called by synth/flight.py with its keywords",
-    ("labelling/projection.py", "project_labels"): "the same keywords as project_flight",
-    ("labelling/projection.py", "label_flight"): "the same keywords as project_flight",
     # to fold into a config dataclass next (the training's own settings)
     ("train/curriculum.py", "train_curriculum"): "next: a TrainRun config beside CurriculumConfig",
     ("train/crop_model.py", "collect_corner_patches"): "next: a PatchConfig",

@@ -9,7 +9,7 @@ from gatepose import geometry as geo
 from gatepose.calibration import CalibrationConfig, calibrate_flight
 from gatepose.dataset.tii import read_flight
 from gatepose.errors import InputError
-from gatepose.labelling.projection import project_flight
+from gatepose.labelling.projection import ProjectionConfig, project_flight
 
 
 def _truth(d):
@@ -27,7 +27,7 @@ def _label_gap(res, d):
     """Corner distances (px) between the flight's labels (image truth) and its projection
     with the calibration, matched by gate box."""
     fl = read_flight(d)
-    proj = project_flight(fl, res.calibration.camera, res.T_b_c, time_offset_s=res.time_offset_s)
+    proj = project_flight(fl, res.calibration.camera, res.T_b_c, ProjectionConfig(time_offset_s=res.time_offset_s))
     out = []
     for labs, mine in zip(fl.labels, proj.labels):
         for la in labs or []:

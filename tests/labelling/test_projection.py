@@ -11,7 +11,7 @@ from gatepose.camera import Camera
 from gatepose.containers import Flight
 from gatepose.dataset.tii import load_T_b_c, camera_for_flight
 from gatepose.gate import GateModel
-from gatepose.labelling.projection import project_flight, project_labels
+from gatepose.labelling.projection import ProjectionConfig, project_flight, project_labels
 
 H = 1.524 / 2
 # Camera (OpenCV RDF) on a body (FLU) without tilt: camera z = body x, camera x = body -y, camera y = body -z.
@@ -47,13 +47,13 @@ def test_far_gate_corner_behind_near_frame_is_occluded():
     # x = 5 at y = 0.981, inside the near gate's left bar -> 1; the rays to its right
     # corners (y = 0.438) cross at y = 0.219, inside the near opening -> 2.
     near, far = gate_at(5, 0, 0), gate_at(10, 1.2, 0)
-    p = project_flight(one_frame(np.eye(4), [near, far]), PINHOLE, T_B_C, GateModel())
+    p = project_flight(one_frame(np.eye(4), [near, far]), PINHOLE, T_B_C, ProjectionConfig())
     assert p.kept[0].tolist() == [True, True]
     assert p.visibility[0, 1].tolist() == [1, 2, 2, 1]  # tl tr br bl of the far gate
     assert p.visibility[0, 0].tolist() == [2, 2, 2, 2]
     np.testing.assert_allclose(p.corners_px[0, 1, 0], pinhole_px([10, 1.2 + H, H]), atol=1e-9)
     # control: without the near gate all far corners are visible
-    alone = project_flight(one_frame(np.eye(4), [far]), PINHOLE, T_B_C, GateModel())
+    alone = project_flight(one_frame(np.eye(4), [far]), PINHOLE, T_B_C, ProjectionConfig())
     assert alone.visibility[0, 0].tolist() == [2, 2, 2, 2]
 
 
@@ -62,16 +62,16 @@ def test_stand_of_a_near_gate_occludes():
     # on the same line of sight: far gate at x = 10 with its tl corner on the ray through (5, 0, -1.6).
     near = gate_at(5, 0, 0)
     far = gate_at(10, -H, -3.2 - H)  # tl corner (0, +h, +h) -> world (10, 0, -3.2)
-    p = project_flight(one_frame(np.eye(4), [near, far]), PINHOLE, T_B_C, GateModel(),
-                       min_corners_in_image=1)
+    p = project_flight(one_frame(np.eye(4), [near, far]), PINHOLE, T_B_C,
+                       ProjectionConfig(min_corners_in_image=1))
     assert p.visibility[0, 1, 0] == 1
-    alone = project_flight(one_frame(np.eye(4), [far]), PINHOLE, T_B_C, GateModel())
+    alone = project_flight(one_frame(np.eye(4), [far]), PINHOLE, T_B_C, ProjectionConfig())
     assert alone.visibility[0, 0, 0] == 2
 
 
 def test_gate_seen_from_behind_swaps_left_and_right():
-    front = project_flight(one_frame(np.eye(4), [gate_at(5, 0, 0)]), PINHOLE, T_B_C, GateModel())
-    back = project_flight(one_frame(np.eye(4), [gate_at(5, 0, 0, yaw=np.pi)]), PINHOLE, T_B_C, GateModel())
+    front = project_flight(one_frame(np.eye(4), [gate_at(5, 0, 0)]), PINHOLE, T_B_C, ProjectionConfig())
+    back = project_flight(one_frame(np.eye(4), [gate_at(5, 0, 0, yaw=np.pi)]), PINHOLE, T_B_C, ProjectionConfig())
     assert not front.behind[0, 0] and back.behind[0, 0]
     for p in (front, back):
         c = p.corners_px[0, 0]
@@ -93,7 +93,7 @@ def test_grazing_view_self_occlusion(theta_deg, expected):
     # for 0.055 m -> 2. The far-side corners are seen through the opening -> 2.
     th = np.deg2rad(theta_deg)
     cam = np.array([-6 * np.cos(th), 6 * np.sin(th), 0.0])
-    p = project_flight(one_frame(body_looking_from(cam, [0, 0, 0]), [np.eye(4)]), PINHOLE, T_B_C, GateModel())
+    p = project_flight(one_frame(body_looking_from(cam, [0, 0, 0]), [np.eye(4)]), PINHOLE, T_B_C, ProjectionConfig())
     assert p.visibility[0, 0].tolist() == expected
 
 
@@ -112,7 +112,7 @@ def test_distortion_fold_back_guard():
     # OpenCV folds the right corners back INTO the image: the wrapped pixels the guard rejects
     assert np.all((px_cv[[1, 2], 0] >= 0) & (px_cv[[1, 2], 0] < 640) & (px_cv[[1, 2], 1] >= 0)
                   & (px_cv[[1, 2], 1] < 480))
-    p = project_flight(one_frame(np.eye(4), [T]), cam, T_B_C, GateModel())
+    p = project_flight(one_frame(np.eye(4), [T]), cam, T_B_C, ProjectionConfig())
     assert p.visibility[0, 0].tolist() == [2, 0, 0, 2]
     np.testing.assert_allclose(p.corners_px[0, 0, [1, 2]], 0.0)
     np.testing.assert_allclose(p.corners_px[0, 0, [0, 3]], px_cv[[0, 3]], atol=1e-6)
@@ -125,7 +125,7 @@ def test_labels_match_cv2_projectPoints_on_a_flight():
     f = make_flight(120)
     cam = camera_for_flight(f.name)
     T_b_c = load_T_b_c(flight_name=f.name)
-    p = project_flight(f, cam, T_b_c, GateModel())
+    p = project_flight(f, cam, T_b_c, ProjectionConfig())
     assert p.kept.sum() > 50 and np.sum(p.visibility == 2) > 100
     inner = GateModel().inner_corners()
     checked = 0
@@ -150,7 +150,7 @@ def test_labels_match_cv2_projectPoints_on_a_flight():
 
 
 def test_box_covers_the_outer_frame():
-    p = project_flight(one_frame(np.eye(4), [gate_at(6, 0.3, 0.2)]), PINHOLE, T_B_C, GateModel())
+    p = project_flight(one_frame(np.eye(4), [gate_at(6, 0.3, 0.2)]), PINHOLE, T_B_C, ProjectionConfig())
     x1, y1, x2, y2 = p.box_xyxy[0, 0]
     outer = geo.transform_points(gate_at(6, 0.3, 0.2), GateModel().outer_corners())
     d = GateModel().depth / 2
@@ -164,14 +164,14 @@ def test_gate_behind_the_camera_is_dropped_and_min_corners():
     # gate 2 at 3 m, 2.5 m up: top corners at z = 3.262 -> v = 240 - 300 * 3.262 / 3 < 0 (out),
     # bottom corners at z = 1.738 -> v = 66 (in)
     f = one_frame(np.eye(4), [gate_at(-5, 0, 0), gate_at(3, 0, 2.5)])
-    p = project_flight(f, PINHOLE, T_B_C, GateModel())
+    p = project_flight(f, PINHOLE, T_B_C, ProjectionConfig())
     assert not p.kept[0, 0] and p.visibility[0, 0].tolist() == [0, 0, 0, 0]
     assert p.visibility[0, 1].tolist() == [0, 0, 2, 2] and p.kept[0, 1]
     np.testing.assert_allclose(p.corners_px[0, 1, :2], 0.0)
     assert p.box_xyxy[0, 1, 1] == 0.0  # box clipped at the image's top edge
-    p3 = project_flight(f, PINHOLE, T_B_C, GateModel(), min_corners_in_image=3)
+    p3 = project_flight(f, PINHOLE, T_B_C, ProjectionConfig(min_corners_in_image=3))
     assert not p3.kept[0].any()
-    labels = project_labels(f, PINHOLE, T_B_C, GateModel())
+    labels = project_labels(f, PINHOLE, T_B_C, ProjectionConfig())
     assert len(labels) == 1 and [lb.gate_id for lb in labels[0]] == [2]
 
 
@@ -183,12 +183,12 @@ def test_time_offset_interpolates_mocap():
     T_b_c = load_T_b_c(flight_name=f.name)
     base = project_flight(f, cam, T_b_c)
     dt = (f.timestamps_us[1] - f.timestamps_us[0]) / 1e6
-    shifted = project_flight(f, cam, T_b_c, time_offset_s=dt)
+    shifted = project_flight(f, cam, T_b_c, ProjectionConfig(time_offset_s=dt))
     # frame n with the pose at t_n + one period == frame n + 1 without offset
     np.testing.assert_allclose(shifted.corners_px[:-1], base.corners_px[1:], atol=1e-6)
     np.testing.assert_array_equal(shifted.visibility[:-1], base.visibility[1:])
     assert not shifted.frame_ok[-1] and shifted.frame_ok[:-1].all()  # beyond the last MoCap row
-    half = project_flight(f, cam, T_b_c, time_offset_s=dt / 2)
+    half = project_flight(f, cam, T_b_c, ProjectionConfig(time_offset_s=dt / 2))
     m = (half.visibility[:-1] == 2) & (base.visibility[:-1] == 2) & (base.visibility[1:] == 2)
     mid = 0.5 * (base.corners_px[:-1] + base.corners_px[1:])
     assert np.median(np.abs(half.corners_px[:-1] - mid)[m]) < 0.5  # between the two frames
@@ -200,8 +200,8 @@ def test_markers_source_and_dropouts():
     f = make_flight(60, nan_rows=[4], frozen_rows=[9])
     cam = camera_for_flight(f.name)
     T_b_c = load_T_b_c(flight_name=f.name)
-    a = project_flight(f, cam, T_b_c, gate_source="rigid-body")
-    b = project_flight(f, cam, T_b_c, gate_source="markers")
+    a = project_flight(f, cam, T_b_c, ProjectionConfig(gate_source="rigid-body"))
+    b = project_flight(f, cam, T_b_c, ProjectionConfig(gate_source="markers"))
     np.testing.assert_allclose(a.corners_px, b.corners_px, atol=1e-6)
     assert a.frame_ok.tolist() == [k not in (4, 9) for k in range(60)]
     assert a.labels[4] == [] and a.labels[9] == [] and not a.kept[[4, 9]].any()
@@ -265,7 +265,7 @@ def _raster_box(T_w_g, cam_K, W=640, H=480, pad=3000):
     gate_at(1.0, -0.5, 0.0),  # 1 m away, looking through the opening: only the left bar is in view
 ])
 def test_box_matches_a_rasterised_outline(T_w_g):
-    p = project_flight(one_frame(np.eye(4), [T_w_g]), PINHOLE, T_B_C, GateModel())
+    p = project_flight(one_frame(np.eye(4), [T_w_g]), PINHOLE, T_B_C, ProjectionConfig())
     assert p.kept[0, 0]
     np.testing.assert_allclose(p.box_xyxy[0, 0], _raster_box(T_w_g, PINHOLE.K), atol=1.5)
 
@@ -274,7 +274,7 @@ def test_box_of_a_frame_surrounding_the_view():
     # A narrow camera (fx 5000) looking straight at the inner tl corner: the outer outline lies
     # outside the image on every side, so the gate covers the whole image.
     narrow = Camera(np.array([[5000.0, 0, 320], [0, 5000.0, 240], [0, 0, 1]]), np.zeros(5), 640, 480)
-    p = project_flight(one_frame(np.eye(4), [gate_at(4.0, -H, -H)]), narrow, T_B_C, GateModel())
+    p = project_flight(one_frame(np.eye(4), [gate_at(4.0, -H, -H)]), narrow, T_B_C, ProjectionConfig())
     assert p.kept[0, 0] and p.visibility[0, 0, 0] == 2
     np.testing.assert_allclose(p.corners_px[0, 0, 0], [320, 240], atol=1e-9)
     np.testing.assert_allclose(p.box_xyxy[0, 0], [0, 0, 640, 480])
@@ -325,7 +325,7 @@ def test_time_offset_never_bridges_a_long_dropout():
 
     f = make_flight(60, fps=125.0, nan_rows=[20, 21, 22, 23, 24])  # a 48 ms gap of valid rows
     cam, T_b_c = camera_for_flight(f.name), load_T_b_c(flight_name=f.name)
-    p = project_flight(f, cam, T_b_c, time_offset_s=0.004)  # half a period
+    p = project_flight(f, cam, T_b_c, ProjectionConfig(time_offset_s=0.004))  # half a period
     ok = p.frame_ok
     assert not ok[19]  # t_19 + 4 ms falls inside the gap 19 -> 25
     assert ok[18] and ok[25] and not ok[20:25].any()
@@ -386,11 +386,11 @@ def test_corner_order_error_and_rolled_flight_labels():
         image_corner_order(np.eye(4), "physical")
     T_w_b = geo.se3(geo.rpy_to_matrix([np.deg2rad(75), 0.0, 0.0]), [0.0, 0.0, 0.0])  # rolled 75 deg
     fl = one_frame(T_w_b, [gate_at(5.0, 0.0, 0.0)])
-    img = project_flight(fl, PINHOLE, T_B_C, corner_order="image").labels[0][0]
-    upr = project_flight(fl, PINHOLE, T_B_C, corner_order="upright").labels[0][0]
+    img = project_flight(fl, PINHOLE, T_B_C, ProjectionConfig(corner_order="image")).labels[0][0]
+    upr = project_flight(fl, PINHOLE, T_B_C, ProjectionConfig(corner_order="upright")).labels[0][0]
     assert np.allclose(np.sort(img.corners_px, axis=0), np.sort(upr.corners_px, axis=0))
     assert not np.allclose(img.corners_px, upr.corners_px)
     c = np.asarray(img.corners_px)
     assert np.argmin(c.sum(axis=1)) == 0  # tl: smallest x + y in the image
     with pytest.raises(ConfigError, match="corner_order"):
-        project_flight(fl, PINHOLE, T_B_C, corner_order="gate")
+        project_flight(fl, PINHOLE, T_B_C, ProjectionConfig(corner_order="gate"))

@@ -10,7 +10,7 @@ import numpy as np
 from gatepose.camera import Camera
 from gatepose.containers import Flight
 from gatepose.dataset.tii import load_T_b_c
-from gatepose.labelling.projection import project_flight
+from gatepose.labelling.projection import ProjectionConfig, project_flight
 from gatepose.localization.flight import ImuLog
 from gatepose.localization.gatemap import GateMap
 from gatepose.runtime.pipeline import labels_to_detections
@@ -44,7 +44,7 @@ def sim_flight(start_s: float = 2.0, duration_s: float = 3.0, kind: str = "ellip
     n, G = len(t), track.n_gates
     fl = Flight("sim", (t * 1e6).astype(np.int64), s.T_w_b, np.ones(n, bool), track.gate_ids,
                 np.broadcast_to(track.T_w_g, (n, G, 4, 4)), np.full((n, G, 4, 3), np.nan))
-    proj = project_flight(fl, cam, T_b_c, FLIGHT_GATE_MODEL, T_w_g=track.T_w_g)
+    proj = project_flight(fl, cam, T_b_c, ProjectionConfig(gate_model=FLIGHT_GATE_MODEL), T_w_g=track.T_w_g)
     dets = [labels_to_detections(lab) for lab in proj.labels]
     t_imu = np.arange(0.0, duration_s, 0.002)
     imu = simulate_imu(tr, t_imu + start_s, noise, seed=seed)

@@ -15,9 +15,10 @@ from gatepose.errors import ConfigError
 
 def _project(args) -> int:
     from gatepose.gate import GateModel
-    from gatepose.labelling.projection import label_flight
+    from gatepose.labelling.flight_labels import LabelConfig, label_flight
+    from gatepose.labelling.projection import ProjectionConfig
 
-    gm = None
+    gm = GateModel()
     if args.inner_side is not None or args.outer_side is not None:
         base = GateModel()
         inner = args.inner_side if args.inner_side is not None else base.inner_side
@@ -38,12 +39,14 @@ def _project(args) -> int:
     elif Path(args.flight_dir).is_dir():  # labels go into the flight folder
         ensure_writable_dir(args.flight_dir, flag="FLIGHT_DIR")
     cal = calibration_of(args, "camera", "extrinsics", "extrinsics_key", "time_offset_ms")
-    result = label_flight(
-        args.flight_dir, out_dir=args.out, camera=cal.camera if cal else args.camera, gate_model=gm,
-        T_b_c=cal.T_b_c if cal else None, extrinsics_path=args.extrinsics, extrinsics_key=args.extrinsics_key,
-        time_offset_s=cal.time_offset_s if cal else args.time_offset_ms / 1000.0, gate_source=args.gate_source,
-        min_corners_in_image=args.min_corners, write_coco=not args.no_coco, coco_path=args.coco,
-        corner_order=args.corner_order, overwrite=args.overwrite)
+    projection = ProjectionConfig(
+        gate_model=gm, time_offset_s=cal.time_offset_s if cal else args.time_offset_ms / 1000.0,
+        gate_source=args.gate_source, min_corners_in_image=args.min_corners, corner_order=args.corner_order)
+    config = LabelConfig(projection=projection, extrinsics_path=args.extrinsics, extrinsics_key=args.extrinsics_key,
+                         write_coco=not args.no_coco)
+    result = label_flight(args.flight_dir, out_dir=args.out, camera=cal.camera if cal else args.camera,
+                          T_b_c=cal.T_b_c if cal else None, config=config, coco_path=args.coco,
+                          overwrite=args.overwrite)
     emit(result, args)
     return 0
 

@@ -443,14 +443,15 @@ def line_kernel(length_px: float, direction_xy) -> np.ndarray | None:
 def _true_labels(plan: FlightPlan):
     """Projection of the true world: (ProjectedFlight, corner depths (N, G, 4) in image order)."""
     from gatepose.containers import Flight
-    from gatepose.labelling.projection import project_flight
+    from gatepose.labelling.projection import ProjectionConfig, project_flight
 
     n = len(plan.t_s)
     G = plan.track.n_gates
     Tg = plan.T_w_g_true
     fl = Flight(plan.config.flight_name, plan.timestamps_us, plan.T_w_b_true, np.ones(n, bool),
                 plan.track.gate_ids, np.broadcast_to(Tg, (n, G, 4, 4)), np.full((n, G, 4, 3), np.nan))
-    proj = project_flight(fl, plan.camera_true, plan.T_b_c_true, plan.track.gate_model, T_w_g=Tg)
+    proj = project_flight(fl, plan.camera_true, plan.T_b_c_true, ProjectionConfig(gate_model=plan.track.gate_model),
+                          T_w_g=Tg)
     corners_w = np.einsum("gij,kj->gki", Tg[:, :3, :3], plan.track.gate_model.inner_corners()) + Tg[:, None, :3, 3]
     T_c_w = geo.invert(plan.T_w_c_true)
     z = np.einsum("nj,gkj->ngk", T_c_w[:, 2, :3], corners_w) + T_c_w[:, None, None, 2, 3]
