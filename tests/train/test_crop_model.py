@@ -14,7 +14,7 @@ pytest.importorskip("torch")
 
 from gatepose.errors import ConfigError  # noqa: E402
 from gatepose.train.crop_model import (  # noqa: E402
-    DETECTOR, LABEL, CropTrainConfig, collect_corner_patches, train_crop_model)
+    DETECTOR, LABEL, CropTrainConfig, PatchConfig, collect_corner_patches, train_crop_model)
 
 TINY = CropTrainConfig(crop_px=32, margin_px=4, epochs=2, batch=16, max_corners=200, val_frac=0.2)
 
@@ -23,7 +23,7 @@ def test_patches_hold_the_corner_as_a_top_left(tiny_dataset):
     from gatepose.dataset.labels import read_labels
     from gatepose.dataset.yolo_yaml import dataset_images, label_path
 
-    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", 24, progress=False)
+    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", PatchConfig(patch_px=24), progress=False)
     n_corners = sum(int(np.sum(np.asarray(lab.visibility) >= 2))
                     for p in dataset_images(tiny_dataset.yaml_path, "train")[0]
                     for lab in read_labels(label_path(p), 128, 96))
@@ -61,7 +61,8 @@ def test_detector_centred_crops_target_the_matched_label(tiny_dataset):
     imgs = dataset_images(tiny_dataset.yaml_path, "train")[0]
     labels = [read_labels(label_path(imgs[i]), 128, 96) for i in order]
     n_img = len(labels)
-    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", 32, progress=False, detector=Shifted(labels))
+    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", PatchConfig(patch_px=32), progress=False,
+                                detector=Shifted(labels))
     det = sm.source == DETECTOR
     n_label = int(np.sum(~det))
     assert int(det.sum()) == n_label + 4 * n_img  # every label corner (in image) + the stray box

@@ -40,7 +40,8 @@ import numpy as np
 from gatepose.atomic import atomic_path, atomic_write_text
 from gatepose.errors import ConfigError, InputError
 
-__all__ = ["CropSamples", "CropTrainConfig", "CropTrainResult", "collect_corner_patches", "train_crop_model"]
+__all__ = ["CropSamples", "CropTrainConfig", "CropTrainResult", "PatchConfig", "collect_corner_patches",
+           "train_crop_model"]
 
 log = logging.getLogger(__name__)
 
@@ -153,20 +154,36 @@ class CropSamples:
         return len(self.patches)
 
 
-def collect_corner_patches(data_yaml: str | Path, split: str = "train", patch_px: int = 96,
-                           max_corners: int | None = None, min_visibility: int = 2, seed: int = 0,
-                           progress: bool = True, detector=None, min_corner_conf: float = 0.3) -> CropSamples:
+@dataclass(frozen=True)
+class PatchConfig:
+    """What :func:`collect_corner_patches` crops: ``patch_px`` the square patch's side;
+    ``max_corners`` stop after this many label-centred samples (None: all); corners with
+    visibility >= ``min_visibility``; ``seed`` of the image order; detector corners with a
+    confidence of at least ``min_corner_conf``."""
+
+    patch_px: int = 96
+    max_corners: int | None = None
+    min_visibility: int = 2
+    seed: int = 0
+    min_corner_conf: float = 0.3
+
+
+def collect_corner_patches(data_yaml: str | Path, split: str = "train", config: PatchConfig | None = None, *,
+                           progress: bool = True, detector=None) -> CropSamples:
     """Crops around the labelled corners of a dataset split (and the detector's corners).
 
-    Label-centred samples: every corner with visibility >= ``min_visibility``, the patch
-    centred on its rounded position. With ``detector`` (a
+    Label-centred samples: every corner with visibility >= ``config.min_visibility``, the
+    patch centred on its rounded position. With ``detector`` (a
     :class:`gatepose.runtime.detector.GateDetector`): one more sample per in-image corner
-    of each detection whose corner confidence is at least ``min_corner_conf`` (the
+    of each detection whose corner confidence is at least ``config.min_corner_conf`` (the
     runtime's rule), centred on the detected corner; its target is the same corner of
     the label the detection's box matches (IoU >= 0.5), NaN where there is none or that
-    corner lies outside the image. With ``max_corners`` a seeded random subset of the
-    images is used (label-centred samples counted).
+    corner lies outside the image. With ``config.max_corners`` a seeded random subset of
+    the images is used (label-centred samples counted). ``config``: default ``PatchConfig()``.
     """
+    pc = config if config is not None else PatchConfig()
+    patch_px, max_corners, min_visibility, seed = pc.patch_px, pc.max_corners, pc.min_visibility, pc.seed
+    min_corner_conf = pc.min_corner_conf
     import cv2
     from tqdm import tqdm
 
@@ -354,8 +371,8 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     P = cfg.crop_px + 2 * cfg.margin_px
-    sm = collect_corner_patches(data, "train", P, cfg.max_corners, cfg.min_visibility, cfg.seed, progress,
-                                detector=detector)
+    patches = PatchConfig(patch_px=P, max_corners=cfg.max_corners, min_visibility=cfg.min_visibility, seed=cfg.seed)
+    sm = collect_corner_patches(data, "train", patches, progress=progress, detector=detector)
     rng = np.random.default_rng(cfg.seed)
     ug = np.unique(sm.group)
     val_g = rng.choice(ug, max(1, int(round(cfg.val_frac * len(ug)))), replace=False)
