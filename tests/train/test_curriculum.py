@@ -107,14 +107,15 @@ def test_bad_config_file(tmp_path):
 
 @pytest.mark.slow  # trains or exports a network on the CPU
 def test_curriculum_chains_stages_and_sigmas(tiny_dataset, tmp_path, no_network):
+    from gatepose.train.config import TrainRun
     from gatepose.train.curriculum import train_curriculum
 
     # Stage 1 with a large lr0 so its 3 steps move the weights well beyond fp16 rounding.
     cfg = _tiny_config([StageConfig("a-sigma0.25", 0.25, 1, 0.01),
                         StageConfig("b-sigma0.025", 0.025, 1, 0.001, args={"mosaic": 0.0})])
     rec, cbs = _probe()
-    res = train_curriculum(cfg, data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
-                           device="cpu", callbacks=cbs, **TINY)
+    res = train_curriculum(cfg, TrainRun(data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
+                                         device="cpu", **TINY), callbacks=cbs)
     assert [s.name for s in res.stages] == ["a-sigma0.25", "b-sigma0.025"]
     assert len(rec) == 2
     # Sigmas of each stage's dataset YAML reach v8PoseLoss and PoseValidator.
@@ -133,8 +134,8 @@ def test_curriculum_chains_stages_and_sigmas(tiny_dataset, tmp_path, no_network)
     assert set(res.stages[1].metrics) >= {"pose_map50_95", "box_map50_95"}
     # A second call finds every stage done and trains nothing.
     rec2, cbs2 = _probe()
-    again = train_curriculum(cfg, data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
-                             device="cpu", callbacks=cbs2, **TINY)
+    again = train_curriculum(cfg, TrainRun(data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
+                                           device="cpu", **TINY), callbacks=cbs2)
     assert rec2 == [] and all(s.skipped for s in again.stages)
     assert again.best == res.best
 
@@ -144,6 +145,7 @@ class _Interrupt(KeyboardInterrupt):
 
 
 def test_interrupted_stage_resumes(tiny_dataset, tmp_path, no_network):
+    from gatepose.train.config import TrainRun
     from gatepose.train.curriculum import train_curriculum
 
     straight = StageConfig("straight", 0.025, 2, 0.002, args={"mosaic": 0.0})
@@ -153,13 +155,13 @@ def test_interrupted_stage_resumes(tiny_dataset, tmp_path, no_network):
         raise _Interrupt
 
     with pytest.raises(_Interrupt):
-        train_curriculum(cfg, data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
-                         device="cpu", straight=True, callbacks={"on_model_save": [bomb]}, **TINY)
+        train_curriculum(cfg, TrainRun(data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
+                                       device="cpu", straight=True, **TINY), callbacks={"on_model_save": [bomb]})
     last = tmp_path / "run" / "straight" / "weights" / "last.pt"
     assert last.is_file() and not (tmp_path / "run" / "straight" / "stage.json").exists()
     rec, cbs = _probe()
-    res = train_curriculum(cfg, data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
-                           device="cpu", straight=True, callbacks=cbs, **TINY)
+    res = train_curriculum(cfg, TrainRun(data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
+                                         device="cpu", straight=True, **TINY), callbacks=cbs)
     assert len(res.stages) == 1 and res.stages[0].resumed
     assert rec[0]["start_epoch"] == 1  # continued at epoch 2 of 2, not from scratch
     np.testing.assert_allclose(rec[0]["loss_sigmas"], [0.025] * 4)

@@ -34,6 +34,7 @@ def test_guard_catches_connections(no_network):
 def test_train_and_val_offline(tiny_dataset, tmp_path, no_network):
     from gatepose.app.val import validate_model as validate
     from gatepose.train.config import CurriculumConfig, StageConfig, default_curriculum
+    from gatepose.train.config import TrainRun
     from gatepose.train.curriculum import train_curriculum
     from gatepose.train.offline import prepare_offline
 
@@ -56,8 +57,8 @@ def test_train_and_val_offline(tiny_dataset, tmp_path, no_network):
     base = default_curriculum()
     cfg = CurriculumConfig(stages=base.stages, straight=StageConfig("s", 0.025, 1, 0.002),
                            common={**base.common, "plots": True}, batch=4, imgsz=64)
-    res = train_curriculum(cfg, data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
-                           device="cpu", straight=True)
+    res = train_curriculum(cfg, TrainRun(data=tiny_dataset.yaml_path, out_dir=tmp_path / "run",
+                                         device="cpu", straight=True))
     assert res.best.is_file()
     assert (tmp_path / "run" / "s" / "results.png").is_file()  # plots (fonts) work offline
     from gatepose.runtime.config import load_pipeline_config

@@ -80,12 +80,13 @@ def _run_finetune(args) -> int:
 
 
 def _run(args) -> int:
+    from gatepose.train.config import TrainRun
     from gatepose.train.curriculum import train_curriculum
 
-    result = train_curriculum(args.config, imgsz=args.imgsz, device=args.device,
-                              weights=args.weights, straight=args.straight, data=args.data,
-                              model=args.model, out_dir=args.out,
-                              epochs_scale=args.epochs_scale, batch=args.batch)
+    run = TrainRun(imgsz=args.imgsz, device=args.device, weights=args.weights, straight=args.straight,
+                   data=args.data, model=args.model, out_dir=args.out, epochs_scale=args.epochs_scale,
+                   batch=args.batch)
+    result = train_curriculum(args.config, run)
     emit(result, args)
     return 0
 

@@ -15,7 +15,7 @@ from typing import Any
 
 from gatepose.errors import ConfigError
 
-__all__ = ["StageConfig", "CurriculumConfig", "load_curriculum", "THESIS_AUGMENT"]
+__all__ = ["StageConfig", "CurriculumConfig", "TrainRun", "load_curriculum", "THESIS_AUGMENT"]
 
 # Thesis 4.2: "+-10% resize and translation, HSV color transformations, and random
 # left-right flips. In the initial epochs, mosaic augmentation was also employed.
@@ -119,6 +119,31 @@ class CurriculumConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class TrainRun:
+    """Where and how one :func:`~gatepose.train.curriculum.train_curriculum` call runs a
+    :class:`CurriculumConfig` (its per-call overrides; YAML-loadable with ``load_config``).
+
+    ``imgsz``: input size for stages without their own (None: the config's); ``device``:
+    passed to Ultralytics (None: its choice; ``"cpu"``, ``"0"``, ``"0,1"``); ``weights``:
+    stage 1 starts from these instead of the model YAML; ``straight``: train only
+    ``config.straight`` (thesis Figure 4.2 comparison); ``data``: dataset YAML (overrides
+    the config's); ``model``: model YAML name or .pt (overrides the config's); ``out_dir``:
+    run folder, one sub-folder per stage; ``epochs_scale``: multiplies every stage's epochs
+    (rounded, at least 1); ``batch``: overrides the config's batch size.
+    """
+
+    imgsz: int | None = None
+    device: str | None = None
+    weights: str | Path | None = None
+    straight: bool = False
+    data: str | Path | None = None
+    model: str | None = None
+    out_dir: str | Path = "runs/train"
+    epochs_scale: float = 1.0
+    batch: int | None = None
 
 
 def default_curriculum() -> CurriculumConfig:

@@ -26,7 +26,7 @@ from typing import Callable
 
 from gatepose.atomic import atomic_write_text
 from gatepose.errors import ConfigError, InputError
-from gatepose.train.config import CurriculumConfig, StageConfig, load_curriculum
+from gatepose.train.config import CurriculumConfig, StageConfig, TrainRun, load_curriculum
 
 __all__ = ["StageResult", "TrainResult", "train_curriculum", "stage_args", "METRIC_KEYS"]
 
@@ -178,31 +178,23 @@ def _ckpt_state(last: Path) -> str:
         else "finished"
 
 
-def train_curriculum(config: CurriculumConfig | str | Path | None = None, imgsz: int | None = None,
-                     device=None, weights: str | Path | None = None, straight: bool = False, *,
-                     data: str | Path | None = None, model: str | None = None,
-                     out_dir: str | Path = "runs/train", epochs_scale: float = 1.0,
-                     batch: int | None = None,
+def train_curriculum(config: CurriculumConfig | str | Path | None = None, run: TrainRun | None = None, *,
                      callbacks: dict[str, list[Callable]] | None = None) -> TrainResult:
-    """Run the sigma curriculum (or, with ``straight``, the single sigma-0.025 stage).
+    """Run the sigma curriculum (or, with ``run.straight``, the single sigma-0.025 stage).
 
     Args:
         config: a CurriculumConfig, a YAML path (``configs/curriculum.yaml``) or None
             (thesis defaults).
-        imgsz: input size for stages without their own (None: the config's).
-        device: passed to Ultralytics (None: its choice; ``"cpu"``, ``"0"``, ``"0,1"``).
-        weights: stage 1 starts from these weights instead of the model YAML.
-        straight: train only ``config.straight`` (thesis Figure 4.2 comparison).
-        data: dataset YAML (overrides the config's ``data``).
-        model: model YAML name or .pt (overrides the config's ``model``).
-        out_dir: run folder; one sub-folder per stage.
-        epochs_scale: multiplies every stage's epochs (rounded, at least 1).
-        batch: overrides the config's batch size.
+        run: this call's data, weights, device, run folder and overrides (:class:`TrainRun`;
+            default ``TrainRun()``).
         callbacks: extra Ultralytics callbacks ``{event: [fn(trainer)]}`` (tests, logging).
 
     Returns a TrainResult (per-stage best weights, metrics, time).
     """
     cfg = config if isinstance(config, CurriculumConfig) else load_curriculum(config)
+    run = run if run is not None else TrainRun()
+    imgsz, device, weights, straight = run.imgsz, run.device, run.weights, run.straight
+    data, model, out_dir, epochs_scale, batch = run.data, run.model, run.out_dir, run.epochs_scale, run.batch
     data = data or cfg.data
     if not data:
         raise ConfigError("train: no dataset YAML (give --data or set 'data' in the config)")

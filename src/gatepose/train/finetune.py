@@ -274,10 +274,11 @@ def _jsonable_config(cfg: FinetuneConfig) -> dict:
 
 
 def _train_detector(cfg: FinetuneConfig, data: Path, out: Path, weights: Path, n_train: int) -> dict:
+    from gatepose.train.config import TrainRun
     from gatepose.train.curriculum import train_curriculum
 
     curriculum = _curriculum(cfg, n_train)
-    res = train_curriculum(curriculum, data=data, weights=weights, out_dir=out / "detector-train",
+    res = train_curriculum(curriculum, TrainRun(data=data, weights=weights, out_dir=out / "detector-train"),
                            callbacks=_deadline_callback(cfg, curriculum))
     # the last epoch's weights: no model selection on the val split
     last = res.stages[-1].last if res.stages[-1].last.is_file() else res.best
