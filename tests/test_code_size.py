@@ -25,11 +25,6 @@ ALLOWED_PARAMS = {
     ("evaluation/speed.py", "run_speed_benchmark"): "lane 17 owns evaluation/speed.py",
     ("evaluation/speed.py", "precision_check"): "lane 17 owns evaluation/speed.py",
     ("runtime/detector.py", "__init__"): "lane 17 owns runtime/",
-    # to fold into a config dataclass next (the training's own settings)
-    ("train/curriculum.py", "train_curriculum"): "next: a TrainRun config beside CurriculumConfig",
-    ("train/crop_model.py", "collect_corner_patches"): "next: a PatchConfig",
-    ("train/ultralytics_val.py", "ultralytics_validate"): "next: take the PipelineConfig as val does",
-    ("train/ultralytics_val.py", "predict_pt"): "next: take the PipelineConfig as val does",
 }
 # file -> why it is still over MAX_LINES.
 ALLOWED_LINES = {

@@ -200,8 +200,8 @@ def validate(model: str | Path, data: str | Path, config=None, *, sigmas=None, s
         sigmas: OKS sigma(s); None -> the YAML's ``kpt_oks_sigmas``, else 0.025.
         split: dataset split (``val``, ``test``, ``train``).
         device, out_dir: Ultralytics' device and output folder (``.pt`` models only).
-        pt_backend: for ``.pt`` models, a namespace with ``model_imgsz``, ``predict_pt`` and
-            ``ultralytics_validate`` (:mod:`gatepose.train.ultralytics_val`).
+        pt_backend: for ``.pt`` models, a namespace with ``model_imgsz``, ``UltralyticsRun``,
+            ``predict_pt`` and ``ultralytics_validate`` (:mod:`gatepose.train.ultralytics_val`).
     """
     from gatepose.dataset.labels import read_labels
     from gatepose.runtime.config import PipelineConfig
@@ -236,10 +236,9 @@ def validate(model: str | Path, data: str | Path, config=None, *, sigmas=None, s
             raise ConfigError(f"{model}: .pt models are scored through gatepose.app.val.validate_model "
                               "(Ultralytics' validator; export to .onnx to score without torch)")
         imgsz = imgsz or pt_backend.model_imgsz(model)
-        ultra = pt_backend.ultralytics_validate(model, data, sigmas=s.tolist(), imgsz=imgsz, split=split,
-                                                device=device, threads=threads, out_dir=out_dir)
-        preds = pt_backend.predict_pt(model, images, imgsz=imgsz, conf=VAL_CONF, iou=det_cfg.iou, device=device,
-                                      threads=threads)
+        run = pt_backend.UltralyticsRun(imgsz=imgsz, device=device, threads=threads)
+        ultra = pt_backend.ultralytics_validate(model, data, run, sigmas=s.tolist(), split=split, out_dir=out_dir)
+        preds = pt_backend.predict_pt(model, images, run, conf=VAL_CONF, iou=det_cfg.iou)
     elif suffix in (".onnx", ".xml"):
         preds = _detector_predictions(model, images, det_cfg)
     else:

@@ -8,6 +8,7 @@ our own OKS evaluation (per-flight breakdown, corner errors).
 from __future__ import annotations
 
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -15,7 +16,18 @@ import numpy as np
 
 from gatepose.errors import InputError
 
-__all__ = ["ultralytics_validate", "predict_pt", "model_imgsz"]
+__all__ = ["UltralyticsRun", "ultralytics_validate", "predict_pt", "model_imgsz"]
+
+
+@dataclass(frozen=True)
+class UltralyticsRun:
+    """How Ultralytics runs a .pt model: ``imgsz`` (None: Ultralytics' choice), ``device``
+    (None: its choice; ``"cpu"``, ``"0"``), torch CPU ``threads`` (None: torch's), ``batch``."""
+
+    imgsz: int | None = None
+    device: str | int | None = None
+    threads: int | None = 2
+    batch: int = 16
 
 
 def model_imgsz(model_pt: str | Path) -> int | None:
@@ -45,17 +57,18 @@ def _yolo(model_pt, threads: int | None, out_dir=None):
     return yolo
 
 
-def ultralytics_validate(model_pt: str | Path, data_yaml: str | Path, *, sigmas=None,
-                         imgsz: int | None = None, split: str = "val", batch: int = 16,
-                         device=None, threads: int | None = 2, out_dir: str | Path | None = None,
+def ultralytics_validate(model_pt: str | Path, data_yaml: str | Path, run: UltralyticsRun | None = None, *,
+                         sigmas=None, split: str = "val", out_dir: str | Path | None = None,
                          plots: bool = False) -> dict:
     """Run Ultralytics' PoseValidator; return its metrics as fractions.
 
-    ``sigmas`` (one or 4) replace the dataset YAML's ``kpt_oks_sigmas`` through a copy of
-    the YAML (the supported path; ``PoseValidator.sigma`` reads it). Keys: box_map50_95,
-    box_map50, pose_map50_95, pose_map50, box/pose precision and recall, speed_ms,
-    sigmas, imgsz.
+    ``run``: imgsz, device, threads and batch (default ``UltralyticsRun()``). ``sigmas`` (one
+    or 4) replace the dataset YAML's ``kpt_oks_sigmas`` through a copy of the YAML (the
+    supported path; ``PoseValidator.sigma`` reads it). Keys: box_map50_95, box_map50,
+    pose_map50_95, pose_map50, box/pose precision and recall, speed_ms, sigmas, imgsz.
     """
+    run = run if run is not None else UltralyticsRun()
+    imgsz, batch, device, threads = run.imgsz, run.batch, run.device, run.threads
     from gatepose.train.curriculum import METRIC_KEYS
     from gatepose.train.dataset_yaml import read_dataset_yaml, with_sigmas, write_dataset_yaml
 
@@ -82,12 +95,15 @@ def ultralytics_validate(model_pt: str | Path, data_yaml: str | Path, *, sigmas=
     return res
 
 
-def predict_pt(model_pt: str | Path, image_paths: Sequence[str | Path], *, imgsz: int | None = None,
-               conf: float = 0.001, iou: float = 0.7, max_det: int = 300, device=None,
-               threads: int | None = 2, batch: int = 16) -> list[list]:
+def predict_pt(model_pt: str | Path, image_paths: Sequence[str | Path], run: UltralyticsRun | None = None, *,
+               conf: float = 0.001, iou: float = 0.7, max_det: int = 300) -> list[list]:
     """Per image, the model's ``Detection`` list (original-image pixels), as the validator
-    would see them (low ``conf`` for mAP)."""
+    would see them (low ``conf`` for mAP); ``run``: imgsz, device, threads, batch (default
+    ``UltralyticsRun()``)."""
     from gatepose.containers import Detection
+
+    run = run if run is not None else UltralyticsRun()
+    imgsz, batch, device, threads = run.imgsz, run.batch, run.device, run.threads
 
     yolo = _yolo(model_pt, threads)
     kw = dict(conf=conf, iou=iou, max_det=max_det, verbose=False, stream=True)
