@@ -26,15 +26,6 @@ ALLOWED_PARAMS = {
     ("evaluation/precision.py", "precision_check"): "next: a PrecisionConfig",
     ("runtime/detector.py", "__init__"): "next: built from DetectorConfig only",
     ("train/ultralytics_predict.py", "time_predict"): "next: a PredictTiming config",
-    # public signatures whose callers live in those modules (synth/flight.py: lane 14)
-    ("labelling/projection.py", "project_flight"): "called by synth/flight.py with its keywords",
-    ("labelling/projection.py", "project_labels"): "the same keywords as project_flight",
-    ("labelling/projection.py", "label_flight"): "the same keywords as project_flight",
-    # to fold into a config dataclass next (the training's own settings)
-    ("train/curriculum.py", "train_curriculum"): "next: a TrainRun config beside CurriculumConfig",
-    ("train/crop_model.py", "collect_corner_patches"): "next: a PatchConfig",
-    ("train/ultralytics_val.py", "ultralytics_validate"): "next: take the PipelineConfig as val does",
-    ("train/ultralytics_val.py", "predict_pt"): "next: take the PipelineConfig as val does",
 }
 # file -> why it is still over MAX_LINES.
 ALLOWED_LINES = {
