@@ -221,3 +221,21 @@ def test_openvino_backend_agrees_with_onnx_runtime():
     np.testing.assert_allclose(b, a, atol=1e-3)
     c, _, _ = CropRefiner(backend="openvino").predict(img, pts, kinds)  # bf16 on AMX CPUs
     assert np.abs(c - a).max() < 0.5
+
+
+@pytest.mark.parametrize("tta, shift", [(1, [0.0, 0.0]), (2, [0.5, 0.0]), (4, [0.5, 0.5])])
+def test_tta_averages_the_crops_one_pixel_over(tmp_path, tta, shift):
+    """A constant model answers the same crop position for every view; the views' crops
+    start 0 or 1 px over (TTA_OFFSETS_PX), so mapped back they lie 0 or 1 px apart and
+    their mean moves by half a pixel per offset axis, for every corner kind alike."""
+    model = _constant_model(tmp_path / "c.onnx", 8 + 2.0, 8 + 1.0, 1.0, quality=0.7)
+    ref = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, tta=tta))
+    img = np.zeros((100, 120, 3), np.uint8)
+    c = np.array([[30.0, 30.0], [80.0, 30.0], [80.0, 70.0], [30.0, 70.0]])
+    out = ref.refine(img, [Detection([20, 20, 90, 80], 0.9, c, np.ones(4))])[0]
+    # one view (test above): tl (32, 31), tr (77, 31), br (77, 68), bl (32, 68)
+    np.testing.assert_allclose(out.corners_px, np.array([[32, 31], [77, 31], [77, 68], [32, 68]]) + shift)
+    np.testing.assert_allclose(out.corner_quality, 0.7, rtol=1e-6)
+    assert ref.predict(img, np.zeros((0, 2)), np.zeros(0, int))[0].shape == (0, 2)
+    with pytest.raises(ConfigError, match="tta must be one of"):
+        CropRefineConfig(tta=3)

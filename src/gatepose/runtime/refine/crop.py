@@ -34,7 +34,7 @@ from gatepose.gate import CORNER_NAMES, GateModel
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.metadata import CROP_MODEL, PACKAGE_MODEL_DIR, shipped_model
 
-__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
+__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "TTA_OFFSETS_PX", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
 
 #: The committed crop model as package data (models/README.md); :class:`CropRefiner`
 #: looks it up with :func:`gatepose.runtime.metadata.shipped_model` (``$GATEPOSE_MODEL_DIR`` first).
@@ -106,6 +106,11 @@ def to_crop(points_px: np.ndarray, origin: np.ndarray, corner_index: np.ndarray,
     return _flip_uv(np.asarray(points_px, dtype=float) - np.asarray(origin, dtype=float), corner_index, crop_px)
 
 
+#: Crop-centre offsets (px, x y) per :attr:`CropRefineConfig.tta`: 2 = the crop one pixel
+#: right (what the left-right mirrored image gives), 4 = the 2 x 2 pixel grid.
+TTA_OFFSETS_PX = {1: ((0, 0),), 2: ((0, 0), (1, 0)), 4: ((0, 0), (1, 0), (0, 1), (1, 1))}
+
+
 @dataclass(frozen=True)
 class CropRefineConfig:
     """When the crop model's corner is used.
@@ -129,6 +134,13 @@ class CropRefineConfig:
         complete_max_shift_px: the second look may move at most this far from the prediction.
         complete_fallback: where the second look fails: ``"prediction"`` (the predicted
             corner, quality :data:`PREDICTED_QUALITY`) or ``"coarse"`` (the network's).
+        tta: test-time augmentation, crops per corner (1, 2 or 4; see :data:`TTA_OFFSETS_PX`):
+            the answers, each mapped back to the image, are averaged (position, spread,
+            quality). A flipped image is no new view for a model that sees every corner
+            mirrored to a top-left one: it is the same crop one pixel over, so the views
+            are the crops at the 2 or 2 x 2 whole-pixel offsets (the image mirrored
+            left-right, and top-bottom). Costs ``tta`` x the crop model's time; measured
+            on real images in docs/results.md (off by default).
     """
 
     max_shift_px: float = 32.0
@@ -138,8 +150,11 @@ class CropRefineConfig:
     complete: bool = False
     complete_max_shift_px: float = 8.0
     complete_fallback: str = "prediction"
+    tta: int = 1
 
     def __post_init__(self) -> None:
+        if self.tta not in TTA_OFFSETS_PX:
+            raise ConfigError(f"tta must be one of {sorted(TTA_OFFSETS_PX)} (crops per corner), got {self.tta!r}")
         if self.complete_fallback not in ("prediction", "coarse"):
             raise ConfigError(f"complete_fallback must be 'prediction' or 'coarse', got {self.complete_fallback!r}")
 
@@ -182,14 +197,20 @@ class CropRefiner:
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Crop-model corners for points ``corners_px`` (N, 2) of kinds ``corner_index`` (N,):
         ``(corners_px (N, 2), spread_px (N,), quality (N,) or None)`` in image pixels; the
-        quality is None for a model without a quality output."""
-        crops, origin = corner_crops(image, corners_px, corner_index, self.crop_px)
+        quality is None for a model without a quality output. With ``config.tta`` > 1 the
+        mean over the views (one batch)."""
+        offsets = np.asarray(TTA_OFFSETS_PX[self.config.tta], dtype=float)
+        at = np.asarray(corners_px, dtype=float).reshape(-1, 2)
+        n, m = len(at), len(offsets)
+        kinds = np.tile(np.asarray(corner_index, dtype=int).reshape(-1), m)
+        crops, origin = corner_crops(image, (at[None] + offsets[:, None]).reshape(-1, 2), kinds, self.crop_px)
         if len(crops) == 0:
             return np.zeros((0, 2)), np.zeros(0), (np.zeros(0) if self.has_quality else None)
         x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
         out = np.asarray(self.backend.run(x))
-        q = out[:, 3].astype(float) if out.shape[1] > 3 else None
-        return uncrop(out[:, :2], origin, corner_index, self.crop_px), out[:, 2].astype(float), q
+        uv = uncrop(out[:, :2], origin, kinds, self.crop_px).reshape(m, n, 2).mean(axis=0)
+        q = out[:, 3].astype(float).reshape(m, n).mean(axis=0) if out.shape[1] > 3 else None
+        return uv, out[:, 2].astype(float).reshape(m, n).mean(axis=0), q
 
     def _look(self, image: np.ndarray, at_px: np.ndarray, corner_index: np.ndarray, max_move_px: float):
         """The crop model at ``at_px`` (N, 2): ``(corners_px (N, 2), spread_px (N,), passes (N,)
