@@ -34,7 +34,7 @@ from gatepose.gate import CORNER_NAMES, GateModel
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.metadata import CROP_MODEL, PACKAGE_MODEL_DIR, shipped_model
 
-__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "TTA_OFFSETS_PX", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
+__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
 
 #: The committed crop model as package data (models/README.md); :class:`CropRefiner`
 #: looks it up with :func:`gatepose.runtime.metadata.shipped_model` (``$GATEPOSE_MODEL_DIR`` first).
