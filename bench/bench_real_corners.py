@@ -236,10 +236,12 @@ def run_case(name: str, data: Path, detector: Path, crop: Path, args) -> dict:
         rows[f"crop tta={tta}"] = score(refine_variant("crop", r, imgs, preds), gts)
     for k in args.fallback:
         rows[f"crop fallback {k:g}px"] = score(refine_variant("crop", refiner, imgs, preds, fallback_px=k), gts)
-    edge_rows = []
+    edge_rows, by_size = [], {}
     for img, dets in zip(imgs, preds):
         h, w = img.shape[:2]
-        ref = make_refiner("crop+edge", Camera.pixel(w, h), crop_model=crop, threads=args.threads)
+        if (w, h) not in by_size:  # one refiner (one crop-model session) per image size
+            by_size[w, h] = make_refiner("crop+edge", Camera.pixel(w, h), crop_model=crop, threads=args.threads)
+        ref = by_size[w, h]
         idx = [i for i, d in enumerate(dets) if d.score >= MIN_SCORE]
         new = list(dets)
         for i, d in zip(idx, ref(img, [dets[i] for i in idx])):
