@@ -77,8 +77,7 @@ class DetectorConfig:
 
     def make_detector(self, model: str | os.PathLike):
         """A :class:`~gatepose.runtime.detector.GateDetector` on ``model`` with these settings."""
-        return GateDetector(model, backend=self.backend, imgsz=self.imgsz, conf=self.conf, iou=self.iou,
-                            threads=self.threads)
+        return GateDetector.from_config(model, self)
 
 
 @dataclass(frozen=True)

@@ -129,25 +129,28 @@ class GateDetector:
         conf: minimum gate score (Ultralytics predict default 0.25).
         iou: NMS IoU threshold (Ultralytics default 0.7).
         threads: backend intra-op threads (2 = the target machine's cores).
-        max_det: most detections kept per image.
         precision: OpenVINO ``INFERENCE_PRECISION_HINT`` (None: device default, which is
             bf16 on AMX CPUs; ``"f32"`` exact).
-        clip_corners: clip corners to the image like Ultralytics (True for parity).
+
+    :meth:`from_config` builds one from a :class:`gatepose.runtime.config.DetectorConfig`.
+    Class attributes (set on an instance to change them): ``max_det``, the most
+    detections kept per image (Ultralytics' 300); ``clip_corners``, clip corners to the
+    image like Ultralytics (True, for parity).
 
     ``detect(image_bgr (h, w, 3) uint8) -> list[Detection]`` in original-image pixels;
     ``detect_batch(images) -> list[list[Detection]]``; ``metadata`` dict.
     """
 
+    max_det: int = 300
+    clip_corners: bool = True
+
     def __init__(self, model_path: str | Path, backend: str | None = None,
                  imgsz: int | tuple[int, int] | None = None, conf: float = DEFAULT_CONF, iou: float = DEFAULT_IOU,
-                 threads: int = DEFAULT_THREADS, max_det: int = 300, precision: str | None = None,
-                 clip_corners: bool = True):
+                 threads: int = DEFAULT_THREADS, precision: str | None = None):
         if not 0.0 <= conf <= 1.0:
             raise ConfigError(f"conf must be in [0, 1], got {conf}")
         if not 0.0 <= iou <= 1.0:
             raise ConfigError(f"iou must be in [0, 1], got {iou}")
-        if int(max_det) < 1:
-            raise ConfigError(f"max_det must be >= 1, got {max_det}")
         self.model_path = Path(model_path)
         self.backend_name = resolve_backend(model_path, backend)
         self.metadata = read_metadata(model_path)
@@ -160,8 +163,14 @@ class GateDetector:
         self.nc = len(self.names)
         self._check_shapes()
         self.input_hw = self._input_hw(imgsz)
-        self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
-        self.clip_corners = bool(clip_corners)
+        self.conf, self.iou = float(conf), float(iou)
+
+    @classmethod
+    def from_config(cls, model_path: str | Path, config, precision: str | None = None) -> "GateDetector":
+        """A detector on ``model_path`` with a :class:`gatepose.runtime.config.DetectorConfig`'s
+        backend, imgsz, conf, iou and threads (its ``kpt_conf`` is PnP's, not the detector's)."""
+        return cls(model_path, backend=config.backend, imgsz=config.imgsz, conf=config.conf, iou=config.iou,
+                   threads=config.threads, precision=precision)
 
     def _check_shapes(self) -> None:
         """InputError naming the file when its input is not (B, 3, H, W) or its output not
