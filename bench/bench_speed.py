@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gatepose.app.speed import run_speed_benchmark
+    from gatepose.app.speed import SpeedModels, run_speed_benchmark
     from gatepose.evaluation.speed import SpeedConfig, find_models
     from gatepose.train.export import build_untrained_pose_pt, export_sizes
 
@@ -57,8 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         formats = ("onnx", "openvino") if "openvino" in args.backend else ("onnx",)
         sizes = sorted({int(m.split("/")[0]) for m in missing})
         extra = export_sizes(src, sizes, formats, args.out / "models")
-    res = run_speed_benchmark(model_dir, imgsz=args.imgsz, backends=args.backend, config=cfg,
-                              out_dir=args.out, extra_model_dir=extra)
+    models = SpeedModels(model_dir, imgsz=args.imgsz, backends=args.backend, extra_model_dir=extra)
+    res = run_speed_benchmark(models, config=cfg, out_dir=args.out)
     print(res.summary())
     return 0
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from gatepose.errors import ConfigError, InputError
-from gatepose.app.speed import run_speed_benchmark, time_pipeline
+from gatepose.app.speed import SpeedModels, run_speed_benchmark, time_pipeline
 from gatepose.evaluation.speed import STAGES, SpeedConfig, SpeedResult, StageStats, find_models, synthetic_frames
 from gatepose.runtime.stream import ImageStream, Prefetcher, decode_jpeg
 
@@ -103,7 +103,7 @@ def tiny_detector_speed():
 def test_run_writes_json_and_plot(tmp_path):
     d = _model_dir(tmp_path)
     out = tmp_path / "bench"
-    res = run_speed_benchmark(d, imgsz=[128, 640], backends=["ort"],
+    res = run_speed_benchmark(SpeedModels(d, imgsz=[128, 640], backends=["ort"]),
                               config=SpeedConfig(frames=5, warmup=1, threads=1, overlap=False),
                               out_dir=out, progress=False)
     assert len(res.rows) == 1 and res.rows[0].fps_overlapped is None
@@ -179,10 +179,10 @@ def test_precision_check_on_tiny_dataset(tmp_path):
     pytest.importorskip("openvino")
     from tests.data.make_tiny_model import write_dataset
 
-    from gatepose.evaluation.precision import precision_check
+    from gatepose.evaluation.precision import PrecisionConfig, precision_check
 
     data = write_dataset(tmp_path / "ds", seed=5)
-    res = precision_check(TINY_ONNX, data, sigmas=0.25, max_images=8, threads=1, out_dir=tmp_path)
+    res = precision_check(TINY_ONNX, data, PrecisionConfig(sigmas=0.25, max_images=8, threads=1), out_dir=tmp_path)
     ref, ov32, dflt = res.rows
     assert ref.backend == "ort" and ref.delta_map_points == 0.0
     assert ov32.precision == "f32" and abs(ov32.delta_map_points) < 0.5  # same fp32 maths
@@ -293,10 +293,10 @@ def test_nothing_to_time_is_an_error_not_an_empty_table(tmp_path):
 
     cfg = SpeedConfig(frames=2, warmup=1, threads=1, overlap=False)
     with pytest.raises(InputError, match=r"nothing to time: 640/ort: no model of that size"):
-        run_speed_benchmark(_model_dir(tmp_path), imgsz=[640], backends=["ort"], config=cfg,
+        run_speed_benchmark(SpeedModels(_model_dir(tmp_path), imgsz=[640], backends=["ort"]), config=cfg,
                             progress=False)
     with pytest.raises(InputError, match=r"no model could be timed: .*crop model.*--crop-model"):
-        run_speed_benchmark(models=[shipped_model(CROP_MODEL)], backends=["ort"], config=cfg,
+        run_speed_benchmark(SpeedModels(models=[shipped_model(CROP_MODEL)], backends=["ort"]), config=cfg,
                             progress=False)
 
 

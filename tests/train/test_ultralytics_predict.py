@@ -16,15 +16,15 @@ DATA = Path(__file__).resolve().parents[1] / "data"
 def test_time_predict_on_an_onnx_export(tmp_path):
     from tests.runtime.conftest import make_gate_images
 
-    from gatepose.train.ultralytics_predict import time_predict
+    from gatepose.train.ultralytics_predict import PredictTiming, time_predict
 
     images, _ = make_gate_images(seed=3)
     paths = []
     for i, im in enumerate(images[:3]):
         paths.append(tmp_path / f"{i}.jpg")
         cv2.imwrite(str(paths[-1]), im)
-    rows = time_predict(DATA / "tiny-pose.pt", paths, 128, frames=4, warmup=1, threads=1,
-                        export_dir=tmp_path / "exp", formats=("onnx", "no-such-format"))
+    timing = PredictTiming(frames=4, warmup=1, threads=1, formats=("onnx", "no-such-format"))
+    rows = time_predict(DATA / "tiny-pose.pt", paths, 128, timing, export_dir=tmp_path / "exp")
     onnx, bad = rows
     assert onnx["format"] == "onnx" and onnx["fps"] > 0 and onnx["median_ms"] > 0 and onnx["frames"] == 4
     assert Path(onnx["model"]).is_file() and onnx["imgsz"] == 128

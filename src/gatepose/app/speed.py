@@ -16,6 +16,7 @@ from ``gatepose.train``), and the result carries gatepose frames/s / Ultralytics
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -28,7 +29,7 @@ from gatepose.evaluation.speed import (DEFAULT_BACKENDS, DEFAULT_SIZES, STAGES, 
                                        truth_corners)
 from gatepose.jsonio import write_json
 
-__all__ = ["time_pipeline", "run_speed_benchmark"]
+__all__ = ["time_pipeline", "run_speed_benchmark", "SpeedModels"]
 
 
 class _TruthFallback:
@@ -198,7 +199,7 @@ def _versus_ultralytics(result: SpeedResult, pt: str | Path | None, jpegs, image
     import tempfile
 
     from gatepose.runtime.metadata import shipped_model
-    from gatepose.train.ultralytics_predict import time_predict
+    from gatepose.train.ultralytics_predict import PredictTiming, time_predict
 
     pt = Path(pt) if pt is not None else shipped_model("gatepose-yolov8n-pose.pt")
     with tempfile.TemporaryDirectory(prefix="gatepose-versus-") as tmp:
@@ -210,30 +211,45 @@ def _versus_ultralytics(result: SpeedResult, pt: str | Path | None, jpegs, image
                 paths.append(Path(tmp) / f"{i:04d}.jpg")
                 paths[-1].write_bytes(b)
         cache = Path(out_dir) / "ultralytics" if out_dir is not None else Path(tmp) / "export"
+        timing = PredictTiming(frames=config.frames, warmup=config.warmup, threads=config.threads,
+                               conf=config.conf)
         for size in sorted({r.imgsz for r in result.rows}):
-            result.ultralytics += time_predict(pt, paths, size, frames=config.frames, warmup=config.warmup,
-                                               threads=config.threads, export_dir=cache, conf=config.conf)
+            result.ultralytics += time_predict(pt, paths, size, timing, export_dir=cache)
 
 
-def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int] = DEFAULT_SIZES,
-                        backends: Sequence[str] = DEFAULT_BACKENDS, config: SpeedConfig = SpeedConfig(),
-                        models: Sequence[str | Path] | None = None, images: Sequence[str | Path] | None = None,
-                        out_dir: str | Path | None = None, progress: bool = True,
-                        extra_model_dir: str | Path | None = None, ultralytics_pt: str | Path | None = None
-                        ) -> SpeedResult:
-    """Run the speed benchmark over sizes x backends and write JSON + plot to ``out_dir``.
+@dataclass(frozen=True)
+class SpeedModels:
+    """Which models :func:`run_speed_benchmark` times.
 
-    Args:
+    Attributes:
         model_dir: folder searched by :func:`find_models` (ignored when ``models`` given).
         imgsz: input sizes to time.
         backends: ``ort`` and/or ``openvino``.
-        config: frames, warm-up, threads, OpenVINO precision, mapper, refinement, overlap.
         models: explicit model files instead of a folder (each timed with every backend).
-        images: JPEG files to use instead of the synthetic frames (T_w_b = identity).
-        out_dir: where ``speed.json`` and ``speed.png`` go (None: nothing written).
         extra_model_dir: a second folder searched for the sizes ``model_dir`` lacks.
         ultralytics_pt: the ``.pt`` Ultralytics predicts with (``config.versus_ultralytics``;
             default the shipped one, the network the shipped ONNX was exported from).
+    """
+
+    model_dir: str | Path | None = None
+    imgsz: Sequence[int] = DEFAULT_SIZES
+    backends: Sequence[str] = DEFAULT_BACKENDS
+    models: Sequence[str | Path] | None = None
+    extra_model_dir: str | Path | None = None
+    ultralytics_pt: str | Path | None = None
+
+
+def run_speed_benchmark(models: SpeedModels = SpeedModels(), config: SpeedConfig = SpeedConfig(),
+                        images: Sequence[str | Path] | None = None, out_dir: str | Path | None = None,
+                        progress: bool = True) -> SpeedResult:
+    """Run the speed benchmark over sizes x backends and write JSON + plot to ``out_dir``.
+
+    Args:
+        models: the models, sizes and backends to time (:class:`SpeedModels`).
+        config: frames, warm-up, threads, OpenVINO precision, mapper, refinement, overlap.
+        images: JPEG files to use instead of the synthetic frames (T_w_b = identity).
+        out_dir: where ``speed.json`` and ``speed.png`` go (None: nothing written).
+        progress: draw a tqdm bar over the timed models.
     """
     from gatepose.camera import Camera
     from gatepose.gate import GateModel
@@ -241,8 +257,8 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
     from gatepose.runtime.detector import GateDetector
 
     t_start = time.perf_counter()
-    backends = [resolve_backend(".", b) for b in backends]
-    jobs, skipped = _jobs(model_dir, imgsz, backends, models, extra_model_dir)
+    backends = [resolve_backend(".", b) for b in models.backends]
+    jobs, skipped = _jobs(models.model_dir, models.imgsz, backends, models.models, models.extra_model_dir)
     if not jobs:  # an empty table with exit 0 would look like a result
         raise InputError(f"nothing to time: {'; '.join(skipped)}")
     camera, gate_model, truth = Camera.preset("tii-ellipse-lemniscate"), GateModel(), None
@@ -273,7 +289,7 @@ def run_speed_benchmark(model_dir: str | Path | None = None, imgsz: Sequence[int
         raise InputError(f"no model could be timed: {'; '.join(skipped)}")
     result = SpeedResult(rows=rows, config=config, machine=machine_info(), skipped=skipped)
     if config.versus_ultralytics:
-        _versus_ultralytics(result, ultralytics_pt, jpegs, images, out_dir, config)
+        _versus_ultralytics(result, models.ultralytics_pt, jpegs, images, out_dir, config)
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)

@@ -31,7 +31,7 @@ def _export_missing(args) -> str | None:
 
 
 def _speed(args) -> int:
-    from gatepose.app.speed import run_speed_benchmark
+    from gatepose.app.speed import SpeedModels, run_speed_benchmark
     from gatepose.evaluation.speed import SpeedConfig
 
     for model in args.model or ():
@@ -45,25 +45,25 @@ def _speed(args) -> int:
                          versus_ultralytics=args.versus_ultralytics)
     if args.ultralytics_pt is not None and not Path(args.ultralytics_pt).is_file():
         raise InputError(f"{args.ultralytics_pt}: .pt not found (--ultralytics-pt)")
-    result = run_speed_benchmark(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend,
-                                 config=config, models=args.model, images=args.images,
-                                 out_dir=args.out, progress=not args.json,
-                                 extra_model_dir=_export_missing(args), ultralytics_pt=args.ultralytics_pt)
+    models = SpeedModels(model_dir=args.model_dir, imgsz=args.imgsz, backends=args.backend, models=args.model,
+                         extra_model_dir=_export_missing(args), ultralytics_pt=args.ultralytics_pt)
+    result = run_speed_benchmark(models, config=config, images=args.images, out_dir=args.out,
+                                 progress=not args.json)
     emit(result, args)
     return 0
 
 
 def _precision(args) -> int:
-    from gatepose.evaluation.precision import precision_check
+    from gatepose.evaluation.precision import PrecisionConfig, precision_check
 
     for flag, path in (("--int8-model", args.int8_model), ("--int8-crop-model", args.int8_crop_model),
                        ("--crop-model", args.crop_model)):
         if path is not None and not Path(path).is_file():
             raise InputError(f"{path}: model file not found ({flag})")
-    result = precision_check(args.model, args.data, sigmas=args.sigmas, max_images=args.max_images,
-                             threads=args.threads, out_dir=args.out,
+    config = PrecisionConfig(sigmas=args.sigmas, max_images=args.max_images, threads=args.threads,
                              decode_reduce=args.decode_reduce, refine=args.refine, crop_model=args.crop_model,
                              int8_model=args.int8_model, int8_crop_model=args.int8_crop_model)
+    result = precision_check(args.model, args.data, config, out_dir=args.out)
     emit(result, args)
     return 0
 

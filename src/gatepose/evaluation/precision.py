@@ -16,7 +16,7 @@ import numpy as np
 
 from gatepose.jsonio import write_json
 
-__all__ = ["PrecisionRow", "PrecisionResult", "precision_check"]
+__all__ = ["PrecisionConfig", "PrecisionRow", "PrecisionResult", "precision_check"]
 
 
 @dataclass
@@ -75,38 +75,64 @@ def _predict(model, backend: str, hint, red: int, images, imgs, threads: int, co
     return prec, [det.detect(im, scale=red) for im in ims]
 
 
-def precision_check(model: str | Path, data: str | Path,
-                    variants: Sequence[tuple] = (("ort", None), ("openvino", "f32"), ("openvino", None)),
-                    sigmas=None, max_images: int | None = 300, threads: int = 2,
-                    conf: float = 0.001, out_dir: str | Path | None = None,
-                    decode_reduce: int = 1, refine: str = "none", crop_model: str | Path | None = None,
-                    int8_model: str | Path | None = None, int8_crop_model: str | Path | None = None
-                    ) -> PrecisionResult:
+@dataclass(frozen=True)
+class PrecisionConfig:
+    """What :func:`precision_check` scores.
+
+    Attributes:
+        variants: (backend, OpenVINO precision hint[, decode reduce]) per variant; the first
+            is the reference (ORT fp32, full decode); hint None is OpenVINO's device default.
+        sigmas: OKS sigmas (None: the dataset YAML's ``kpt_oks_sigmas``, else 0.025).
+        max_images: first images of the val split (None: all).
+        threads: inference threads; conf: score threshold (mAP's low 0.001).
+        decode_reduce: > 1 adds OpenVINO default precision on images decoded at that fraction.
+        refine: corner refinement of every variant (``none``, ``crop``, ...).
+        crop_model: the crop model refining the variants (None: the shipped one).
+        int8_model: adds that model on ONNX Runtime and on OpenVINO, refined with
+            ``int8_crop_model`` where given (else ``crop_model``).
+    """
+
+    variants: Sequence[tuple] = (("ort", None), ("openvino", "f32"), ("openvino", None))
+    sigmas: object = None
+    max_images: int | None = 300
+    threads: int = 2
+    conf: float = 0.001
+    decode_reduce: int = 1
+    refine: str = "none"
+    crop_model: str | Path | None = None
+    int8_model: str | Path | None = None
+    int8_crop_model: str | Path | None = None
+
+
+def precision_check(model: str | Path, data: str | Path, config: PrecisionConfig = PrecisionConfig(),
+                    out_dir: str | Path | None = None) -> PrecisionResult:
     """Pose mAP of each (backend, OpenVINO precision hint[, decode reduce]) vs ORT fp32.
 
-    The first variant is the reference (ORT fp32, full decode). ``None`` as hint is
-    OpenVINO's device default (bf16 on AMX CPUs). ``decode_reduce`` > 1 adds a variant:
-    OpenVINO default precision on images decoded at 1/decode_reduce size. ``int8_model``
-    (:mod:`gatepose.runtime.quantize`) adds it on ONNX Runtime and on OpenVINO, refined with
-    ``int8_crop_model`` where given. ``refine`` (e.g. ``"crop"``): every variant's corners
-    are refined as ``gatepose val --refine`` does (the crop model on ONNX Runtime) before
-    scoring. Corner shifts compare each variant's best detection per image with the
-    reference's (original px).
+    The first of ``config.variants`` is the reference (ORT fp32, full decode). ``None`` as
+    hint is OpenVINO's device default (bf16 on AMX CPUs). ``decode_reduce`` > 1 adds a
+    variant: OpenVINO default precision on images decoded at 1/decode_reduce size.
+    ``int8_model`` (:mod:`gatepose.runtime.quantize`) adds it on ONNX Runtime and on
+    OpenVINO, refined with ``int8_crop_model`` where given. ``refine`` (e.g. ``"crop"``):
+    every variant's corners are refined as ``gatepose val --refine`` does (the crop model
+    on ONNX Runtime) before scoring. Corner shifts compare each variant's best detection
+    per image with the reference's (original px). ``precision.json`` goes to ``out_dir``.
     """
     from gatepose.dataset.labels import read_labels
     from gatepose.evaluation.keypoint_val import _refine_all, dataset_images
     from gatepose.evaluation.oks import evaluate_keypoints
     from gatepose.runtime.stream import read_image
 
+    c = config
+    sigmas, max_images, crop_model, refine = c.sigmas, c.max_images, c.crop_model, c.refine
     images, d = dataset_images(data, "val")
     if max_images is not None:
         images = images[:max_images]
     s = sigmas if sigmas is not None else (d.get("kpt_oks_sigmas") or 0.025)
-    jobs = [(*v, *(1,) * (3 - len(v)), model, crop_model) for v in variants]
-    if decode_reduce > 1:
-        jobs.append(("openvino", None, int(decode_reduce), model, crop_model))
-    if int8_model is not None:
-        jobs += [(b, None, 1, int8_model, int8_crop_model or crop_model) for b in ("ort", "openvino")]
+    jobs = [(*v, *(1,) * (3 - len(v)), model, crop_model) for v in c.variants]
+    if c.decode_reduce > 1:
+        jobs.append(("openvino", None, int(c.decode_reduce), model, crop_model))
+    if c.int8_model is not None:
+        jobs += [(b, None, 1, c.int8_model, c.int8_crop_model or crop_model) for b in ("ort", "openvino")]
     imgs = [read_image(p) for p in images]
     gts = []
     for p, im in zip(images, imgs):
@@ -114,7 +140,7 @@ def precision_check(model: str | Path, data: str | Path,
         gts.append(read_labels(lab, im.shape[1], im.shape[0]) if lab.is_file() else [])
     rows, ref = [], None
     for backend, hint, red, m, crop in jobs:
-        prec, preds = _predict(m, backend, hint, red, images, imgs, threads, conf)
+        prec, preds = _predict(m, backend, hint, red, images, imgs, c.threads, c.conf)
         if refine != "none":
             preds = _refine_all(images, preds, refine, crop_model=crop)
         k = evaluate_keypoints(preds, gts, s)

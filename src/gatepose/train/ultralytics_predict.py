@@ -10,6 +10,7 @@ image (Ultralytics reads, letterboxes, infers and runs its NMS), detection only.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -17,24 +18,41 @@ import numpy as np
 
 from gatepose.errors import InputError
 
-__all__ = ["time_predict", "PREDICT_FORMATS"]
+__all__ = ["time_predict", "PredictTiming", "PREDICT_FORMATS"]
 
 #: Ultralytics export formats timed (its CPU backends: ONNX Runtime, OpenVINO).
 PREDICT_FORMATS = ("onnx", "openvino")
 
 
-def time_predict(model_pt: str | Path, images: Sequence[str | Path], imgsz: int, frames: int = 300,
-                 warmup: int = 30, threads: int = 2, export_dir: str | Path = "runs/bench/ultralytics",
-                 conf: float = 0.25, formats: Sequence[str] = PREDICT_FORMATS) -> list[dict]:
-    """Frames/s of Ultralytics' predict on ``model_pt`` exported to each of ``formats``.
+@dataclass(frozen=True)
+class PredictTiming:
+    """How Ultralytics' predict is timed.
+
+    Attributes:
+        frames: timed calls; warmup: untimed calls before them.
+        threads: torch's intra-op threads (Ultralytics' NMS and tensors).
+        conf: score threshold (Ultralytics' default 0.25, as gatepose's).
+        formats: the export formats timed (:data:`PREDICT_FORMATS`).
+    """
+
+    frames: int = 300
+    warmup: int = 30
+    threads: int = 2
+    conf: float = 0.25
+    formats: Sequence[str] = PREDICT_FORMATS
+
+
+def time_predict(model_pt: str | Path, images: Sequence[str | Path], imgsz: int,
+                 timing: PredictTiming = PredictTiming(),
+                 export_dir: str | Path = "runs/bench/ultralytics") -> list[dict]:
+    """Frames/s of Ultralytics' predict on ``model_pt`` exported to each of ``timing.formats``.
 
     Args:
         model_pt: the Ultralytics ``.pt``.
-        images: JPEG files, cycled for ``warmup`` untimed and ``frames`` timed calls.
+        images: JPEG files, cycled for ``timing.warmup`` untimed and ``timing.frames`` timed calls.
         imgsz: input size of the export (as gatepose's timed model).
-        threads: torch's intra-op threads (Ultralytics' NMS and tensors).
+        timing: frames, warm-up, threads, conf and formats (:class:`PredictTiming`).
         export_dir: where the exports are cached (``gatepose export``'s names).
-        conf: score threshold (Ultralytics' default 0.25, as gatepose's).
 
     Returns:
         One dict per format: ``imgsz``, ``format``, ``model``, ``fps`` (timed frames / wall
@@ -54,9 +72,10 @@ def time_predict(model_pt: str | Path, images: Sequence[str | Path], imgsz: int,
     if not Path(model_pt).is_file():
         raise InputError(f"{model_pt}: .pt not found (--ultralytics-pt)")
     _offline()
-    torch.set_num_threads(int(threads))
+    frames, warmup, conf = int(timing.frames), int(timing.warmup), timing.conf
+    torch.set_num_threads(int(timing.threads))
     out = []
-    for fmt in formats:
+    for fmt in timing.formats:
         row = {"imgsz": int(imgsz), "format": fmt, "frames": int(frames), "ultralytics": ultralytics.__version__}
         try:
             export_sizes(model_pt, [imgsz], [fmt], export_dir)
