@@ -116,7 +116,8 @@ def _compare(out: Path, flight, results, final_map):
 def test_export_then_process_equals_direct_pipeline_fake_detector(gate_flight, tmp_path, compressed, storage,
                                                                   mapper, refine):
     bag = tmp_path / "flight_bag"
-    res = bags.export_bag(gate_flight, bag, storage=storage, compressed=compressed, progress=False)
+    config = bags.ExportConfig(storage=storage, compressed=compressed)
+    res = bags.export_bag(gate_flight, bag, config, progress=False)
     assert (bag / "metadata.yaml").exists()
     assert res.n_images == 40 and res.topics[bags.TOPICS["drone_pose"]] == 40
     out = tmp_path / "out.mcap"
@@ -146,7 +147,7 @@ def test_exported_bag_content(gate_flight, tmp_path):
     from gatepose.dataset.tii import load_T_b_c, read_flight
 
     bag = tmp_path / "b.mcap"
-    bags.export_bag(gate_flight, bag, compressed=True, progress=False)
+    bags.export_bag(gate_flight, bag, bags.ExportConfig(compressed=True), progress=False)
     flight = read_flight(gate_flight, read_labels=False)
     msgs = bags.read_bag_messages(bag, [bags.TOPICS["compressed_image"], bags.TOPICS["drone_pose"],
                                         bags.TOPICS["imu"], bags.TOPICS["tf"], bags.TOPICS["tf_static"],
@@ -267,7 +268,7 @@ def test_500hz_state_stream_is_interpolated_to_the_images(tmp_path):
     fd = make_flight_dir(tmp_path, n_frames=40, with_images=True, write_500hz=True, laps=0.1)
     draw_flight_gates(fd)
     bag = tmp_path / "hz.mcap"
-    res = bags.export_bag(fd, bag, state_rate="500hz", progress=False)
+    res = bags.export_bag(fd, bag, bags.ExportConfig(state_rate="500hz"), progress=False)
     assert res.topics[bags.TOPICS["drone_pose"]] > 4 * res.topics[bags.TOPICS["image"]] == 160
     stamps = [t for _, t, _ in bags.read_bag_messages(bag)]
     assert stamps == sorted(stamps)
@@ -284,12 +285,12 @@ def test_500hz_state_stream_is_interpolated_to_the_images(tmp_path):
     from gatepose.errors import ConfigError
 
     with pytest.raises(ConfigError, match="state_rate"):
-        bags.export_bag(fd, tmp_path / "x.mcap", state_rate="1khz", progress=False)
+        bags.export_bag(fd, tmp_path / "x.mcap", bags.ExportConfig(state_rate="1khz"), progress=False)
 
 
 def test_copy_inputs_makes_a_complete_scene(gate_flight, tmp_path):
     bag = tmp_path / "b"
-    bags.export_bag(gate_flight, bag, compressed=True, progress=False)
+    bags.export_bag(gate_flight, bag, bags.ExportConfig(compressed=True), progress=False)
     out = tmp_path / "o.mcap"
     bags.process_bag(bag, HashDetector(), out, options=bags.BagOptions(copy_inputs=True, max_frames=5), progress=False)
     with bags.open_bag(out) as (reader, _):
@@ -333,7 +334,7 @@ def test_a_corrupt_image_in_the_bag_is_skipped_and_counted(gate_flight, tmp_path
     jpgs[3].write_bytes(data[: len(data) // 3])
     jpgs[7].write_bytes(b"garbage")
     bag = tmp_path / "b.mcap"
-    bags.export_bag(flight, bag, compressed=True, progress=False)
+    bags.export_bag(flight, bag, bags.ExportConfig(compressed=True), progress=False)
     with caplog.at_level("WARNING", logger="gatepose.ros.bags"):
         pr = bags.process_bag(bag, HashDetector(), tmp_path / "o.mcap", progress=False)
     assert pr.n_bad_images == 2 and pr.n_images == 38

@@ -187,7 +187,7 @@ def test_undecodable_and_unknown_messages_are_one_line_exit_2(gate_flight, tmp_p
 def test_exported_bag_directory_file_has_its_final_name(gate_flight, tmp_path):
     for storage, ext in (("sqlite3", ".db3"), ("mcap", ".mcap")):
         out = tmp_path / f"bag_{storage}"
-        bags.export_bag(gate_flight, out, storage=storage, progress=False)
+        bags.export_bag(gate_flight, out, bags.ExportConfig(storage=storage), progress=False)
         files = sorted(p.name for p in out.iterdir())
         assert files == sorted(["metadata.yaml", f"bag_{storage}{ext}"]), files
         assert f"bag_{storage}{ext}" in (out / "metadata.yaml").read_text()

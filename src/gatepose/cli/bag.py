@@ -29,15 +29,14 @@ def _camera(arg):
 
 def _export(args) -> int:
     from gatepose.atomic import ensure_writable_parent
-    from gatepose.ros.bags import export_bag
+    from gatepose.ros.bags import ExportConfig, export_bag
 
     ensure_writable_parent(args.out)  # an MCAP file or a bag folder
     cal = calibration_of(args, "camera", "extrinsics", "extrinsics_key")
-    result = export_bag(args.flight_dir, args.out, storage=args.format, compressed=args.compressed,
-                        state_rate=args.state_rate, T_b_c=cal and cal.T_b_c,
-                        camera=cal.camera if cal else _camera(args.camera), extrinsics=args.extrinsics,
-                        extrinsics_key=args.extrinsics_key, distro=args.distro,
-                        overwrite=args.overwrite, progress=not args.json)
+    config = ExportConfig(storage=args.format, compressed=args.compressed, state_rate=args.state_rate,
+                          camera=cal.camera if cal else _camera(args.camera), T_b_c=cal and cal.T_b_c,
+                          extrinsics=args.extrinsics, extrinsics_key=args.extrinsics_key, distro=args.distro)
+    result = export_bag(args.flight_dir, args.out, config, overwrite=args.overwrite, progress=not args.json)
     emit(result, args)
     return 0
 

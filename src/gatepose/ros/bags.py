@@ -34,7 +34,7 @@ from gatepose.ros.bag_write import STORAGE_FORMATS, BagOut as _Out, atomic_bag a
 from gatepose.ros.topics import FRAMES, TOPICS
 
 __all__ = ["TOPICS", "FRAMES", "STORAGE_FORMATS", "ExportBagResult", "ProcessBagResult", "BagOptions",
-           "export_bag", "process_bag", "read_bag_messages", "bag_topics", "open_bag", "decode"]
+           "ExportConfig", "export_bag", "process_bag", "read_bag_messages", "bag_topics", "open_bag", "decode"]
 
 log = logging.getLogger(__name__)
 
@@ -76,17 +76,11 @@ class ExportBagResult:
         return "\n".join(lines)
 
 
-def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap",
-               compressed: bool = False, state_rate: str = "cam", camera: Any = None,
-               T_b_c: np.ndarray | None = None, extrinsics: str | Path | None = None,
-               extrinsics_key: str | None = None, distro: str = "humble", overwrite: bool = False,
-               progress: bool = True) -> ExportBagResult:
-    """Write a TII flight folder as a ROS 2 bag.
+@dataclass(frozen=True)
+class ExportConfig:
+    """How :func:`export_bag` writes a flight.
 
-    Args:
-        flight_dir: the flight folder (``.../flight-01a-ellipse``).
-        out: bag path: a directory (``storage`` picks MCAP or sqlite3), or a single
-            ``.mcap`` / ``.db3`` file.
+    Attributes:
         storage: ``"mcap"`` or ``"sqlite3"`` (ignored for a ``.mcap``/``.db3`` name).
         compressed: images as ``CompressedImage`` (the JPEG bytes unchanged) instead of
             decoded ``Image`` bgr8.
@@ -97,6 +91,29 @@ def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap"
         T_b_c: (4, 4) camera in body; default from ``extrinsics`` /
             ``extrinsics_key`` / the flight name (:func:`gatepose.dataset.tii.load_T_b_c`).
         distro: ROS 2 distro whose standard message definitions are embedded.
+    """
+
+    storage: str = "mcap"
+    compressed: bool = False
+    state_rate: str = "cam"
+    camera: Any = None
+    T_b_c: Any = None
+    extrinsics: str | Path | None = None
+    extrinsics_key: str | None = None
+    distro: str = "humble"
+
+
+def export_bag(flight_dir: str | Path, out: str | Path, config: ExportConfig | None = None, *,
+               overwrite: bool = False, progress: bool = True) -> ExportBagResult:
+    """Write a TII flight folder as a ROS 2 bag.
+
+    Args:
+        flight_dir: the flight folder (``.../flight-01a-ellipse``).
+        out: bag path: a directory (``config.storage`` picks MCAP or sqlite3), or a single
+            ``.mcap`` / ``.db3`` file.
+        config: storage, image type, state rate, calibration (:class:`ExportConfig`; None:
+            the defaults).
+        overwrite: replace an existing output; progress: draw a tqdm bar.
 
     Rows with a MoCap dropout (``Flight.valid`` False) get no drone pose and no
     world -> base_link transform; rows without an image file get no image. Stamps: the
@@ -107,16 +124,18 @@ def export_bag(flight_dir: str | Path, out: str | Path, *, storage: str = "mcap"
 
     from gatepose.dataset.tii import camera_for_flight, gate_poses, load_T_b_c, read_flight
 
+    c = config or ExportConfig()
+    storage, compressed, state_rate, T_b_c = c.storage, c.compressed, c.state_rate, c.T_b_c
     t_start = time.perf_counter()
     if state_rate not in ("cam", "500hz"):
         raise ConfigError(f"state_rate must be 'cam' or '500hz', got '{state_rate}'")
     flight = read_flight(flight_dir, read_labels=False)
     state = flight if state_rate == "cam" else read_flight(flight_dir, csv="500hz", read_labels=False)
-    cam = camera if camera is not None else camera_for_flight(flight.name)
+    cam = c.camera if c.camera is not None else camera_for_flight(flight.name)
     if T_b_c is None:
-        T_b_c = load_T_b_c(extrinsics, flight_name=flight.name, key=extrinsics_key)
+        T_b_c = load_T_b_c(c.extrinsics, flight_name=flight.name, key=c.extrinsics_key)
     T_b_c = np.asarray(T_b_c, float)
-    ts = M.build_typestore(distro)
+    ts = M.build_typestore(c.distro)
     f = M.RosbagsFactory(ts)
     table = state.table
     imu_cols = [f"accel_{a}" for a in "xyz"] + [f"gyro_{a}" for a in "xyz"]
@@ -423,7 +442,7 @@ def process_bag(bag: str | Path, model: Any, out: str | Path, config: Any = None
         mlogic = MapperLogic(config.mapper.make(), src.T_b_c, opt.sync)
         with _atomic_bag(out, "mcap", opt.overwrite) as writer:
             o = _Out(writer, ts)
-            n_img, n_det, n_ok, n_bad = _replay(reader, ts, o, src, dlogic, mlogic, gate_model, opt,
+            n_img, n_det, n_ok, n_bad = _replay(reader, o, src, dlogic, mlogic, gate_model, opt,
                                                 _tqdm(src.n_images, f"process {bag.name}", progress))
             counts = dict(o.counts)
     return ProcessBagResult(bag, out, src.image_topic, src.pose_topic, n_img, n_det, n_ok, mlogic.n_updates,
@@ -496,10 +515,12 @@ def _copy_connections(writer: Any, ts: Any, o: _Out, src: _BagInputs, opt: BagOp
     return copy_topics
 
 
-def _replay(reader: Any, ts: Any, o: _Out, src: _BagInputs, dlogic: Any, mlogic: Any, gate_model: Any,
+def _replay(reader: Any, o: _Out, src: _BagInputs, dlogic: Any, mlogic: Any, gate_model: Any,
             opt: BagOptions, bar: Any) -> tuple[int, int, int, int]:
     """Write every image's detections and every map update; ``(images, detections, accepted
-    poses, undecodable images)``. An image that cannot be decoded is skipped with a warning."""
+    poses, undecodable images)``. An image that cannot be decoded is skipped with a warning.
+    Messages are decoded and written with ``o``'s typestore."""
+    ts = o.ts
     f = M.RosbagsFactory(ts)
     for key in ("detections", "gate_poses", "image_markers", "map", "gate_map", "markers"):
         o.add(TOPICS[key], M.TYPES["pose_array" if key == "map" else key])
