@@ -17,15 +17,6 @@ MAX_LINES = 600
 
 # (file under src/gatepose, function) -> why it still takes more than MAX_PARAMS.
 ALLOWED_PARAMS = {
-    # to fold into config dataclasses next (landed this round with their settings loose)
-    ("dataset/tii_table.py", "build_table"): "next: a table-columns config",
-    ("ros/bags.py", "export_bag"): "next: an ExportConfig",
-    ("ros/bags.py", "_replay"): "next: an ExportConfig",
-    ("synth/benchmark.py", "generate_benchmark"): "next: a BenchmarkConfig",
-    ("app/speed.py", "run_speed_benchmark"): "next: a SpeedConfig",
-    ("evaluation/precision.py", "precision_check"): "next: a PrecisionConfig",
-    ("runtime/detector.py", "__init__"): "next: built from DetectorConfig only",
-    ("train/ultralytics_predict.py", "time_predict"): "next: a PredictTiming config",
     # public signatures whose callers live in those modules (synth/flight.py: lane 14)
     ("labelling/projection.py", "project_flight"): "called by synth/flight.py with its keywords",
     ("labelling/projection.py", "project_labels"): "the same keywords as project_flight",
@@ -37,9 +28,7 @@ ALLOWED_PARAMS = {
     ("train/ultralytics_val.py", "predict_pt"): "next: take the PipelineConfig as val does",
 }
 # file -> why it is still over MAX_LINES.
-ALLOWED_LINES = {
-    "synth/flight.py": "next: split planning, rendering and writing",
-}
+ALLOWED_LINES: dict[str, str] = {}
 
 
 def n_params(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> int:

@@ -51,7 +51,7 @@ def test_bad_config_names_file_and_field(tmp_path):
 
 
 def test_tiny_benchmark_and_cli(tmp_path, capsys):
-    res = generate_benchmark(tmp_path, duration_s=0.05, flights=(6, 9), progress=False)
+    res = generate_benchmark(tmp_path, BenchmarkConfig(duration_s=0.05, flights=(6, 9)), progress=False)
     assert [f.name for f in res.flights] == ["flight-06a-ellipse", "flight-09a-lemniscate"]
     for f in res.flights:
         fl = read_flight(f.flight_dir)

@@ -60,7 +60,7 @@ def _flight(args) -> int:
 
 
 def _benchmark(args) -> int:
-    from gatepose.synth.benchmark import generate_benchmark
+    from gatepose.synth.benchmark import generate_benchmark, load_benchmark_config
 
     flights = None
     if args.flights:
@@ -72,9 +72,9 @@ def _benchmark(args) -> int:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     if args.speed_scale is not None and not args.speed_scale > 0:
         raise ConfigError(f"--speed-scale must be positive, got {args.speed_scale}")
-    res = generate_benchmark(args.out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                             duration_s=_duration(args.duration), speed_scale=args.speed_scale,
-                             config=args.config, flights=flights)
+    config = load_benchmark_config(args.config, seed=args.seed, duration_s=_duration(args.duration),
+                                   speed_scale=args.speed_scale, flights=flights)
+    res = generate_benchmark(args.out, config, workers=args.workers, scheduler=args.scheduler)
     emit(res, args)
     return 0
 

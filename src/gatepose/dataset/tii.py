@@ -38,12 +38,12 @@ from gatepose.errors import ConfigError, InputError
 from gatepose.dataset.tii_calib import (EXTRINSICS_KEYS, camera_for_flight, camera_preset_for,
                                         extrinsics_key_for, load_T_b_c)
 from gatepose.dataset.tii_layout import CAM_SUFFIX, HZ_SUFFIX, LABEL_DIR_PREFIXES, FlightLayout, frame_filename
-from gatepose.dataset.tii_table import (DRONE_COLUMNS, IMU_COLUMNS, RC_COLUMNS, THRUST_COLUMNS, build_table,
-                                        column_order, gate_marker_columns,
+from gatepose.dataset.tii_table import (DRONE_COLUMNS, IMU_COLUMNS, RC_COLUMNS, THRUST_COLUMNS, TableColumns,
+                                        build_table, column_order, gate_marker_columns,
                                         markers_from_gate_pose, nearest_names)
 
 __all__ = [
-    "FlightLayout", "read_flight", "write_flight", "build_table", "gate_poses", "gate_pose_from_markers",
+    "FlightLayout", "read_flight", "write_flight", "build_table", "TableColumns", "gate_poses", "gate_pose_from_markers",
     "markers_from_gate_pose", "dropout_counts", "DropoutCounts", "extrinsics_key_for", "load_T_b_c",
     "camera_for_flight", "camera_preset_for", "column_order", "detect_gate_ids", "EXTRINSICS_KEYS",
     "frame_filename",
@@ -407,7 +407,7 @@ def write_flight(flight: Flight, out_root: str | Path, *, write_500hz: bool = Tr
     if not np.any(np.isfinite(markers)):
         markers = None
     df = build_table(flight.name, flight.timestamps_us, flight.T_w_b, flight.T_w_g_rigid, markers,
-                     flight.gate_ids, img_filenames=names, extra=extra)
+                     flight.gate_ids, TableColumns(img_filenames=names, extra=extra))
     _atomic_to_csv(df, layout.csv_cam)
     if write_500hz and n >= 2 and np.sum(flight.valid) >= 2:
         _write_500hz(flight, layout, markers, names)
@@ -431,7 +431,8 @@ def _write_500hz(flight: Flight, layout: FlightLayout, markers: np.ndarray | Non
         M = None if markers is None else np.nanmedian(markers, axis=0)
     else:
         Tg, M = np.zeros((0, 4, 4)), None
-    df = build_table(flight.name, tq, T_b, Tg, M, flight.gate_ids, img_filenames=nearest_names(tq, ts, names))
+    columns = TableColumns(img_filenames=nearest_names(tq, ts, names))
+    df = build_table(flight.name, tq, T_b, Tg, M, flight.gate_ids, columns)
     _atomic_to_csv(df, layout.csv_500hz)
 
 

@@ -7,6 +7,7 @@ Used by :func:`gatepose.dataset.tii.write_flight` and the simulator; re-exported
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -14,7 +15,7 @@ import numpy as np
 from gatepose import geometry as geo
 from gatepose.dataset.tii_layout import frame_filename
 
-__all__ = ["column_order", "build_table", "IMU_COLUMNS", "THRUST_COLUMNS", "RC_COLUMNS", "DRONE_COLUMNS",
+__all__ = ["column_order", "build_table", "TableColumns", "IMU_COLUMNS", "THRUST_COLUMNS", "RC_COLUMNS", "DRONE_COLUMNS",
            "gate_int_columns", "gate_marker_columns", "nearest_names", "DEFAULT_SIGNALS",
            "markers_from_gate_pose"]
 
@@ -116,10 +117,25 @@ def _angular_velocity_body(t_s: np.ndarray, R: np.ndarray) -> np.ndarray:
     return w
 
 
+@dataclass(frozen=True, eq=False)
+class TableColumns:
+    """The columns of a :func:`build_table` table that are given rather than derived.
+
+    Attributes:
+        img_filenames: N JPEG names (default the released ``{row:05d}_{timestamp}.jpg``).
+        extra: column -> value (N,) or scalar, overriding the derived or constant ones
+            (IMU, thrust, RC channels, velocities, residuals, ...).
+        with_image: include ``img_filename`` (False for the 500 Hz CSV).
+    """
+
+    img_filenames: Sequence[str] | None = None
+    extra: Mapping[str, Any] | None = None
+    with_image: bool = True
+
+
 def build_table(name: str, timestamps_us: np.ndarray, T_w_b: np.ndarray, T_w_g_rigid: np.ndarray,
                 gate_markers: np.ndarray | None, gate_ids: Sequence[int],
-                img_filenames: Sequence[str] | None = None, extra: Mapping[str, Any] | None = None,
-                with_image: bool = True):
+                columns: TableColumns = TableColumns()):
     """A flight table (pandas DataFrame) with the released columns in the released order.
 
     Args:
@@ -130,10 +146,8 @@ def build_table(name: str, timestamps_us: np.ndarray, T_w_b: np.ndarray, T_w_g_r
         gate_markers: (N, G, 4, 3) or (G, 4, 3) markers; None = derived from the rigid
             bodies with :func:`markers_from_gate_pose`.
         gate_ids: (G,) the ``i`` of ``gate{i}_*``.
-        img_filenames: N JPEG names (default the released ``{row:05d}_{timestamp}.jpg``).
-        extra: column -> value (N,) or scalar, overriding the derived or constant ones
-            (IMU, thrust, RC channels, velocities, residuals, ...).
-        with_image: include ``img_filename`` (False for the 500 Hz CSV).
+        columns: image names, overriding columns and whether ``img_filename`` is written
+            (:class:`TableColumns`).
 
     Velocities come from finite differences of the poses, the IMU from them (specific
     force in the body frame, gyro = body angular velocity); signals that cannot be
@@ -141,6 +155,7 @@ def build_table(name: str, timestamps_us: np.ndarray, T_w_b: np.ndarray, T_w_g_r
     """
     import pandas as pd
 
+    img_filenames, extra, with_image = columns.img_filenames, columns.extra, columns.with_image
     ts = np.asarray(timestamps_us).astype(np.int64).reshape(-1)
     n = len(ts)
     T_w_b = np.asarray(T_w_b, dtype=float)

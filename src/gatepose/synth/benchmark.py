@@ -15,7 +15,7 @@ hours on a 2-core CPU. Every flight has its own seed (``seed * 100 + number``).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from gatepose.errors import ConfigError
@@ -151,32 +151,23 @@ class BenchmarkResult:
         return "\n".join(lines)
 
 
-def generate_benchmark(out_root: str | Path, seed: int | None = None, workers: int = 1, scheduler=None,
-                       duration_s: float | str | None = None, speed_scale: float | None = None,
-                       config: BenchmarkConfig | str | Path | None = None,
-                       flights: tuple | None = None, progress: bool = True) -> BenchmarkResult:
+def generate_benchmark(out_root: str | Path, config: BenchmarkConfig | str | Path | None = None,
+                       workers: int = 1, scheduler=None, progress: bool = True) -> BenchmarkResult:
     """Write the benchmark flights under ``out_root/autonomous/``.
 
     Args:
         out_root: the data root (``<out_root>/autonomous/flight-NNa-<kind>/``).
-        seed: base seed (None: the config's); workers/scheduler: parallel rendering.
-        duration_s: per-flight length override (s, or ``"full"``); speed_scale likewise.
         config: a :class:`BenchmarkConfig` or the path of its YAML (default
-            ``BenchmarkConfig()``, equal to ``configs/benchmark.yaml``).
-        flights: only these flight numbers.
+            ``BenchmarkConfig()``, equal to ``configs/benchmark.yaml``); overrides of a
+            YAML's seed, duration, speed or flights: :func:`load_benchmark_config`.
+        workers/scheduler: parallel rendering.
 
     Resumable: re-running skips the frames already written.
     """
     from gatepose.synth.flight import simulate_flight
 
     t0 = time.perf_counter()
-    if isinstance(config, BenchmarkConfig):
-        cfg = replace(config, **{k: v for k, v in (("seed", seed), ("duration_s", duration_s),
-                                                    ("speed_scale", speed_scale), ("flights", flights))
-                                 if v is not None})
-    else:
-        cfg = load_benchmark_config(config, seed=seed, duration_s=duration_s, speed_scale=speed_scale,
-                                    flights=flights)
+    cfg = config if isinstance(config, BenchmarkConfig) else load_benchmark_config(config)
     root = Path(out_root) / "autonomous"
     root.mkdir(parents=True, exist_ok=True)
     res = BenchmarkResult(out_dir=root)
