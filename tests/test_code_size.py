@@ -16,21 +16,9 @@ MAX_PARAMS = 8
 MAX_LINES = 600
 
 # (file under src/gatepose, function) -> why it still takes more than MAX_PARAMS.
-ALLOWED_PARAMS = {
-    # to fold into config dataclasses next (landed this round with their settings loose)
-    ("dataset/tii_table.py", "build_table"): "next: a table-columns config",
-    ("ros/bags.py", "export_bag"): "next: an ExportConfig",
-    ("ros/bags.py", "_replay"): "next: an ExportConfig",
-    ("synth/benchmark.py", "generate_benchmark"): "next: a BenchmarkConfig",
-    ("app/speed.py", "run_speed_benchmark"): "next: a SpeedConfig",
-    ("evaluation/precision.py", "precision_check"): "next: a PrecisionConfig",
-    ("runtime/detector.py", "__init__"): "next: built from DetectorConfig only",
-    ("train/ultralytics_predict.py", "time_predict"): "next: a PredictTiming config",
-}
+ALLOWED_PARAMS: dict[tuple[str, str], str] = {}
 # file -> why it is still over MAX_LINES.
-ALLOWED_LINES = {
-    "synth/flight.py": "next: split planning, rendering and writing",
-}
+ALLOWED_LINES: dict[str, str] = {}
 
 
 def n_params(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
