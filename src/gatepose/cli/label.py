@@ -67,9 +67,9 @@ def register(subparsers) -> None:
                     "dropouts are counted and skipped.")
     q.add_argument("flight_dir", metavar="FLIGHT_DIR", help="a TII flight folder (e.g. .../flight-06a-ellipse)")
     q.add_argument("--out", metavar="DIR", default=None,
-                   help="folder for the TXT labels (default: FLIGHT_DIR/labels_<flight>, if it holds none yet)")
+                   help="folder for the TXT labels (default: FLIGHT_DIR/label_<flight>, if it holds none yet)")
     q.add_argument("--overwrite", action="store_true",
-                   help="without --out: replace the labels already in FLIGHT_DIR/labels_<flight> "
+                   help="without --out: replace the labels already in FLIGHT_DIR/label_<flight> "
                         "(all of them, dropout frames included)")
     q.add_argument("--coco", metavar="FILE", default=None,
                    help="COCO keypoints JSON path (default: next to the labels folder)")

@@ -104,14 +104,15 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
 
     Args:
         flight_dir: a TII flight folder.
-        out_dir: where the TXTs go (default ``<flight>/labels_<flight>/``, the layout's place).
+        out_dir: where the TXTs go (default ``<flight>/label_<flight>/``, the layout's place).
         camera: a Camera, a calibration file (JSON/NPZ), or None for the preset matching
             the flight's name (:func:`gatepose.dataset.tii.camera_for_flight`).
         T_b_c: (4, 4), or None to load ``config.extrinsics_path`` (default: the packaged
             ``drone_to_camera.json``) with ``config.extrinsics_key`` (default from the name).
         config: the labelling settings (default ``LabelConfig()``).
         coco_path: the COCO JSON (default ``<out_dir>/../<flight>_coco_keypoints.json``).
-        overwrite: without ``out_dir``, the flight's own ``labels_<flight>/`` is replaced only
+        overwrite: without ``out_dir``, the flight's own ``label_<flight>/`` (or an existing
+            ``labels_<flight>/``) is replaced only
             with this (ConfigError otherwise: they may be the only truth labels); the TXTs of
             frames this run does not label (dropouts) are removed, so one folder holds one
             label source.
