@@ -152,6 +152,14 @@ def emit(result: Any, args, text: str | None = None) -> None:
         print(json.dumps(to_jsonable(result), indent=2))
 
 
+def add_corner_source_flags(parser, labels_help: str = "use the flight's label TXTs",
+                             model_help: str = "exported detector (.onnx or OpenVINO .xml)") -> None:
+    """Where a flight's gate corners come from: ``--model M`` (the detector) or ``--labels``, one required."""
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--model", metavar="M", default=None, help=model_help)
+    src.add_argument("--labels", action="store_true", help=labels_help)
+
+
 def add_calibration_flag(parser) -> None:
     """``--calibration CALIB.json`` (``gatepose calibrate``'s file): camera, mount and time offset."""
     parser.add_argument("--calibration", metavar="CALIB.json", default=None,

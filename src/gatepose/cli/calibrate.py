@@ -4,7 +4,8 @@ corners (labels or the detector's refined corners) and its MoCap."""
 
 from __future__ import annotations
 
-from gatepose.cli._common import add_output_flags, add_pipeline_flags, emit, int_at_least, pipeline_config
+from gatepose.cli._common import (add_corner_source_flags, add_output_flags, add_pipeline_flags, emit, int_at_least,
+                                  pipeline_config)
 
 
 def _run(args) -> int:
@@ -39,9 +40,8 @@ def register(subparsers) -> None:
                     "in the shapes of drone_to_camera.json and the camera calibration plus time_offset_s, "
                     "which label project, map and bag take as --calibration.")
     p.add_argument("flight_dir", metavar="FLIGHT_DIR", help="a TII flight folder")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--labels", action="store_true", help="calibrate from the flight's label TXTs")
-    src.add_argument("--model", metavar="M", default=None, help="detector (.onnx / OpenVINO .xml): its corners")
+    add_corner_source_flags(p, "calibrate from the flight's label TXTs",
+                            "detector (.onnx / OpenVINO .xml): its corners")
     p.add_argument("--out", required=True, metavar="CALIB.json", help="the calibration file to write")
     p.add_argument("--camera", metavar="FILE", default=None,
                    help="nominal calibration JSON/NPZ (default: the built-in one matching the flight name)")

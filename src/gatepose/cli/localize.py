@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import add_count_flag, add_output_flags, add_pipeline_flags, emit, pipeline_config
+from gatepose.cli._common import (add_corner_source_flags, add_count_flag, add_output_flags, add_pipeline_flags, emit,
+                                  pipeline_config)
 
 
 def _delay_ms(text: str) -> float:
@@ -28,9 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("flight_dir", metavar="FLIGHT_DIR", help="TII flight folder (500 Hz CSV for the IMU)")
     p.add_argument("--map", default="mocap", metavar="MAP.json",
                    help="gate map: a `gatepose map` result JSON, a track file, or 'mocap' (the flight's gates)")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--model", metavar="M", help="exported detector (.onnx or OpenVINO .xml)")
-    src.add_argument("--labels", action="store_true", help="use the flight's label TXTs")
+    add_corner_source_flags(p)
     add_pipeline_flags(p, skip=("mapper",))
     p.add_argument("--camera-delay-ms", type=_delay_ms, default=5.0, metavar="MS",
                    help="exposure time before the image timestamp on the IMU clock (default 5)")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import (add_calibration_flag, add_count_flag, add_output_flags, add_pipeline_flags,
-                                  calibration_of, emit, int_at_least, pipeline_config)
+from gatepose.cli._common import (add_calibration_flag, add_corner_source_flags, add_count_flag, add_output_flags,
+                                  add_pipeline_flags, calibration_of, emit, int_at_least, pipeline_config)
 
 
 def register(subparsers) -> None:
@@ -16,10 +16,7 @@ def register(subparsers) -> None:
                     "translation error (cm, mean +- std over the flight's updates, and the final "
                     "map's), rotation error modulo the gate symmetry, missed and spurious gates.")
     p.add_argument("flight_dir", metavar="FLIGHT_DIR", help="TII flight folder")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--model", metavar="M", help="exported detector (.onnx or OpenVINO .xml)")
-    src.add_argument("--labels", action="store_true",
-                     help="use the flight's label TXTs (Label baseline; unrefined unless --refine or -c says)")
+    add_corner_source_flags(p, "use the flight's label TXTs (Label baseline; unrefined unless --refine or -c says)")
     add_pipeline_flags(p, mapper_choices=("paper", "track", "both"))
     p.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
                    help="MoCap gate poses from the rigid-body columns or the markers")
