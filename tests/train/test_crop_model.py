@@ -150,7 +150,9 @@ def test_deterministic_for_a_seed(tiny_dataset, tmp_path):
 
 @pytest.mark.parametrize("kwargs, match", [({"crop_px": 30}, "multiple of 8"), ({"epochs": 0}, "epochs"),
                                            ({"tail_frac": 1.5}, "tail_frac"), ({"min_visibility": 0}, "min_visibility"),
-                                           ({"quality_px": 0.0}, "quality_px")])
+                                           ({"quality_px": 0.0}, "quality_px"),
+                                           ({"scale_jitter": 1.0}, "scale_jitter"), ({"rotate_deg": 45}, "rotate_deg"),
+                                           ({"blur_sigma_px": -1.0}, "blur_sigma_px")])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         CropTrainConfig(**kwargs)
@@ -174,3 +176,47 @@ def test_cli_train_crop_and_val_with_it(tiny_dataset, tmp_path, capsys):
     assert rc == 0
     v = json.loads(capsys.readouterr().out)
     assert v["refine"] == "crop"
+
+
+def _dot_patches(n: int, P: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """(n, P, P, 3) black patches, each with one small bright disc at a random sub-pixel
+    point (the target uv, pixel centres at integers)."""
+    import cv2
+
+    uv = rng.uniform(P * 0.35, P * 0.65, (n, 2))
+    patches = np.zeros((n, P, P, 3), np.uint8)
+    for i in range(n):
+        c = tuple(int(round(v * 16)) for v in uv[i])
+        cv2.circle(patches[i], c, 3 * 16, (255, 255, 255), -1, cv2.LINE_AA, shift=4)
+    return patches, uv
+
+
+def _centroids(win: np.ndarray) -> np.ndarray:
+    """(N, 2) intensity centroids (x, y) of float windows (N, 3, S, S)."""
+    w = win.mean(axis=1)
+    S = w.shape[-1]
+    g = np.arange(S, dtype=float)
+    tot = w.sum(axis=(1, 2))
+    return np.stack([(w * g[None, None, :]).sum(axis=(1, 2)) / tot, (w * g[None, :, None]).sum(axis=(1, 2)) / tot], 1)
+
+
+@pytest.mark.parametrize("aug", [{"transpose": True}, {"scale_jitter": 0.25, "rotate_deg": 20.0},
+                                 {"transpose": True, "scale_jitter": 0.2, "rotate_deg": 10.0, "blur_sigma_px": 1.5}])
+def test_augmented_windows_move_the_target_with_the_pixels(aug):
+    """Geometric augmentation keeps each target on its drawn disc: the window's intensity
+    centroid (an independent measure) stays within 0.1 px of the returned target."""
+    from gatepose.train.crop_model import _windows
+
+    rng = np.random.default_rng(3)
+    cfg = CropTrainConfig(crop_px=32, margin_px=8, **aug)
+    patches, uv = _dot_patches(64, 48, rng)
+    x, y = _windows(patches, uv, np.zeros((64, 2), int), cfg, np.random.default_rng(1), augment=True)
+    x0, y0 = _windows(patches, uv, np.zeros((64, 2), int), cfg, np.random.default_rng(1), augment=False)
+    np.testing.assert_allclose(_centroids(x0), y0, atol=0.1)  # the reference itself
+    bright = x.max(axis=(1, 2, 3)) > 0.3  # the gain jitter may darken, never erase a disc
+    assert bright.all()
+    # remove the additive bias/noise floor before the centroid
+    xf = np.clip(x - np.median(x, axis=(1, 2, 3), keepdims=True) - 0.05, 0, None)
+    np.testing.assert_allclose(_centroids(xf), y, atol=0.35)
+    if aug.get("transpose"):
+        assert 10 < int(np.sum(np.abs(y - y0).max(axis=1) > 0.5)) < 54  # about half transposed

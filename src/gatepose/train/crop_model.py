@@ -58,6 +58,12 @@ class CropTrainConfig:
     ``quality_px``: the quality head's target is "position error under this".
     ``init``: a crop-model ``.onnx`` to start from (fine-tuning; its BatchNorms stay
     frozen, :mod:`gatepose.train.crop_init`); None trains from scratch.
+
+    Geometric augmentation (training windows only; each keeps a top-left corner a
+    top-left corner): ``transpose`` swaps the axes of half the windows (a corner mirrored
+    about its diagonal); ``scale_jitter`` / ``rotate_deg`` zoom each patch by a factor in
+    ``[1 - j, 1 + j]`` and turn it by up to +-``rotate_deg`` about its centre; half the
+    windows get a Gaussian blur of sigma up to ``blur_sigma_px``.
     """
 
     crop_px: int = 64
@@ -78,8 +84,14 @@ class CropTrainConfig:
     threads: int = 2
     min_visibility: int = 1
     init: str | None = None
+    transpose: bool = False
+    blur_sigma_px: float = 0.0
+    scale_jitter: float = 0.0
+    rotate_deg: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (self.blur_sigma_px >= 0 and 0 <= self.scale_jitter < 1 and 0 <= self.rotate_deg <= 30):
+            raise ConfigError("blur_sigma_px >= 0, scale_jitter in [0, 1) and rotate_deg in [0, 30] are required")
         if self.crop_px % 8 or self.crop_px < 32:
             raise ConfigError(f"crop_px must be a multiple of 8 and >= 32, got {self.crop_px}")
         if self.margin_px < 0 or self.epochs < 1 or self.batch < 1:
@@ -313,6 +325,8 @@ def _windows(patches, uv, shifts, cfg: CropTrainConfig, rng: np.random.Generator
     targets (N, 2) in window pixels (NaN where there is no corner)."""
     S, m = cfg.crop_px, cfg.margin_px
     n = len(patches)
+    if augment and (cfg.scale_jitter > 0 or cfg.rotate_deg > 0):
+        patches, uv = _warp_patches(patches, uv, cfg, rng)
     o = m + shifts  # window origin in the patch (the patch centre is the crop centre)
     idx = np.arange(S)
     rows = (o[:, 1, None] + idx[None])[:, :, None]
@@ -323,7 +337,43 @@ def _windows(patches, uv, shifts, cfg: CropTrainConfig, rng: np.random.Generator
         bias = rng.uniform(-0.08, 0.08, (n, 1, 1, 1)).astype(np.float32)
         noise = rng.uniform(0.0, 0.02, (n, 1, 1, 1)).astype(np.float32)
         win = np.clip(win * gain + bias + noise * rng.standard_normal(win.shape).astype(np.float32), 0.0, 1.0)
-    return np.ascontiguousarray(win.transpose(0, 3, 1, 2)), (uv - o).astype(np.float32)
+    y = (uv - o).astype(np.float32)
+    if augment and cfg.blur_sigma_px > 0:
+        win = _blur_some(win, cfg.blur_sigma_px, rng)
+    if augment and cfg.transpose:
+        t = rng.random(n) < 0.5
+        win[t] = win[t].transpose(0, 2, 1, 3)
+        y[t] = y[t][:, ::-1]
+    return np.ascontiguousarray(win.transpose(0, 3, 1, 2)), y
+
+
+def _warp_patches(patches: np.ndarray, uv: np.ndarray, cfg: CropTrainConfig, rng: np.random.Generator):
+    """Each (P, P, 3) patch zoomed by ``1 +- scale_jitter`` and turned by up to
+    ``rotate_deg`` about the patch centre (pixel centres at integers); targets ``uv``
+    (N, 2) moved with it (NaN stays NaN)."""
+    import cv2
+
+    n, P = len(patches), patches.shape[1]
+    c = (P - 1) / 2.0
+    scale = rng.uniform(1 - cfg.scale_jitter, 1 + cfg.scale_jitter, n)
+    ang = rng.uniform(-cfg.rotate_deg, cfg.rotate_deg, n)
+    out = np.empty_like(patches)
+    new_uv = np.array(uv, np.float64, copy=True)
+    for i in range(n):
+        A = cv2.getRotationMatrix2D((c, c), float(ang[i]), float(scale[i]))
+        out[i] = cv2.warpAffine(patches[i], A, (P, P), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        new_uv[i] = A[:, :2] @ uv[i] + A[:, 2]
+    return out, new_uv
+
+
+def _blur_some(win: np.ndarray, sigma_max: float, rng: np.random.Generator) -> np.ndarray:
+    """Half of the (N, S, S, 3) windows blurred by a Gaussian of sigma U(0.3, sigma_max)."""
+    import cv2
+
+    for i in np.flatnonzero(rng.random(len(win)) < 0.5):
+        s = float(rng.uniform(min(0.3, sigma_max), sigma_max))
+        win[i] = cv2.GaussianBlur(win[i], (0, 0), s, borderType=cv2.BORDER_REPLICATE)
+    return win
 
 
 def _in_window(y: np.ndarray, crop_px: int) -> np.ndarray:
