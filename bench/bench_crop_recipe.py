@@ -6,7 +6,8 @@ on the val split (sigma 0.025, ``gatepose.app.finetune.score_on_val``). Recipes:
 ``scratch`` (lr 2e-3), ``shipped`` (from the shipped synthetic crop model, frozen
 BatchNorms, lr 5e-4), and scratch plus the geometric augmentations of
 :class:`gatepose.train.crop_model.CropTrainConfig` (``transpose``, ``blur``, ``affine``,
-``all``). The measurement behind ``FinetuneConfig``'s crop settings (docs/results.md).
+``all``; with ``--extra-data SIM.yaml`` also ``mixed`` and ``all+mixed``: simulated
+corner crops join the real ones). The measurement behind ``FinetuneConfig``'s crop settings (docs/results.md).
 
 Usage: ``.venv/bin/python bench/bench_crop_recipe.py --run RUN --data DIR/data.yaml
 [--threads 1] [--variants scratch,all]``. Prints a table and writes ``runs/bench/crop_recipe.json``.
@@ -35,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True, help="its dataset YAML")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--variants", default="scratch,shipped,transpose,blur,affine,all")
+    ap.add_argument("--extra-data", help="a simulated dataset YAML for the 'mixed' and 'all+mixed' recipes")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "crop_recipe.json"))
     args = ap.parse_args(argv)
     run, out = Path(args.run), Path(args.out)
@@ -48,6 +50,9 @@ def main(argv: list[str] | None = None) -> int:
                 "blur": replace(scratch, blur_sigma_px=1.5),
                 "affine": replace(scratch, **affine),
                 "all": replace(scratch, transpose=True, blur_sigma_px=1.5, **affine)}
+    if args.extra_data:
+        variants["mixed"] = replace(scratch, extra_data=args.extra_data)
+        variants["all+mixed"] = replace(variants["all"], extra_data=args.extra_data)
     chosen = args.variants.split(",")
     unknown = [v for v in chosen if v not in variants]
     if unknown:

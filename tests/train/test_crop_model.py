@@ -220,3 +220,24 @@ def test_augmented_windows_move_the_target_with_the_pixels(aug):
     np.testing.assert_allclose(_centroids(xf), y, atol=0.35)
     if aug.get("transpose"):
         assert 10 < int(np.sum(np.abs(y - y0).max(axis=1) > 0.5)) < 54  # about half transposed
+
+
+def test_extra_data_joins_training_only(tiny_dataset):
+    """``extra_data`` (here the same tiny dataset again, capped) adds exactly that many
+    label-centred crops to training; the held-out crops are unchanged."""
+    from gatepose.train.crop_model import _with_extra
+
+    P = TINY.crop_px + 2 * TINY.margin_px
+    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", PatchConfig(patch_px=P, max_corners=50),
+                                progress=False)
+    is_val = np.zeros(len(sm), bool)
+    is_val[:7] = True
+    cfg = CropTrainConfig(**{**TINY.__dict__, "extra_data": str(tiny_dataset.yaml_path), "extra_max_corners": 30})
+    both, val2 = _with_extra(sm, is_val, cfg, P, progress=False)
+    extra = collect_corner_patches(tiny_dataset.yaml_path, "train",
+                                   PatchConfig(patch_px=P, max_corners=30, min_visibility=TINY.min_visibility),
+                                   progress=False)
+    assert len(both) == len(sm) + len(extra) and len(val2) == len(both)
+    assert val2.sum() == 7 and not val2[len(sm):].any()
+    assert both.group[len(sm):].min() > sm.group.max()  # never the same image group
+    np.testing.assert_array_equal(both.patches[len(sm):], extra.patches)

@@ -64,6 +64,10 @@ class CropTrainConfig:
     about its diagonal); ``scale_jitter`` / ``rotate_deg`` zoom each patch by a factor in
     ``[1 - j, 1 + j]`` and turn it by up to +-``rotate_deg`` about its centre; half the
     windows get a Gaussian blur of sigma up to ``blur_sigma_px``.
+
+    ``extra_data``: a second dataset YAML (e.g. simulated scenes) whose label-centred
+    corners (at most ``extra_max_corners``, a seeded subset of its images) join the
+    training crops, never the held-out ones: against over-fitting a few real images.
     """
 
     crop_px: int = 64
@@ -88,6 +92,8 @@ class CropTrainConfig:
     blur_sigma_px: float = 0.0
     scale_jitter: float = 0.0
     rotate_deg: float = 0.0
+    extra_data: str | None = None
+    extra_max_corners: int = 4000
 
     def __post_init__(self) -> None:
         if not (self.blur_sigma_px >= 0 and 0 <= self.scale_jitter < 1 and 0 <= self.rotate_deg <= 30):
@@ -427,6 +433,8 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
     ug = np.unique(sm.group)
     val_g = rng.choice(ug, max(1, int(round(cfg.val_frac * len(ug)))), replace=False)
     is_val = np.isin(sm.group, val_g)
+    if cfg.extra_data is not None:
+        sm, is_val = _with_extra(sm, is_val, cfg, P, progress)
     tr, va = np.flatnonzero(~is_val), np.flatnonzero(is_val)
     log.info("crop model: %d train / %d val crops (%d detector-centred)", len(tr), len(va),
              int(np.sum(sm.source == DETECTOR)))
@@ -507,6 +515,20 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
             "history": history}
     atomic_write_text(out.with_suffix(out.suffix + ".json"), json.dumps(meta, indent=2) + "\n")
     return res
+
+
+def _with_extra(sm: CropSamples, is_val: np.ndarray, cfg: CropTrainConfig, patch_px: int,
+                progress: bool) -> tuple[CropSamples, np.ndarray]:
+    """``sm`` plus the label-centred crops of ``cfg.extra_data`` (training only; their
+    image groups numbered after ``sm``'s so they never share one)."""
+    pc = PatchConfig(patch_px=patch_px, max_corners=cfg.extra_max_corners, min_visibility=cfg.min_visibility,
+                     seed=cfg.seed)
+    ex = collect_corner_patches(cfg.extra_data, "train", pc, progress=progress)
+    ex.group = ex.group + int(sm.group.max()) + 1
+    both = CropSamples(*(np.concatenate([getattr(sm, k), getattr(ex, k)])
+                         for k in ("patches", "uv", "visibility", "source", "group")))
+    log.info("crop model: %d extra training crops from %s", len(ex), cfg.extra_data)
+    return both, np.concatenate([is_val, np.zeros(len(ex), bool)])
 
 
 def _evaluate(net, x: np.ndarray, y: np.ndarray, batch: int = 512) -> tuple[np.ndarray, np.ndarray]:
