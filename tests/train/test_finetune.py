@@ -33,6 +33,8 @@ def test_epochs_are_planned_in_images_seen():
     ({"sigmas": (0.05,), "stage_samples": (1, 2)}, "one value per stage"),
     ({"imgsz": 100}, "multiple of 32"), ({"budget_min": 0}, "budget-min"),
     ({"detector_share": 1.0}, "detector_share"), ({"sigmas": (0.0, 0.025)}, "> 0"),
+    ({"mix_ratio": 0.0}, "mix_ratio"), ({"crop": {"transpos": True}}, "unknown crop setting transpos"),
+    ({"crop": {"epochs": 3}}, "unknown crop setting epochs"),
 ])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
@@ -99,3 +101,26 @@ def test_a_run_folder_refuses_other_settings(tiny_dataset, tmp_path):
     _check_same_run(out, FinetuneConfig(**{**TINY, "threads": 1, "budget_min": 9.0}), tiny_dataset.yaml_path)
     with pytest.raises(ConfigError, match=r"other settings \(lr0\)"):
         _check_same_run(out, FinetuneConfig(**{**TINY, "lr0": (0.01,)}), tiny_dataset.yaml_path)
+
+
+def test_mixed_yaml_is_the_real_train_split_plus_a_seeded_sim_subset(tiny_dataset, tmp_path):
+    """Ultralytics' own dataset check reads the mixed YAML: its train images are the real
+    ones plus exactly round(mix_ratio * n_real) simulated ones, the val split unchanged."""
+    from ultralytics.data.utils import check_det_dataset
+
+    from gatepose.dataset.yolo_yaml import dataset_images
+    from gatepose.train.finetune import _mixed_yaml
+
+    real, _ = dataset_images(tiny_dataset.yaml_path, "train")
+    cfg = FinetuneConfig(**{**TINY, "mix_data": str(tiny_dataset.yaml_path), "mix_ratio": 0.5})
+    path, n = _mixed_yaml(Path(tiny_dataset.yaml_path), cfg, tmp_path)
+    k = round(0.5 * len(real))
+    assert n == len(real) + k
+    listed = (tmp_path / "mix-train.txt").read_text().split()
+    assert len(listed) == k and set(listed) <= {str(p.absolute()) for p in real}
+    d = check_det_dataset(str(path))
+    train = d["train"] if isinstance(d["train"], list) else [d["train"]]
+    assert len(train) == 2 and dataset_images(path, "val")[0] == dataset_images(tiny_dataset.yaml_path, "val")[0]
+    assert len(dataset_images(path, "train")[0]) == n
+    again, _ = _mixed_yaml(Path(tiny_dataset.yaml_path), cfg, tmp_path / "b")
+    assert (tmp_path / "b" / "mix-train.txt").read_text() == (tmp_path / "mix-train.txt").read_text()

@@ -63,6 +63,9 @@ def _register_finetune(subparsers) -> None:
     f.add_argument("--crop-model", default=None, metavar="ONNX",
                    help="crop model to start from: a .onnx or 'shipped' (default: from scratch, "
                         "measured better on real crops)")
+    f.add_argument("--mix-data", default=None, metavar="YAML",
+                   help="a simulated dataset YAML whose images join the detector's training (mix_ratio "
+                        "of them per real image; default: none)")
     f.add_argument("--seed", type=int, default=None, help="seed (default 0)")
     add_output_flags(f)
     f.set_defaults(func=_run_finetune)
@@ -73,7 +76,8 @@ def _run_finetune(args) -> int:
     from gatepose.train.finetune import load_finetune_config
 
     cfg = load_finetune_config(args.config, budget_min=args.budget_min, imgsz=args.imgsz,
-                               weights=args.weights, crop_init=args.crop_model, seed=args.seed)
+                               weights=args.weights, crop_init=args.crop_model, seed=args.seed,
+                               mix_data=args.mix_data)
     result = run_finetune(args.data, args.out, cfg, progress=not args.json)
     emit(result, args)
     return 0

@@ -60,6 +60,11 @@ class FinetuneConfig:
     ``weights``: the detector to start from (None: the shipped one). ``crop_init``: a
     crop model to start from (None: from scratch; ``"shipped"``: the shipped one).
     ``freeze``: Ultralytics ``freeze`` (first N layers fixed; 0 trains all).
+    ``mix_data``: a simulated dataset YAML whose train images join the detector stages,
+    ``mix_ratio`` of them per real training image (a seeded subset), against forgetting
+    the pre-training and over-fitting one venue's look; the images seen per stage stay
+    ``stage_samples``. ``crop``: :class:`gatepose.train.crop_model.CropTrainConfig`
+    fields for the crop model (e.g. ``{transpose: true}``).
     """
 
     weights: str | None = None
@@ -77,6 +82,9 @@ class FinetuneConfig:
     detector_share: float = 0.8
     crop_epochs: int = 30
     crop_lr: float = 2e-3
+    mix_data: str | None = None
+    mix_ratio: float = 1.0
+    crop: dict = field(default_factory=dict)
     seed: int = 0
     threads: int = 2
 
@@ -94,6 +102,14 @@ class FinetuneConfig:
             raise ConfigError(f"detector_share must be in (0, 1), got {self.detector_share}")
         if self.batch < 1 or self.crop_epochs < 1 or self.min_epochs < 1 or self.max_epochs < self.min_epochs:
             raise ConfigError("finetune: batch, crop_epochs, min_epochs >= 1 and max_epochs >= min_epochs")
+        if not self.mix_ratio > 0:
+            raise ConfigError(f"finetune: mix_ratio must be > 0, got {self.mix_ratio}")
+        from gatepose.train.crop_model import CropTrainConfig
+
+        known = {f.name for f in fields(CropTrainConfig)} - {"init", "detector", "epochs", "lr", "seed", "threads"}
+        bad = sorted(set(self.crop) - known)
+        if bad:
+            raise ConfigError(f"finetune: unknown crop setting {', '.join(bad)} (known: {', '.join(sorted(known))})")
 
 
 def load_finetune_config(path: str | Path | None = None, **overrides) -> FinetuneConfig:
@@ -231,7 +247,8 @@ def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = 
 
     detector, crop_path = out / "detector.onnx", out / "crop.onnx"
     scored = bool(n_val and score is not None)
-    plan = {"detector": lambda: _train_detector(cfg, data, out, weights, n_train),
+    det_data, n_det = (data, n_train) if cfg.mix_data is None else _mixed_yaml(data, cfg, out)
+    plan = {"detector": lambda: _train_detector(cfg, det_data, out, weights, n_det),
             "export": lambda: _export(steps["detector"]["best"], cfg.imgsz, detector),
             "crop": lambda: _train_crop(cfg, data, crop_path, crop_init, detector, progress)}
     if scored:
@@ -285,6 +302,28 @@ def _train_detector(cfg: FinetuneConfig, data: Path, out: Path, weights: Path, n
     return {"best": str(last), "stages": [s.to_dict() for s in res.stages]}
 
 
+def _mixed_yaml(data: Path, cfg: FinetuneConfig, out: Path) -> tuple[Path, int]:
+    """``out/data-mixed.yaml``: ``data``'s train split plus a seeded subset of
+    ``cfg.mix_data``'s train images (listed in ``out/mix-train.txt``); val and keypoint
+    settings as ``data``'s. Returns (its path, training images in all)."""
+    import numpy as np
+
+    from gatepose.dataset.yolo_yaml import dataset_images
+    from gatepose.train.dataset_yaml import write_dataset_yaml
+
+    real, d = dataset_images(data, "train")
+    sim, _ = dataset_images(cfg.mix_data, "train")
+    k = min(len(sim), max(1, int(round(cfg.mix_ratio * len(real)))))
+    pick = sorted(np.random.default_rng(cfg.seed).choice(len(sim), k, replace=False))
+    lst = out / "mix-train.txt"
+    atomic_write_text(lst, "".join(f"{sim[i].absolute()}\n" for i in pick))
+    root = Path(d.get("path") or data.parent)
+    root = root if root.is_absolute() else data.parent / root
+    entries = d["train"] if isinstance(d["train"], list) else [d["train"]]
+    mixed = {**d, "path": str(root.resolve()), "train": [str((root / e).resolve()) for e in entries] + [str(lst)]}
+    return write_dataset_yaml(out / "data-mixed.yaml", mixed), len(real) + k
+
+
 def _export(weights: str, imgsz: int, target: Path) -> dict:
     from gatepose.train.export import export_model
 
@@ -296,8 +335,8 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
                 progress: bool) -> dict:
     from gatepose.train.crop_model import CropTrainConfig, train_crop_model
 
-    ccfg = replace(CropTrainConfig(), init=None if init is None else str(init), detector=str(detector), epochs=cfg.crop_epochs,
-                   lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads, batch=64)
+    ccfg = replace(CropTrainConfig(), **{"batch": 64, **cfg.crop}, init=None if init is None else str(init),
+                   detector=str(detector), epochs=cfg.crop_epochs, lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads)
     r = train_crop_model(data, target, ccfg, progress=progress)
     d = r.to_dict()
     d.pop("history", None)
