@@ -1,10 +1,9 @@
-# Default model, retrain of issue 13 item 5 (domain randomisation) and issue 14's follow-up
-# (flights of TII's trajectories): the phase-3 weights fine-tuned at sigma 0.025 on a mix of
-# - 1,440 frames of the 10 training flights flown on TII's trajectories (every 2nd frame of a
-#   2.4-s window each, Table 3.2 lighting and blur; models/train_default.sh step 5),
-# - 1,500 domain-randomised scenes (`synth scenes --domain random --n 1500 --seed 1`),
-# - 500 default scenes (`synth scenes --n 500 --seed 0`),
-# for a fixed CPU budget. Validation: every 8th frame of test flights 06a and 09a.
+# Candidate default model (issue 13 item 5, issue 14's follow-up): the phase-3 weights
+# fine-tuned at sigma 0.025 on a mix of every 8th frame of the 10 training flights flown on
+# TII's trajectories (Table 3.2 lighting and blur), 1,500 domain-randomised scenes
+# (`synth scenes --domain random --n 1500 --seed 1`) and 500 default scenes (`--n 500
+# --seed 0`), for a fixed budget. Validation: every 8th frame of test flights 06a and 09a.
+# The whole recipe: models/train_mixed.sh.
 model: yolov8n-pose.yaml
 imgsz: 224
 batch: 32
