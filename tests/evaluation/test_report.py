@@ -59,3 +59,29 @@ def test_find_models_by_name(tmp_path):
 def test_thesis_tables_as_published():
     assert THESIS_TABLES["06"]["prediction"][224] == (15.35, 6.35)
     assert THESIS_TABLES["09"]["prediction"][640] == (27.77, 20.36)
+
+
+def test_report_reads_localize_results(tmp_path):
+    from gatepose.app.localize import LocalizeResult
+    from gatepose.evaluation.report import ReportResult, localization_rows
+    from gatepose.jsonio import write_json
+
+    rows = [{"name": "filter", "ape_rms_m": 0.061, "ape_max_m": 0.2, "rpe_rms_m": 0.03, "coverage": 0.99,
+             "ape_mean_m": 0.05, "frames": 10, "rpe_delta_m": 1.0},
+            {"name": "imu only", "ape_rms_m": 4.5, "ape_max_m": 9.0, "rpe_rms_m": 0.4, "coverage": 0.99,
+             "ape_mean_m": 4.0, "frames": 10, "rpe_delta_m": 1.0}]
+    res = LocalizeResult(flight="flight-06a-ellipse", map="mocap (rigid-body)", source="m.onnx", refine="crop",
+                         frames=10, rows=rows, tracking={}, update_ms_mean=0.5, update_ms_p99=1.0, seconds=1.0)
+    (tmp_path / "run").mkdir()
+    write_json(tmp_path / "run" / "localize.json", res.to_dict())
+    got = localization_rows([tmp_path / "run"])  # the folder or the file
+    assert [(r["method"], r["ape_rms_m"], r["corners"]) for r in got] == [
+        ("filter", 0.061, "detector (crop)"), ("imu only", 4.5, "detector (crop)")]
+    md = ReportResult("b", localization=got).to_markdown()
+    assert "| flight-06a-ellipse | mocap (rigid-body) | detector (crop) | filter | 0.061 | 0.200 |" in md
+    assert "ADR-VINS (KAIST 2026) | 0.134" in md
+    (tmp_path / "bad.json").write_text('{"rows": [{"name": "filter"}]}')
+    with pytest.raises(InputError, match="bad.json: rows.0.: field 'ape_rms_m'"):
+        localization_rows([tmp_path / "bad.json"])
+    with pytest.raises(InputError, match="not found"):
+        localization_rows([tmp_path / "none.json"])

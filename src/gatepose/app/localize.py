@@ -15,6 +15,7 @@ with the pipeline's refinement (``config.refine``).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,7 @@ import numpy as np
 
 from gatepose.errors import ConfigError, InputError
 
-__all__ = ["LocalizeOptions", "LocalizeResult", "localize_flight"]
+__all__ = ["LocalizeOptions", "LocalizeResult", "localize_flight", "measured_reference"]
 
 
 @dataclass(frozen=True)
@@ -35,12 +36,17 @@ class LocalizeOptions:
         localizer: the filter and matching settings (:class:`LocalizerConfig`).
         max_frames: process at most this many camera rows.
         out_dir: write ``localize.json``, ``localize.md`` and the plots here.
+        calibration: a :class:`gatepose.calibration.result.Calibration` (``gatepose calibrate``'s
+            file, of this flight or of another flight of the same drone): its camera and mount
+            replace the flight's built-in ones and its time offset sets the camera delay
+            (``camera_delay_s = -time_offset_s``).
     """
 
     map: str = "mocap"
     localizer: object = None
     max_frames: int | None = None
     out_dir: str | Path | None = None
+    calibration: object = None
 
     def __post_init__(self) -> None:
         if self.max_frames is not None and self.max_frames < 3:
@@ -61,6 +67,8 @@ class LocalizeResult:
     update_ms_mean: float
     update_ms_p99: float
     seconds: float
+    update_ms_median: float = 0.0
+    reference_rows: int = 0
     files: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -78,7 +86,10 @@ class LocalizeResult:
                       f"dropped, {t['low_score']} under the score gate, {t['few_corners']} with < 2 corners, "
                       f"{t['missed']} gates missed by the detector, "
                       f"{t['recovered']} recovered, {t['gated']} corners gated out; filter update "
-                      f"{self.update_ms_mean:.3f} ms mean, {self.update_ms_p99:.3f} ms p99; {self.seconds:.1f} s"]
+                      f"{self.update_ms_median:.3f} ms median, {self.update_ms_mean:.3f} ms mean, "
+                      f"{self.update_ms_p99:.3f} ms p99; {self.seconds:.1f} s",
+                 f"scored on {self.reference_rows} of {self.frames} camera rows (MoCap measured, not "
+                 "interpolated across a dropout)"]
         if "kept_true" in t:
             lines.append(f"against the labels (IoU >= 0.5): kept {t['kept_true']} true / {t['kept_false']} false "
                          f"detections, dropped {t['dropped_true']} true / {t['dropped_false']} false")
@@ -153,6 +164,10 @@ def localize_flight(flight_dir: str | Path, config=None, *, model=None, use_labe
     camera, T_b_c, gm = camera_for_flight(flight.name), load_T_b_c(flight_name=flight.name), GateModel()
     gmap = _gate_map(options.map, flight)
     lcfg = options.localizer or LocalizerConfig()
+    if options.calibration is not None:
+        cal = options.calibration
+        camera, T_b_c = cal.camera, np.asarray(cal.T_b_c, float)
+        lcfg = dataclasses.replace(lcfg, camera_delay_s=-float(cal.time_offset_s))
     t_s = flight.times_s[:n]
     imu = read_imu(flight.root or flight_dir, int(flight.timestamps_us[0]))
     start = initial_state(t_s, flight.T_w_b[:n], flight.valid[:n])
@@ -174,7 +189,8 @@ def localize_flight(flight_dir: str | Path, config=None, *, model=None, use_labe
     assoc = [r.matches if r is not None else [] for r in reports]
     T_r = run_resection(make_localizer(gmap, camera, T_b_c, gm, lcfg), t_s, dets, start, associations=assoc)
     T_i = run_dead_reckoning(make_localizer(gmap, camera, T_b_c, gm, lcfg), t_s, imu, start)
-    T_ref = np.where(flight.valid[:n, None, None], flight.T_w_b[:n], np.nan)
+    ref_ok = flight.valid[:n] & measured_reference(flight.root or flight_dir, flight.timestamps_us[:n])
+    T_ref = np.where(ref_ok[:, None, None], flight.T_w_b[:n], np.nan)
     rows = [trajectory_error(name, t_s, T, T_ref) for name, T in
             (("filter", T_f), ("resection", T_r), ("imu only", T_i))]
     ms = np.array([r.update_ms for r in reports if r is not None]) if any(reports) else np.zeros(1)
@@ -184,10 +200,40 @@ def localize_flight(flight_dir: str | Path, config=None, *, model=None, use_labe
                          refine="none" if use_labels else config.refine.mode, frames=n,
                          rows=[r.to_dict() for r in rows], tracking=counts.to_dict(),
                          update_ms_mean=float(ms.mean()), update_ms_p99=float(np.percentile(ms, 99)),
-                         seconds=time.perf_counter() - t0)
+                         seconds=time.perf_counter() - t0, update_ms_median=float(np.median(ms)),
+                         reference_rows=int(ref_ok.sum()))
     if options.out_dir is not None:
         _write_outputs(Path(options.out_dir), res, rows, T_ref, gmap)
     return res
+
+
+def measured_reference(flight_dir, timestamps_us: np.ndarray, max_gap_ms: float = 20.0) -> np.ndarray:
+    """(N,) mask of camera rows whose MoCap pose is a measurement: False where the flight's
+    raw MoCap stream (``csv_raw/mocap_<flight>.csv``) has a gap (missing or frozen samples)
+    longer than ``max_gap_ms`` around the row's time. The sync CSVs interpolate across
+    such a gap as TII's ``data_interpolation.py`` does, which at a 10 m/s turn is a chord
+    tens of centimetres off the flown path: no reference to score against. All True when
+    the flight has no ``csv_raw/``.
+    """
+    import pandas as pd
+
+    from gatepose.dataset.tii import FlightLayout
+
+    t = np.asarray(timestamps_us, dtype=np.int64)
+    path = FlightLayout.from_dir(flight_dir).raw_csv("mocap")
+    try:
+        raw = pd.read_csv(path, usecols=["timestamp", "drone_x", "drone_y", "drone_z"]).to_numpy(float)
+    except (FileNotFoundError, ValueError):
+        return np.ones(len(t), bool)
+    raw = raw[np.all(np.isfinite(raw), axis=1)]
+    raw = raw[np.argsort(raw[:, 0], kind="stable")]
+    fresh = np.r_[True, np.any(np.diff(raw[:, 1:], axis=0) != 0, axis=1)]  # frozen samples repeat the last
+    ts = raw[fresh, 0]
+    if len(ts) < 2:
+        return np.ones(len(t), bool)
+    j = np.clip(np.searchsorted(ts, t, side="right"), 1, len(ts) - 1)
+    inside = (t >= ts[0]) & (t <= ts[-1])
+    return ~inside | (ts[j] - ts[j - 1] <= max_gap_ms * 1e3)
 
 
 def _against_labels(flight_dir, dets: list, reports: list, min_score: float) -> dict:

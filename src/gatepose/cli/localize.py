@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import argparse
 
-from gatepose.cli._common import (add_corner_source_flags, add_count_flag, add_output_flags, add_pipeline_flags, emit,
-                                  pipeline_config)
+from gatepose.cli._common import (add_calibration_flag, add_corner_source_flags, add_count_flag, add_output_flags,
+                                  add_pipeline_flags, calibration_of, emit, pipeline_config)
 
 
 def _delay_ms(text: str) -> float:
@@ -31,8 +31,10 @@ def register(subparsers) -> None:
                    help="gate map: a `gatepose map` result JSON, a track file, or 'mocap' (the flight's gates)")
     add_corner_source_flags(p)
     add_pipeline_flags(p, skip=("mapper",))
-    p.add_argument("--camera-delay-ms", type=_delay_ms, default=5.0, metavar="MS",
-                   help="exposure time before the image timestamp on the IMU clock (default 5)")
+    p.add_argument("--camera-delay-ms", type=_delay_ms, default=None, metavar="MS",
+                   help="exposure time before the image timestamp on the IMU clock (default 5; "
+                        "with --calibration: minus its time offset)")
+    add_calibration_flag(p)
     add_count_flag(p, "--max-frames", "process at most N images")
     p.add_argument("--out", default=None, metavar="DIR", help="write localize.json/.md and localize.png here")
     add_output_flags(p)
@@ -45,10 +47,12 @@ def run(args: argparse.Namespace) -> int:
     from gatepose.localization.localizer import LocalizerConfig
 
     config = pipeline_config(args)
+    cal = calibration_of(args, "camera_delay_ms")
     if args.out is not None:
         ensure_writable_dir(args.out)
-    options = LocalizeOptions(map=args.map, localizer=LocalizerConfig(camera_delay_s=args.camera_delay_ms / 1e3),
-                              max_frames=args.max_frames, out_dir=args.out)
+    delay_ms = 5.0 if args.camera_delay_ms is None else args.camera_delay_ms
+    options = LocalizeOptions(map=args.map, localizer=LocalizerConfig(camera_delay_s=delay_ms / 1e3),
+                              max_frames=args.max_frames, out_dir=args.out, calibration=cal)
     emit(localize_flight(args.flight_dir, config, model=args.model, use_labels=args.labels, options=options,
                          progress=not args.json), args)
     return 0

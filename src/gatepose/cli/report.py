@@ -19,16 +19,19 @@ def register(subparsers) -> None:
     add_pipeline_flags(p, skip=("imgsz", "mapper"))
     add_count_flag(p, "--max-frames", "quick look: at most N images per flight")
     p.add_argument("--stride", type=int_at_least(1), default=1)
+    p.add_argument("--localize", nargs="+", default=[], metavar="JSON",
+                   help="gatepose localize results (localize.json or its folder): add their APE/RPE table")
     p.add_argument("--out", default=None, metavar="DIR", help="write report.md, report.json and map plots here")
     add_output_flags(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from gatepose.evaluation.report import build_report
+    from gatepose.evaluation.report import ReportOptions, build_report
 
     res = build_report(args.benchmark, models_dir=args.models_dir, out_dir=args.out, flights=args.flights,
-                       config=pipeline_config(args), max_frames=args.max_frames, stride=args.stride,
-                       progress=not args.json)
+                       config=pipeline_config(args), progress=not args.json,
+                       options=ReportOptions(max_frames=args.max_frames, stride=args.stride,
+                                             localize_results=tuple(args.localize)))
     emit(res, args)
     return 0

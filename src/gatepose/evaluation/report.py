@@ -4,7 +4,9 @@ For each benchmark test flight (06 and 09 by default) it runs :func:`map_flight_
 on the flight's labels and once per exported model found in ``models_dir``, with both
 mappers on the same poses, and lays the "mean +- std over the flight's updates"
 translation error (cm, definition in :mod:`gatepose.evaluation.map_error`) next to the
-thesis' own numbers.
+thesis' own numbers. Given ``gatepose localize`` results (their ``localize.json``), it adds
+their trajectory errors beside ADR-VINS' figure (:func:`localization_rows`; the report reads
+the files, it does not run the localiser, which lives in the application layer).
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import numpy as np
 
 from gatepose.errors import InputError
 
-__all__ = ["THESIS_TABLES", "ReportResult", "build_report", "find_flight", "find_models"]
+__all__ = ["THESIS_TABLES", "ADR_VINS_APE_RMS_M", "ReportOptions", "ReportResult", "build_report", "find_flight", "find_models",
+           "localization_rows"]
 
 #: Thesis Tables 4.2 (flight 06) and 4.3 (flight 09), mean +- std translation error (cm).
 THESIS_TABLES = {
@@ -62,6 +65,53 @@ def find_models(models_dir: Path) -> dict[int, Path]:
             out[sz] = p
     return out
 
+#: ADR-VINS (KAIST 2026), gate corners in an ESKF, APE RMS on the real TII flights (m).
+ADR_VINS_APE_RMS_M = 0.134
+
+
+def localization_rows(paths: Sequence[str | Path]) -> list[dict]:
+    """One row per method of each ``localize.json`` (``gatepose localize --out``): flight, map,
+    corner source, method and its APE RMS / max, RPE RMS (m) and coverage.
+
+    Raises:
+        InputError: a file is missing, not JSON, or lacks a field (named in the message).
+    """
+    import json
+
+    rows = []
+    for path in paths:
+        p = Path(path)
+        if p.is_dir():
+            p = p / "localize.json"
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(f"{p}: localize result not found") from None
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise InputError(f"{p}: not a localize result JSON ({e})") from None
+        if not isinstance(data, dict) or not isinstance(data.get("rows"), list):
+            raise InputError(f"{p}: field 'rows' missing (not a gatepose localize result)")
+        src = "labels" if data.get("source") == "labels" else f"detector ({data.get('refine', '?')})"
+        for i, r in enumerate(data["rows"]):
+            try:
+                rows.append({"flight": str(data.get("flight", "?")), "map": str(data.get("map", "?")), "corners": src,
+                             "method": str(r["name"]), **{k: float(r[k]) for k in
+                                                          ("ape_rms_m", "ape_max_m", "rpe_rms_m", "coverage")}})
+            except (KeyError, TypeError, ValueError) as e:
+                raise InputError(f"{p}: rows[{i}]: field {e} missing or not a number") from None
+    return rows
+
+
+def _localization_markdown(rows: list[dict]) -> list[str]:
+    lines = ["### Localisation on a known map (`gatepose localize`): evo APE / RPE (m)", "",
+             "| flight | map | corners | method | APE RMS | APE max | RPE RMS / 1 m | coverage |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['flight']} | {r['map']} | {r['corners']} | {r['method']} | {r['ape_rms_m']:.3f} | "
+                     f"{r['ape_max_m']:.3f} | {r['rpe_rms_m']:.3f} | {100 * r['coverage']:.0f}% |")
+    lines += [f"| TII (real) | - | ADR-VINS' detector | ADR-VINS (KAIST 2026) | {ADR_VINS_APE_RMS_M:.3f} | | | |", ""]
+    return lines
+
 
 def _ms(r) -> list:
     return [None if not np.isfinite(r.mean_t_cm) else round(r.mean_t_cm, 2),
@@ -74,6 +124,21 @@ def _cell(v) -> str:
     return f"{v[0]:.2f} +- {v[1]:.2f}"
 
 
+@dataclass(frozen=True)
+class ReportOptions:
+    """What :func:`build_report` runs besides the pipeline settings.
+
+    Attributes:
+        max_frames, stride: subsample the flights (quick looks; the tables use all images).
+        localize_results: ``localize.json`` files (or their folders) of ``gatepose localize``:
+            their table is added (:func:`localization_rows`), read before any flight is mapped.
+    """
+
+    max_frames: int | None = None
+    stride: int = 1
+    localize_results: tuple = ()
+
+
 @dataclass
 class ReportResult:
     """Per flight: label and per-size prediction errors for each mapper, with the thesis' numbers."""
@@ -83,6 +148,7 @@ class ReportResult:
     models: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     files: dict = field(default_factory=dict)
+    localization: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -106,6 +172,8 @@ class ReportResult:
                 lines += ["", "Final map (label poses), mean over gates: " + ", ".join(
                     f"{k} {v:.2f} cm" for k, v in fin.items() if v is not None)]
             lines.append("")
+        if self.localization:
+            lines += _localization_markdown(self.localization)
         if self.notes:
             lines += ["Notes:"] + [f"- {n}" for n in self.notes]
         return "\n".join(lines)
@@ -117,8 +185,8 @@ class ReportResult:
 
 
 def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", out_dir: str | Path | None = None,
-                 flights: Sequence[str] = ("06", "09"), *, config=None, max_frames: int | None = None,
-                 stride: int = 1, progress: bool = False) -> ReportResult:
+                 flights: Sequence[str] = ("06", "09"), *, config=None, options: ReportOptions | None = None,
+                 progress: bool = False) -> ReportResult:
     """Tables 4.2/4.3 for the benchmark's test flights (see the module docstring).
 
     Args:
@@ -129,18 +197,21 @@ def build_report(benchmark_dir: str | Path, models_dir: str | Path = "models", o
         out_dir: writes ``report.md`` and ``report.json`` (and each run's map files).
         config: the :class:`gatepose.runtime.config.PipelineConfig` of the prediction runs (its
             refinement also for the label runs); each model runs at its own size. Both mappers.
-        max_frames, stride: subsample the flights (quick looks; the tables use all images).
+        options: :class:`ReportOptions` (subsampling, localisation results to add).
     """
     from gatepose.evaluation.map_error import MapOptions, map_flight_all
     from gatepose.runtime.config import PipelineConfig
     from gatepose.atomic import atomic_write_bytes
     from gatepose.jsonio import write_json
 
+    opt = options or ReportOptions()
+    max_frames, stride = opt.max_frames, opt.stride
     bdir = Path(benchmark_dir)
     if not bdir.is_dir():
         raise InputError(f"{bdir}: benchmark folder not found")
     models = find_models(Path(models_dir))
-    result = ReportResult(str(bdir), models={str(k): str(v) for k, v in sorted(models.items())})
+    result = ReportResult(str(bdir), models={str(k): str(v) for k, v in sorted(models.items())},
+                          localization=localization_rows(opt.localize_results))
     if not models:
         result.notes.append(f"no .onnx model in {models_dir}: Prediction columns empty")
     out = Path(out_dir) if out_dir is not None else None

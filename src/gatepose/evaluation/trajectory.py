@@ -5,7 +5,8 @@ w x y z, timestamps s); the estimate is aligned to the reference with evo's Umey
 alignment (``align(..., correct_scale=False)``, as ``evo_ape --align`` does) and scored
 with ``evo.core.metrics.APE`` (translation part, m) and ``RPE`` (translation part over
 ``rpe_delta_m`` metres of travel). Frames where either side is missing are left out
-(they are counted: ``coverage``). Needs the ``eval`` extra (``pip install evo``).
+(``coverage``: the fraction of the reference's frames that have an estimate). Needs the
+``eval`` extra (``pip install evo``).
 """
 
 from __future__ import annotations
@@ -66,7 +67,8 @@ def trajectory_error(name: str, t_s: np.ndarray, T_est: np.ndarray, T_ref: np.nd
     metrics, PoseTrajectory3D = _evo()
     t = np.asarray(t_s, float)
     E, R = np.asarray(T_est, float), np.asarray(T_ref, float)
-    ok = np.all(np.isfinite(E.reshape(len(E), -1)), axis=1) & np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
+    has_ref = np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
+    ok = np.all(np.isfinite(E.reshape(len(E), -1)), axis=1) & has_ref
     if ok.sum() < 3:
         raise InputError(f"{name}: fewer than 3 frames with both an estimate and a reference pose")
 
@@ -88,7 +90,7 @@ def trajectory_error(name: str, t_s: np.ndarray, T_est: np.ndarray, T_ref: np.nd
     except Exception:  # evo raises its own MetricsException when the path is shorter than delta
         pass
     S = metrics.StatisticsType
-    return TrajectoryError(name=name, frames=int(ok.sum()), coverage=float(ok.mean()),
+    return TrajectoryError(name=name, frames=int(ok.sum()), coverage=float(ok.sum() / has_ref.sum()),
                            ape_rms_m=float(ape.get_statistic(S.rmse)), ape_mean_m=float(ape.get_statistic(S.mean)),
                            ape_max_m=float(ape.get_statistic(S.max)), rpe_rms_m=rpe_rms, rpe_delta_m=float(rpe_delta_m),
                            t_s=t[ok], aligned_xyz=np.asarray(est.positions_xyz), ape_m=np.asarray(ape.error))

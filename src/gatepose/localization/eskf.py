@@ -31,6 +31,7 @@ __all__ = ["FilterConfig", "Eskf", "GRAVITY"]
 
 GRAVITY = 9.81  # m/s^2, the simulator's and close enough for the arena
 N_ERR = 18  # error-state size
+_MEASURED = np.r_[0:3, 6:9, 15:18]  # error states a gate corner depends on: position, attitude, mount
 
 
 @dataclass(frozen=True)
@@ -166,7 +167,7 @@ class Eskf:
         J[:, 0, 0] = radial + 2 * x * x * dr + 2 * p1 * y + 6 * p2 * x
         J[:, 0, 1] = J[:, 1, 0] = 2 * x * y * dr + 2 * p1 * x + 2 * p2 * y
         J[:, 1, 1] = radial + 2 * y * y * dr + 6 * p1 * y + 2 * p2 * x
-        return np.einsum("ij,mjk->mik", K[:2, :2], J)
+        return K[:2, :2] @ J
 
     def update_corners(self, points_w: np.ndarray, corners_px: np.ndarray, map_sigma_m: float = 0.0) -> np.ndarray:
         """Correct the state with ``M`` corners: world points (M, 3) seen at pixels (M, 2).
@@ -193,33 +194,36 @@ class Eskf:
         Jp = np.zeros((M, 2, 3))
         Jp[:, 0, 0] = Jp[:, 1, 1] = 1.0 / zc
         Jp[:, :, 2] = -xy / zc[:, None]
-        Jp = np.einsum("mij,mjk->mik", self._lens_jacobian(xy), Jp)  # d pixel / d pc
+        Jc = self._lens_jacobian(xy) @ Jp  # d pixel / d pc (M, 2, 3)
+        # d pc / d [p, theta (right perturbation), phi]: the only error states a corner sees
+        B = np.empty((M, 3, 9))
         RcbT = self.R_b_c.T
-        A_p = -RcbT @ self.R.T  # d pc / d p
-        A_th = np.einsum("ij,mjk->mik", RcbT, geo.skew(q_b))  # d pc / d theta (right perturbation)
-        H = np.zeros((M, 2, N_ERR))
-        H[:, :, 0:3] = Jp @ A_p
-        H[:, :, 6:9] = np.einsum("mij,mjk->mik", Jp, A_th)
-        H[:, :, 15:18] = np.einsum("mij,mjk->mik", Jp, geo.skew(pc))  # d pc / d phi
+        B[:, :, 0:3] = -RcbT @ self.R.T
+        B[:, :, 3:6] = RcbT @ geo.skew(q_b)
+        B[:, :, 6:9] = geo.skew(pc)
+        H9 = Jc @ B  # (M, 2, 9), the columns _MEASURED of H
         r = z - self.camera.distort_normalized(xy)
         s2 = self.cfg.pixel_sigma ** 2 + (float(self.camera.K[0, 0]) * map_sigma_m / zc) ** 2  # (M,)
-        HP = (H.reshape(-1, N_ERR) @ self.P).reshape(M, 2, N_ERR)
-        S = np.einsum("mij,mkj->mik", HP, H)  # the per-corner 2x2 blocks of H P H^T
+        P_m = self.P[:, _MEASURED]  # (18, 9)
+        HP9 = H9 @ P_m[_MEASURED]
+        S = HP9 @ H9.transpose(0, 2, 1)  # the per-corner 2x2 blocks of H P H^T
         s2 = np.broadcast_to(s2, (M,))
         a, b, d = S[:, 0, 0] + s2, S[:, 0, 1], S[:, 1, 1] + s2
         d2 = (d * r[:, 0] ** 2 - 2 * b * r[:, 0] * r[:, 1] + a * r[:, 1] ** 2) / (a * d - b * b)
         used = ok & (d2 < self.cfg.chi2_gate)
         if not np.any(used):
             return used
-        Hs = H[used].reshape(-1, N_ERR)
+        # one joint update of every gated-in corner (all gates of the frame)
+        Hs = H9[used].reshape(-1, 9)
         rs = r[used].reshape(-1)
         Rn = np.repeat(s2[used], 2)
-        PHt = HP[used].reshape(-1, N_ERR).T  # P symmetric: (H P)^T = P H^T
-        Sa = Hs @ PHt
+        PHt = P_m @ Hs.T  # P H^T (18, 2m)
+        Sa = Hs @ PHt[_MEASURED]
         Sa[np.diag_indices(len(rs))] += Rn
         K = np.linalg.solve(Sa, PHt.T).T
         dx = K @ rs
-        IKH = np.eye(N_ERR) - K @ Hs
+        IKH = np.eye(N_ERR)
+        IKH[:, _MEASURED] -= K @ Hs
         self.P = IKH @ self.P @ IKH.T + (K * Rn) @ K.T  # Joseph form: stays symmetric positive
         self._inject(dx)
         return used

@@ -124,6 +124,7 @@ class GateLocalizer:
         self._imu: tuple[np.ndarray, np.ndarray] | None = None
         self._t_imu: float | None = None
         self._raw: tuple | None = None
+        from scipy.optimize import linear_sum_assignment  # noqa: F401 - imported here, not in the first frame's update
 
     @property
     def initialized(self) -> bool:
@@ -199,8 +200,14 @@ class GateLocalizer:
         self.propagate_to(float(t_s) - self.cfg.camera_delay_s)
         tic = time.perf_counter()
         pred_px, pred_ok = self.predict(margin_px=np.inf)
-        in_image = pred_ok & self.camera.in_image(np.nan_to_num(pred_px, nan=-1.0).reshape(-1, 2)).reshape(-1, 4)
         mc = self.cfg.match
+        W, H, m_px = self.camera.width, self.camera.height, mc.max_px
+        with np.errstate(invalid="ignore"):  # NaN where not projected (pred_ok False there)
+            u, v = pred_px[..., 0], pred_px[..., 1]
+            in_image = pred_ok & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+            # a corner is measured only where the prediction puts it in the image (give or
+            # take max_px): the detector also names corners it cannot see, off the lens' field
+            near = pred_ok & (u > -m_px) & (u < W + m_px) & (v > -m_px) & (v < H + m_px)
         slack = self._match_limit_px()
         dets = [d for d in detections if d.score >= mc.min_score]
         rep.low_score = len(detections) - len(dets)
@@ -218,11 +225,6 @@ class GateLocalizer:
         missing = [g for g in range(len(pred_px)) if g not in seen and in_image[g].all()]
         rep.missed = len(missing)
         X, px = [], []
-        # a corner is measured only where the prediction puts it in the image (give or take
-        # the border): the detector also names corners it cannot see, off the lens' field
-        m_px = mc.max_px
-        near = pred_ok & ((pred_px[..., 0] > -m_px) & (pred_px[..., 0] < self.camera.width + m_px)
-                          & (pred_px[..., 1] > -m_px) & (pred_px[..., 1] < self.camera.height + m_px))
         for m in matches:
             v = det_vis[m.det] & near[m.gate][m.perm]
             X.append(self.corners_w[m.gate][m.perm][v])

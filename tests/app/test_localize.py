@@ -1,0 +1,76 @@
+"""``gatepose.app.localize``: the scoring reference (raw MoCap gaps) and a calibration file as the localiser's camera."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from gatepose import geometry as geo
+from gatepose.app.localize import LocalizeOptions, localize_flight, measured_reference
+from gatepose.calibration.result import Calibration
+
+
+def _raw_mocap(flight_dir, t_s, xyz):
+    raw = flight_dir / "csv_raw"
+    raw.mkdir(parents=True)
+    pd.DataFrame({"timestamp": (np.asarray(t_s) * 1e6).round().astype(np.int64), "drone_x": xyz[:, 0],
+                  "drone_y": xyz[:, 1], "drone_z": xyz[:, 2]}).to_csv(raw / f"mocap_{flight_dir.name}.csv", index=False)
+
+
+def test_rows_inside_a_raw_mocap_gap_or_freeze_are_no_reference(tmp_path):
+    d = tmp_path / "flight-01a-ellipse"
+    t = np.round(np.arange(0.0, 1.0, 0.002), 6)
+    xyz = np.c_[t, 2 * t, np.ones_like(t)]
+    keep = ~((t > 0.398) & (t < 0.5))          # 102 ms with no sample (a dropout the sync CSV bridges)
+    frozen = (t > 0.7) & (t <= 0.75)           # 50 ms of a frozen pose: each sample repeats the 0.7 s one
+    xyz[frozen] = xyz[np.flatnonzero(t == 0.7)[0]]
+    xyz[np.flatnonzero(t == 0.2)[0]] = np.nan  # one NaN sample: a 4 ms gap, under the 20 ms limit
+    _raw_mocap(d, t[keep], xyz[keep])
+    cam = np.round(np.arange(0.0, 1.0, 0.01), 6)
+    got = measured_reference(d, (cam * 1e6).round().astype(np.int64))
+    # hand-derived: the measured samples bracketing each row are > 20 ms apart inside (0.398, 0.5) and (0.7, 0.752)
+    want = ~(((cam > 0.398) & (cam < 0.5)) | ((cam >= 0.7) & (cam < 0.752)))
+    np.testing.assert_array_equal(got, want)
+    assert measured_reference(tmp_path / "no-raw", np.arange(5)).all()  # no csv_raw/: every row counts
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    from gatepose.synth.flight import FlightErrors, FlightSimConfig, simulate_flight
+
+    root = tmp_path_factory.mktemp("loc")
+    return simulate_flight(root, FlightSimConfig(duration_s=1.0, start_s=3.5, render=False, seed=1,
+                                                 errors=FlightErrors.none(), progress=False)).flight_dir
+
+
+def _run(flight_dir, **options):
+    return localize_flight(flight_dir, use_labels=True, options=LocalizeOptions(**options))
+
+
+def test_a_calibration_sets_camera_mount_and_delay(flight):
+    from gatepose.dataset.tii import camera_for_flight, load_T_b_c
+    from gatepose.localization.localizer import LocalizerConfig
+
+    name = flight.name
+    camera, T_b_c = camera_for_flight(name), load_T_b_c(flight_name=name)
+    base = _run(flight, localizer=LocalizerConfig(camera_delay_s=0.003))
+    same = _run(flight, calibration=Calibration(camera, T_b_c, time_offset_s=-0.003))
+    assert same.rows == base.rows  # the built-in camera and mount, offset -3 ms = a 3 ms camera delay
+    tilted = T_b_c.copy()
+    tilted[:3, :3] = tilted[:3, :3] @ geo.rpy_to_matrix(np.radians([0.0, 3.0, 0.0]))
+    other = _run(flight, calibration=Calibration(camera, tilted, time_offset_s=-0.003))
+    assert other.rows[0]["ape_rms_m"] != base.rows[0]["ape_rms_m"]  # the file's mount is the one used
+
+
+def test_cli_calibration_and_camera_delay_clash(flight, tmp_path):
+    from gatepose.cli.main import main
+    from gatepose.dataset.tii import camera_for_flight
+
+    cam = camera_for_flight(flight.name)
+    cal = {"translation": {"x": 0.1, "y": 0.0, "z": 0.0}, "rotation": {"ellipse": {"w": 1, "x": 0, "y": 0, "z": 0}},
+           "mtx": cam.K.tolist(), "dist": [cam.dist.tolist()], "width": cam.width, "height": cam.height,
+           "time_offset_s": -0.005}
+    path = tmp_path / "calib.json"
+    path.write_text(json.dumps(cal))
+    assert main(["localize", str(flight), "--labels", "--calibration", str(path), "--camera-delay-ms", "3"]) == 3  # ConfigError
