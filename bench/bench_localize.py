@@ -5,8 +5,9 @@ Parts (``--parts``, default ``timing``):
 - ``timing``: one frame's matching + ESKF update and one IMU propagation step on a
   simulated ellipse flight without images (labels projected through the true camera, the
   simulator's IMU; ``tests/localization/helpers.py``), so it needs no data. Per-frame
-  update time over frames with gates (wall: median, mean, p99, ms; and the process' CPU
-  time, which other jobs on a shared machine inflate less) and the IMU step (µs).
+  update time over frames with gates (wall: median, mean, p99, ms; the median over frames
+  of each frame's fastest of ``--repeats`` passes; and the process' CPU time, which other
+  jobs on a shared machine inflate less) and the IMU step (µs).
 - ``flights``: the pipeline a user runs, on the rendered test flights (``--flights``):
   ``gatepose calibrate`` (detector + crop), ``gatepose map --calibration`` (and without),
   then ``gatepose localize`` on each map: the flight's MoCap gates (the reference), a map
@@ -70,7 +71,11 @@ def bench_timing(seconds: float = 6.0, repeats: int = 3) -> dict:
                 ms.append(rep.update_ms)
                 cpu.append(time.process_time() - c0)
     ms = np.array(ms)
-    return {"frames_with_gates": int(len(ms)), "update_ms_median": float(np.median(ms)),
+    # the same frames in every pass (deterministic): each frame's fastest pass is what the
+    # code costs without the other jobs' interruptions
+    per_frame_min = ms.reshape(repeats, -1).min(axis=0)
+    return {"frames_with_gates": int(len(ms) // repeats), "update_ms_median": float(np.median(ms)),
+            "update_ms_median_of_fastest_pass": float(np.median(per_frame_min)),
             "update_ms_mean": float(ms.mean()), "update_ms_p99": float(np.percentile(ms, 99)),
             "update_cpu_ms_mean": 1e3 * float(np.mean(cpu)), "imu_step_us": 1e6 * t_prop / max(n_prop, 1),
             "load_average_1min": [load0, os.getloadavg()[0]]}

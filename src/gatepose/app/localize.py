@@ -196,7 +196,8 @@ def localize_flight(flight_dir: str | Path, config=None, *, model=None, use_labe
     ms = np.array([r.update_ms for r in reports if r is not None]) if any(reports) else np.zeros(1)
     if not use_labels:
         counts.totals.update(_against_labels(flight_dir, dets, reports, lcfg.match.min_score))
-    res = LocalizeResult(flight=flight.name, map=gmap.source, source="labels" if use_labels else str(model),
+    source = "labels" if use_labels else (str(model) if isinstance(model, (str, Path)) else "detector")
+    res = LocalizeResult(flight=flight.name, map=gmap.source, source=source,
                          refine="none" if use_labels else config.refine.mode, frames=n,
                          rows=[r.to_dict() for r in rows], tracking=counts.to_dict(),
                          update_ms_mean=float(ms.mean()), update_ms_p99=float(np.percentile(ms, 99)),
