@@ -88,11 +88,36 @@ def test_lens_jacobian_against_opencv_finite_differences():
     cam = Camera.preset("tii-ellipse-lemniscate")
     ekf = Eskf(np.eye(4), cam)
     xy = np.array([[0.0, 0.0], [0.4, -0.3], [-0.7, 0.5], [0.9, 0.6]])
-    J = ekf._lens_jacobian(xy)
+    pix, J = ekf._lens(xy)
     h = 1e-6
 
     def px(p):
         out, _ = cv2.projectPoints(np.c_[p, np.ones(len(p))], np.zeros(3), np.zeros(3), cam.K, cam.dist)
         return out.reshape(-1, 2)
+    np.testing.assert_allclose(pix, px(xy), atol=1e-9)
     num = np.stack([(px(xy + [h, 0]) - px(xy - [h, 0])) / (2 * h), (px(xy + [0, h]) - px(xy - [0, h])) / (2 * h)], -1)
     np.testing.assert_allclose(J, num, rtol=1e-5, atol=1e-3)
+
+
+def test_pairing_is_the_hungarian_optimum():
+    from scipy.optimize import linear_sum_assignment
+
+    from gatepose.localization.matching import _assign
+
+    rng = np.random.default_rng(4)
+    fast = 0
+    for _ in range(300):
+        D, G = rng.integers(1, 5), rng.integers(1, 7)
+        cost = rng.uniform(0, 50, size=(D, G))
+        cost[rng.random((D, G)) < 0.5] = np.inf
+        finite = np.isfinite(cost)
+        if not finite.any():
+            continue
+        rows, cols = _assign(cost, finite)
+        r0, c0 = linear_sum_assignment(np.where(finite, cost, 1e9))
+        got = [(r, c) for r, c in zip(rows, cols) if finite[r, c]]
+        want = [(r, c) for r, c in zip(r0, c0) if finite[r, c]]
+        assert len(got) == len(want) and len({c for _, c in got}) == len(got)
+        assert sum(cost[r, c] for r, c in got) == pytest.approx(sum(cost[r, c] for r, c in want))
+        fast += len(set(cost[finite.any(axis=1)].argmin(axis=1).tolist())) == finite.any(axis=1).sum()
+    assert 50 < fast < 250  # both paths ran

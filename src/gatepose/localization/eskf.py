@@ -14,24 +14,37 @@ filter", 2017, sec. 7, local angular error).
   image's (distorted) pixels through the lens model and its Jacobian; each corner is its own
   2-row measurement, so 2 corners of a gate still correct the state. Every corner is
   chi-square gated on its own innovation (2 DoF) before the joint update.
+  :meth:`Eskf.measure` is its measurement model (pixels and Jacobian of many points in one
+  vectorised pass) and :meth:`Eskf.update_measured` the update given it: the localiser
+  measures every map corner once per frame for both the prediction and the update.
+
+The hot loop (500 Hz propagation, a 120 Hz update) is written for small arrays, where
+NumPy's per-call overhead is the cost: one pass for the pixels and their Jacobians, the
+cross-product matrices of many vectors as one product, the transition matrix kept between
+steps, scalar trigonometry (``math``) in the rotation exponential.
 
 Frames per docs/frames.md: ``T_b_c`` maps camera (RDF) to body (FLU) coordinates.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from gatepose import geometry as geo
 from gatepose.errors import ConfigError
 
-__all__ = ["FilterConfig", "Eskf", "GRAVITY"]
+__all__ = ["FilterConfig", "Eskf", "Measurement", "GRAVITY"]
 
 GRAVITY = 9.81  # m/s^2, the simulator's and close enough for the arena
 N_ERR = 18  # error-state size
 _MEASURED = np.r_[0:3, 6:9, 15:18]  # error states a gate corner depends on: position, attitude, mount
+_DIAG3 = np.arange(3)
+_Z_MIN = 1e-6  # projected: this far in front of the optical centre (m), as gatepose.camera
+_Z_UPDATE = 0.1  # measured: a corner closer than this to the camera does not update (m)
 
 
 @dataclass(frozen=True)
@@ -72,13 +85,49 @@ class FilterConfig:
 
 
 def _exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula for one rotation vector (3,) (fast path of the hot loop)."""
-    th2 = float(w @ w)
-    K = geo.skew(w)
-    if th2 < 1e-16:
-        return np.eye(3) + K
-    th = np.sqrt(th2)
-    return np.eye(3) + (np.sin(th) / th) * K + ((1 - np.cos(th)) / th2) * (K @ K)
+    """Rodrigues' formula for one rotation vector (3,), ``I + a K + b K^2`` written out in
+    scalars (the hot loop calls it for every IMU sample and every update)."""
+    x, y, z = float(w[0]), float(w[1]), float(w[2])
+    xx, yy, zz = x * x, y * y, z * z
+    th2 = xx + yy + zz
+    if th2 < 1e-16:  # first order
+        return np.array([[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]])
+    th = math.sqrt(th2)
+    a, b = math.sin(th) / th, (1 - math.cos(th)) / th2
+    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
+    return np.array([[1.0 - b * (yy + zz), bxy - a * z, bxz + a * y],
+                     [bxy + a * z, 1.0 - b * (xx + zz), byz - a * x],
+                     [bxz - a * y, byz + a * x, 1.0 - b * (xx + yy)]])
+
+
+#: ``(q @ _SKEW).reshape(-1, 3, 3) == skew(q)`` for rows q (M, 3): the cross-product
+#: matrices of many vectors in one product
+_SKEW = np.zeros((3, 3, 3))
+_SKEW[2, 0, 1], _SKEW[1, 0, 2], _SKEW[2, 1, 0] = -1.0, 1.0, 1.0
+_SKEW[0, 1, 2], _SKEW[1, 2, 0], _SKEW[0, 2, 1] = -1.0, -1.0, 1.0
+_SKEW = _SKEW.reshape(3, 9)
+
+
+class Measurement(NamedTuple):
+    """:meth:`Eskf.measure` of M world points.
+
+    ``px`` (M, 2) predicted pixels (finite where ``projected``), ``H`` (M, 2, 9) their
+    Jacobian with respect to the error states a corner depends on (``dp``, ``dtheta``,
+    ``dphi``: columns ``[0:3, 6:9, 15:18]`` of the full H), ``depth`` (M,) (1 where not in
+    front), ``ok`` (M,) usable by an update (at least 0.1 m in front, inside the lens
+    model's monotonic radius), ``projected`` (M,) in front and inside that radius (as
+    :meth:`gatepose.camera.Camera.project`: where a detector may see the point).
+    """
+
+    px: np.ndarray
+    H: np.ndarray
+    depth: np.ndarray
+    ok: np.ndarray
+    projected: np.ndarray
+
+    def take(self, idx: np.ndarray) -> "Measurement":
+        """The measurement of the points ``idx``."""
+        return Measurement(*(a[idx] for a in self))
 
 
 class Eskf:
@@ -103,6 +152,14 @@ class Eskf:
         self.ba = np.zeros(3)
         self.bg = np.zeros(3)
         self.P = np.eye(N_ERR)
+        # constants of the hot loop (the camera and the noise model are fixed at construction)
+        self._dist = tuple(float(k) for k in camera.dist)
+        self._K2 = np.array(camera.K, float)[:2, :2]
+        self._c = (float(camera.K[0, 2]), float(camera.K[1, 2]))
+        c = config
+        self._q_density = np.repeat([0.0, c.accel_noise**2, c.gyro_noise**2, c.accel_bias_walk**2,
+                                     c.gyro_bias_walk**2, 0.0], 3)
+        self._F = np.eye(N_ERR)
 
     def initialize(self, T_w_b: np.ndarray, v_w: np.ndarray | None = None,
                    accel_bias: np.ndarray | None = None, gyro_bias: np.ndarray | None = None) -> None:
@@ -136,18 +193,16 @@ class Eskf:
         self.v = self.v + a_w * dt
         dR = _exp_so3(w_b * dt)
         self.R = R @ dR
-        # error-state transition (first order in dt) and process noise
-        F = np.eye(N_ERR)
-        F[0:3, 3:6] = np.eye(3) * dt
-        F[3:6, 6:9] = -R @ geo.skew(a_b) * dt
-        F[3:6, 9:12] = -R * dt
+        # error-state transition (first order in dt) and process noise; F's identity and
+        # zero blocks are kept between calls, the blocks below rewritten every time
+        F = self._F
+        F[_DIAG3, _DIAG3 + 3] = dt
+        F[3:6, 6:9] = (R @ (a_b @ _SKEW).reshape(3, 3)) * -dt  # -R skew(a_b) dt
+        F[3:6, 9:12] = R * -dt
         F[6:9, 6:9] = dR.T
-        F[6:9, 12:15] = -np.eye(3) * dt
-        c = self.cfg
-        q = np.repeat([0.0, c.accel_noise**2 * dt, c.gyro_noise**2 * dt, c.accel_bias_walk**2 * dt,
-                       c.gyro_bias_walk**2 * dt, 0.0], 3)
+        F[_DIAG3 + 6, _DIAG3 + 12] = -dt
         P = F @ self.P @ F.T
-        P[np.diag_indices(N_ERR)] += q
+        P.reshape(-1)[::N_ERR + 1] += self._q_density * dt
         self.P = P
 
     def camera_points(self, points_w: np.ndarray) -> np.ndarray:
@@ -155,19 +210,52 @@ class Eskf:
         q_b = (np.asarray(points_w, float) - self.p) @ self.R  # R^T (X - p), row-wise
         return (q_b - self.t_b_c) @ self.R_b_c
 
-    def _lens_jacobian(self, xy: np.ndarray) -> np.ndarray:
-        """d pixel / d (x/z, y/z) (M, 2, 2) of the plumb-bob model at normalised points (M, 2)."""
-        k1, k2, p1, p2, k3 = self.camera.dist
-        K = self.camera.K
+    def _lens(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (M, 2) (``camera.distort_normalized``) and their Jacobian d pixel / d (x/z, y/z)
+        (M, 2, 2) of the plumb-bob model at normalised points (M, 2), in one pass."""
+        k1, k2, p1, p2, k3 = self._dist
         x, y = xy[:, 0], xy[:, 1]
-        r2 = x * x + y * y
+        xx, yy, xy2 = x * x, y * y, 2 * x * y
+        r2 = xx + yy
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dr = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r2
+        dr = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))  # 2 d radial / d r2
+        xd = x * radial + p1 * xy2 + p2 * (r2 + 2 * xx)
+        yd = y * radial + p1 * (r2 + 2 * yy) + p2 * xy2
+        j01 = x * y * dr + 2 * p1 * x + 2 * p2 * y
         J = np.empty((len(xy), 2, 2))
-        J[:, 0, 0] = radial + 2 * x * x * dr + 2 * p1 * y + 6 * p2 * x
-        J[:, 0, 1] = J[:, 1, 0] = 2 * x * y * dr + 2 * p1 * x + 2 * p2 * y
-        J[:, 1, 1] = radial + 2 * y * y * dr + 6 * p1 * y + 2 * p2 * x
-        return K[:2, :2] @ J
+        J[:, 0, 0] = radial + xx * dr + 2 * p1 * y + 6 * p2 * x
+        J[:, 0, 1] = J[:, 1, 0] = j01
+        J[:, 1, 1] = radial + yy * dr + 6 * p1 * y + 2 * p2 * x
+        px = np.empty((len(xy), 2))
+        px[:, 0] = self._K2[0, 0] * xd + self._K2[0, 1] * yd + self._c[0]
+        px[:, 1] = self._K2[1, 1] * yd + self._c[1]
+        return px, self._K2 @ J
+
+    def measure(self, points_w: np.ndarray) -> "Measurement":
+        """The measurement model of world points (M, 3) at the current state (:class:`Measurement`)."""
+        X = np.asarray(points_w, float).reshape(-1, 3)
+        q_b = (X - self.p) @ self.R
+        pc = (q_b - self.t_b_c) @ self.R_b_c
+        z = pc[:, 2]
+        front = z > _Z_MIN
+        zc = np.where(front, z, 1.0)
+        xy = pc[:, :2] / zc[:, None]
+        projected = front & (np.sum(xy * xy, axis=1) < self.camera.r2_max)
+        px, L = self._lens(xy)
+        M = len(X)
+        # d pixel / d pc = L [[1, 0, -x], [0, 1, -y]] / z, then the chain through
+        # pc = R_b_c^T (R^T (X - p) - t_b_c) with R Exp(dtheta), R_b_c Exp(dphi):
+        # d pc / d p = -R_b_c^T R^T, d pc / d theta = R_b_c^T skew(q_b), d pc / d phi = skew(pc)
+        Jc = np.empty((M, 2, 3))
+        Jc[:, :, :2] = L
+        Jc[:, :, 2] = -(L @ xy[:, :, None])[:, :, 0]
+        Jc /= zc[:, None, None]
+        A = Jc @ self.R_b_c.T  # d pixel / d q_b
+        H = np.empty((M, 2, 9))
+        H[:, :, 0:3] = A @ -self.R.T
+        H[:, :, 3:6] = A @ (q_b @ _SKEW).reshape(M, 3, 3)
+        H[:, :, 6:9] = Jc @ (pc @ _SKEW).reshape(M, 3, 3)
+        return Measurement(px, H, zc, projected & (z > _Z_UPDATE), projected)
 
     def update_corners(self, points_w: np.ndarray, corners_px: np.ndarray, map_sigma_m: float = 0.0) -> np.ndarray:
         """Correct the state with ``M`` corners: world points (M, 3) seen at pixels (M, 2).
@@ -177,55 +265,42 @@ class Eskf:
 
         Returns the (M,) mask of corners that passed the chi-square gate and were used.
         """
-        X = np.asarray(points_w, float).reshape(-1, 3)
         z = np.asarray(corners_px, float).reshape(-1, 2)
-        M = len(X)
-        used = np.zeros(M, bool)
-        if M == 0:
-            return used
-        q_b = (X - self.p) @ self.R
-        pc = (q_b - self.t_b_c) @ self.R_b_c
-        zc = np.where(pc[:, 2] > 0.1, pc[:, 2], 1.0)
-        xy = pc[:, :2] / zc[:, None]
-        # in front, and inside the radius where the lens model is monotonic
-        ok = (pc[:, 2] > 0.1) & (np.sum(xy * xy, axis=1) < self.camera.r2_max) & np.all(np.isfinite(z), axis=1)
-        if not np.any(ok):
-            return used
-        Jp = np.zeros((M, 2, 3))
-        Jp[:, 0, 0] = Jp[:, 1, 1] = 1.0 / zc
-        Jp[:, :, 2] = -xy / zc[:, None]
-        Jc = self._lens_jacobian(xy) @ Jp  # d pixel / d pc (M, 2, 3)
-        # d pc / d [p, theta (right perturbation), phi]: the only error states a corner sees
-        B = np.empty((M, 3, 9))
-        RcbT = self.R_b_c.T
-        B[:, :, 0:3] = -RcbT @ self.R.T
-        B[:, :, 3:6] = RcbT @ geo.skew(q_b)
-        B[:, :, 6:9] = geo.skew(pc)
-        H9 = Jc @ B  # (M, 2, 9), the columns _MEASURED of H
-        r = z - self.camera.distort_normalized(xy)
-        s2 = self.cfg.pixel_sigma ** 2 + (float(self.camera.K[0, 0]) * map_sigma_m / zc) ** 2  # (M,)
+        if len(z) == 0:
+            return np.zeros(0, bool)
+        return self.update_measured(self.measure(points_w), z, map_sigma_m)
+
+    def update_measured(self, meas: "Measurement", corners_px: np.ndarray, map_sigma_m: float = 0.0) -> np.ndarray:
+        """:meth:`update_corners` with the corners' :meth:`measure` made at the current state
+        (the localiser measures every map corner once per frame: the prediction and the update)."""
+        z = np.asarray(corners_px, float).reshape(-1, 2)
+        ok = meas.ok & np.isfinite(z).all(axis=1)
+        if not ok.any():
+            return ok
+        H9 = meas.H
+        r = z - meas.px
+        s2 = self.cfg.pixel_sigma ** 2 + (self._K2[0, 0] * map_sigma_m / meas.depth) ** 2  # (M,)
         P_m = self.P[:, _MEASURED]  # (18, 9)
-        HP9 = H9 @ P_m[_MEASURED]
+        HP9 = H9 @ P_m[_MEASURED]  # (M, 2, 9)
         S = HP9 @ H9.transpose(0, 2, 1)  # the per-corner 2x2 blocks of H P H^T
-        s2 = np.broadcast_to(s2, (M,))
         a, b, d = S[:, 0, 0] + s2, S[:, 0, 1], S[:, 1, 1] + s2
-        d2 = (d * r[:, 0] ** 2 - 2 * b * r[:, 0] * r[:, 1] + a * r[:, 1] ** 2) / (a * d - b * b)
+        r0, r1 = r[:, 0], r[:, 1]
+        d2 = (d * r0 * r0 - 2 * b * r0 * r1 + a * r1 * r1) / (a * d - b * b)
         used = ok & (d2 < self.cfg.chi2_gate)
-        if not np.any(used):
+        if not used.any():
             return used
         # one joint update of every gated-in corner (all gates of the frame)
         Hs = H9[used].reshape(-1, 9)
         rs = r[used].reshape(-1)
         Rn = np.repeat(s2[used], 2)
         PHt = P_m @ Hs.T  # P H^T (18, 2m)
-        Sa = Hs @ PHt[_MEASURED]
-        Sa[np.diag_indices(len(rs))] += Rn
+        Sa = HP9[used].reshape(-1, 9) @ Hs.T  # H P H^T (H P_mm = (P_mm H^T)^T: P is symmetric)
+        Sa.reshape(-1)[::len(rs) + 1] += Rn
         K = np.linalg.solve(Sa, PHt.T).T
-        dx = K @ rs
         IKH = np.eye(N_ERR)
         IKH[:, _MEASURED] -= K @ Hs
         self.P = IKH @ self.P @ IKH.T + (K * Rn) @ K.T  # Joseph form: stays symmetric positive
-        self._inject(dx)
+        self._inject(K @ rs)
         return used
 
     def _inject(self, dx: np.ndarray) -> None:

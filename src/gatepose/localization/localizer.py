@@ -15,6 +15,7 @@ the IMU clock). A frame older than the filter's time is applied at the current s
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -119,6 +120,7 @@ class GateLocalizer:
         self.gate_model = gate_model or GateModel()
         self.cfg = config
         self.corners_w = gate_map.corners_w(self.gate_model)  # (G, 4, 3)
+        self._corners_flat = np.ascontiguousarray(self.corners_w.reshape(-1, 3))
         self.ekf = Eskf(self.T_b_c, camera, config.filter)
         self.t: float | None = None
         self._imu: tuple[np.ndarray, np.ndarray] | None = None
@@ -192,61 +194,68 @@ class GateLocalizer:
     def update(self, t_s: float, detections: Sequence[Detection],
                refine: Callable | None = None, image: np.ndarray | None = None) -> FrameReport:
         """Fold one frame's detections (taken at timestamp ``t_s``) into the state."""
-        import time
-
         rep = FrameReport(float(t_s), detections=len(detections))
         if self.t is None:
             return rep
         self.propagate_to(float(t_s) - self.cfg.camera_delay_s)
         tic = time.perf_counter()
-        pred_px, pred_ok = self.predict(margin_px=np.inf)
+        # every map corner measured once: the prediction, and the update's model of the matched ones
+        meas = self.ekf.measure(self._corners_flat)
+        G = len(self.corners_w)
+        pred_ok = meas.projected.reshape(G, 4)
+        pred_px = np.where(pred_ok[..., None], meas.px.reshape(G, 4, 2), np.nan)
         mc = self.cfg.match
         W, H, m_px = self.camera.width, self.camera.height, mc.max_px
-        with np.errstate(invalid="ignore"):  # NaN where not projected (pred_ok False there)
-            u, v = pred_px[..., 0], pred_px[..., 1]
-            in_image = pred_ok & (u >= 0) & (u < W) & (v >= 0) & (v < H)
-            # a corner is measured only where the prediction puts it in the image (give or
-            # take max_px): the detector also names corners it cannot see, off the lens' field
-            near = pred_ok & (u > -m_px) & (u < W + m_px) & (v > -m_px) & (v < H + m_px)
+        u, v = pred_px[..., 0], pred_px[..., 1]  # NaN where not projected: every comparison False
+        in_image = ((u >= 0) & (u < W) & (v >= 0) & (v < H)).all(axis=1)  # (G,) the whole gate
+        # a corner is measured only where the prediction puts it in the image (give or
+        # take max_px): the detector also names corners it cannot see, off the lens' field
+        near = (u > -m_px) & (u < W + m_px) & (v > -m_px) & (v < H + m_px)
         slack = self._match_limit_px()
         dets = [d for d in detections if d.score >= mc.min_score]
         rep.low_score = len(detections) - len(dets)
-        det_px = np.array([d.corners_px for d in dets]).reshape(-1, 4, 2)
-        det_vis = np.array([d.corner_conf >= mc.kpt_conf for d in dets], dtype=bool).reshape(-1, 4)
-        # a corner on the image border is where the detector clamps one it cannot see
-        b = mc.border_px
-        det_vis &= ((det_px[..., 0] >= b) & (det_px[..., 0] <= self.camera.width - 1 - b)
-                    & (det_px[..., 1] >= b) & (det_px[..., 1] <= self.camera.height - 1 - b))
+        det_px, det_vis = self._detection_arrays(dets)
         matches = match_detections(det_px, det_vis, pred_px, pred_ok, mc, slack)
         rep.matched = len(matches)
-        rep.few_corners = int(np.sum(det_vis.sum(axis=1) < mc.min_corners))
+        rep.few_corners = int(np.count_nonzero(det_vis.sum(axis=1) < mc.min_corners))
         rep.spurious = len(dets) - len(matches) - rep.few_corners
-        seen = {m.gate for m in matches}
-        missing = [g for g in range(len(pred_px)) if g not in seen and in_image[g].all()]
+        seen = np.zeros(G, bool)
+        seen[[m.gate for m in matches]] = True
+        missing = np.flatnonzero(in_image & ~seen).tolist()
         rep.missed = len(missing)
-        X, px = [], []
+        idx, px = [], []
         for m in matches:
-            v = det_vis[m.det] & near[m.gate][m.perm]
-            X.append(self.corners_w[m.gate][m.perm][v])
-            px.append(det_px[m.det][v])
-            rep.matches.append((m.det, m.gate, m.perm, v))
+            vis = det_vis[m.det] & near[m.gate][m.perm]
+            idx.append(4 * m.gate + m.perm[vis])
+            px.append(det_px[m.det][vis])
+            rep.matches.append((m.det, m.gate, m.perm, vis))
+        n_det = sum(len(i) for i in idx)
         rec = []
         if missing and refine is not None and image is not None and self.cfg.recover_missed:
             t_rec = time.perf_counter()
             rec = self._recover(missing, pred_px, refine, image, mc.max_px + slack)
             tic += time.perf_counter() - t_rec  # the crop model's time is the refinement's, not the filter's
             for g, perm, corners in rec:
-                X.append(self.corners_w[g][perm])
+                idx.append(4 * g + perm)
                 px.append(corners)
-        if X:
-            Xa, pa = np.concatenate(X), np.concatenate(px)
-            used = self.ekf.update_corners(Xa, pa, self.map.sigma_m)
-            rep.corners_used = int(used.sum())
-            rep.gated = int(len(used) - used.sum())
-            n_det = sum(int(x.shape[0]) for x in X[:len(X) - len(rec)])
+        if idx:
+            used = self.ekf.update_measured(meas.take(np.concatenate(idx)), np.concatenate(px), self.map.sigma_m)
+            rep.corners_used = int(np.count_nonzero(used))
+            rep.gated = int(len(used) - rep.corners_used)
             rep.recovered = sum(1 for k in range(len(rec)) if used[n_det + 4 * k:n_det + 4 * k + 4].any())
         rep.update_ms = (time.perf_counter() - tic) * 1e3
         return rep
+
+    def _detection_arrays(self, dets: list) -> tuple[np.ndarray, np.ndarray]:
+        """Corners (D, 4, 2) and usable-corner mask (D, 4) of the detections."""
+        mc = self.cfg.match
+        det_px = np.array([d.corners_px for d in dets], dtype=float).reshape(-1, 4, 2)
+        det_vis = np.array([d.corner_conf for d in dets], dtype=float).reshape(-1, 4) >= mc.kpt_conf
+        # a corner on the image border is where the detector clamps one it cannot see
+        b = mc.border_px
+        x, y = det_px[..., 0], det_px[..., 1]
+        det_vis &= (x >= b) & (x <= self.camera.width - 1 - b) & (y >= b) & (y <= self.camera.height - 1 - b)
+        return det_px, det_vis
 
     def _recover(self, gates: list, pred_px: np.ndarray, refine: Callable, image: np.ndarray,
                  limit_px: float) -> list:

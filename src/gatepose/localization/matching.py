@@ -6,7 +6,8 @@ opening looks the same under the 8 symmetries of the square (4 turns about the n
 times the 180 deg flip), so a detection is compared with a predicted gate under every
 one of them and keeps the best: the symmetry is resolved by the prediction, never by a
 convention. Detections and predicted gates are then paired one-to-one by the Hungarian
-algorithm (``scipy.optimize.linear_sum_assignment``) on that mean corner distance.
+algorithm (``scipy.optimize.linear_sum_assignment``) on that mean corner distance, unless
+each detection's nearest gate is its own (then that is the optimum).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ __all__ = ["MatchConfig", "GateMatch", "DIHEDRAL", "match_detections", "predict_
 #: (8, 4): detection corner k <-> gate corner DIHEDRAL[s, k] for the 8 symmetries of a square
 DIHEDRAL = np.array([[(k + s) % 4 for k in range(4)] for s in range(4)]
                     + [[(s - k) % 4 for k in range(4)] for s in range(4)])
+_PREV = np.array([3, 0, 1, 2])  # each corner's predecessor around the gate
 
 
 @dataclass(frozen=True)
@@ -83,17 +85,19 @@ def _pair_costs(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarray, pr
     against every predicted gate (inf where fewer than ``min_corners`` corners compare)."""
     P = pred_px[:, DIHEDRAL]                      # (G, 8, 4, 2): gate corner of detection corner k
     O = pred_ok[:, DIHEDRAL]                      # (G, 8, 4)
-    m = det_vis[:, None, None, :] & O[None]      # (D, G, 8, 4)
-    dist = np.linalg.norm(det_px[:, None, None] - P[None], axis=-1)  # (D, G, 8, 4)
+    vis = det_vis[:, None, None, :]
+    m = vis & O[None]                             # (D, G, 8, 4)
+    diff = det_px[:, None, None] - P[None]
+    dist = np.sqrt(np.einsum("...i,...i->...", diff, diff))  # (D, G, 8, 4)
     # a detected corner whose partner is not predicted (beyond the lens model: the detector
     # puts such corners on the image border) costs a moderate penalty, so that among the
-    # symmetries the one comparing more corners wins without losing the gate
-    tot = np.where(m, np.nan_to_num(dist, nan=penalty_px), 0.0).sum(-1) \
-        + penalty_px * (det_vis[:, None, None, :] & ~m).sum(-1)
+    # symmetries the one comparing more corners wins without losing the gate; NaN (an
+    # unprojected partner) costs the penalty too
+    per = np.where(m & (dist == dist), dist, penalty_px)
+    tot = np.sum(per, axis=-1, where=vis)
     cost = tot / np.maximum(det_vis.sum(-1), 1)[:, None, None]
-    cost = np.where(m.sum(-1) >= min_corners, cost, np.inf)
-    s = np.argmin(cost, axis=-1)
-    return np.take_along_axis(cost, s[..., None], -1)[..., 0], s
+    cost[m.sum(-1) < min_corners] = np.inf
+    return cost.min(axis=-1), cost.argmin(axis=-1)
 
 
 def match_detections(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarray, pred_ok: np.ndarray,
@@ -110,19 +114,33 @@ def match_detections(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarra
     Returns:
         The matches, one per paired detection (unpaired detections: spurious).
     """
-    from scipy.optimize import linear_sum_assignment
-
     D, G = len(det_px), len(pred_px)
     if D == 0 or G == 0:
         return []
     cost, sym = _pair_costs(det_px, det_vis, pred_px, pred_ok, config.min_corners)
-    side = np.mean(np.linalg.norm(pred_px - np.roll(pred_px, 1, axis=1), axis=-1), axis=-1)  # (G,)
-    side = np.where(pred_ok.all(axis=1), np.nan_to_num(side), 0.0)
+    edge = pred_px - pred_px[:, _PREV]
+    side = np.sqrt(np.einsum("gki,gki->gk", edge, edge)).mean(axis=-1)  # (G,) mean side length
+    side = np.where(pred_ok.all(axis=1), side, 0.0)  # finite where every corner is projected
     limit = np.maximum(config.max_px + extra_px, config.max_rel * side)
     cost = np.where((cost < limit[None, :]) & (pred_ok.sum(axis=1) >= config.min_corners)[None, :], cost, np.inf)
     finite = np.isfinite(cost)
     if not finite.any():
         return []
-    rows, cols = linear_sum_assignment(np.where(finite, cost, 1e9))
+    rows, cols = _assign(cost, finite)
     return [GateMatch(int(d), int(g), DIHEDRAL[sym[d, g]].copy(), float(cost[d, g]))
             for d, g in zip(rows, cols) if finite[d, g]]
+
+
+def _assign(cost: np.ndarray, finite: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The minimum-cost one-to-one pairing of rows and columns (``inf``: no pair).
+
+    When every row that has a finite cost has its cheapest column to itself (the common
+    frame: each detection near one predicted gate), that is the optimum (each row at its
+    own minimum) and no assignment problem is solved; otherwise the Hungarian algorithm."""
+    rows = np.flatnonzero(finite.any(axis=1))
+    cols = cost[rows].argmin(axis=1)
+    if len(set(cols.tolist())) == len(cols):
+        return rows, cols
+    from scipy.optimize import linear_sum_assignment
+
+    return linear_sum_assignment(np.where(finite, cost, 1e9))
