@@ -12,11 +12,15 @@ Parts (``--parts``, default ``timing``):
   ``gatepose calibrate`` (detector + crop), ``gatepose map --calibration`` (and without),
   then ``gatepose localize`` on each map: the flight's MoCap gates (the reference), a map
   of the same flight, and a map built from the *other* flight (calibrated on that flight
-  too: nothing of the localised flight's MoCap goes into its map). Each detector pass is
-  run once per flight and replayed (the detector is deterministic; the crop refinement
-  and the filter run every time). Prints the table rows of docs/localization.md.
+  too: nothing of the localised flight's MoCap goes into its map), with the built-in
+  camera and mount, the flight's own ``gatepose calibrate`` file (``localize
+  --calibration``: the camera the calibrated map was built with) or the other flight's
+  (``--cases`` picks some). Each detector pass is run once per flight and replayed (the
+  detector is deterministic; the crop refinement and the filter run every time). Prints
+  the tables of docs/results.md (``--table-from`` prints them again from ``--out``).
 
     .venv/bin/python bench/bench_localize.py [--parts timing flights] [--flights DIR DIR]
+    .venv/bin/python bench/bench_localize.py --table-from runs/bench/localize.json   # its tables again
 
 Writes ``runs/bench/localize.json`` (and, with ``flights``, the per-run outputs under
 ``--work``).
@@ -108,10 +112,15 @@ def _calibration(flight: Path, work: Path, config, reuse: bool):
     return path, read_calibration(path)
 
 
-def _map(flight: Path, out: Path, config, detector, cal) -> tuple[Path, dict]:
-    """``gatepose map FLIGHT --model M --refine crop --mapper track [--calibration C] --out DIR``."""
+def _map(flight: Path, out: Path, config, detector, cal, reuse: bool = False) -> tuple[Path, dict]:
+    """``gatepose map FLIGHT --model M --refine crop --mapper track [--calibration C] --out DIR``
+    (``reuse``: the map already in ``DIR``)."""
     from gatepose.evaluation.map_error import MapOptions, map_flight
 
+    if reuse and (out / "map_track.json").is_file():
+        r = json.loads((out / "map_track.json").read_text())
+        return out / "map_track.json", {"final_t_cm": r["final_mean_t_cm"], "final_r_deg": r["final_mean_r_deg"],
+                                        "gates": len(r["map_T_w_g"]), "reused": True}
     opt = MapOptions(out_dir=out) if cal is None else MapOptions(
         out_dir=out, camera=cal.camera, T_b_c=cal.T_b_c, time_offset_s=cal.time_offset_s)
     r = map_flight(flight, config, mapper="track", model=detector, options=opt)
@@ -129,8 +138,14 @@ def _localize(flight: Path, out: Path, config, detector, map_spec, cal) -> dict:
             "reference_rows": res.reference_rows, "frames": res.frames}
 
 
-def bench_flights(flights: list[Path], work: Path, reuse: bool) -> dict:
-    """The calibrate -> map -> localize pipeline on each flight, maps from the same and the other flight."""
+CASES = ("labels", "mocap", "own map", "own map, calibrated", "other flight's map", "other flight's map, calibrated",
+         "mocap + own calibration", "own map, calibrated + own calibration", "mocap + other's calibration",
+         "other flight's map, calibrated + its calibration")
+
+
+def bench_flights(flights: list[Path], work: Path, reuse: bool, names: tuple = CASES) -> dict:
+    """The calibrate -> map -> localize pipeline on each flight, maps from the same and the other flight
+    (``names``: the cases of :data:`CASES` to localise)."""
     from gatepose.runtime.config import DetectorConfig, PipelineConfig, RefinementConfig
 
     config = PipelineConfig(detector=DetectorConfig(threads=1), refine=RefinementConfig(mode="crop"))
@@ -140,20 +155,22 @@ def bench_flights(flights: list[Path], work: Path, reuse: bool) -> dict:
     for f in flights:
         cals[f.name] = _calibration(f, work, config, reuse)
         for tag, cal in (("map", None), ("mapcal", cals[f.name][1])):
-            maps[(f.name, tag)] = _map(f, work / f"{tag}-{f.name}", config, det[f.name], cal)
+            maps[(f.name, tag)] = _map(f, work / f"{tag}-{f.name}", config, det[f.name], cal, reuse)
             print(f"{tag} {f.name}: {maps[(f.name, tag)][1]}", flush=True)
     for f in flights:
         other = next((g for g in flights if g != f), f)
-        cal_o = cals[other.name][1]
+        cal_o, cal_f = cals[other.name][1], cals[f.name][1]
         cases = [("labels", "mocap", None, None), ("mocap", "mocap", None, det[f.name]),
                  ("own map", maps[(f.name, "map")][0], None, det[f.name]),
                  ("own map, calibrated", maps[(f.name, "mapcal")][0], None, det[f.name]),
                  ("other flight's map", maps[(other.name, "map")][0], None, det[f.name]),
                  ("other flight's map, calibrated", maps[(other.name, "mapcal")][0], None, det[f.name]),
+                 ("mocap + own calibration", "mocap", cal_f, det[f.name]),
+                 ("own map, calibrated + own calibration", maps[(f.name, "mapcal")][0], cal_f, det[f.name]),
                  ("mocap + other's calibration", "mocap", cal_o, det[f.name]),
                  ("other flight's map, calibrated + its calibration", maps[(other.name, "mapcal")][0], cal_o,
                   det[f.name])]
-        for name, spec, cal, d in cases:
+        for name, spec, cal, d in (c for c in cases if c[0] in names):
             tag = name.replace(" ", "_").replace(",", "").replace("'", "").replace("+", "and")
             runs[(f.name, name)] = _localize(f, work / f"loc-{f.name}-{tag}", config, d, spec, cal)
             r = runs[(f.name, name)]["rows"][0]
@@ -164,20 +181,74 @@ def bench_flights(flights: list[Path], work: Path, reuse: bool) -> dict:
             "detector_passes": {k: v.calls for k, v in det.items()}}
 
 
+_LABEL = {  # bench case -> (map, corners, localiser camera) as docs/results.md names them
+    "labels": ("MoCap", "labels", "built-in"),
+    "mocap": ("MoCap", "detector + crop", "built-in"),
+    "own map": ("`gatepose map`, uncalibrated", "detector + crop", "built-in"),
+    "own map, calibrated": ("`gatepose map --calibration`", "detector + crop", "built-in"),
+    "other flight's map": ("other flight's `gatepose map`, uncalibrated", "detector + crop", "built-in"),
+    "other flight's map, calibrated": ("other flight's `gatepose map --calibration`", "detector + crop", "built-in"),
+    "mocap + own calibration": ("MoCap", "detector + crop", "own calibration"),
+    "own map, calibrated + own calibration": ("`gatepose map --calibration`", "detector + crop", "own calibration"),
+    "mocap + other's calibration": ("MoCap", "detector + crop", "other flight's calibration"),
+    "other flight's map, calibrated + its calibration": ("other flight's `gatepose map --calibration`",
+                                                         "detector + crop", "other flight's calibration"),
+}
+
+
+def _reference(runs: dict, flight: str, name: str) -> float:
+    """The MoCap-map filter APE RMS a run is compared with (same corners, same camera)."""
+    ref = {"built-in": "mocap", "own calibration": "mocap + own calibration"}.get(
+        _LABEL[name][2], "mocap + other's calibration")
+    return runs.get(f"{flight} | {ref}", runs[f"{flight} | {name}"])["rows"][0]["ape_rms_m"]
+
+
 def table(runs: dict) -> str:
-    """Markdown rows: flight | map | filter / resection APE RMS (max) | ratio to the MoCap-map filter."""
-    lines = ["| flight | map | localiser camera | filter APE RMS (m) | max (m) | x MoCap map | resection APE RMS (m) |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    """Markdown rows of every run: flight | map | corners | camera | method | APE RMS | max |
+    RPE | coverage | filter APE / the MoCap-map filter's (same corners and camera); the IMU-only
+    row once per flight (it sees no map)."""
+    lines = ["| flight | map | corners | localiser camera | method | APE RMS (m) | APE max (m) | "
+             "RPE RMS / 1 m (m) | coverage | x MoCap map |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    imu_done = set()
     for key, run in runs.items():
         flight, name = key.split(" | ")
-        filt, resec = run["rows"][0], run["rows"][1]
-        ref_key = f"{flight} | {'mocap + other' + chr(39) + 's calibration' if 'its calibration' in name else 'mocap'}"
-        ref = runs.get(ref_key, run)["rows"][0]["ape_rms_m"]
-        cam = "other flight's calibration" if ("its calibration" in name or "other's calibration" in name) \
-            else "built-in"
-        ratio = "" if name == "labels" else f"{filt['ape_rms_m'] / ref:.2f}"
-        lines.append(f"| {flight[7:10]} | {name} | {cam} | {filt['ape_rms_m']:.3f} | {filt['ape_max_m']:.3f} | "
-                     f"{ratio} | {resec['ape_rms_m']:.3f} |")
+        gmap, corners, cam = _LABEL[name]
+        for row in run["rows"]:
+            method = row["name"]
+            if method == "imu only":
+                if flight in imu_done:
+                    continue
+                imu_done.add(flight)
+                gmap_, corners_, cam_ = "-", "-", "-"
+            else:
+                gmap_, corners_, cam_ = gmap, corners, cam
+            ratio = ""
+            if method == "filter" and corners != "labels":
+                ratio = f"{row['ape_rms_m'] / _reference(runs, flight, name):.2f}"
+            bold = "**" if method == "filter" else ""
+            lines.append(f"| {flight[7:10]} | {gmap_} | {corners_} | {cam_} | {bold}{method}{bold} | "
+                         f"{bold}{row['ape_rms_m']:.3f}{bold} | {row['ape_max_m']:.3f} | {row['rpe_rms_m']:.3f} | "
+                         f"{100 * row['coverage']:.0f}% | {ratio} |")
+    return "\n".join(lines)
+
+
+def tracking_table(runs: dict) -> str:
+    """Markdown rows of the temporal tracking counts (``localize.json``'s ``tracking``) of the detector runs."""
+    lines = ["| flight | map | localiser camera | detections | matched | under score 0.5 | matching no gate | "
+             "< 2 corners | kept true / false | dropped true / false | gates missed by the detector | "
+             "recovered by the prediction |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for key, run in runs.items():
+        flight, name = key.split(" | ")
+        gmap, corners, cam = _LABEL[name]
+        if corners == "labels":
+            continue
+        t = run["tracking"]
+        lines.append(f"| {flight[7:10]} | {gmap} | {cam} | {t['detections']} | {t['matched']} | {t['low_score']} | "
+                     f"{t['spurious']} | {t['few_corners']} | {t.get('kept_true', '-')} / {t.get('kept_false', '-')} | "
+                     f"{t.get('dropped_true', '-')} / {t.get('dropped_false', '-')} | {t['missed']} | "
+                     f"{t['recovered']} |")
     return "\n".join(lines)
 
 
@@ -190,18 +261,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="timing: passes over the flight")
     ap.add_argument("--flights", nargs="+", default=[str(ROOT / p) for p in FLIGHTS], help="flights: rendered folders")
     ap.add_argument("--work", default=str(ROOT / "runs" / "bench" / "localize"), help="flights: outputs")
-    ap.add_argument("--reuse", action="store_true", help="flights: keep calibration files already in --work")
+    ap.add_argument("--reuse", action="store_true", help="flights: keep calibration files and maps already in --work")
+    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES, metavar="CASE",
+                    help=f"flights: the localisations to run (default all: {', '.join(CASES)})")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "localize.json"))
+    ap.add_argument("--table-from", metavar="JSON", help="print the tables of a finished flights run's --out, run nothing")
     args = ap.parse_args(argv)
+    if args.table_from:
+        runs = json.loads(Path(args.table_from).read_text())["flights"]["runs"]
+        print(table(runs) + "\n\n" + tracking_table(runs))
+        return 0
     out = {"machine": machine_label()}
     if "timing" in args.parts:
         out["timing"] = bench_timing(args.seconds, args.repeats)
         print(json.dumps(out["timing"], indent=2), flush=True)
     if "flights" in args.parts:
         t0 = time.perf_counter()
-        out["flights"] = bench_flights([Path(p) for p in args.flights], Path(args.work), args.reuse)
+        out["flights"] = bench_flights([Path(p) for p in args.flights], Path(args.work), args.reuse, tuple(args.cases))
         out["flights"]["seconds"] = time.perf_counter() - t0
-        print(table(out["flights"]["runs"]))
+        print(table(out["flights"]["runs"]) + "\n\n" + tracking_table(out["flights"]["runs"]))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2, default=str) + "\n")
     return 0
