@@ -36,6 +36,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+#: The MoCap smoothing of the projection labels "after" (ProjectionConfig's default).
+SMOOTHING_MS = 90.0
 PARTS = ("flights", "sweep", "piloted", "speed", "map", "rendered")
 
 
@@ -51,15 +53,18 @@ def _flight_configs(seed: int | None = None, calibration_seed: int | None = None
     return out
 
 
-def label_gap(flight_dir: Path, camera, T_b_c, time_offset_s: float = 0.0) -> dict:
+def label_gap(flight_dir: Path, camera, T_b_c, time_offset_s: float = 0.0, smoothing_ms: float = 0.0,
+              gate_source: str = "rigid-body") -> dict:
     """Distance (px) of the flight's labels (image truth, visible corners) to the projection
-    of its CSV with this camera, mount and offset (gates matched by their box)."""
+    of its CSV with this camera, mount and offset, the MoCap smoothed over ``smoothing_ms``
+    (gates matched by their box)."""
     from gatepose.calibration.solve import residual_stats
     from gatepose.dataset.tii import read_flight
     from gatepose.labelling.projection import ProjectionConfig, project_flight
 
     fl = read_flight(flight_dir)
-    proj = project_flight(fl, camera, T_b_c, ProjectionConfig(time_offset_s=time_offset_s))
+    proj = project_flight(fl, camera, T_b_c, ProjectionConfig(time_offset_s=time_offset_s, gate_source=gate_source,
+                                                              mocap_smoothing_ms=smoothing_ms))
     d = []
     for truth, mine in zip(fl.labels, proj.labels):
         for la in truth or []:
@@ -84,6 +89,7 @@ def calibrate_case(flight_dir: Path, gate_source: str = "rigid-body") -> dict:
     doff = (res.time_offset_s - truth["time_offset_s"]) * 1000
     s = res.std
     Kc = res.calibration.camera.K
+    cam_true = res.calibration.camera.with_intrinsics(K=K, dist=np.array(truth["dist"]))
     z = [abs(rot[k]) / s[f"rot_{a}"] for k, a in enumerate("xyz")] + \
         [abs(dt[k]) / 1000 / s[f"t_{a}"] for k, a in enumerate("xyz")] + [abs(doff) / 1000 / s["time_offset_s"]]
     return {
@@ -98,26 +104,31 @@ def calibrate_case(flight_dir: Path, gate_source: str = "rigid-body") -> dict:
         "cx_err_px": float(Kc[0, 2] - K[0, 2]), "cy_err_px": float(Kc[1, 2] - K[1, 2]),
         "max_z": float(max(z)), "covered_3sigma": bool(max(z) <= 3.0),
         "rotation_change_deg": res.rotation_change_deg, "flagged": res.flagged, "init": res.init,
-        "gap_before_px": label_gap(flight_dir, res.camera_nominal, res.T_b_c_nominal),
-        "gap_after_px": label_gap(flight_dir, res.calibration.camera, res.T_b_c, res.time_offset_s),
+        "gap_before_px": label_gap(flight_dir, res.camera_nominal, res.T_b_c_nominal, gate_source=gate_source),
+        # projection labels after the calibration, the MoCap as it is and smoothed (label project's default)
+        "gap_after_raw_px": label_gap(flight_dir, res.calibration.camera, res.T_b_c, res.time_offset_s, 0.0, gate_source),
+        "gap_after_px": label_gap(flight_dir, res.calibration.camera, res.T_b_c, res.time_offset_s, SMOOTHING_MS,
+                                  gate_source),
         # the floor: the true mount, offset and camera (what per-frame MoCap noise and gate shapes leave)
-        "gap_truth_px": label_gap(flight_dir, res.calibration.camera.with_intrinsics(K=K, dist=np.array(truth["dist"])),
-                                  T, truth["time_offset_s"]),
+        "gap_truth_raw_px": label_gap(flight_dir, cam_true, T, truth["time_offset_s"], 0.0, gate_source),
+        "gap_truth_px": label_gap(flight_dir, cam_true, T, truth["time_offset_s"], SMOOTHING_MS, gate_source),
         "_result": res,
     }
 
 
 def _row(c: dict, label: str) -> str:
-    b, a = c["gap_before_px"], c["gap_after_px"]
+    b, r, a, tr = c["gap_before_px"], c["gap_after_raw_px"], c["gap_after_px"], c["gap_truth_px"]
     return (f"| {label} | {c['gate_source']} | {c['rot_err_deg']:.3f} | {max(c['rot_std_xyz_deg']):.3f} | "
             f"{c['trans_err_mm']:.1f} | {max(c['trans_std_xyz_mm']):.1f} | {c['offset_err_ms']:+.3f} | "
             f"{c['offset_std_ms']:.3f} | {c['max_z']:.1f} | {b['median']:.2f} / {b['p95']:.2f} | "
-            f"{a['median']:.2f} / {a['p95']:.2f} | {c['seconds']:.1f} |")
+            f"{r['median']:.2f} / {r['p95']:.2f} | {a['median']:.2f} / {a['p95']:.2f} | "
+            f"{tr['median']:.2f} / {tr['p95']:.2f} | {c['seconds']:.1f} |")
 
 
 HEADER = ("| flight | gates | rot err (deg) | rot std max | trans err (mm) | trans std max | offset err (ms) | "
-          "offset std | max abs(err)/sigma | labels before: median / p95 px | after | s |\n"
-          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+          "offset std | max abs(err)/sigma | labels before: median / p95 px | after | after, smoothed | "
+          "true parameters, smoothed | s |\n"
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
 
 
 def part_flights(tmp: Path) -> list:
@@ -146,8 +157,9 @@ def part_sweep(tmp: Path) -> list:
               ("extrinsic_trans_m", [0.0, 0.005, 0.01, 0.02], 100, "cm"),
               ("focal_error", [0.0, 0.01, 0.02], 100, "%")]
     rows = []
-    print("\n| source | true | rot err (deg) | trans err (mm) | offset err (ms) | fx / fy err (px) | "
-          "labels after: median / p95 px | 3 sigma covers |\n| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("\n| source | true | rot err (deg) | trans err (mm) | offset err (ms) | offset abs(err)/sigma | "
+          "fx / fy err (px) | labels after: median / p95 px | max abs(err)/sigma | 3 sigma covers |\n"
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, values, scale, unit in sweeps:
         for v in values:
             fc = replace(base, errors=replace(FlightErrors(), **{name: v}), name=f"flight-{len(rows):02d}a-ellipse")
@@ -156,8 +168,9 @@ def part_sweep(tmp: Path) -> list:
             c.update(source=name, true=v)
             a = c["gap_after_px"]
             print(f"| {name} | {v * scale:g} {unit} | {c['rot_err_deg']:.3f} | {c['trans_err_mm']:.1f} | "
-                  f"{c['offset_err_ms']:+.3f} | {c['fx_err_px']:+.2f} / {c['fy_err_px']:+.2f} | "
-                  f"{a['median']:.2f} / {a['p95']:.2f} | {'yes' if c['covered_3sigma'] else 'no'} |", flush=True)
+                  f"{c['offset_err_ms']:+.3f} | {abs(c['offset_err_ms']) / c['offset_std_ms']:.1f} | "
+                  f"{c['fx_err_px']:+.2f} / {c['fy_err_px']:+.2f} | {a['median']:.2f} / {a['p95']:.2f} | "
+                  f"{c['max_z']:.1f} | {'yes' if c['covered_3sigma'] else 'no'} |", flush=True)
             rows.append(c)
     return rows
 

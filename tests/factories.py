@@ -108,7 +108,7 @@ def make_flight_dir(tmp_path, name: str = "flight-01a-ellipse", n_frames: int = 
         from gatepose.gate import GateModel
         from gatepose.labelling.projection import ProjectionConfig, project_flight
 
-        cfg = ProjectionConfig(gate_model=kwargs.get("gate_model") or GateModel())
+        cfg = ProjectionConfig(gate_model=kwargs.get("gate_model") or GateModel(), mocap_smoothing_ms=0.0)  # truth
         p = project_flight(flight, camera_for_flight(name), load_T_b_c(flight_name=name), cfg)
         flight = dataclasses.replace(flight, labels=[lb if ok else None for lb, ok in zip(p.labels, p.frame_ok)])
     # fixed, name-independent image names (readers take whatever img_filename holds);

@@ -116,3 +116,15 @@ def test_label_project_never_overwrites_the_flights_labels_silently(tmp_path, ca
     after = sorted(lab.glob("*.txt"))
     assert len(after) == 19 and "frame_000003.txt" not in {t.name for t in after}  # one source
     assert all(t.read_text() != "truth\n" for t in after)
+
+
+def test_label_project_mocap_smoothing_flag(tmp_path, capsys):
+    d = make_flight_dir(tmp_path, n_frames=30)
+    assert main(["label", "project", str(d), "--out", str(tmp_path / "a"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["mocap_smoothing_ms"] == 90.0  # the default
+    assert main(["label", "project", str(d), "--out", str(tmp_path / "b"), "--json",
+                 "--mocap-smoothing-ms", "0"]) == 0
+    assert json.loads(capsys.readouterr().out)["mocap_smoothing_ms"] == 0.0
+    assert main(["label", "project", str(d), "--out", str(tmp_path / "c"), "--mocap-smoothing-ms", "-5"]) != 0
+    assert "--mocap-smoothing-ms" in _one_line_error(capsys)
+    assert not (tmp_path / "c").exists()

@@ -3,6 +3,8 @@ the distortion fold-back guard, cv2.projectPoints as the reference, time offset,
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from gatepose import geometry as geo
 from gatepose.camera import Camera
 from gatepose.containers import Flight
 from gatepose.dataset.tii import load_T_b_c, camera_for_flight
+from gatepose.errors import ConfigError
 from gatepose.gate import GateModel
 from gatepose.labelling.projection import ProjectionConfig, project_flight, project_labels
 
@@ -125,7 +128,7 @@ def test_labels_match_cv2_projectPoints_on_a_flight():
     f = make_flight(120)
     cam = camera_for_flight(f.name)
     T_b_c = load_T_b_c(flight_name=f.name)
-    p = project_flight(f, cam, T_b_c, ProjectionConfig())
+    p = project_flight(f, cam, T_b_c, ProjectionConfig(mocap_smoothing_ms=0.0))  # the rows as they are
     assert p.kept.sum() > 50 and np.sum(p.visibility == 2) > 100
     inner = GateModel().inner_corners()
     checked = 0
@@ -214,7 +217,8 @@ def test_labels_survive_the_txt_round_trip(tmp_path):
     d = make_flight_dir(tmp_path, n_frames=40, with_labels=True, nan_rows=[5])
     back = read_flight(d)
     f = make_flight(40, nan_rows=[5])
-    ref = project_labels(f, camera_for_flight(f.name), load_T_b_c(flight_name=f.name))
+    ref = project_labels(f, camera_for_flight(f.name), load_T_b_c(flight_name=f.name),
+                         ProjectionConfig(mocap_smoothing_ms=0.0))  # as the factory's labels
     assert back.labels[5] is None  # dropout: no TXT
     for got, want in zip(back.labels[:5] + back.labels[6:], ref[:5] + ref[6:]):
         assert len(got) == len(want)
@@ -394,3 +398,34 @@ def test_corner_order_error_and_rolled_flight_labels():
     assert np.argmin(c.sum(axis=1)) == 0  # tl: smallest x + y in the image
     with pytest.raises(ConfigError, match="corner_order"):
         project_flight(fl, PINHOLE, T_B_C, ProjectionConfig(corner_order="gate"))
+
+
+def test_mocap_smoothing_projects_the_smoothed_rows_and_removes_noise(tmp_path):
+    from gatepose.config import load_config
+    from gatepose.labelling.flight_labels import LabelConfig
+    from gatepose.pose_smoothing import smooth_poses
+    from tests.factories import make_flight
+
+    clean = make_flight(240, laps=0.5)
+    noisy = make_flight(240, laps=0.5, noise_m=0.01)
+    cam = camera_for_flight(clean.name)
+    T_b_c = load_T_b_c(flight_name=clean.name)
+    ref = project_flight(clean, cam, T_b_c, ProjectionConfig(mocap_smoothing_ms=0.0))
+    raw = project_flight(noisy, cam, T_b_c, ProjectionConfig(mocap_smoothing_ms=0.0))
+    smooth = project_flight(noisy, cam, T_b_c, ProjectionConfig())  # default: 90 ms, quadratic
+    # the same as projecting the rows smoothed by hand
+    t = (noisy.timestamps_us - noisy.timestamps_us[0]) / 1e6
+    by_hand = dataclasses.replace(noisy, T_w_b=smooth_poses(t, noisy.T_w_b, noisy.valid, 0.09, 2))
+    np.testing.assert_allclose(smooth.corners_px, project_flight(by_hand, cam, T_b_c, ProjectionConfig(
+        mocap_smoothing_ms=0.0)).corners_px, atol=1e-9)
+    both = (ref.visibility > 0) & (raw.visibility > 0) & (smooth.visibility > 0)
+    e_raw = np.linalg.norm(raw.corners_px - ref.corners_px, axis=-1)[both]
+    e_smooth = np.linalg.norm(smooth.corners_px - ref.corners_px, axis=-1)[both]
+    assert both.sum() > 200 and np.median(e_smooth) < 0.6 * np.median(e_raw)
+    yaml = tmp_path / "label.yaml"
+    yaml.write_text("projection:\n  mocap_smoothing_ms: 60\n  mocap_smoothing_order: 3\n")
+    cfg = load_config(LabelConfig, yaml)
+    assert cfg.projection.mocap_smoothing_ms == 60 and cfg.projection.mocap_smoothing_order == 3
+    for bad in ({"mocap_smoothing_ms": -1}, {"mocap_smoothing_order": 9}):
+        with pytest.raises(ConfigError, match="mocap_smoothing"):
+            ProjectionConfig(**bad)

@@ -44,7 +44,8 @@ def sim_flight(start_s: float = 2.0, duration_s: float = 3.0, kind: str = "ellip
     n, G = len(t), track.n_gates
     fl = Flight("sim", (t * 1e6).astype(np.int64), s.T_w_b, np.ones(n, bool), track.gate_ids,
                 np.broadcast_to(track.T_w_g, (n, G, 4, 4)), np.full((n, G, 4, 3), np.nan))
-    proj = project_flight(fl, cam, T_b_c, ProjectionConfig(gate_model=FLIGHT_GATE_MODEL), T_w_g=track.T_w_g)
+    truth = ProjectionConfig(gate_model=FLIGHT_GATE_MODEL, mocap_smoothing_ms=0.0)  # true poses: nothing to smooth
+    proj = project_flight(fl, cam, T_b_c, truth, T_w_g=track.T_w_g)
     dets = [labels_to_detections(lab) for lab in proj.labels]
     t_imu = np.arange(0.0, duration_s, 0.002)
     imu = simulate_imu(tr, t_imu + start_s, noise, seed=seed)

@@ -22,6 +22,9 @@ from gatepose.synth.track import FLIGHT_GATE_MODEL
 TINY = dict(trajectory="ellipse", lighting="medium", blur="high", duration_s=0.2, speed_scale=0.3,
             start_s=5.0, seed=3, progress=False)
 
+# the CSV's rows as they are (no MoCap smoothing): the simulator's labels are projections of them
+RAW_ROWS = ProjectionConfig(gate_model=FLIGHT_GATE_MODEL, mocap_smoothing_ms=0.0)
+
 
 def _files(d: Path) -> list[str]:
     return sorted(str(p.relative_to(d)) for p in d.rglob("*") if p.is_file())
@@ -61,7 +64,7 @@ def test_zero_error_labels_equal_projection_of_the_csv(tiny):
     fl = read_flight(res.flight_dir)
     assert res.labels > 0
     proj = project_labels(fl, Camera.preset("tii-ellipse-lemniscate"), load_T_b_c(key="ellipse"),
-                          ProjectionConfig(gate_model=FLIGHT_GATE_MODEL))
+                          RAW_ROWS)
     worst, n = _max_corner_diff(fl.labels, proj)
     assert n > 50 and worst < 0.5
 
@@ -111,8 +114,8 @@ def test_extrinsic_error_is_in_the_images_not_in_the_files(tmp_path):
     cfg, fl = _labels_only(tmp_path, err)
     plan = plan_flight(cfg)
     cam = Camera.preset("tii-ellipse-lemniscate")
-    nominal = project_labels(fl, cam, load_T_b_c(key="ellipse"), ProjectionConfig(gate_model=FLIGHT_GATE_MODEL))
-    true_mount = project_labels(fl, cam, plan.T_b_c_true, ProjectionConfig(gate_model=FLIGHT_GATE_MODEL))
+    nominal = project_labels(fl, cam, load_T_b_c(key="ellipse"), RAW_ROWS)
+    true_mount = project_labels(fl, cam, plan.T_b_c_true, RAW_ROWS)
     angle = np.degrees(np.arccos((np.trace(plan.T_b_c_true[:3, :3].T @ load_T_b_c(key="ellipse")[:3, :3]) - 1) / 2))
     assert angle == pytest.approx(1.0, abs=1e-6)
     assert _max_corner_diff(fl.labels, true_mount)[0] < 0.5
@@ -141,7 +144,7 @@ def test_intrinsics_and_gate_shape_errors(tmp_path):
     dev = np.linalg.norm(corners - FLIGHT_GATE_MODEL.inner_corners(), axis=2)
     assert 0.002 < np.sqrt(np.mean(dev**2)) < 0.03  # about 1 cm RMS off the square
     assert np.allclose(plan.D[:, 0], [1, 0, 0, 0])  # in-plane: the gates stay flat
-    proj = project_labels(fl, plan.camera_true, plan.T_b_c_true, ProjectionConfig(gate_model=FLIGHT_GATE_MODEL))
+    proj = project_labels(fl, plan.camera_true, plan.T_b_c_true, RAW_ROWS)
     assert _max_corner_diff(fl.labels, proj, strict=False)[0] > 0.5  # the square model no longer fits
 
 

@@ -94,11 +94,10 @@ class PoseTrack:
         flight: the flight (rows at the camera's timestamps).
         max_gap_periods: no interpolation across a run of invalid rows longer than this
             many nominal row periods (a MoCap dropout).
-        smooth_s: half-width (s) of a quadratic Savitzky-Golay smoothing of the rows
-            (positions, and rotations as rotation vectors about each row's own): the
-            MoCap's per-sample noise (0.2 deg in attitude is ~1 px at 4 m) then averages
-            over the window while a smooth motion passes unchanged to second order.
-            Rows whose window is not evenly spaced stay as they are. 0: no smoothing.
+        smooth_s: half-width (s) of a quadratic local-polynomial smoothing of the valid
+            rows (:func:`gatepose.pose_smoothing.smooth_poses`): the MoCap's per-sample
+            noise (0.2 deg in attitude is ~1 px at 4 m) then averages over the window
+            while a smooth motion passes unchanged to second order. 0: no smoothing.
     """
 
     def __init__(self, flight: Flight, max_gap_periods: float = 3.0, smooth_s: float = 0.0):
@@ -114,9 +113,10 @@ class PoseTrack:
         T = flight.T_w_b[idx]
         self.period = float(np.median(np.diff(self.ts)))
         self.max_gap = max_gap_periods * self.period
-        half = int(round(smooth_s / self.period)) if smooth_s > 0 else 0
-        if half >= 2:
-            T = _savgol_poses(self.ts, T, half, self.period)
+        if smooth_s > 0:
+            from gatepose.pose_smoothing import smooth_poses
+
+            T = smooth_poses(self.ts, T, np.ones(len(T), bool), 2 * smooth_s, 2)
         self.p = T[:, :3, 3].copy()
         q = geo.matrix_to_quat_wxyz(T[:, :3, :3])
         # sign-continuous quaternions: each SLERP takes the short way
@@ -149,30 +149,6 @@ class PoseTrack:
         p = self.p[i0] + s[:, None] * (self.p[i1] - self.p[i0])
         q = geo.quat_slerp(self.q[i0], self.q[i1], s)
         return geo.quat_wxyz_to_matrix(q), p
-
-
-def _savgol_poses(ts: np.ndarray, T: np.ndarray, half: int, period: float) -> np.ndarray:
-    """Quadratic Savitzky-Golay smoothing (window ``2 half + 1``) of poses (N, 4, 4) at
-    times (N,); rows whose window is not evenly spaced (a dropout) are returned as they are."""
-    n = len(ts)
-    if n < 2 * half + 1:
-        return T
-    j = np.arange(-half, half + 1)
-    c = (3 * (3 * half ** 2 + 3 * half - 1) - 15 * j ** 2) / ((2 * half + 1) * (4 * half ** 2 + 4 * half - 3))
-    ctr = np.arange(half, n - half)
-    even = np.abs(np.diff(ts) - period) < 0.25 * period  # (n - 1,)
-    run = np.concatenate([[0], np.cumsum(~even)])  # a window is even when no uneven step lies inside
-    ctr = ctr[run[ctr + half] == run[ctr - half]]
-    out = np.array(T, dtype=float)
-    R_c = T[ctr, :3, :3]
-    p = np.zeros((len(ctr), 3))
-    d = np.zeros((len(ctr), 3))
-    for cj, jj in zip(c, j):
-        p += cj * T[ctr + jj, :3, 3]
-        d += cj * geo.matrix_to_axis_angle(np.einsum("nji,njk->nik", R_c, T[ctr + jj, :3, :3]))
-    out[ctr, :3, 3] = p
-    out[ctr, :3, :3] = R_c @ geo.axis_angle_to_matrix(d)
-    return out
 
 
 def camera_points(full: np.ndarray, R_b_c0: np.ndarray, track: PoseTrack, rows: np.ndarray,

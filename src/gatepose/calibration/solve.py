@@ -59,8 +59,11 @@ class CalibrationConfig:
             is flagged (the file's quaternion is wrong for this camera).
         max_frames: use at most this many labelled frames, evenly spread (None: all).
         smooth_ms: half-width of the MoCap smoothing
-            (:class:`~gatepose.calibration.model.PoseTrack`; 0: the rows as they are;
-            it biases the mount by ~0.03 deg on the simulated flights: off by default).
+            (:class:`~gatepose.calibration.model.PoseTrack`; 0: the rows as they are).
+            Interpolating noisy rows in time gives the offset a noisy velocity (the
+            secant of two rows' attitude noise over 8 ms), which biased the offset by up
+            to 0.27 ms (3.5 sigma) depending on where it falls between rows; 45 ms (a 90-ms
+            window, as ``label project``'s) removes that bias and leaves the mount as it was.
         attitude_noise_deg, pixel_noise_px: the MoCap's per-frame attitude noise and the
             corners' pixel noise: their ratio weighs the per-frame rotations that are
             profiled out (:class:`_Problem`); ``attitude_noise_deg: 0`` fits plain least squares.
@@ -86,7 +89,7 @@ class CalibrationConfig:
     bootstrap: int = 0
     flag_deg: float = 5.0
     max_frames: int | None = None
-    smooth_ms: float = 0.0
+    smooth_ms: float = 45.0
     attitude_noise_deg: float = 0.2
     pixel_noise_px: float = 0.5
     gate_corner_mm: float = 5.0

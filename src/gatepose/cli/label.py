@@ -38,10 +38,14 @@ def _project(args) -> int:
         ensure_writable_dir(args.out)
     elif Path(args.flight_dir).is_dir():  # labels go into the flight folder
         ensure_writable_dir(args.flight_dir, flag="FLIGHT_DIR")
+    sm = args.mocap_smoothing_ms
+    if sm is not None and not (sm == sm and 0 <= sm <= 1000):
+        raise ConfigError(f"--mocap-smoothing-ms must be in [0, 1000], got {sm}")
     cal = calibration_of(args, "camera", "extrinsics", "extrinsics_key", "time_offset_ms")
     projection = ProjectionConfig(
         gate_model=gm, time_offset_s=cal.time_offset_s if cal else args.time_offset_ms / 1000.0,
-        gate_source=args.gate_source, min_corners_in_image=args.min_corners, corner_order=args.corner_order)
+        gate_source=args.gate_source, min_corners_in_image=args.min_corners, corner_order=args.corner_order,
+        **({} if args.mocap_smoothing_ms is None else {"mocap_smoothing_ms": args.mocap_smoothing_ms}))
     config = LabelConfig(projection=projection, extrinsics_path=args.extrinsics, extrinsics_key=args.extrinsics_key,
                          write_coco=not args.no_coco)
     result = label_flight(args.flight_dir, out_dir=args.out, camera=cal.camera if cal else args.camera,
@@ -84,6 +88,10 @@ def register(subparsers) -> None:
                    help="label frame t with the MoCap pose at t + X ms (interpolated; default 0)")
     q.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
                    help="gate poses from the MoCap rigid bodies or from their 4 markers")
+    q.add_argument("--mocap-smoothing-ms", type=float, default=None, metavar="MS",
+                   help="smooth the MoCap body poses in time over MS ms (a local quadratic) before "
+                        "projecting, which removes most of the MoCap's per-sample noise; 0 = off "
+                        "(default 90)")
     add_calibration_flag(q)
     q.add_argument("--inner-side", type=float, default=None, metavar="M",
                    help="inner opening side in metres (default 1.524)")

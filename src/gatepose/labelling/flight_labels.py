@@ -43,6 +43,7 @@ class LabelResult:
     time_offset_s: float
     seconds: float
     projection_seconds: float = field(default=0.0)
+    mocap_smoothing_ms: float = field(default=0.0)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -181,4 +182,5 @@ def label_flight(flight_dir: str | Path, out_dir: str | Path | None = None, came
         corners_v1=int(np.sum(v == 1)), corners_v2=int(np.sum(v == 2)), camera=cam.name or "custom",
         extrinsics_key=key, gate_source=cfg.projection.gate_source,
         time_offset_s=float(cfg.projection.time_offset_s),
-        seconds=time.perf_counter() - t0, projection_seconds=tp)
+        seconds=time.perf_counter() - t0, projection_seconds=tp,
+        mocap_smoothing_ms=float(cfg.projection.mocap_smoothing_ms))

@@ -108,19 +108,27 @@ class ProjectedFlight:
     corner_perm: np.ndarray | None = None
 
 
-def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def frame_poses(flight: Flight, time_offset_s: float = 0.0, smoothing_ms: float = 0.0,
+                smoothing_order: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Drone poses at the frames' times shifted by ``time_offset_s``: ``(T_w_b (N, 4, 4), ok (N,))``.
 
     Frame n uses the MoCap pose at ``t_n + time_offset_s`` (s), linear + SLERP
     interpolated between valid rows; ``ok`` is False for invalid rows, outside the
     valid rows' time range and inside a gap of valid rows longer than 3 nominal
-    periods. With a zero offset the rows are used as they are.
+    periods. With a zero offset the rows are used as they are. With ``smoothing_ms`` > 0
+    the valid rows are first smoothed in time (:func:`gatepose.pose_smoothing.smooth_poses`:
+    a local polynomial of degree ``smoothing_order`` over a window of that many ms).
     """
     ok = flight.valid.copy()
-    if time_offset_s == 0.0 or len(flight) == 0:
-        return np.array(flight.T_w_b), ok
     # relative to the first row: epoch µs as float seconds would lose sub-µs precision
-    t = (flight.timestamps_us - flight.timestamps_us[0]).astype(float) / 1e6
+    t = (flight.timestamps_us - flight.timestamps_us[0]).astype(float) / 1e6 if len(flight) else np.zeros(0)
+    rows = flight.T_w_b
+    if smoothing_ms > 0 and len(flight):
+        from gatepose.pose_smoothing import smooth_poses
+
+        rows = smooth_poses(t, rows, flight.valid, smoothing_ms / 1000.0, smoothing_order)
+    if time_offset_s == 0.0 or len(flight) == 0:
+        return np.array(rows), ok
     keep = flight.valid.copy()
     # interpolation needs strictly increasing sample times: drop repeated stamps
     idx = np.flatnonzero(keep)
@@ -135,7 +143,7 @@ def frame_poses(flight: Flight, time_offset_s: float = 0.0) -> tuple[np.ndarray,
     q = t + time_offset_s
     for edge in (ts[0], ts[-1]):  # within 1 µs of the first/last row counts as on it (float rounding)
         q = np.where(np.abs(q - edge) < 1e-6, edge, q)
-    T, in_range = geo.interpolate_poses(q, ts, flight.T_w_b[idx])
+    T, in_range = geo.interpolate_poses(q, ts, rows[idx])
     if len(ts) >= 2:
         # no interpolation across a MoCap gap longer than 3 nominal periods
         gap = 3.0 * float(np.median(np.diff(ts)))
@@ -168,6 +176,14 @@ class ProjectionConfig:
         self_occlusion_m: see :func:`corners_occluded` (None: frame depth).
         box_samples_per_edge: outer-edge samples per side for the box.
         corner_order: ``"image"`` (default) or ``"upright"``: :func:`image_corner_order`.
+        mocap_smoothing_ms: smooth the MoCap's body poses in time over a window of this
+            many ms before projecting (0: the rows as they are): the MoCap's per-sample
+            noise (0.2 deg of attitude in the simulator, ~1 px at 4 m) averages out while
+            the flight's motion passes (:mod:`gatepose.pose_smoothing`). The default 90 ms
+            (11 rows at 120 Hz) was chosen on simulated flights, where it lowered the
+            labels' distance to the image truth on every flight (docs/calibration.md).
+        mocap_smoothing_order: degree of the local polynomial (2: a constant acceleration
+            passes unchanged; 3 gives the same centre values as 2).
     """
 
     gate_model: GateModel = field(default_factory=GateModel)
@@ -177,6 +193,14 @@ class ProjectionConfig:
     self_occlusion_m: float | None = None
     box_samples_per_edge: int = 12
     corner_order: str = "image"
+    mocap_smoothing_ms: float = 90.0
+    mocap_smoothing_order: int = 2
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.mocap_smoothing_ms) and 0 <= self.mocap_smoothing_ms <= 1000):
+            raise ConfigError(f"mocap_smoothing_ms must be in [0, 1000] ms, got {self.mocap_smoothing_ms}")
+        if self.mocap_smoothing_order not in (0, 1, 2, 3, 4):
+            raise ConfigError(f"mocap_smoothing_order must be 0..4, got {self.mocap_smoothing_order}")
 
 
 def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, config: ProjectionConfig | None = None, *,
@@ -212,7 +236,7 @@ def project_flight(flight: Flight, camera: Camera, T_b_c: np.ndarray, config: Pr
     gates = np.asarray(gate_poses(flight, gate_source) if T_w_g is None else T_w_g, dtype=float).reshape(-1, 4, 4)
     g_all = len(gates)
     gate_ok = np.all(np.isfinite(gates.reshape(g_all, -1)), axis=1)
-    T_w_b, frame_ok = frame_poses(flight, time_offset_s)
+    T_w_b, frame_ok = frame_poses(flight, time_offset_s, cfg.mocap_smoothing_ms, cfg.mocap_smoothing_order)
     corners_px = np.zeros((n, g_all, 4, 2))
     vis = np.zeros((n, g_all, 4), dtype=int)
     kept = np.zeros((n, g_all), dtype=bool)

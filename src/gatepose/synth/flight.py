@@ -17,7 +17,8 @@ Two worlds, on purpose (thesis 4.6: why even ground-truth labels give a map erro
   (:mod:`gatepose.synth.mocap`), read on a clock ``time_offset_s`` off the camera's.
 
 With :meth:`FlightErrors.none` the two coincide and ``project_labels`` of the CSV
-(nominal camera, nominal ``T_b_c``, square gates) reproduces the labels (tested).
+(nominal camera, nominal ``T_b_c``, square gates, ``mocap_smoothing_ms=0``) reproduces
+the labels (tested).
 
 Lighting ``high|medium|low`` sets the lights and exposure target; blur ``high|normal``
 the exposure time, rendered as physical motion blur: sub-frames along the true camera

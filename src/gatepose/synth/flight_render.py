@@ -129,8 +129,8 @@ def _true_labels(plan: FlightPlan):
     Tg = plan.T_w_g_true
     fl = Flight(plan.config.flight_name, plan.timestamps_us, plan.T_w_b_true, np.ones(n, bool),
                 plan.track.gate_ids, np.broadcast_to(Tg, (n, G, 4, 4)), np.full((n, G, 4, 3), np.nan))
-    proj = project_flight(fl, plan.camera_true, plan.T_b_c_true, ProjectionConfig(gate_model=plan.track.gate_model),
-                          T_w_g=Tg)
+    cfg = ProjectionConfig(gate_model=plan.track.gate_model, mocap_smoothing_ms=0.0)  # true poses: nothing to smooth
+    proj = project_flight(fl, plan.camera_true, plan.T_b_c_true, cfg, T_w_g=Tg)
     corners_w = np.einsum("gij,kj->gki", Tg[:, :3, :3], plan.track.gate_model.inner_corners()) + Tg[:, None, :3, 3]
     T_c_w = geo.invert(plan.T_w_c_true)
     z = np.einsum("nj,gkj->ngk", T_c_w[:, 2, :3], corners_w) + T_c_w[:, None, None, 2, 3]
