@@ -35,7 +35,8 @@ def _export(args) -> int:
     cal = calibration_of(args, "camera", "extrinsics", "extrinsics_key")
     config = ExportConfig(storage=args.format, compressed=args.compressed, state_rate=args.state_rate,
                           camera=cal.camera if cal else _camera(args.camera), T_b_c=cal and cal.T_b_c,
-                          extrinsics=args.extrinsics, extrinsics_key=args.extrinsics_key, distro=args.distro)
+                          extrinsics=args.extrinsics, extrinsics_key=args.extrinsics_key, distro=args.distro,
+                          time_offset_s=cal.time_offset_s if cal else 0.0)
     result = export_bag(args.flight_dir, args.out, config, overwrite=args.overwrite, progress=not args.json)
     emit(result, args)
     return 0

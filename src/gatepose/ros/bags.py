@@ -91,6 +91,10 @@ class ExportConfig:
         T_b_c: (4, 4) camera in body; default from ``extrinsics`` /
             ``extrinsics_key`` / the flight name (:func:`gatepose.dataset.tii.load_T_b_c`).
         distro: ROS 2 distro whose standard message definitions are embedded.
+        time_offset_s: a calibration's camera-MoCap offset (frame t shows the MoCap state at
+            ``t + time_offset_s``): the images and their CameraInfo are stamped at
+            ``t + time_offset_s``, on the state's clock, so that a reader pairing stamps pairs
+            them right. Such a bag needs no offset any more (``bag process`` without one).
     """
 
     storage: str = "mcap"
@@ -101,6 +105,7 @@ class ExportConfig:
     extrinsics: str | Path | None = None
     extrinsics_key: str | None = None
     distro: str = "humble"
+    time_offset_s: float = 0.0
 
 
 def export_bag(flight_dir: str | Path, out: str | Path, config: ExportConfig | None = None, *,
@@ -117,8 +122,8 @@ def export_bag(flight_dir: str | Path, out: str | Path, config: ExportConfig | N
 
     Rows with a MoCap dropout (``Flight.valid`` False) get no drone pose and no
     world -> base_link transform; rows without an image file get no image. Stamps: the
-    CSV's ``timestamp`` (µs) as header stamp and bag time (ns); messages are written in
-    time order.
+    CSV's ``timestamp`` (µs) as header stamp and bag time (ns), the images' shifted by
+    ``config.time_offset_s``; messages are written in time order.
     """
     import cv2
 
@@ -129,6 +134,9 @@ def export_bag(flight_dir: str | Path, out: str | Path, config: ExportConfig | N
     t_start = time.perf_counter()
     if state_rate not in ("cam", "500hz"):
         raise ConfigError(f"state_rate must be 'cam' or '500hz', got '{state_rate}'")
+    if not (np.isfinite(c.time_offset_s) and abs(c.time_offset_s) <= 1.0):
+        raise ConfigError(f"time_offset_s must be a finite offset within 1 s, got {c.time_offset_s}")
+    off_ns = int(round(c.time_offset_s * 1e9))
     flight = read_flight(flight_dir, read_labels=False)
     state = flight if state_rate == "cam" else read_flight(flight_dir, csv="500hz", read_labels=False)
     cam = c.camera if c.camera is not None else camera_for_flight(flight.name)
@@ -150,7 +158,7 @@ def export_bag(flight_dir: str | Path, out: str | Path, config: ExportConfig | N
     gate_topics = {int(g): TOPICS["gate_pose"].format(i=int(g)) for g in state.gate_ids}
     # one time-ordered stream of (ns, 0 = state row / 1 = image row, row)
     events = sorted([(int(t) * 1000, 0, k) for k, t in enumerate(state.timestamps_us)]
-                    + [(int(t) * 1000, 1, k) for k, t in enumerate(flight.timestamps_us)])
+                    + [(int(t) * 1000 + off_ns, 1, k) for k, t in enumerate(flight.timestamps_us)])
     n_img = 0
     with _atomic_bag(Path(out), storage, overwrite) as writer:
         o = _Out(writer, ts)
