@@ -73,3 +73,57 @@ def test_map_labels_with_calibration(flight, tmp_path, capsys):
         assert main(["map", str(flight), "--labels", "--mapper", "track", "--json", *extra]) == 0
         errs[name] = json.loads(capsys.readouterr().out)["final_mean_t_cm"]
     assert errs["calibrated"] < errs["plain"]
+
+
+class _TruthDetector:
+    """A stand-in for the exported detector: returns, image after image, the flight's own
+    image-truth corners (visible ones with confidence 1, the rest 0), in the order
+    ``calibrate --model`` reads the images (valid rows on the stride, ascending)."""
+
+    def __init__(self, labels: list):
+        self._labels = iter(labels)
+
+    def detect(self, image_bgr):
+        from gatepose.containers import Detection
+
+        out = []
+        for lb in next(self._labels) or []:
+            c, wh = np.asarray(lb.box_xywh[:2]), np.asarray(lb.box_xywh[2:])
+            out.append(Detection(np.r_[c - wh / 2, c + wh / 2], 0.9, np.asarray(lb.corners_px, float),
+                                 np.where(lb.visibility == 2, 1.0, 0.0)))
+        return out
+
+
+def test_calibrate_from_a_model_reads_its_corners(flight, tmp_path, capsys, monkeypatch):
+    import shutil
+
+    import cv2
+
+    from gatepose.dataset.tii import read_flight
+    from gatepose.runtime.config import DetectorConfig
+
+    d = tmp_path / flight.name
+    shutil.copytree(flight, d)
+    fl = read_flight(d)
+    black = np.zeros((480, 640, 3), np.uint8)
+    for p in fl.image_paths:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(p), black)
+    rows = [r for r in range(0, len(fl), 3) if fl.valid[r]]  # --stride 3
+    monkeypatch.setattr(DetectorConfig, "make_detector", lambda self, model: _TruthDetector([fl.labels[r] for r in rows]))
+    model = tmp_path / "det.onnx"
+    model.write_bytes(b"")  # never loaded: make_detector is replaced
+    out = tmp_path / "calib.json"
+    assert main(["calibrate", str(d), "--model", str(model), "--refine", "none", "--stride", "3", "--out", str(out),
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    truth = json.loads((flight / "sim_truth.json").read_text())
+    assert doc["source"] == str(model) and doc["n_labels"] > 50
+    assert abs(doc["time_offset_s"] - truth["time_offset_s"]) < 0.5e-3
+
+    def deg_to_truth(T):
+        R = np.asarray(T)[:3, :3].T @ np.array(truth["T_b_c"])[:3, :3]
+        return np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+
+    # a third of a 3-s flight's frames: well on the way from the file's mount (0.75 deg off) to the truth
+    assert deg_to_truth(doc["T_b_c"]) < 0.5 * deg_to_truth(doc["T_b_c_nominal"])

@@ -164,7 +164,7 @@ def vote_rotation(camera0: Camera, track: PoseTrack, obs: Observations, T_w_g: n
         near = np.linalg.norm(t - np.asarray(t_b_c0, float), axis=-1) <= reach_m
         cands.append(R[near])
     C = np.concatenate(cands) if cands else np.zeros((0, 3, 3))
-    C = C[np.all(np.isfinite(C.reshape(len(C), -1)), axis=1)]
+    C = C[np.all(np.isfinite(C.reshape(len(C), 9)), axis=1)]  # 9: an empty C has no -1 to infer
     if len(C) == 0:
         return None, 0
     q = geo.matrix_to_quat_wxyz(C)
