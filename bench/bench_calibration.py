@@ -38,6 +38,8 @@ sys.path.insert(0, str(ROOT / "src"))
 
 #: The MoCap smoothing of the projection labels "after" (ProjectionConfig's default).
 SMOOTHING_MS = 90.0
+#: The calibration's own MoCap smoothing (``--smooth-ms``; None: CalibrationConfig's default).
+CALIBRATION_SMOOTH_MS: float | None = None
 PARTS = ("flights", "sweep", "piloted", "speed", "map", "rendered")
 
 
@@ -79,11 +81,12 @@ def label_gap(flight_dir: Path, camera, T_b_c, time_offset_s: float = 0.0, smoot
 def calibrate_case(flight_dir: Path, gate_source: str = "rigid-body") -> dict:
     """Calibrate one simulated flight and score it against its ``sim_truth.json``."""
     from gatepose import geometry as geo
-    from gatepose.calibration import CalibrationInputs, calibrate_flight
+    from gatepose.calibration import CalibrationConfig, CalibrationInputs, calibrate_flight
 
     truth = json.loads((flight_dir / "sim_truth.json").read_text())
     T, K = np.array(truth["T_b_c"]), np.array(truth["K"])
-    res = calibrate_flight(flight_dir, inputs=CalibrationInputs(gate_source=gate_source))
+    cfg = CalibrationConfig() if CALIBRATION_SMOOTH_MS is None else CalibrationConfig(smooth_ms=CALIBRATION_SMOOTH_MS)
+    res = calibrate_flight(flight_dir, cfg, inputs=CalibrationInputs(gate_source=gate_source))
     rot = np.degrees(geo.matrix_to_axis_angle(T[:3, :3].T @ res.T_b_c[:3, :3]))
     dt = (res.T_b_c[:3, 3] - T[:3, 3]) * 1000
     doff = (res.time_offset_s - truth["time_offset_s"]) * 1000
@@ -260,7 +263,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--benchmark", type=Path, default=ROOT / "data" / "benchmark",
                     help="rendered benchmark root (part 'rendered')")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "bench" / "calibration.json")
+    ap.add_argument("--smooth-ms", type=float, default=None,
+                    help="the calibration's MoCap smoothing half-width (ms; 0: the rows as they are; "
+                         "default: CalibrationConfig's) in parts flights, sweep and piloted")
     args = ap.parse_args(argv)
+    global CALIBRATION_SMOOTH_MS
+    CALIBRATION_SMOOTH_MS = args.smooth_ms
     out: dict = {"machine": machine_label()}
     tmp = Path(tempfile.mkdtemp(prefix="bench_calibration_"))
     try:
