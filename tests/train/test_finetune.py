@@ -44,10 +44,14 @@ def test_bad_config(kwargs, match):
 def test_yaml_config_and_overrides(tmp_path):
     p = tmp_path / "ft.yaml"
     p.write_text("sigmas: [0.25, 0.05, 0.025]\nstage_samples: [10, 10, 10]\nlr0: [0.002, 0.001, 0.0005]\n"
-                 "augment: {mosaic: 0.0}\n")
+                 "augment: {mosaic: 0.0}\ncrop: {transpose: true, epochs_typo: 1}\n")
+    with pytest.raises(ConfigError, match="unknown crop setting epochs_typo"):
+        load_finetune_config(p)
+    p.write_text(p.read_text().replace(", epochs_typo: 1", ""))
     cfg = load_finetune_config(p, budget_min=12.0, seed=None)
     assert cfg.sigmas == (0.25, 0.05, 0.025) and cfg.budget_min == 12.0 and cfg.seed == 0
     assert cfg.augment["mosaic"] == 0.0 and cfg.augment["scale"] == 0.5  # merged with the defaults
+    assert cfg.crop == {"batch": 64, "transpose": True}  # likewise
     p.write_text("sigma: 0.05\n")
     with pytest.raises(ConfigError, match="unknown key 'sigma'"):
         load_finetune_config(p)

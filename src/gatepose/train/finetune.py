@@ -48,6 +48,12 @@ FINETUNE_AUGMENT = {
     "mosaic": 1.0, "close_mosaic": 0, "patience": 1000, "warmup_epochs": 1.0,
 }
 
+#: Crop-model settings (:class:`gatepose.train.crop_model.CropTrainConfig` fields) on real
+#: crops. No augmentation beyond the shifts and mirrors: transposed windows, blur, zoom and
+#: turn together gained on one fold of the real venue and lost as much on the other
+#: (docs/results.md, "Crop-model recipe").
+FINETUNE_CROP = {"batch": 64}
+
 
 @dataclass(frozen=True)
 class FinetuneConfig:
@@ -64,7 +70,8 @@ class FinetuneConfig:
     ``mix_ratio`` of them per real training image (a seeded subset), against forgetting
     the pre-training and over-fitting one venue's look; the images seen per stage stay
     ``stage_samples``. ``crop``: :class:`gatepose.train.crop_model.CropTrainConfig`
-    fields for the crop model (e.g. ``{transpose: true}``).
+    fields for the crop model (default :data:`FINETUNE_CROP`; a YAML's ``crop`` updates
+    it key by key, e.g. ``{transpose: true}``).
     """
 
     weights: str | None = None
@@ -84,7 +91,7 @@ class FinetuneConfig:
     crop_lr: float = 2e-3
     mix_data: str | None = None
     mix_ratio: float = 1.0
-    crop: dict = field(default_factory=dict)
+    crop: dict = field(default_factory=lambda: dict(FINETUNE_CROP))
     seed: int = 0
     threads: int = 2
 
@@ -131,6 +138,8 @@ def load_finetune_config(path: str | Path | None = None, **overrides) -> Finetun
             values[k] = tuple(v) if isinstance(v, (list, tuple)) else (v,)
     if "augment" in values:
         values["augment"] = {**FINETUNE_AUGMENT, **dict(values["augment"])}
+    if "crop" in values:
+        values["crop"] = {**FINETUNE_CROP, **dict(values["crop"])}
     return FinetuneConfig(**values)
 
 
@@ -335,7 +344,7 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
                 progress: bool) -> dict:
     from gatepose.train.crop_model import CropTrainConfig, train_crop_model
 
-    ccfg = replace(CropTrainConfig(), **{"batch": 64, **cfg.crop}, init=None if init is None else str(init),
+    ccfg = replace(CropTrainConfig(), **cfg.crop, init=None if init is None else str(init),
                    detector=str(detector), epochs=cfg.crop_epochs, lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads)
     r = train_crop_model(data, target, ccfg, progress=progress)
     d = r.to_dict()
