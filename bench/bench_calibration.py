@@ -6,8 +6,8 @@ Parts (``--parts``, default all but ``rendered``):
   both again with a flight seed and calibration seed never used in development: the
   recovered mount, time offset and intrinsics against ``sim_truth.json``, whether 3 sigma
   covers the truth, and the projection labels' distance to the image truth before and
-  after the calibration; with the gates from the rigid bodies (the default) and from
-  their markers;
+  after the calibration; with the gates from their markers (calibrate's default) and from
+  the rigid bodies;
 - ``sweep``: each error source alone swept (the others at their defaults): time offset
   0-20 ms, mount rotation 0-3 deg, mount translation 0-2 cm, focal error 0-2 %;
 - ``piloted``: a 30 deg camera read with the published 60 deg ``piloted`` quaternion;
@@ -78,11 +78,13 @@ def label_gap(flight_dir: Path, camera, T_b_c, time_offset_s: float = 0.0, smoot
     return residual_stats(np.array(d))
 
 
-def calibrate_case(flight_dir: Path, gate_source: str = "rigid-body") -> dict:
-    """Calibrate one simulated flight and score it against its ``sim_truth.json``."""
+def calibrate_case(flight_dir: Path, gate_source: str | None = None) -> dict:
+    """Calibrate one simulated flight and score it against its ``sim_truth.json`` (gates from
+    ``gate_source``; None: calibrate's default)."""
     from gatepose import geometry as geo
     from gatepose.calibration import CalibrationConfig, CalibrationInputs, calibrate_flight
 
+    gate_source = gate_source or CalibrationInputs.gate_source
     truth = json.loads((flight_dir / "sim_truth.json").read_text())
     T, K = np.array(truth["T_b_c"]), np.array(truth["K"])
     cfg = CalibrationConfig() if CALIBRATION_SMOOTH_MS is None else CalibrationConfig(smooth_ms=CALIBRATION_SMOOTH_MS)
@@ -142,7 +144,7 @@ def part_flights(tmp: Path) -> list:
     for tag, cfgs in (("", _flight_configs()), (" (unseen seeds)", _flight_configs(seed=4200, calibration_seed=77))):
         for fc in cfgs:
             d = simulate_flight(tmp / f"flights{len(rows)}", fc).flight_dir
-            for gs in ("rigid-body", "markers"):
+            for gs in ("markers", "rigid-body"):
                 c = calibrate_case(d, gs)
                 c["case"] = fc.flight_name + tag
                 print(_row(c, c["case"]), flush=True)

@@ -30,6 +30,7 @@ def test_calibrate_json_names_and_file(flight, tmp_path, capsys):
         assert np.array(doc[name]).shape == np.array(truth[name]).shape
     assert abs(doc["time_offset_s"] - truth["time_offset_s"]) < 0.5e-3
     assert doc["time_offset_s_std"] > 0 and out.is_file()
+    assert doc["gate_source"] == "markers" and doc["notes"] == []  # the default: the gates' markers
 
 
 def _gaps(truth_dir: Path, mine_dir: Path) -> list:

@@ -3,7 +3,9 @@
 :func:`calibrate_flight` is what ``gatepose calibrate FLIGHT_DIR (--labels | --model M)``
 runs. The nominal camera and mount are the flight's (the built-in calibration and
 ``drone_to_camera.json`` key matching its name) unless :class:`CalibrationInputs` names
-others; the gate poses are the MoCap's (rigid bodies or markers).
+others; the gate poses are the MoCap's: by default from each gate's 4 markers (the dataset
+spec's advice: the rigid body's axes are not trusted), from the rigid bodies where a flight
+has no usable marker data (said in the result's notes) or where asked.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from gatepose.calibration.result import Calibration, CalibrationResult
 from gatepose.calibration.solve import CalibrationConfig, Observations, residual_stats, solve
 from gatepose.errors import ConfigError, InputError
 
-__all__ = ["CalibrationInputs", "calibrate_flight", "detected_labels"]
+__all__ = ["CalibrationInputs", "calibrate_flight", "detected_labels", "flight_gate_poses"]
 
 
 @dataclass(frozen=True)
@@ -30,14 +32,15 @@ class CalibrationInputs:
         camera: calibration JSON/NPZ (None: the built-in one matching the flight's name).
         extrinsics: ``drone_to_camera.json`` (None: the built-in copy).
         extrinsics_key: its rotation key (None: from the flight's name).
-        gate_source: ``"rigid-body"`` or ``"markers"``.
+        gate_source: ``"markers"`` (the default; the rigid bodies for a flight where a
+            gate has no finite marker row, with a note) or ``"rigid-body"``.
         gate_side: inner opening side (m).
     """
 
     camera: str | None = None
     extrinsics: str | None = None
     extrinsics_key: str | None = None
-    gate_source: str = "rigid-body"
+    gate_source: str = "markers"
     gate_side: float = 1.524
 
     def __post_init__(self) -> None:
@@ -45,6 +48,22 @@ class CalibrationInputs:
             raise ConfigError(f"gate_source must be 'rigid-body' or 'markers', got {self.gate_source!r}")
         if not (np.isfinite(self.gate_side) and self.gate_side > 0):
             raise ConfigError(f"gate_side must be a positive number of metres, got {self.gate_side}")
+
+
+def flight_gate_poses(flight, source: str) -> tuple[np.ndarray, str, list[str]]:
+    """The flight's static gate poses ``T_w_g`` (G, 4, 4) from ``source``, the source used
+    and the notes: ``"markers"`` falls back to the rigid bodies (for every gate, one source
+    per flight) when a gate has no row with all 4 markers finite (columns missing or NaN)."""
+    from gatepose.dataset.tii import gate_poses
+
+    if source == "markers":
+        m = np.asarray(flight.gate_markers, dtype=float).reshape(len(flight), flight.n_gates, -1)
+        usable = np.all(np.isfinite(m), axis=2).any(axis=0)
+        if not usable.all():
+            ids = ", ".join(str(int(i)) for i in np.asarray(flight.gate_ids)[~usable])
+            return gate_poses(flight, "rigid-body"), "rigid-body", [
+                f"gate poses from the rigid bodies, not the markers: no marker data for gate(s) {ids}"]
+    return gate_poses(flight, source), source, []
 
 
 def detected_labels(flight, model, pipeline, camera, T_b_c, stride: int = 1, progress: bool = False) -> list:
@@ -93,7 +112,7 @@ def calibrate_flight(flight_dir: str | Path, config: CalibrationConfig | None = 
         :class:`CalibrationResult`; write it with :func:`write_calibration`.
     """
     from gatepose.camera import Camera, CameraError
-    from gatepose.dataset.tii import camera_for_flight, extrinsics_key_for, gate_poses, load_T_b_c, read_flight
+    from gatepose.dataset.tii import camera_for_flight, extrinsics_key_for, load_T_b_c, read_flight
 
     t0 = time.perf_counter()
     cfg = config or CalibrationConfig()
@@ -120,7 +139,8 @@ def calibrate_flight(flight_dir: str | Path, config: CalibrationConfig | None = 
         source = str(model)
     obs = Observations.from_labels(labels, cfg.min_visibility)
     track = PoseTrack(flight, smooth_s=cfg.smooth_ms / 1000.0)
-    fit = solve(obs, track, gate_poses(flight, inp.gate_source), camera0, T_b_c0, inp.gate_side, cfg)
+    T_w_g, gate_source, notes = flight_gate_poses(flight, inp.gate_source)
+    fit = solve(obs, track, T_w_g, camera0, T_b_c0, inp.gate_side, cfg)
     std = {}
     for name, s in zip(fit.names, fit.std):
         std[name] = float(np.degrees(s)) if name.startswith("rot_") else float(s)
@@ -131,4 +151,5 @@ def calibrate_flight(flight_dir: str | Path, config: CalibrationConfig | None = 
         calibrated_px=residual_stats(fit.residuals_px), n_frames=fit.n_frames, n_labels=fit.n_labels,
         n_matched=fit.n_matched, n_outliers=fit.n_outliers, init=fit.init,
         rotation_change_deg=fit.rotation_change_deg, flagged=bool(fit.flagged),
-        seconds=time.perf_counter() - t0, std_source=dict(zip(fit.names, fit.std_source)))
+        seconds=time.perf_counter() - t0, std_source=dict(zip(fit.names, fit.std_source)),
+        gate_source=gate_source, notes=notes)

@@ -66,6 +66,8 @@ class CalibrationResult:
         rotation_change_deg: the estimate's rotation against the file's.
         flagged: the change exceeds the flag threshold: the file's mount is wrong.
         seconds: wall time.
+        gate_source: where the gate poses came from (``"markers"`` or ``"rigid-body"``).
+        notes: what the user should know about the inputs (e.g. a fallback to the rigid bodies).
     """
 
     flight: str
@@ -86,6 +88,8 @@ class CalibrationResult:
     flagged: bool
     seconds: float
     std_source: dict = field(default_factory=dict)
+    gate_source: str = ""
+    notes: list = field(default_factory=list)
 
     @property
     def T_b_c(self) -> np.ndarray:
@@ -115,7 +119,8 @@ class CalibrationResult:
                 "std": self.std, "std_source": self.std_source, "nominal_px": self.nominal_px,
                 "calibrated_px": self.calibrated_px, "n_frames": self.n_frames, "n_labels": self.n_labels,
                 "n_matched": self.n_matched, "n_outliers": self.n_outliers, "init": self.init,
-                "rotation_change_deg": self.rotation_change_deg, "flagged": self.flagged, "seconds": self.seconds}
+                "rotation_change_deg": self.rotation_change_deg, "flagged": self.flagged, "seconds": self.seconds,
+                "gate_source": self.gate_source, "notes": list(self.notes)}
 
     def summary(self) -> str:
         cal, s = self.calibration, self.std
@@ -125,7 +130,8 @@ class CalibrationResult:
         r_std = " ".join(f"{s.get('rot_' + a, 0.0):.3f}" for a in "xyz")
         t_std = " ".join(f"{1000 * s.get('t_' + a, 0.0):.1f}" for a in "xyz")
         lines = [f"{self.flight}: calibrated from {self.n_matched}/{self.n_labels} labels in {self.n_frames} frames "
-                 f"({self.source}; {self.n_outliers} corners rejected) [{self.seconds:.1f} s]",
+                 f"({self.source}; gates: {self.gate_source}; {self.n_outliers} corners rejected) "
+                 f"[{self.seconds:.1f} s]",
                  f"  mount rotation vs '{self.key}' file: {self.rotation_change_deg:.3f} deg "
                  f"(about camera x y z: {dR[0]:+.3f} {dR[1]:+.3f} {dR[2]:+.3f} deg, "
                  f"std {r_std})",
@@ -136,6 +142,7 @@ class CalibrationResult:
                  f"cx cy: {K[0, 2]:.2f} {K[1, 2]:.2f} (file {K0[0, 2]:.2f} {K0[1, 2]:.2f})",
                  f"  reprojection: file median {self.nominal_px['median']:.2f} / p95 {self.nominal_px['p95']:.2f} px"
                  f" -> calibrated {self.calibrated_px['median']:.2f} / {self.calibrated_px['p95']:.2f} px"]
+        lines += [f"  note: {n}" for n in self.notes]
         if self.flagged:
             lines.append(f"  WARNING: the file's mount rotation is off by {self.rotation_change_deg:.1f} deg for "
                          f"this flight (key '{self.key}'): use this calibration, not the file")

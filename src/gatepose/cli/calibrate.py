@@ -28,6 +28,7 @@ def _run(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``calibrate`` to the top-level sub-parsers."""
+    from gatepose.calibration.flight import CalibrationInputs
     from gatepose.calibration.model import FOCAL_MODES
 
     p = subparsers.add_parser(
@@ -49,8 +50,9 @@ def register(subparsers) -> None:
     p.add_argument("--extrinsics-key", metavar="KEY", default=None,
                    choices=("ellipse", "lemniscate", "trackRATM", "piloted"),
                    help="nominal rotation key (default: from the flight name)")
-    p.add_argument("--gate-source", choices=("rigid-body", "markers"), default="rigid-body",
-                   help="MoCap gate poses from the rigid bodies or their markers")
+    p.add_argument("--gate-source", choices=("markers", "rigid-body"), default=CalibrationInputs.gate_source,
+                   help="MoCap gate poses from each gate's 4 markers (the rigid bodies where a flight has no "
+                        "marker data, said in the notes) or from the rigid bodies (default: %(default)s)")
     p.add_argument("--focal", choices=FOCAL_MODES, default="per-axis",
                    help="focal correction: none, common (one scale) or per-axis (default)")
     p.add_argument("--no-principal-point", action="store_true", help="keep the principal point fixed")
