@@ -84,28 +84,35 @@ class FramePipeline:
         self.gate_model = gate_model
         self.T_b_c = T_b_c
         self.mapper = mapper
-        self.refine = refine.mode
         self.kpt_conf = float(kpt_conf)
         self.pnp_config = pnp_config
-        self._refine_fn = None
         self.overlap_chosen: bool | None = None  # what the last stream(overlap="auto") ran
+        self._set_refinement(refine)
+
+    def _set_refinement(self, refine: RefinementConfig, threads: int = DetectorConfig.threads) -> None:
+        """The refinement step of ``refine``, its crop model on ``threads`` intra-op threads."""
+        self.refine = refine.mode
+        self._refine_fn = None
         if refine.mode != "none":
             from gatepose.runtime.refine.modes import make_refiner  # lazy: only when asked for
 
-            self._refine_fn = make_refiner(refine.mode, camera, gate_model, crop_model=refine.crop_model,
+            self._refine_fn = make_refiner(refine.mode, self.camera, self.gate_model, crop_model=refine.crop_model,
                                            edge_config=refine.edge, crop_config=refine.crop,
-                                           crop_backend=refine.crop_backend)
+                                           crop_backend=refine.crop_backend, threads=threads)
 
     @classmethod
     def from_config(cls, config: PipelineConfig, camera: Camera, gate_model: GateModel, T_b_c: np.ndarray, *,
                     detector=None, model=None, mapper: bool = True) -> "FramePipeline":
         """The pipeline of ``config``: the detector is ``detector`` (an object with ``detect``)
         or a ``GateDetector`` on the exported ``model`` with ``config.detector``'s settings (or
-        none); the mapper ``config.mapper.make()`` unless ``mapper`` is False."""
+        none), the crop refiner on ``config.detector.threads`` too; the mapper
+        ``config.mapper.make()`` unless ``mapper`` is False."""
         if detector is None and model is not None:
             detector = config.detector.make_detector(model)
-        return cls(detector, camera, gate_model, T_b_c, config.mapper.make() if mapper else None,
-                   refine=config.refine, kpt_conf=config.detector.kpt_conf, pnp_config=config.pnp)
+        pipe = cls(detector, camera, gate_model, T_b_c, config.mapper.make() if mapper else None,
+                   kpt_conf=config.detector.kpt_conf, pnp_config=config.pnp)
+        pipe._set_refinement(config.refine, config.detector.threads)
+        return pipe
 
     def process(self, image_bgr: np.ndarray, T_w_b: np.ndarray, timer=None) -> FrameResult:
         """Run the detector on ``image_bgr`` (H, W, 3) uint8, then :meth:`process_detections`.
