@@ -74,3 +74,23 @@ def test_cli_calibration_and_camera_delay_clash(flight, tmp_path):
     path = tmp_path / "calib.json"
     path.write_text(json.dumps(cal))
     assert main(["localize", str(flight), "--labels", "--calibration", str(path), "--camera-delay-ms", "3"]) == 3  # ConfigError
+
+
+class _NoGates:
+    """A detector that never finds a gate."""
+
+    def detect(self, image):
+        return []
+
+
+def test_no_detection_at_all_still_reports_every_row(flight):
+    res = localize_flight(flight, model=_NoGates(), options=LocalizeOptions())
+    rows = {r["name"]: r for r in res.rows}
+    assert list(rows) == ["filter", "resection", "imu only"]
+    assert rows["resection"]["frames"] == 0 and rows["resection"]["coverage"] == 0.0
+    assert np.isnan(rows["resection"]["ape_rms_m"])
+    # with no gate seen the filter only integrates the IMU: about the dead-reckoning trajectory
+    assert rows["filter"]["coverage"] == 1.0
+    assert rows["filter"]["ape_rms_m"] == pytest.approx(rows["imu only"]["ape_rms_m"], rel=0.01)
+    assert res.tracking["detections"] == 0
+    assert "| resection | nan |" in res.to_markdown()

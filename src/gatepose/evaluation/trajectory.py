@@ -41,6 +41,14 @@ class TrajectoryError:
     aligned_xyz: np.ndarray = field(repr=False, default=None)
     ape_m: np.ndarray = field(repr=False, default=None)
 
+    @classmethod
+    def empty(cls, name: str, rpe_delta_m: float = 1.0) -> "TrajectoryError":
+        """The row of a method that gave no pose at all (no gate ever seen): 0 frames,
+        0 coverage, NaN errors."""
+        nan = float("nan")
+        return cls(name=name, frames=0, coverage=0.0, ape_rms_m=nan, ape_mean_m=nan, ape_max_m=nan, rpe_rms_m=nan,
+                   rpe_delta_m=float(rpe_delta_m), t_s=np.zeros(0), aligned_xyz=np.zeros((0, 3)), ape_m=np.zeros(0))
+
     def to_dict(self) -> dict:
         d = asdict(self)
         for k in ("t_s", "aligned_xyz", "ape_m"):
@@ -62,13 +70,17 @@ def trajectory_error(name: str, t_s: np.ndarray, T_est: np.ndarray, T_ref: np.nd
     """APE and RPE of poses ``T_est`` (N, 4, 4) against ``T_ref`` (N, 4, 4) at times ``t_s`` (N,).
 
     Rows where either pose is not finite are dropped. Raises InputError with fewer than
-    3 common rows (nothing to align).
+    3 common rows (nothing to align), unless it is the estimate that has none at all
+    while the reference has 3 or more: then :meth:`TrajectoryError.empty` (a method that
+    never produced a pose, e.g. resection on a flight where no gate was detected).
     """
     metrics, PoseTrajectory3D = _evo()
     t = np.asarray(t_s, float)
     E, R = np.asarray(T_est, float), np.asarray(T_ref, float)
     has_ref = np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
     ok = np.all(np.isfinite(E.reshape(len(E), -1)), axis=1) & has_ref
+    if not ok.any() and has_ref.sum() >= 3:
+        return TrajectoryError.empty(name, rpe_delta_m)
     if ok.sum() < 3:
         raise InputError(f"{name}: fewer than 3 frames with both an estimate and a reference pose")
 
