@@ -282,3 +282,18 @@ def test_batch_of_nothing_and_of_rejections():
     assert estimate_gate_poses(np.zeros((0, 4, 2)), CAM, GATE) == []
     got = estimate_gate_poses(np.stack([_nan(), GOOD, _repeated()]), CAM, GATE)
     assert [p.reason for p in got] == ["non-finite corners", "", "repeated corners"]
+
+
+def test_border_px_is_the_corners_nearest_distance_to_the_image_border():
+    from gatepose.pose import estimate_gate_poses, image_border_px
+
+    pinhole = Camera(np.array([[330.0, 0, 319.5], [0, 330.0, 239.5], [0, 0, 1]]), np.zeros(5))
+    # hand-derived for 640 x 480: x >= 90, y >= 50, 639 - x >= 329, 479 - y >= 229 -> 50
+    a = np.array([[100.0, 50], [300, 60], [310, 250], [90, 240]])
+    b = np.array([[600.0, 300], [630, 300], [631, 470], [601, 476]])  # 639 - 631 = 8, 479 - 476 = 3 -> 3
+    np.testing.assert_allclose(image_border_px(np.stack([a, b]), 640, 480), [50.0, 3.0])
+    assert image_border_px(a - [200.0, 0], 640, 480)[0] == -110.0  # outside the image: negative
+    poses = estimate_gate_poses(np.stack([a, b, np.full((4, 2), 5.0)]), pinhole, GateModel())
+    assert poses[0].ok and poses[0].border_px == 50.0
+    assert poses[1].ok and poses[1].border_px == 3.0
+    assert not poses[2].ok and poses[2].border_px == np.inf  # rejected (repeated corners): unknown

@@ -4,7 +4,7 @@
 | ------------ | ---------------------------------------------------------------------- |
 | `GateLabel`  | `box_xywh` (4,) px, `corners_px` (4, 2), `visibility` (4,) in {0, 1, 2} |
 | `Detection`  | `box_xyxy` (4,) px, `score`, `corners_px` (4, 2), `corner_conf` (4,)    |
-| `GatePose`   | `T_c_g` (4, 4), reprojection error (px), `ok` and `reason`              |
+| `GatePose`   | `T_c_g` (4, 4), reprojection error (px), `ok`, `reason`, `border_px`    |
 | `MapGate`    | `T_w_g` (4, 4), `hits`                                                  |
 | `Flight`     | one flight of the TII dataset (or a simulated one)                      |
 
@@ -113,17 +113,22 @@ class GatePose:
 
     ``T_c_g`` (4, 4) maps gate-frame points to the camera frame;
     ``reprojection_error_px`` is the RMS corner reprojection error; ``ok`` is False for a
-    rejected pose, with ``reason`` saying why (then ``T_c_g`` is NaN).
+    rejected pose, with ``reason`` saying why (then ``T_c_g`` is NaN). ``border_px`` is how
+    near its corners come to the image border (px, the smallest of x, y, W - 1 - x and
+    H - 1 - y over the 4 corners; inf when unknown): a gate cut off by the image edge
+    still gets 4 corners from the detector, the unseen ones put at or near the edge.
     """
 
     T_c_g: np.ndarray
     reprojection_error_px: float = float("nan")
     ok: bool = True
     reason: str = ""
+    border_px: float = float("inf")
 
     def __post_init__(self) -> None:
         _set(self, "T_c_g", _arr(self.T_c_g, (4, 4), "T_c_g", "GatePose"))
         _set(self, "reprojection_error_px", float(self.reprojection_error_px))
+        _set(self, "border_px", float(self.border_px))
         if self.ok and not np.all(np.isfinite(self.T_c_g)):
             raise ValueError("GatePose.T_c_g must be finite when ok")
 

@@ -18,7 +18,9 @@ Pipeline of :func:`estimate_gate_poses` (all gates of a frame in one pass; the s
    ``cv2.solvePnPRefineLM`` minimises (same minimum to ~1e-9; tests/test_pose.py checks it
    against OpenCV). A candidate whose IPPE pose already re-projects within
    ``PnPConfig.refine_above_px`` is not refined (noise-free input: exact already).
-   The candidate with the smaller pixel error wins.
+   The candidate with the smaller pixel error wins. An accepted pose carries how near
+   its corners come to the image border (``GatePose.border_px``, :func:`image_border_px`):
+   a mapper can tell a gate cut off by the image edge.
 
 Frames (``docs/frames.md``): ``T_c_g`` maps gate-frame points (x = gate normal, y left,
 z up, origin at the opening's centre) to the camera frame (OpenCV RDF). IPPE_SQUARE
@@ -30,6 +32,7 @@ q z -> gate -x), so ``T_c_g = T_c_q @ T_q_g``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,8 +42,8 @@ from gatepose.containers import GatePose
 from gatepose.gate import GateModel
 from gatepose.geometry import axis_angle_to_matrix, se3
 
-__all__ = ["estimate_gate_pose", "estimate_gate_poses", "PnPConfig", "R_G_Q", "square_object_points",
-           "reprojection_error_px"]
+__all__ = ["estimate_gate_pose", "estimate_gate_poses", "image_border_px", "PnPConfig", "R_G_Q",
+           "square_object_points", "reprojection_error_px"]
 
 #: Rotation taking IPPE_SQUARE's square frame q to the gate frame g (columns: q axes in g).
 R_G_Q = np.array([[0.0, 0.0, -1.0],
@@ -247,9 +250,19 @@ def estimate_gate_poses(corners_px: np.ndarray, camera: Camera, gate_model: Gate
     live = np.flatnonzero(reasons == "")
     out = [GatePose.rejected(str(r)) for r in reasons]
     if len(live):
-        for k, p in zip(live, _best_pose(c[live], xy_n[live], camera, gate_model, cfg)):
-            out[k] = p
+        border = image_border_px(c[live], camera.width, camera.height)
+        for k, b, p in zip(live, border, _best_pose(c[live], xy_n[live], camera, gate_model, cfg)):
+            out[k] = dataclasses.replace(p, border_px=float(b)) if p.ok else p
     return out
+
+
+def image_border_px(corners_px: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(D,) how near each gate's corners (D, 4, 2) come to the border of a ``width`` x
+    ``height`` image (px; negative outside it): the smallest of ``x``, ``y``,
+    ``width - 1 - x`` and ``height - 1 - y`` over the 4 corners."""
+    c = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)
+    d = np.stack([c[..., 0], c[..., 1], width - 1 - c[..., 0], height - 1 - c[..., 1]], axis=-1)
+    return d.min(axis=(1, 2))
 
 
 def estimate_gate_pose(corners_px: np.ndarray, camera: Camera, gate_model: GateModel,

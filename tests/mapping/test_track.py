@@ -167,3 +167,50 @@ def test_banked_camera_corners_named_as_seen_map_upright(roll_deg):
         mapper.update(T_w_c, [pose])
         dt, dr = gate_pose_distance(mapper.gates[0].T_w_g, T_W_G)
         assert dt < 1e-3 and np.rad2deg(dr) < 0.05, (type(mapper).__name__, roll_deg)
+
+
+def _approach(distances, rng, border_px: float, bias=None):
+    """Observations of ``T_W_G`` on a straight approach at 30 deg from its normal:
+    ``(T_w_c, GatePose)`` per distance, PnP-like noise (1 cm, 0.5 deg) and 0.5 px
+    reprojection error; ``bias`` ``(dt (3,) m in the gate frame, yaw deg)`` shifts and
+    turns every pose, ``border_px`` their corners' distance to the image border."""
+    out = []
+    a = np.deg2rad(30.0)
+    for d in distances:
+        f = np.array([np.cos(a), -np.sin(a), 0.0])  # viewing direction in the gate frame
+        T_g_c = se3(np.stack([np.cross(f, [0.0, 0, -1]), [0.0, 0, -1], f], axis=1), -d * f)
+        T_w_c = T_W_G @ T_g_c
+        dt, yaw = bias if bias is not None else (np.zeros(3), 0.0)
+        dR = axis_angle_to_matrix(np.deg2rad(rng.normal(0, 0.5, 3)) + np.deg2rad([0.0, 0.0, yaw]))
+        T_w_g = T_W_G @ se3(dR, np.asarray(dt) + rng.normal(0, 0.01, 3))
+        out.append((T_w_c, GatePose(invert(T_w_c) @ T_w_g, 0.5, border_px=border_px)))
+    return out
+
+
+def test_views_of_a_gate_cut_off_by_the_image_edge_are_not_fused():
+    """The failure of test flights 06a / 09a (docs/results.md, issue 19): near a gate that
+    runs out of the picture the detector still returns 4 corners, the unseen ones at the
+    edge, and PnP gives poses biased by 10-20 cm and ~10 deg with a small reprojection
+    error. They are the closest views, which the distance weighting favours: fused, they
+    drag the gate; ignored (corners within ``border_margin_px`` of the border), the map
+    keeps the full views' pose."""
+    rng = np.random.default_rng(4)
+    full = _approach(np.linspace(6.0, 2.2, 40), rng, border_px=60.0)
+    cut = _approach(np.linspace(2.0, 1.2, 30), rng, border_px=0.0, bias=([0.15, 0.05, 0.0], 10.0))
+    errors = {}
+    for margin in (0.0, TrackMapperConfig().border_margin_px):
+        m = TrackMapper(border_margin_px=margin)
+        for T_w_c, pose in full + cut:
+            m.update(T_w_c, [pose])
+        assert len(m.gates) == 1
+        errors[margin] = gate_pose_distance(m.gates[0].T_w_g, T_W_G)
+        assert m.n_ignored == (len(cut) if margin > 0 else 0)
+    dt_old, dr_old = errors[0.0]
+    dt_new, dr_new = errors[TrackMapperConfig().border_margin_px]
+    assert dt_old > 0.08 and np.rad2deg(dr_old) > 5.0  # without the rule: the cut-off views dominate
+    assert dt_new < 0.02 and np.rad2deg(dr_new) < 1.0
+    # a pose just outside the margin still counts
+    m = TrackMapper()
+    for T_w_c, pose in _approach(np.linspace(6.0, 2.2, 12), rng, border_px=TrackMapperConfig().border_margin_px):
+        m.update(T_w_c, [pose])
+    assert m.n_ignored == 0 and m.hits == [12]

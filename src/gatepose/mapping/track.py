@@ -32,6 +32,15 @@ What it does differently from the thesis' :class:`~gatepose.mapping.paper.PaperM
   ``outlier_rot_deg`` (modulo the flip), is rejected (counted, not fused). Poses farther
   than ``max_range_m`` or with a reprojection error above ``max_reprojection_px`` are
   ignored outright.
+- **Gates cut off by the image edge.** A pose whose corners come within
+  ``border_margin_px`` of the image border (``GatePose.border_px``) is ignored too: when
+  part of the gate is out of view the detector still returns 4 corners, the unseen ones
+  at or a few pixels inside the edge, and PnP on them is biased. Those views are the
+  closest ones, so the distance weighting would let them dominate the gate: measured on
+  the test flights 06a / 09a (detector + crop refinement), out-of-view corners returned
+  on the edge or up to ~22 px inside it, 20-47 px from their true place, gave poses
+  8-21 cm and 5-14 deg off (with reprojection errors of 0.2-6 px), and one gate per
+  flight came out 17 cm / 11 cm off (``docs/results.md``, issue 19).
 - **Minimum hits.** :attr:`TrackMapper.gates` lists only gates with at least
   ``min_hits`` fused observations (a single spurious detection never becomes a gate);
   :attr:`TrackMapper.candidates` has all of them. The default ``min_hits`` equals
@@ -85,6 +94,9 @@ class TrackMapperConfig:
     max_range_m: float = 25.0
     max_reprojection_px: float = 8.0
     weight_power: float = 4.0        # fusion weight = sigma ** -weight_power (2 = inverse variance)
+    # Poses with a corner this near the image border are ignored (0: none is): the detector
+    # puts out-of-view corners at or up to ~22 px inside the edge (test flights 06a / 09a).
+    border_margin_px: float = 20.0
 
     def __post_init__(self) -> None:
         for name in ("assoc_threshold_m", "merge_threshold_m", "outlier_k", "outlier_floor_m",
@@ -92,6 +104,8 @@ class TrackMapperConfig:
                      "max_reprojection_px", "sigma_px_floor"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"TrackMapperConfig.{name} must be positive, got {getattr(self, name)}")
+        if not self.border_margin_px >= 0:
+            raise ConfigError(f"TrackMapperConfig.border_margin_px must be >= 0, got {self.border_margin_px}")
         if self.min_hits < 1 or self.init_hits < 1:
             raise ConfigError("TrackMapperConfig.min_hits and init_hits must be >= 1")
 
@@ -199,7 +213,8 @@ class TrackMapper(Mapper):
         cfg = self.config
         for T_w_g, pose in world_gate_poses(T_w_c, gate_poses):
             d = pose.distance_m
-            if d > cfg.max_range_m or not (pose.reprojection_error_px <= cfg.max_reprojection_px):
+            if (d > cfg.max_range_m or not (pose.reprojection_error_px <= cfg.max_reprojection_px)
+                    or pose.border_px < cfg.border_margin_px):
                 self.n_ignored += 1
                 continue
             sigma = cfg.sigma_m(d, pose.reprojection_error_px)
