@@ -214,3 +214,8 @@ def test_views_of_a_gate_cut_off_by_the_image_edge_are_not_fused():
     for T_w_c, pose in _approach(np.linspace(6.0, 2.2, 12), rng, border_px=TrackMapperConfig().border_margin_px):
         m.update(T_w_c, [pose])
     assert m.n_ignored == 0 and m.hits == [12]
+    # margin 0 turns the rule off, also for corners outside the image (negative border_px)
+    m = TrackMapper(border_margin_px=0.0)
+    for T_w_c, pose in _approach(np.linspace(6.0, 2.2, 12), rng, border_px=-3.0):
+        m.update(T_w_c, [pose])
+    assert m.n_ignored == 0 and m.hits == [12]

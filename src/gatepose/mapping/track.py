@@ -94,7 +94,7 @@ class TrackMapperConfig:
     max_range_m: float = 25.0
     max_reprojection_px: float = 8.0
     weight_power: float = 4.0        # fusion weight = sigma ** -weight_power (2 = inverse variance)
-    # Poses with a corner this near the image border are ignored (0: none is): the detector
+    # Poses with a corner this near the image border are ignored (0: the rule is off): the detector
     # puts out-of-view corners at or up to ~22 px inside the edge (test flights 06a / 09a).
     border_margin_px: float = 20.0
 
@@ -214,7 +214,7 @@ class TrackMapper(Mapper):
         for T_w_g, pose in world_gate_poses(T_w_c, gate_poses):
             d = pose.distance_m
             if (d > cfg.max_range_m or not (pose.reprojection_error_px <= cfg.max_reprojection_px)
-                    or pose.border_px < cfg.border_margin_px):
+                    or 0 < cfg.border_margin_px and pose.border_px < cfg.border_margin_px):
                 self.n_ignored += 1
                 continue
             sigma = cfg.sigma_m(d, pose.reprojection_error_px)
