@@ -76,6 +76,31 @@ def test_two_corners_correct_the_state(exact_flight):
     assert np.linalg.norm(loc.T_w_b[:3, 3] - T_true[:3, 3]) < np.linalg.norm(T0[:3, 3] - T_true[:3, 3])
 
 
+def _border_distance(px, camera):
+    return np.minimum(np.minimum(px[:, 0], camera.width - 1 - px[:, 0]),
+                      np.minimum(px[:, 1], camera.height - 1 - px[:, 1]))
+
+
+@pytest.mark.parametrize("border_px, used", [(20.0, 3), (1.0, 4)])
+def test_a_corner_near_the_image_border_is_not_used(border_px, used):
+    """A cut-off gate's unseen corner comes back clamped near the edge: within
+    ``border_px`` of it a corner is not measured (the others are)."""
+    from gatepose.localization.matching import MatchConfig
+
+    f = sim_flight(start_s=1.5, duration_s=5.0)
+    cfg = LocalizerConfig(filter=EXACT.filter, camera_delay_s=0.0, imu_lowpass_hz=(0.0, 0.0),
+                          match=MatchConfig(border_px=border_px))
+    loc = make_localizer(f.gate_map, f.camera, f.T_b_c, f.gate_model, cfg)
+    def one_corner_near(x):  # one corner 2-15 px from the edge, the others > 25 px
+        d = np.sort(_border_distance(x.corners_px, f.camera))
+        return x.corner_conf.sum() == 4 and 2.0 < d[0] < 15.0 and d[1] > 25.0
+
+    k, det = next((k, x) for k, d in enumerate(f.detections) for x in d if one_corner_near(x))
+    loc.initialize(f.t_s[k], f.T_w_b[k])
+    rep = loc.update(f.t_s[k], [det])
+    assert rep.matched == 1 and rep.corners_used == used
+
+
 def test_resection_and_dead_reckoning_baselines(exact_flight):
     f = exact_flight
     start = (0, f.T_w_b[0], f.velocity[0])

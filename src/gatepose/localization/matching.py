@@ -45,7 +45,10 @@ class MatchConfig:
     max_rel: float = 0.5
     min_corners: int = 2
     kpt_conf: float = 0.5
-    border_px: float = 1.0
+    # the detector places a cut-off gate's unseen corners on the image edge or up to ~22 px
+    # inside it, 20-47 px from their true place (docs/results.md, issue 19): the mapper's
+    # border_margin_px rule, per corner
+    border_px: float = 20.0
     min_score: float = 0.5
 
     def __post_init__(self) -> None:
