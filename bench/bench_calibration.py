@@ -100,7 +100,8 @@ def calibrate_case(flight_dir: Path, gate_source: str | None = None) -> dict:
     return {
         "flight": flight_dir.name, "gate_source": gate_source, "frames_used": res.n_frames, "seconds": res.seconds,
         "rot_err_deg": float(np.linalg.norm(rot)), "rot_err_xyz_deg": rot.tolist(),
-        "rot_std_xyz_deg": [s[f"rot_{a}"] for a in "xyz"],
+        "rot_std_xyz_deg": [s[f"rot_{a}"] for a in "xyz"], "std_source": res.std_source,
+        "std_parts": res.std_parts,  # where the uncertainty comes from (frames, gate prior, jackknife)
         "trans_err_mm": float(np.linalg.norm(dt)), "trans_err_xyz_mm": dt.tolist(),
         "trans_std_xyz_mm": [1000 * s[f"t_{a}"] for a in "xyz"],
         "offset_err_ms": float(doff), "offset_std_ms": 1000 * s["time_offset_s"],

@@ -140,10 +140,9 @@ def calibrate_flight(flight_dir: str | Path, config: CalibrationConfig | None = 
     obs = Observations.from_labels(labels, cfg.min_visibility)
     track = PoseTrack(flight, smooth_s=cfg.smooth_ms / 1000.0)
     T_w_g, gate_source, notes = flight_gate_poses(flight, inp.gate_source)
-    fit = solve(obs, track, T_w_g, camera0, T_b_c0, inp.gate_side, cfg)
-    std = {}
-    for name, s in zip(fit.names, fit.std):
-        std[name] = float(np.degrees(s)) if name.startswith("rot_") else float(s)
+    fit = solve(obs, track, T_w_g, camera0, T_b_c0, inp.gate_side, cfg,
+                gate_cov=gate_definition_cov(flight, T_w_g, gate_source, cfg))
+    std = _user_units(fit.names, fit.std)
     return CalibrationResult(
         flight=flight.name, source=source, key=key,
         calibration=Calibration(fit.camera, fit.T_b_c, float(fit.full[6]), key),
@@ -152,4 +151,31 @@ def calibrate_flight(flight_dir: str | Path, config: CalibrationConfig | None = 
         n_matched=fit.n_matched, n_outliers=fit.n_outliers, init=fit.init,
         rotation_change_deg=fit.rotation_change_deg, flagged=bool(fit.flagged),
         seconds=time.perf_counter() - t0, std_source=dict(zip(fit.names, fit.std_source)),
-        gate_source=gate_source, notes=notes)
+        gate_source=gate_source, notes=notes,
+        std_parts={part: _user_units(fit.names, v) for part, v in fit.std_parts.items()})
+
+
+def _user_units(names, values) -> dict:
+    """``{name: value}`` with rotations in deg (the fit's are rad)."""
+    return {n: float(np.degrees(v)) if n.startswith("rot_") else float(v) for n, v in zip(names, values)}
+
+
+def gate_definition_cov(flight, T_w_g: np.ndarray, source: str, cfg: CalibrationConfig) -> np.ndarray:
+    """The gate poses' definition covariance (G, 6, 6) (:mod:`gatepose.calibration.gate_prior`)
+    of ``source``: markers at ``cfg.gate_marker_mm`` per coordinate at their median positions
+    (as :func:`~gatepose.dataset.tii.gate_poses` takes them), rigid bodies at
+    ``cfg.gate_rigid_mm`` / ``cfg.gate_rigid_deg``."""
+    from gatepose.calibration.gate_prior import marker_pose_cov, rigid_pose_cov
+
+    if source != "markers":
+        return rigid_pose_cov(len(T_w_g), cfg.gate_rigid_mm / 1000.0, cfg.gate_rigid_deg)
+    rows = flight.valid if np.any(flight.valid) else np.ones(len(flight), bool)
+    med = np.full((flight.n_gates, 4, 3), np.nan)
+    for k in range(flight.n_gates):
+        for sel in (rows, slice(None)):
+            m = flight.gate_markers[sel, k]
+            m = m[np.all(np.isfinite(m.reshape(len(m), -1)), axis=1)]
+            if len(m):
+                med[k] = np.median(m, axis=0)
+                break
+    return marker_pose_cov(med, T_w_g, cfg.gate_marker_mm / 1000.0)

@@ -68,6 +68,10 @@ class CalibrationResult:
         seconds: wall time.
         gate_source: where the gate poses came from (``"markers"`` or ``"rigid-body"``).
         notes: what the user should know about the inputs (e.g. a fallback to the rigid bodies).
+        std_parts: where the uncertainty comes from: ``{part: {name: std}}`` (units of
+            ``std``) for ``"frames"`` (the clustered Jacobian), ``"gate_prior"`` (the gates'
+            definition error, propagated), ``"jacobian"`` (the two combined),
+            ``"gate_jackknife"`` and ``"bootstrap"`` where run; ``std`` is the largest.
     """
 
     flight: str
@@ -90,6 +94,7 @@ class CalibrationResult:
     std_source: dict = field(default_factory=dict)
     gate_source: str = ""
     notes: list = field(default_factory=list)
+    std_parts: dict = field(default_factory=dict)
 
     @property
     def T_b_c(self) -> np.ndarray:
@@ -120,7 +125,7 @@ class CalibrationResult:
                 "calibrated_px": self.calibrated_px, "n_frames": self.n_frames, "n_labels": self.n_labels,
                 "n_matched": self.n_matched, "n_outliers": self.n_outliers, "init": self.init,
                 "rotation_change_deg": self.rotation_change_deg, "flagged": self.flagged, "seconds": self.seconds,
-                "gate_source": self.gate_source, "notes": list(self.notes)}
+                "gate_source": self.gate_source, "notes": list(self.notes), "std_parts": self.std_parts}
 
     def summary(self) -> str:
         cal, s = self.calibration, self.std

@@ -13,7 +13,11 @@ the flight's MoCap and the nominal camera and mount, and
    standard deviation from the Jacobian, cluster-robust over blocks of ``block_s``
    seconds (corners of one frame, and of neighbouring frames, share the MoCap's pose
    error, so a plain ``inv(J^T J) s^2`` is too optimistic), and optionally from a block
-   bootstrap (``bootstrap`` resamples); the larger of the two is reported.
+   bootstrap (``bootstrap`` resamples), and a leave-one-gate-out jackknife; to the
+   Jacobian's and the bootstrap's covariance it adds the gates' definition uncertainty
+   (``gate_cov``, propagated linearly: :mod:`gatepose.calibration.gate_prior`), which
+   no number of frames averages out; the largest is reported, and every part in
+   :attr:`Fit.std_parts`.
 """
 
 from __future__ import annotations
@@ -71,6 +75,12 @@ class CalibrationConfig:
             about this much (a prior): its offset is fitted too (real frames are not rigid
             squares; a fixed per-gate shape error otherwise leaks into the principal point
             and the mount). 0: the gates are exact squares.
+        gate_marker_mm: the gates' definition prior for gates from their markers: each
+            marker coordinate's error (mm; Qualisys: sub-mm to about 1 mm), the same in
+            every frame (:func:`~gatepose.calibration.gate_prior.marker_pose_cov`).
+        gate_rigid_mm, gate_rigid_deg: the same for gates from their rigid bodies: the
+            definition's position (mm) and rotation (deg) error per axis.
+            0 for all three: no gate prior (the Jacobian sees the frames' noise only).
         seed: seed of the bootstrap.
     """
 
@@ -94,6 +104,9 @@ class CalibrationConfig:
     pixel_noise_px: float = 0.5
     gate_corner_mm: float = 5.0
     gate_jackknife: bool = True
+    gate_marker_mm: float = 1.0
+    gate_rigid_mm: float = 2.0
+    gate_rigid_deg: float = 0.2
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -112,8 +125,10 @@ class CalibrationConfig:
             raise ConfigError("rounds must be >= 1 and bootstrap >= 0")
         if not (np.isfinite(self.attitude_noise_deg) and self.attitude_noise_deg >= 0):
             raise ConfigError(f"attitude_noise_deg must be >= 0, got {self.attitude_noise_deg}")
-        if not (np.isfinite(self.gate_corner_mm) and self.gate_corner_mm >= 0):
-            raise ConfigError(f"gate_corner_mm must be >= 0, got {self.gate_corner_mm}")
+        for name in ("gate_corner_mm", "gate_marker_mm", "gate_rigid_mm", "gate_rigid_deg"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError(f"{name} must be >= 0, got {v}")
         if not (np.isfinite(self.pixel_noise_px) and self.pixel_noise_px > 0):
             raise ConfigError(f"pixel_noise_px must be positive, got {self.pixel_noise_px}")
         if not (np.isfinite(self.smooth_ms) and self.smooth_ms >= 0):
@@ -143,7 +158,10 @@ class Fit:
     inliers' final residual norms; ``nominal_px`` (M,) the same corners' distance at the
     nominal parameters; ``n_labels``, ``n_matched``, ``n_frames``, ``n_outliers``;
     ``init`` (``"nominal"`` or ``"vote"``); ``rotation_change_deg``; ``flagged``;
-    ``seconds``; ``std_source`` (``"jacobian"``, ``"gates"`` or ``"bootstrap"`` per parameter: which won).
+    ``seconds``; ``std_source`` (``"jacobian"``, ``"gates"`` or ``"bootstrap"`` per parameter: which won);
+    ``std_parts`` ``{part: (n,)}``: ``"frames"`` (the clustered Jacobian), ``"gate_prior"``
+    (the gates' propagated definition error), ``"jacobian"`` (the two combined, ``cov``),
+    ``"gate_jackknife"``, ``"bootstrap"`` (frames resampled, plus the gate prior) where run.
     """
 
     full: np.ndarray
@@ -163,6 +181,7 @@ class Fit:
     flagged: bool
     seconds: float
     std_source: tuple
+    std_parts: dict
 
 
 def residual_stats(d: np.ndarray) -> dict:
@@ -350,7 +369,7 @@ def _initial_rotation(cfg, model: _Model, obs, T_w_g, corners_w, gate_side) -> t
 
 
 def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camera, T_b_c0: np.ndarray,
-          gate_side: float, config: CalibrationConfig = CalibrationConfig()) -> Fit:
+          gate_side: float, config: CalibrationConfig = CalibrationConfig(), gate_cov: np.ndarray | None = None) -> Fit:
     """Calibrate mount, time offset and intrinsics from labelled corners (see the module doc).
 
     Args:
@@ -360,6 +379,8 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
         camera0, T_b_c0: (4, 4) the nominal camera and mount (the files').
         gate_side: inner opening side (m).
         config: :class:`CalibrationConfig`.
+        gate_cov: (G, 6, 6) the gate poses' definition covariance
+            (:mod:`gatepose.calibration.gate_prior`; None: no gate prior).
     """
     t0 = time.perf_counter()
     cfg = config
@@ -411,7 +432,7 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
         u = res.x[n:] if gates else u
         reach = cfg.inlier_px
     n_out = int(np.sum(~keep))
-    cov, std, source = _uncertainty(prob, res, cfg, b, n)
+    cov, std, source, parts = _uncertainty(prob, res, cfg, b, n, cid[keep] // 4, T_w_g, gate_cov)
     # the rotation was solved around R0: express it around the file's rotation
     T_b_c = T_b_c_of(full, R0)
     full_out = full.copy()
@@ -423,25 +444,48 @@ def solve(obs: Observations, track: PoseTrack, T_w_g: np.ndarray, camera0: Camer
                residuals_px=np.linalg.norm(prob.pixels_at(full, u) - prob.pixels, axis=1), nominal_px=nominal,
                n_labels=len(obs.label_rows), n_matched=int(assoc.matched.sum()),
                n_frames=len(np.unique(obs.label_rows)), n_outliers=n_out, init=init, rotation_change_deg=change,
-               flagged=change > cfg.flag_deg, seconds=time.perf_counter() - t0, std_source=source)
+               flagged=change > cfg.flag_deg, seconds=time.perf_counter() - t0, std_source=source, std_parts=parts)
 
 
-def _uncertainty(prob: _Problem, res, cfg: CalibrationConfig, bounds, n: int) -> tuple:
-    """``(cov (n, n), std (n,), source per parameter)`` of the final fit: the clustered
-    Jacobian covariance, and the larger of it and the gate jackknife / bootstrap."""
-    cov = _sandwich_cov(res.jac, res.fun, prob.entry_clusters(cfg.block_s))[:n, :n]
-    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+def _uncertainty(prob: _Problem, res, cfg: CalibrationConfig, bounds, n: int, gate_of, T_w_g, gate_cov) -> tuple:
+    """``(cov (n, n), std (n,), source per parameter, parts)`` of the final fit: the clustered
+    Jacobian covariance plus the gates' propagated prior, and the largest of it, the gate
+    jackknife and the bootstrap (plus the prior)."""
+    frames = _sandwich_cov(res.jac, res.fun, prob.entry_clusters(cfg.block_s))[:n, :n]
+    prior = _gate_prior_cov(prob, res, gate_of, T_w_g, gate_cov)[:n, :n]
+    cov = frames + prior
+    var_prior = np.clip(np.diag(prior), 0, None)
+    parts = {"frames": np.sqrt(np.clip(np.diag(frames), 0, None)), "gate_prior": np.sqrt(var_prior),
+             "jacobian": np.sqrt(np.clip(np.diag(cov), 0, None))}
+    std = parts["jacobian"].copy()
     source = ["jacobian"] * len(std)
     if cfg.gate_jackknife:
-        j_std = _gate_jackknife(prob, res.x, bounds)[:n]
+        j_std = parts["gate_jackknife"] = _gate_jackknife(prob, res.x, bounds)[:n]
         source = ["gates" if j > s else "jacobian" for j, s in zip(j_std, std)]
         std = np.maximum(std, j_std)
     if cfg.bootstrap > 0:
         b_std = _bootstrap(prob, res.x, _clusters(prob.track, prob.rows, cfg.block_s), bounds, int(cfg.bootstrap),
                            int(cfg.seed))[:n]
+        b_std = parts["bootstrap"] = np.sqrt(b_std ** 2 + var_prior)
         source = ["bootstrap" if bs > s else src for bs, s, src in zip(b_std, std, source)]
         std = np.maximum(std, b_std)
-    return cov, std, tuple(source)
+    return cov, std, tuple(source), parts
+
+
+def _gate_prior_cov(prob: _Problem, res, gate_of: np.ndarray, T_w_g: np.ndarray, gate_cov) -> np.ndarray:
+    """The gates' definition covariance (P, P) propagated onto all fitted parameters
+    (:mod:`gatepose.calibration.gate_prior`; finite differences of the residuals)."""
+    from gatepose.calibration.gate_prior import gate_sensitivities, propagated_cov
+
+    P = len(res.x)
+    if gate_cov is None or not np.any(gate_cov):
+        return np.zeros((P, P))
+
+    def residuals_at(points_w):
+        return _Problem(prob.model, prob.rows, points_w, prob.pixels, prob.lam, prob.gates)(res.x)
+
+    sens = gate_sensitivities(res.jac, residuals_at, prob.points_w, gate_of, T_w_g)
+    return propagated_cov(sens, np.asarray(gate_cov, float))
 
 
 def _limit_frames(obs: Observations, max_frames: int | None) -> Observations:
