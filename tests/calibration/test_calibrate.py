@@ -59,6 +59,11 @@ def test_default_errors_recovered_within_3_sigma(flights):
         assert abs(rot[k]) <= 3 * s[f"rot_{a}"] + 0.01
         assert abs(dt[k]) <= 3 * s[f"t_{a}"] + 5e-4
     assert abs(doff) <= 3 * s["time_offset_s"] + 2e-5
+    parts = res.to_dict()["std_parts"]  # the breakdown: the reported std is the largest part
+    assert {"frames", "gate_prior", "jacobian", "gate_jackknife"} <= set(parts)
+    for name, v in s.items():
+        assert parts["gate_prior"][name] > 0 and np.isclose(v, max(parts[p][name] for p in parts if p != "frames"))
+        assert np.isclose(parts["jacobian"][name] ** 2, parts["frames"][name] ** 2 + parts["gate_prior"][name] ** 2)
     gap = _label_gap(res, d)
     assert np.median(gap) <= 1.5 and res.nominal_px["median"] > 3 * res.calibrated_px["median"]
 
