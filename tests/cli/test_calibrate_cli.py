@@ -31,6 +31,17 @@ def test_calibrate_json_names_and_file(flight, tmp_path, capsys):
     assert abs(doc["time_offset_s"] - truth["time_offset_s"]) < 0.5e-3
     assert doc["time_offset_s_std"] > 0 and out.is_file()
     assert doc["gate_source"] == "markers" and doc["notes"] == []  # the default: the gates' markers
+    assert all(v > 0 for v in doc["std_parts"]["gate_prior"].values())  # the markers' 1 mm prior
+
+
+def test_gate_prior_flags(flight, tmp_path, capsys):
+    out = tmp_path / "calib.json"
+    assert main(["calibrate", str(flight), "--labels", "--out", str(out), "--json", "--gate-marker-mm", "0",
+                 "--max-frames", "60"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert all(v == 0 for v in doc["std_parts"]["gate_prior"].values())
+    assert doc["std_parts"]["jacobian"] == doc["std_parts"]["frames"]
+    assert main(["calibrate", str(flight), "--labels", "--out", str(out), "--gate-rigid-deg", "-1"]) == 3  # ConfigError
 
 
 def _gaps(truth_dir: Path, mine_dir: Path) -> list:

@@ -14,7 +14,9 @@ def _run(args) -> int:
 
     config = CalibrationConfig(time_offset=not args.no_time_offset, focal=args.focal,
                                principal_point=not args.no_principal_point, bootstrap=args.bootstrap,
-                               max_frames=args.max_frames, max_offset_ms=args.max_offset_ms)
+                               max_frames=args.max_frames, max_offset_ms=args.max_offset_ms,
+                               gate_marker_mm=args.gate_marker_mm, gate_rigid_mm=args.gate_rigid_mm,
+                               gate_rigid_deg=args.gate_rigid_deg)
     inputs = CalibrationInputs(camera=args.camera, extrinsics=args.extrinsics, extrinsics_key=args.extrinsics_key,
                                gate_source=args.gate_source)
     pipeline = pipeline_config(args) if args.model else None
@@ -30,6 +32,7 @@ def register(subparsers) -> None:
     """Add ``calibrate`` to the top-level sub-parsers."""
     from gatepose.calibration.flight import CalibrationInputs
     from gatepose.calibration.model import FOCAL_MODES
+    from gatepose.calibration.solve import CalibrationConfig
 
     p = subparsers.add_parser(
         "calibrate", help="estimate camera mount, time offset and intrinsics from a flight's gate corners",
@@ -53,6 +56,14 @@ def register(subparsers) -> None:
     p.add_argument("--gate-source", choices=("markers", "rigid-body"), default=CalibrationInputs.gate_source,
                    help="MoCap gate poses from each gate's 4 markers (the rigid bodies where a flight has no "
                         "marker data, said in the notes) or from the rigid bodies (default: %(default)s)")
+    d = CalibrationConfig()
+    p.add_argument("--gate-marker-mm", type=float, default=d.gate_marker_mm, metavar="MM",
+                   help="the gates' definition prior for marker gates: each marker coordinate's error, the "
+                        "same in every frame, propagated into the std (default: %(default)s; 0: none)")
+    p.add_argument("--gate-rigid-mm", type=float, default=d.gate_rigid_mm, metavar="MM",
+                   help="the same for rigid-body gates: position error per axis (default: %(default)s)")
+    p.add_argument("--gate-rigid-deg", type=float, default=d.gate_rigid_deg, metavar="DEG",
+                   help="the same for rigid-body gates: rotation error per axis (default: %(default)s)")
     p.add_argument("--focal", choices=FOCAL_MODES, default="per-axis",
                    help="focal correction: none, common (one scale) or per-axis (default)")
     p.add_argument("--no-principal-point", action="store_true", help="keep the principal point fixed")
