@@ -76,6 +76,28 @@ def test_detector_logic_bad_refine_mode():
         DetectorLogic(ProjectingDetector([]), CAM, GM, refine="sharpen")
 
 
+def test_detector_logic_from_config_equals_the_pipeline_and_passes_threads(monkeypatch):
+    import gatepose.runtime.refine.modes as modes
+    from gatepose.runtime.config import DetectorConfig, PipelineConfig, RefinementConfig
+
+    seen = {}
+
+    def fake_make_refiner(mode, camera, gate_model=None, **kwargs):
+        seen.update(kwargs, mode=mode)
+        return lambda image, dets: list(dets)
+
+    monkeypatch.setattr(modes, "make_refiner", fake_make_refiner)
+    Ts = [_T_c_g()]
+    config = PipelineConfig(detector=DetectorConfig(threads=1, kpt_conf=0.3), refine=RefinementConfig(mode="crop"))
+    logic = DetectorLogic.from_config(ProjectingDetector(Ts), CAM, config, GM)
+    assert seen["mode"] == "crop" and seen["threads"] == 1 and logic.refine == "crop"
+    frame = logic.process(np.zeros((480, 640, 3), np.uint8), 0)
+    assert frame.poses[0].ok and geo.gate_pose_distance(frame.poses[0].T_c_g, Ts[0])[0] < 1e-6
+    # the config's corner threshold, not the default 0.5
+    low = DetectorLogic.from_config(ProjectingDetector(Ts, conf=(0.9, 0.4, 0.9, 0.9)), CAM, config, GM)
+    assert low.process(np.zeros((480, 640, 3), np.uint8), 0).poses[0].ok
+
+
 # --------------------------------------------------------------------------- mapper
 T_B_C = geo.se3(geo.rpy_to_matrix([0.1, -0.9, 0.05]), [0.1, 0.0, 0.05])
 

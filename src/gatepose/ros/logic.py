@@ -99,10 +99,16 @@ class DetectorLogic:
                     gate_model: GateModel | None = None) -> "DetectorLogic":
         """``config``'s detector (a ``GateDetector`` on the model file ``model``, or ``model``
         itself when it has ``detect``), refinement and PnP settings."""
+        from gatepose.runtime.pipeline import FramePipeline
+
         config = config or PipelineConfig()
         det = model if hasattr(model, "detect") else config.detector.make_detector(model)
-        return cls(det, camera, gate_model, refine=config.refine, kpt_conf=config.detector.kpt_conf,
-                   pnp_config=config.pnp)
+        logic = cls(det, camera, gate_model, kpt_conf=config.detector.kpt_conf, pnp_config=config.pnp)
+        # the pipeline of the config, so the crop refiner runs on config.detector.threads too
+        logic._pipeline = FramePipeline.from_config(config, camera, logic.gate_model, np.eye(4),
+                                                    detector=det, mapper=False)
+        logic.refine = logic._pipeline.refine
+        return logic
 
     @classmethod
     def from_model(cls, model: str | Path, camera: Camera, *, backend: str | None = None,
