@@ -76,17 +76,10 @@ def test_detector_logic_bad_refine_mode():
         DetectorLogic(ProjectingDetector([]), CAM, GM, refine="sharpen")
 
 
-def test_detector_logic_from_config_equals_the_pipeline_and_passes_threads(monkeypatch):
-    import gatepose.runtime.refine.modes as modes
+def test_detector_logic_from_config_equals_the_pipeline_and_passes_threads(recorded_refiner):
     from gatepose.runtime.config import DetectorConfig, PipelineConfig, RefinementConfig
 
-    seen = {}
-
-    def fake_make_refiner(mode, camera, gate_model=None, **kwargs):
-        seen.update(kwargs, mode=mode)
-        return lambda image, dets: list(dets)
-
-    monkeypatch.setattr(modes, "make_refiner", fake_make_refiner)
+    seen = recorded_refiner
     Ts = [_T_c_g()]
     config = PipelineConfig(detector=DetectorConfig(threads=1, kpt_conf=0.3), refine=RefinementConfig(mode="crop"))
     logic = DetectorLogic.from_config(ProjectingDetector(Ts), CAM, config, GM)

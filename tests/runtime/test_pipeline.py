@@ -87,17 +87,10 @@ def test_edge_refinement_is_called(monkeypatch):
     assert np.all(res.detections[0].corner_quality == 1.0)
 
 
-def test_from_config_passes_threads_to_the_crop_refiner(monkeypatch):
-    import gatepose.runtime.refine.modes as modes
+def test_from_config_passes_threads_to_the_crop_refiner(recorded_refiner):
     from gatepose.runtime.config import DetectorConfig, PipelineConfig, RefinementConfig
 
-    seen = {}
-
-    def fake_make_refiner(mode, camera, gate_model=None, **kwargs):
-        seen.update(kwargs, mode=mode)
-        return lambda image, dets: list(dets)
-
-    monkeypatch.setattr(modes, "make_refiner", fake_make_refiner)
+    seen = recorded_refiner
     config = PipelineConfig(detector=DetectorConfig(threads=1), refine=RefinementConfig(mode="crop"))
     FramePipeline.from_config(config, CAM, GATE, T_B_C, detector=FakeDetector(), mapper=False)
     assert seen["mode"] == "crop" and seen["threads"] == 1
