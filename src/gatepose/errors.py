@@ -31,3 +31,4 @@ class MissingDependencyError(GateposeError, ImportError):
     """An optional dependency (an extra) is not installed; the message says which extra."""
 
     exit_code = 4
+

@@ -2,7 +2,8 @@
 
 :func:`to_jsonable` turns result objects (``to_dict()``, dataclasses), numpy arrays and
 scalars, paths and non-finite floats (``None``: JSON has no NaN) into plain JSON values;
-:func:`write_json` writes them through :mod:`gatepose.atomic`.
+:func:`write_json` writes them through :mod:`gatepose.atomic`; :func:`read_json` reads a
+JSON input file, a missing or malformed one an InputError naming it.
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ from typing import Any
 import numpy as np
 
 from gatepose.atomic import atomic_write_text
+from gatepose.errors import InputError
 
-__all__ = ["to_jsonable", "write_json"]
+__all__ = ["read_json", "to_jsonable", "write_json"]
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -47,3 +49,15 @@ def to_jsonable(obj: Any) -> Any:
 def write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2) -> Path:
     """Write :func:`to_jsonable` of ``obj`` to ``path`` atomically (with a final newline)."""
     return atomic_write_text(path, json.dumps(to_jsonable(obj), indent=indent) + "\n")
+
+
+def read_json(path: str | os.PathLike, *, missing: str, invalid: str) -> Any:
+    """The JSON document in the file ``path``; InputError ``"{path}: {missing}"`` when there
+    is no such file and ``"{path}: {invalid} ({reason})"`` when it is not UTF-8 JSON."""
+    p = Path(path)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except (FileNotFoundError, IsADirectoryError):
+        raise InputError(f"{p}: {missing}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"{p}: {invalid} ({e})") from None

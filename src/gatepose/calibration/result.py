@@ -21,7 +21,6 @@ that ``label project``, ``map``, ``bag`` and the ROS nodes take (``--calibration
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +29,7 @@ import numpy as np
 from gatepose import geometry as geo
 from gatepose.camera import Camera, CameraError
 from gatepose.errors import InputError
+from gatepose.jsonio import read_json
 
 __all__ = ["Calibration", "CalibrationResult", "read_calibration", "write_calibration"]
 
@@ -176,12 +176,7 @@ def read_calibration(path: str | Path) -> Calibration:
     from gatepose.dataset.tii import load_T_b_c
 
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: calibration file not found")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise InputError(f"{p}: not valid JSON ({e})") from None
+    data = read_json(p, missing="calibration file not found", invalid="not valid JSON")
     if not isinstance(data, dict) or not isinstance(data.get("rotation"), dict) or len(data["rotation"]) != 1:
         raise InputError(f"{p}: field 'rotation' must hold exactly one key (the flight's extrinsics key)")
     key = next(iter(data["rotation"]))

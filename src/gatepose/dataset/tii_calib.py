@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import json
 import re
 from importlib import resources
 from pathlib import Path
@@ -12,6 +11,7 @@ import numpy as np
 
 from gatepose import geometry as geo
 from gatepose.errors import ConfigError, InputError
+from gatepose.jsonio import read_json
 
 __all__ = ["EXTRINSICS_KEYS", "extrinsics_key_for", "load_T_b_c", "camera_preset_for", "camera_for_flight"]
 
@@ -55,12 +55,7 @@ def load_T_b_c(path: str | Path | None = None, flight_name: str | None = None,
         with resources.as_file(ref) as p:
             return load_T_b_c(p, flight_name, key)
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: extrinsics file not found") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: not valid JSON ({e})") from None
+    data = read_json(path, missing="extrinsics file not found", invalid="not valid JSON")
     if key is None:
         key = extrinsics_key_for(flight_name) if flight_name else "ellipse"
     try:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from gatepose.errors import InputError
+from gatepose.jsonio import read_json
 
 __all__ = ["THESIS_TABLES", "ADR_VINS_APE_RMS_M", "ReportOptions", "ReportResult", "build_report", "find_flight", "find_models",
            "localization_rows"]
@@ -76,19 +77,12 @@ def localization_rows(paths: Sequence[str | Path]) -> list[dict]:
     Raises:
         InputError: a file is missing, not JSON, or lacks a field (named in the message).
     """
-    import json
-
     rows = []
     for path in paths:
         p = Path(path)
         if p.is_dir():
             p = p / "localize.json"
-        try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(f"{p}: localize result not found") from None
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise InputError(f"{p}: not a localize result JSON ({e})") from None
+        data = read_json(p, missing="localize result not found", invalid="not a localize result JSON")
         if not isinstance(data, dict) or not isinstance(data.get("rows"), list):
             raise InputError(f"{p}: field 'rows' missing (not a gatepose localize result)")
         src = "labels" if data.get("source") == "labels" else f"detector ({data.get('refine', '?')})"

@@ -16,7 +16,6 @@ the corners under all of them, so any representative will do. A track file may g
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numpy as np
 
 from gatepose import geometry as geo
 from gatepose.errors import InputError
+from gatepose.jsonio import read_json
 from gatepose.gate import GateModel
 
 __all__ = ["GateMap", "MAP_SIGMA_M", "load_gate_map", "map_from_flight"]
@@ -106,12 +106,7 @@ def load_gate_map(path: str | Path, min_hits_frac: float = 0.2) -> GateMap:
             (the message names the file and the field).
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: map file not found")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"{path}: not a JSON map ({e})") from None
+    data = read_json(path, missing="map file not found", invalid="not a JSON map")
     if not isinstance(data, dict):
         raise InputError(f"{path}: a map must be a JSON object with 'gates' or 'map_T_w_g'")
     if "map_T_w_g" in data:  # gatepose map result: gates in the mapper's order, no ids

@@ -14,7 +14,6 @@ without an annotation are imported as background images.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -22,17 +21,13 @@ import numpy as np
 from gatepose.dataset.imports.names import corner_order
 from gatepose.dataset.imports.records import ImageFinder, RawGate, RawImage, check_size, parse_float
 from gatepose.errors import InputError
+from gatepose.jsonio import read_json
 
 __all__ = ["read_coco"]
 
 
 def _load(path: Path) -> dict:
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: COCO JSON not found") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"{path}: not a JSON file ({e})") from None
+    d = read_json(path, missing="COCO JSON not found", invalid="not a JSON file")
     if not isinstance(d, dict) or not isinstance(d.get("images"), list) \
             or not isinstance(d.get("annotations", []), list):
         raise InputError(f"{path}: not a COCO JSON (no 'images' / 'annotations' lists)")
