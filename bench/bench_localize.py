@@ -46,19 +46,22 @@ MODEL = ROOT / "models" / "gatepose-yolov8n-pose_224.onnx"
 FLIGHTS = ("data/benchmark/autonomous/flight-06a-ellipse", "data/benchmark/autonomous/flight-09a-lemniscate")
 
 
-def bench_timing(seconds: float = 6.0, repeats: int = 3) -> dict:
-    """Update and IMU-step times on a simulated flight (``repeats`` passes, all pooled)."""
+def bench_timing(seconds: float = 6.0, repeats: int = 3, localizer=None) -> dict:
+    """Update and IMU-step times on a simulated flight (``repeats`` passes, all pooled;
+    ``localizer``: a ``LocalizerConfig``)."""
     import numpy as np
 
     from gatepose.localization.flight import make_localizer
+    from gatepose.localization.localizer import LocalizerConfig
     from gatepose.synth.imu import ImuNoise
     from tests.localization.helpers import sim_flight
 
     f = sim_flight(start_s=1.0, duration_s=seconds, noise=ImuNoise(), seed=1)
+    localizer = localizer or LocalizerConfig()
     ms, cpu, t_prop, n_prop = [], [], 0.0, 0
     load0 = os.getloadavg()[0]
     for _ in range(repeats):
-        loc = make_localizer(f.gate_map, f.camera, f.T_b_c, f.gate_model)
+        loc = make_localizer(f.gate_map, f.camera, f.T_b_c, f.gate_model, localizer)
         loc.initialize(0.0, f.T_w_b[0], f.velocity[0])
         loc.update(0.0, f.detections[0])  # warm-up: first calls import SciPy
         i = 0
@@ -86,12 +89,28 @@ def bench_timing(seconds: float = 6.0, repeats: int = 3) -> dict:
 
 
 class ReplayDetector:
-    """The detector, run once per distinct image and replayed (keyed by the image's pixels)."""
+    """The detector, run once per distinct image and replayed (keyed by the image's pixels);
+    ``cache_file``: kept between runs (a pickle this script wrote: the same model's outputs)."""
 
-    def __init__(self, detector):
+    def __init__(self, detector, cache_file: Path | None = None):
         self.detector = detector
         self.cache: dict = {}
         self.calls = 0
+        self.cache_file = cache_file
+        if cache_file is not None and Path(cache_file).is_file():
+            import pickle
+
+            self.cache = pickle.loads(Path(cache_file).read_bytes())
+
+    def save(self) -> None:
+        """Write the cache to ``cache_file`` (atomically) when it has new entries."""
+        if self.cache_file is None or not self.calls:
+            return
+        import pickle
+
+        tmp = Path(str(self.cache_file) + ".tmp")
+        tmp.write_bytes(pickle.dumps(self.cache))
+        tmp.replace(self.cache_file)
 
     def detect(self, image):
         key = hashlib.blake2b(image.tobytes(), digest_size=16).digest()
@@ -128,12 +147,12 @@ def _map(flight: Path, out: Path, config, detector, cal, reuse: bool = False) ->
                                     "gates": len(r.map_T_w_g)}
 
 
-def _localize(flight: Path, out: Path, config, detector, map_spec, cal) -> dict:
+def _localize(flight: Path, out: Path, config, detector, map_spec, cal, localizer=None) -> dict:
     from gatepose.app.localize import LocalizeOptions, localize_flight
 
     kw = {"use_labels": True} if detector is None else {"model": detector}
-    res = localize_flight(flight, config, options=LocalizeOptions(map=str(map_spec), out_dir=out, calibration=cal),
-                          **kw)
+    res = localize_flight(flight, config, options=LocalizeOptions(map=str(map_spec), out_dir=out, calibration=cal,
+                                                                  localizer=localizer), **kw)
     return {"rows": res.rows, "tracking": res.tracking, "update_ms_median": res.update_ms_median,
             "reference_rows": res.reference_rows, "frames": res.frames}
 
@@ -143,14 +162,19 @@ CASES = ("labels", "mocap", "own map", "own map, calibrated", "other flight's ma
          "other flight's map, calibrated + its calibration")
 
 
-def bench_flights(flights: list[Path], work: Path, reuse: bool, names: tuple = CASES) -> dict:
+def bench_flights(flights: list[Path], work: Path, reuse: bool, names: tuple = CASES, localizer=None,
+                  cache: Path | None = None) -> dict:
     """The calibrate -> map -> localize pipeline on each flight, maps from the same and the other flight
-    (``names``: the cases of :data:`CASES` to localise)."""
+    (``names``: the cases of :data:`CASES` to localise; ``localizer``: a ``LocalizerConfig``;
+    ``cache``: a folder keeping each flight's detector outputs between runs)."""
     from gatepose.runtime.config import DetectorConfig, PipelineConfig, RefinementConfig
 
     config = PipelineConfig(detector=DetectorConfig(threads=1), refine=RefinementConfig(mode="crop"))
     work.mkdir(parents=True, exist_ok=True)
-    det = {f.name: ReplayDetector(config.detector.make_detector(MODEL)) for f in flights}
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+    det = {f.name: ReplayDetector(config.detector.make_detector(MODEL),
+                                  None if cache is None else cache / f"detections-{f.name}.pkl") for f in flights}
     cals, maps, runs = {}, {}, {}
     for f in flights:
         cals[f.name] = _calibration(f, work, config, reuse)
@@ -172,9 +196,10 @@ def bench_flights(flights: list[Path], work: Path, reuse: bool, names: tuple = C
                   det[f.name])]
         for name, spec, cal, d in (c for c in cases if c[0] in names):
             tag = name.replace(" ", "_").replace(",", "").replace("'", "").replace("+", "and")
-            runs[(f.name, name)] = _localize(f, work / f"loc-{f.name}-{tag}", config, d, spec, cal)
+            runs[(f.name, name)] = _localize(f, work / f"loc-{f.name}-{tag}", config, d, spec, cal, localizer)
             r = runs[(f.name, name)]["rows"][0]
             print(f"{f.name} | {name} | filter APE {r['ape_rms_m']:.3f} (max {r['ape_max_m']:.3f})", flush=True)
+        det[f.name].save()
     return {"maps": {f"{k[0]} {k[1]}": v[1] for k, v in maps.items()},
             "calibrations": {k: str(v[0]) for k, v in cals.items()},
             "runs": {f"{k[0]} | {k[1]}": v for k, v in runs.items()},
@@ -265,19 +290,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES, metavar="CASE",
                     help=f"flights: the localisations to run (default all: {', '.join(CASES)})")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "localize.json"))
+    ap.add_argument("--map-as-noise", action="store_true",
+                    help="the map taken as exact, its sigma added to the pixel noise (LocalizerConfig.map_in_state "
+                         "False; the default puts the map gates in the filter's state)")
+    ap.add_argument("--cache", metavar="DIR", help="flights: keep each flight's detector outputs here between runs")
     ap.add_argument("--table-from", metavar="JSON", help="print the tables of a finished flights run's --out, run nothing")
     args = ap.parse_args(argv)
     if args.table_from:
         runs = json.loads(Path(args.table_from).read_text())["flights"]["runs"]
         print(table(runs) + "\n\n" + tracking_table(runs))
         return 0
-    out = {"machine": machine_label()}
+    from gatepose.localization.localizer import LocalizerConfig
+
+    lcfg = LocalizerConfig(map_in_state=not args.map_as_noise)
+    out = {"machine": machine_label(), "map_in_state": lcfg.map_in_state}
     if "timing" in args.parts:
-        out["timing"] = bench_timing(args.seconds, args.repeats)
+        out["timing"] = bench_timing(args.seconds, args.repeats, lcfg)
         print(json.dumps(out["timing"], indent=2), flush=True)
     if "flights" in args.parts:
         t0 = time.perf_counter()
-        out["flights"] = bench_flights([Path(p) for p in args.flights], Path(args.work), args.reuse, tuple(args.cases))
+        out["flights"] = bench_flights([Path(p) for p in args.flights], Path(args.work), args.reuse, tuple(args.cases),
+                                       lcfg, Path(args.cache) if args.cache else None)
         out["flights"]["seconds"] = time.perf_counter() - t0
         print(table(out["flights"]["runs"]) + "\n\n" + tracking_table(out["flights"]["runs"]))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -94,3 +94,28 @@ def test_no_detection_at_all_still_reports_every_row(flight):
     assert rows["filter"]["ape_rms_m"] == pytest.approx(rows["imu only"]["ape_rms_m"], rel=0.01)
     assert res.tracking["detections"] == 0
     assert "| resection | nan |" in res.to_markdown()
+
+
+def test_a_biased_map_comes_out_closer_to_the_mocap_gates(flight, tmp_path):
+    """The flight's MoCap gates each moved 5 cm in its own direction, given as a track file with
+    a 5 cm sigma: the filter writes its final gate estimates (``map_localized.json``, a track
+    file) and the gates it saw come closer to the truth, with a smaller posterior sigma than
+    the prior. (A shift common to all gates is not observable against the start state's
+    prior; evo's alignment removes it from the APE anyway.)"""
+    from gatepose.dataset.tii import read_flight
+    from gatepose.localization.gatemap import load_gate_map, map_from_flight
+
+    truth = map_from_flight(read_flight(flight))
+    u = np.random.default_rng(2).normal(size=(len(truth), 3))
+    shifts = 0.05 * u / np.linalg.norm(u, axis=1, keepdims=True)
+    gates = [{"id": int(i), "T_w_g": geo.se3(T[:3, :3], T[:3, 3] + d).tolist()}
+             for i, T, d in zip(truth.gate_ids, truth.T_w_g, shifts)]
+    (tmp_path / "biased.json").write_text(json.dumps({"gates": gates, "sigma_m": 0.05, "sigma_deg": 1.0}))
+    res = _run(flight, map=str(tmp_path / "biased.json"), out_dir=tmp_path / "out")
+    before, after = np.array(res.map_after["error_before_cm"]), np.array(res.map_after["error_after_cm"])
+    np.testing.assert_allclose(before, 5.0, atol=1e-6)
+    refined = load_gate_map(res.files["map"])
+    seen = refined.sigma_m < 0.049
+    assert seen.any() and np.all(after[seen] < 0.8 * before[seen])  # 1.0, 2.0, 3.4 cm
+    assert after[seen].mean() < 0.5 * before[seen].mean()
+    np.testing.assert_allclose(after[~seen], before[~seen], atol=0.5)

@@ -8,7 +8,7 @@ import numpy as np
 
 from gatepose import geometry as geo
 from gatepose.camera import Camera
-from gatepose.localization.eskf import GRAVITY, Eskf, FilterConfig, _exp_so3
+from gatepose.localization.eskf import GRAVITY, Eskf, FilterConfig, _exp_so3, _exp_so3_many
 
 
 def _filter(seed: int = 0) -> Eskf:
@@ -72,6 +72,11 @@ def test_points_behind_or_beyond_the_lens_are_not_measured():
     np.testing.assert_array_equal(used, [False, False, True])
 
 
+def test_exp_so3_many_against_rodrigues():
+    w = np.r_[np.random.default_rng(3).normal(scale=0.5, size=(5, 3)), np.zeros((1, 3)), [[1e-9, 0, 0]]]
+    np.testing.assert_allclose(_exp_so3_many(w), [cv2.Rodrigues(x)[0] for x in w], atol=1e-12)
+
+
 def test_exp_so3_against_rodrigues():
     rng = np.random.default_rng(2)
     for w in [*rng.normal(size=(20, 3)), np.array([3.0, 0.1, -0.2]), np.array([1e-9, -2e-9, 5e-10]), np.zeros(3)]:
@@ -97,3 +102,49 @@ def test_propagation_covariance_against_a_fresh_transition_matrix():
                                cfg.gyro_bias_walk**2, 0.0], 3) * dt)
         np.testing.assert_allclose(ekf.P, F @ P @ F.T + Q, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(ekf.R, R @ cv2.Rodrigues(w_b * dt)[0], atol=1e-14)
+
+
+def _gate_pixels(ekf: Eskf, T_w_g: np.ndarray, c_g: np.ndarray) -> np.ndarray:
+    return _pixels(ekf, c_g @ T_w_g[:3, :3].T + T_w_g[:3, 3])
+
+
+def test_map_gate_jacobian_against_finite_differences_of_the_gate_pose():
+    ekf = _filter()
+    X = _points_in_view(ekf, n=2, seed=4)
+    T_w_g = np.stack([geo.se3(cv2.Rodrigues(np.array([0.1, 0.2 * i, 1.0]))[0], x) for i, x in enumerate(X)])
+    ekf.set_landmarks(T_w_g, [0.03, 0.05], np.radians([1.0, 2.0]))
+    assert ekf.n_states == 18 + 12 and ekf.P.shape == (30, 30)
+    np.testing.assert_allclose(np.diag(ekf.P)[18:24], [0.03**2] * 3 + [np.radians(1.0) ** 2] * 3)
+    c_g = np.array([[-0.3, 0.0, 0.3], [0.3, 0.0, 0.3], [0.3, 0.0, -0.3], [-0.3, 0.0, -0.3]])
+    m = ekf.measure_landmarks(c_g)
+    assert m.gate.tolist() == [0] * 4 + [1] * 4 and m.H_gate.shape == (8, 2, 6)
+    for g in range(2):
+        np.testing.assert_allclose(m.px[4 * g:4 * g + 4], _gate_pixels(ekf, T_w_g[g], c_g), atol=1e-9)
+        h, num = 1e-6, np.empty((4, 2, 6))
+        for j in range(6):  # X = t + dt + Exp(dpsi) R c: world translation, world rotation about the gate
+            cols = []
+            for sgn in (1, -1):
+                d = np.zeros(6)
+                d[j] = sgn * h
+                T = T_w_g[g].copy()
+                T[:3, 3] += d[:3]
+                T[:3, :3] = cv2.Rodrigues(d[3:])[0] @ T[:3, :3]
+                cols.append(_gate_pixels(ekf, T, c_g))
+            num[:, :, j] = (cols[0] - cols[1]) / (2 * h)
+        np.testing.assert_allclose(m.H_gate[4 * g:4 * g + 4], num, rtol=1e-5, atol=1e-3)
+
+
+def test_landmark_states_do_not_move_in_propagation_and_keep_their_cross_covariance():
+    ekf = _filter()
+    T_w_g = np.stack([geo.se3(np.eye(3), [3.0, 0.0, 1.0]), geo.se3(np.eye(3), [0.0, 4.0, 1.0])])
+    ekf.set_landmarks(T_w_g, 0.04, np.radians(2.0))
+    P0 = ekf.P.copy()
+    P0[2, 20] = P0[20, 2] = 1e-4  # a drone-gate correlation, as an update leaves
+    ekf.P = P0.copy()
+    ekf.propagate(0.002, np.array([0.3, -0.2, 9.9]), np.array([0.1, 0.2, -0.3]))
+    # reference: the full (30, 30) transition matrix, identity on the gates
+    F = np.eye(30)
+    F[:18, :18] = ekf._F
+    Q = np.diag(np.r_[ekf._q_density, np.zeros(12)]) * 0.002
+    np.testing.assert_allclose(ekf.P, F @ P0 @ F.T + Q, atol=1e-15)
+    np.testing.assert_array_equal(ekf.T_w_g, T_w_g)

@@ -101,6 +101,46 @@ def test_a_corner_near_the_image_border_is_not_used(border_px, used):
     assert rep.matched == 1 and rep.corners_used == used
 
 
+def _biased_map(f, seed: int = 0, sigma_m: float = 0.05, sigma_deg: float = 3.0):
+    """The true gates moved by 4 cm and turned by 1.5 deg (random directions), given with
+    the prior ``sigma_m`` / ``sigma_deg``."""
+    import cv2
+
+    from gatepose.localization.gatemap import GateMap
+
+    rng = np.random.default_rng(seed)
+    T = f.gate_map.T_w_g.copy()
+    for Tg in T:
+        u, w = rng.normal(size=3), rng.normal(size=3)
+        Tg[:3, 3] += 0.04 * u / np.linalg.norm(u)
+        Tg[:3, :3] = cv2.Rodrigues(np.radians(1.5) * w / np.linalg.norm(w))[0] @ Tg[:3, :3]
+    return GateMap(T, f.gate_map.gate_ids, "biased", sigma_m, sigma_deg)
+
+
+def test_a_biased_map_in_the_state_is_estimated_not_followed(exact_flight):
+    """Gates 4 cm / 1.5 deg off: with the map in the state the filter follows the drone
+    closer than with the map's sigma as white pixel noise, and its gates move towards
+    the truth (the noise-free flight: every corner is exact)."""
+    f = exact_flight
+    gm = _biased_map(f)
+    start = (0, f.T_w_b[0], f.velocity[0])
+    err = {}
+    for in_state in (True, False):
+        cfg = LocalizerConfig(filter=FilterConfig(pixel_sigma=0.5), camera_delay_s=0.0, imu_lowpass_hz=(0.0, 0.0),
+                              map_in_state=in_state)
+        loc = make_localizer(gm, f.camera, f.T_b_c, f.gate_model, cfg)
+        T, counts, _ = run_filter(loc, f.t_s, f.detections, f.imu, start)
+        err[in_state] = _err(T, f)
+        if in_state:
+            seen = counts.matched > 0
+            before = np.linalg.norm(gm.T_w_g[:, :3, 3] - f.gate_map.T_w_g[:, :3, 3], axis=1)
+            after = np.linalg.norm(loc.ekf.T_w_g[:, :3, 3] - f.gate_map.T_w_g[:, :3, 3], axis=1)
+            moved = after < 0.5 * before
+    assert seen and moved.all()  # every gate (all are seen) at least halved its error
+    assert np.sqrt(np.mean(err[True] ** 2)) < 0.3 * np.sqrt(np.mean(err[False] ** 2))  # 1.8 against 8.4 cm
+    assert np.sqrt(np.mean(err[True] ** 2)) < 0.025
+
+
 def test_resection_and_dead_reckoning_baselines(exact_flight):
     f = exact_flight
     start = (0, f.T_w_b[0], f.velocity[0])

@@ -51,6 +51,39 @@ def test_maps_from_a_map_result_a_track_file_and_errors(tmp_path):
         load_gate_map(tmp_path / "none.json")
 
 
+@pytest.mark.parametrize("body, sigma_m, sigma_deg, error", [
+    ({"map_T_w_g": "TWO"}, [0.02, 0.02], [3.0, 3.0], None),  # a gatepose map result: the defaults
+    ({"map_T_w_g": "TWO", "map_sigma_m": [0.01, 0.04], "map_sigma_deg": [1.0, 2.0]}, [0.01, 0.04], [1.0, 2.0], None),
+    ({"map_T_w_g": "TWO", "map_sigma_m": 0.05}, [0.05, 0.05], [3.0, 3.0], None),
+    ({"map_T_w_g": "TWO", "map_sigma_m": [0.01]}, None, None, "map_sigma_m: must be a number > 0 or a list of 2"),
+    ({"map_T_w_g": "TWO", "map_sigma_deg": [1.0, -2.0]}, None, None, "map_sigma_deg"),
+    ({"gates": "TWO", "sigma_m": 0.03}, [0.03, 0.03], [1.0, 1.0], None),  # a track file: top level
+    ({"gates": "TWO", "sigma_m": 0.03, "per_gate": {"sigma_m": 0.01, "sigma_deg": 0.5}}, [0.01, 0.03], [0.5, 1.0], None),
+    ({"gates": "TWO", "sigma_deg": "big"}, None, None, "sigma_deg: must be a number > 0"),
+    ({"gates": "TWO", "per_gate": {"sigma_m": 0}}, None, None, r"gates\[0\]\.sigma_m"),
+])
+def test_map_sigmas_per_gate_and_their_errors(tmp_path, body, sigma_m, sigma_deg, error):
+    Ts = [geo.se3(np.eye(3), [1.0 * i, 2.0, 1.15]).tolist() for i in range(2)]
+    body = dict(body)
+    per_gate = body.pop("per_gate", {})
+    if body.get("map_T_w_g") == "TWO":
+        body["map_T_w_g"] = Ts
+    else:
+        body["gates"] = [{"T_w_g": T, **(per_gate if i == 0 else {})} for i, T in enumerate(Ts)]
+    (tmp_path / "m.json").write_text(json.dumps(body))
+    if error:
+        with pytest.raises(InputError, match=error):
+            load_gate_map(tmp_path / "m.json")
+        return
+    m = load_gate_map(tmp_path / "m.json")
+    np.testing.assert_allclose(m.sigma_m, sigma_m)
+    np.testing.assert_allclose(m.sigma_deg, sigma_deg)
+    (tmp_path / "back.json").write_text(json.dumps(m.to_dict()))  # a map written back is a track file
+    back = load_gate_map(tmp_path / "back.json")
+    np.testing.assert_allclose(back.sigma_m, sigma_m)
+    np.testing.assert_allclose(back.T_w_g, m.T_w_g)
+
+
 def test_evo_scores_an_offset_trajectory_zero_after_alignment():
     t = np.linspace(0, 10, 200)
     T = np.stack([geo.se3(geo.rpy_to_matrix(np.array([0, 0, a])), [3 * np.cos(a), np.sin(a), 1.0])

@@ -69,6 +69,7 @@ class LocalizeResult:
     seconds: float
     update_ms_median: float = 0.0
     reference_rows: int = 0
+    map_after: dict = field(default_factory=dict)
     files: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -93,6 +94,10 @@ class LocalizeResult:
         if "kept_true" in t:
             lines.append(f"against the labels (IoU >= 0.5): kept {t['kept_true']} true / {t['kept_false']} false "
                          f"detections, dropped {t['dropped_true']} true / {t['dropped_false']} false")
+        m = self.map_after
+        if m.get("error_before_cm"):
+            pairs = ", ".join(f"{a:.1f} -> {b:.1f}" for a, b in zip(m["error_before_cm"], m["error_after_cm"]))
+            lines.append(f"map gates against the MoCap gates, the map given -> the filter's final estimate (cm): {pairs}")
         return "\n".join(lines)
 
     def summary(self) -> str:
@@ -183,6 +188,7 @@ def localize_flight(flight_dir: str | Path, config=None, *, model=None, use_labe
             return inner(k)
     loc = make_localizer(gmap, camera, T_b_c, gm, lcfg)
     T_f, counts, reports = run_filter(loc, t_s, frames, imu, start, refine=refine)
+    map_after = _map_after(loc, gmap, flight) if lcfg.map_in_state else {}
     if progress:
         bar.close()
     dets = [cache.get(k, []) for k in range(n)]
@@ -202,7 +208,7 @@ def localize_flight(flight_dir: str | Path, config=None, *, model=None, use_labe
                          rows=[r.to_dict() for r in rows], tracking=counts.to_dict(),
                          update_ms_mean=float(ms.mean()), update_ms_p99=float(np.percentile(ms, 99)),
                          seconds=time.perf_counter() - t0, update_ms_median=float(np.median(ms)),
-                         reference_rows=int(ref_ok.sum()))
+                         reference_rows=int(ref_ok.sum()), map_after=map_after)
     if options.out_dir is not None:
         _write_outputs(Path(options.out_dir), res, rows, T_ref, gmap)
     return res
@@ -268,6 +274,25 @@ def _against_labels(flight_dir, dets: list, reports: list, min_score: float) -> 
     return out
 
 
+def _map_after(loc, gmap, flight) -> dict:
+    """The filter's final estimate of the map gates (a track file, with the posterior sigmas)
+    and each gate's centre error against the flight's MoCap gates before and after (cm;
+    nearest MoCap gate; empty where the flight has none)."""
+    from gatepose.localization.gatemap import GateMap, map_from_flight
+
+    ekf = loc.ekf
+    sd = np.sqrt(np.diag(ekf.P)[18:].reshape(-1, 2, 3).mean(axis=2))  # (G, 2): rms of the axes' variances
+    after = GateMap(ekf.T_w_g, gmap.gate_ids, "gatepose localize: the filter's final gate estimates",
+                    sd[:, 0], np.degrees(sd[:, 1]))
+    out = {"track_file": after.to_dict()}
+    truth = map_from_flight(flight).T_w_g[:, :3, 3] if len(flight.gate_ids) else np.zeros((0, 3))
+    if len(truth):
+        def err(T):
+            return [float(100 * np.min(np.linalg.norm(truth - c, axis=1))) for c in T[:, :3, 3]]
+        out.update(error_before_cm=err(gmap.T_w_g), error_after_cm=err(after.T_w_g))
+    return out
+
+
 def _write_outputs(out: Path, res: LocalizeResult, rows: list, T_ref: np.ndarray, gmap) -> None:
     from gatepose.atomic import atomic_write_bytes
     from gatepose.jsonio import write_json
@@ -275,6 +300,9 @@ def _write_outputs(out: Path, res: LocalizeResult, rows: list, T_ref: np.ndarray
     out.mkdir(parents=True, exist_ok=True)
     res.files = {"json": str(out / "localize.json"), "markdown": str(out / "localize.md"),
                  "plot": str(out / "localize.png")}
+    if res.map_after.get("track_file"):
+        res.files["map"] = str(out / "map_localized.json")
+        write_json(res.files["map"], res.map_after["track_file"])
     _plot(out / "localize.png", res.flight, rows, T_ref, gmap)
     write_json(res.files["json"], res.to_dict())
     atomic_write_bytes(res.files["markdown"], (res.to_markdown() + "\n").encode())

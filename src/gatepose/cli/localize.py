@@ -28,7 +28,9 @@ def register(subparsers) -> None:
                     "(APE/RPE after SE(3) alignment) and plot them.")
     p.add_argument("flight_dir", metavar="FLIGHT_DIR", help="TII flight folder (500 Hz CSV for the IMU)")
     p.add_argument("--map", default="mocap", metavar="MAP.json",
-                   help="gate map: a `gatepose map` result JSON, a track file, or 'mocap' (the flight's gates)")
+                   help="gate map: a `gatepose map` result JSON, a track file, or 'mocap' (the flight's gates); "
+                        "its gates join the filter's state with the map's sigmas as their prior (a `gatepose map` "
+                        "result: 2 cm / 3 deg per axis unless it gives map_sigma_m / map_sigma_deg)")
     add_corner_source_flags(p)
     add_pipeline_flags(p, skip=("mapper",))
     p.add_argument("--camera-delay-ms", type=_delay_ms, default=None, metavar="MS",
@@ -36,7 +38,8 @@ def register(subparsers) -> None:
                         "with --calibration: minus its time offset)")
     add_calibration_flag(p)
     add_count_flag(p, "--max-frames", "process at most N images")
-    p.add_argument("--out", default=None, metavar="DIR", help="write localize.json/.md and localize.png here")
+    p.add_argument("--out", default=None, metavar="DIR", help="write localize.json/.md, localize.png and map_localized.json "
+                                                                  "(the filter's final gate estimates, a track file) here")
     add_output_flags(p)
     p.set_defaults(func=run)
 

@@ -8,6 +8,14 @@ with the rotation errors on the right, ``R_w_b = R_hat Exp(dtheta)``,
 ``R_b_c = R_hat_b_c Exp(dphi)`` (Sola, "Quaternion kinematics for the error-state Kalman
 filter", 2017, sec. 7, local angular error).
 
+- **Map gates in the state** (:meth:`Eskf.set_landmarks`): each known gate's pose error
+  (world translation ``dt_g`` and a world rotation about the gate's origin ``dpsi_g``,
+  ``t_g + dt_g``, ``Exp(dpsi_g) R_g``) joins the error state with the map's prior sigmas,
+  six states per gate after the 18 above. A map that is 2 cm off is then a 2 cm *bias*
+  the filter estimates from many views, not white noise on every corner (which either
+  pulls the drone off when it is small or starves the filter of the gates when it is
+  large); the IMU carries the state between gates, the gates' cross-covariances keep the
+  relative geometry. Gates have no process noise (they do not move).
 - :meth:`Eskf.propagate`: one IMU sample (specific force, body rate, both FLU) held over
   ``dt``; world gravity ``(0, 0, -g)``.
 - :meth:`Eskf.update_corners`: ``M`` gate corners known in the world, measured in the
@@ -100,6 +108,19 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
                      [bxz - a * y, byz + a * x, 1.0 - b * (xx + yy)]])
 
 
+def _exp_so3_many(w: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula for rotation vectors (G, 3): (G, 3, 3)."""
+    th2 = np.sum(w * w, axis=1)
+    small = th2 < 1e-16
+    th = np.sqrt(np.where(small, 1.0, th2))
+    a = np.where(small, 1.0, np.sin(th) / th)
+    b = np.where(small, 0.5, (1 - np.cos(th)) / np.where(small, 1.0, th2))
+    Kx = (w @ _SKEW).reshape(-1, 3, 3)
+    return np.eye(3) + a[:, None, None] * Kx + b[:, None, None] * (Kx @ Kx)
+
+
+_ARANGE6 = np.arange(6)
+
 #: ``(q @ _SKEW).reshape(-1, 3, 3) == skew(q)`` for rows q (M, 3): the cross-product
 #: matrices of many vectors in one product
 _SKEW = np.zeros((3, 3, 3))
@@ -117,6 +138,9 @@ class Measurement(NamedTuple):
     front), ``ok`` (M,) usable by an update (at least 0.1 m in front, inside the lens
     model's monotonic radius), ``projected`` (M,) in front and inside that radius (as
     :meth:`gatepose.camera.Camera.project`: where a detector may see the point).
+    Points on map gates in the state (:meth:`Eskf.measure_landmarks`) also carry ``gate``
+    (M,) their gate's index and ``H_gate`` (M, 2, 6) the Jacobian with respect to its pose
+    error ``[dt_g, dpsi_g]``; otherwise both are None.
     """
 
     px: np.ndarray
@@ -124,10 +148,12 @@ class Measurement(NamedTuple):
     depth: np.ndarray
     ok: np.ndarray
     projected: np.ndarray
+    gate: np.ndarray | None = None
+    H_gate: np.ndarray | None = None
 
     def take(self, idx: np.ndarray) -> "Measurement":
         """The measurement of the points ``idx``."""
-        return Measurement(*(a[idx] for a in self))
+        return Measurement(*(None if a is None else a[idx] for a in self))
 
 
 class Eskf:
@@ -160,6 +186,61 @@ class Eskf:
         self._q_density = np.repeat([0.0, c.accel_noise**2, c.gyro_noise**2, c.accel_bias_walk**2,
                                      c.gyro_bias_walk**2, 0.0], 3)
         self._F = np.eye(N_ERR)
+        self.gate_R = np.zeros((0, 3, 3))  # map gates in the state (set_landmarks)
+        self.gate_t = np.zeros((0, 3))
+        self._gate_prior = np.zeros(0)
+
+    @property
+    def n_states(self) -> int:
+        """Error-state size: 18 plus 6 per map gate in the state."""
+        return N_ERR + 6 * len(self.gate_t)
+
+    def set_landmarks(self, T_w_g: np.ndarray, sigma_t_m, sigma_r_rad) -> None:
+        """Put map gates ``T_w_g`` (G, 4, 4) into the state with prior sigmas per axis:
+        translation ``sigma_t_m`` (m) and rotation ``sigma_r_rad`` (rad), scalars or (G,).
+        Their covariance starts uncorrelated with the drone's (re-done by :meth:`initialize`)."""
+        T = np.asarray(T_w_g, float).reshape(-1, 4, 4)
+        G = len(T)
+        st = np.broadcast_to(np.asarray(sigma_t_m, float), (G,))
+        sr = np.broadcast_to(np.asarray(sigma_r_rad, float), (G,))
+        if not (np.all(np.isfinite(st)) and np.all(st > 0) and np.all(np.isfinite(sr)) and np.all(sr > 0)):
+            raise ConfigError("map gate sigmas must be positive and finite")
+        self.gate_R = np.array([geo.project_to_so3(R) for R in T[:, :3, :3]]).reshape(G, 3, 3)
+        self.gate_t = T[:, :3, 3].copy()
+        self._gate_prior = np.column_stack([np.repeat(st[:, None], 3, 1), np.repeat(sr[:, None], 3, 1)]).reshape(-1) ** 2
+        P = np.zeros((self.n_states, self.n_states))
+        P[:N_ERR, :N_ERR] = self.P[:N_ERR, :N_ERR]
+        P.reshape(-1)[N_ERR * (self.n_states + 1)::self.n_states + 1] = self._gate_prior
+        self.P = P
+        self._q_full = np.r_[self._q_density, np.zeros(6 * G)]
+
+    @property
+    def T_w_g(self) -> np.ndarray:
+        """The map gates' current estimates (G, 4, 4)."""
+        T = np.zeros((len(self.gate_t), 4, 4))
+        T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = self.gate_R, self.gate_t, 1.0
+        return T
+
+    def landmark_points(self, points_g: np.ndarray) -> np.ndarray:
+        """Points given in every gate's frame (K, 3) in the world, per gate's current
+        estimate (G * K, 3), gate-major."""
+        c = np.asarray(points_g, float).reshape(-1, 3)
+        return (np.einsum("gij,kj->gki", self.gate_R, c) + self.gate_t[:, None, :]).reshape(-1, 3)
+
+    def measure_landmarks(self, points_g: np.ndarray) -> "Measurement":
+        """:meth:`measure` of the points ``points_g`` (K, 3) of every map gate in the state
+        (G * K points, gate-major), with each point's gate and its Jacobian ``H_gate``."""
+        c = np.asarray(points_g, float).reshape(-1, 3)
+        G, K = len(self.gate_t), len(c)
+        arm = np.einsum("gij,kj->gki", self.gate_R, c).reshape(-1, 3)  # X - t_g
+        meas = self.measure(arm + np.repeat(self.gate_t, K, axis=0))
+        # X = t_g + dt + Exp(dpsi) R_g c: dX/d dt = I, dX/d dpsi = -skew(X - t_g); the
+        # pixel's derivative with respect to X is minus that with respect to p
+        Hp = meas.H[:, :, 0:3]
+        Hg = np.empty((G * K, 2, 6))
+        Hg[:, :, 0:3] = -Hp
+        Hg[:, :, 3:6] = Hp @ (arm @ _SKEW).reshape(-1, 3, 3)
+        return meas._replace(gate=np.repeat(np.arange(G), K), H_gate=Hg)
 
     def initialize(self, T_w_b: np.ndarray, v_w: np.ndarray | None = None,
                    accel_bias: np.ndarray | None = None, gyro_bias: np.ndarray | None = None) -> None:
@@ -174,7 +255,7 @@ class Eskf:
         c = self.cfg
         sig = np.repeat([c.init_pos_sigma, c.init_vel_sigma, np.radians(c.init_att_sigma_deg),
                          c.init_accel_bias_sigma, c.init_gyro_bias_sigma, np.radians(c.init_mount_sigma_deg)], 3)
-        self.P = np.diag(sig**2)
+        self.P = np.diag(np.r_[sig**2, self._gate_prior])
 
     @property
     def T_w_b(self) -> np.ndarray:
@@ -201,6 +282,12 @@ class Eskf:
         F[3:6, 9:12] = R * -dt
         F[6:9, 6:9] = dR.T
         F[_DIAG3 + 6, _DIAG3 + 12] = -dt
+        if len(self.gate_t):  # F is the identity on the gates: only the drone's rows and columns move
+            P = self.P
+            P[:N_ERR] = F @ P[:N_ERR]
+            P[:, :N_ERR] = P[:, :N_ERR] @ F.T
+            P.reshape(-1)[::self.n_states + 1] += self._q_full * dt
+            return
         P = F @ self.P @ F.T
         P.reshape(-1)[::N_ERR + 1] += self._q_density * dt
         self.P = P
@@ -277,16 +364,14 @@ class Eskf:
         ok = meas.ok & np.isfinite(z).all(axis=1)
         if not ok.any():
             return ok
+        if meas.gate is not None:
+            return self._update_with_gates(meas, z, ok, map_sigma_m)
         H9 = meas.H
         r = z - meas.px
         s2 = self.cfg.pixel_sigma ** 2 + (self._K2[0, 0] * map_sigma_m / meas.depth) ** 2  # (M,)
         P_m = self.P[:, _MEASURED]  # (18, 9)
         HP9 = H9 @ P_m[_MEASURED]  # (M, 2, 9)
-        S = HP9 @ H9.transpose(0, 2, 1)  # the per-corner 2x2 blocks of H P H^T
-        a, b, d = S[:, 0, 0] + s2, S[:, 0, 1], S[:, 1, 1] + s2
-        r0, r1 = r[:, 0], r[:, 1]
-        d2 = (d * r0 * r0 - 2 * b * r0 * r1 + a * r1 * r1) / (a * d - b * b)
-        used = ok & (d2 < self.cfg.chi2_gate)
+        used = self._gated(HP9 @ H9.transpose(0, 2, 1), s2, r, ok)  # the per-corner 2x2 blocks of H P H^T
         if not used.any():
             return used
         # one joint update of every gated-in corner (all gates of the frame)
@@ -303,6 +388,52 @@ class Eskf:
         self._inject(K @ rs)
         return used
 
+    def _gated(self, S: np.ndarray, s2: np.ndarray, r: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Corners whose innovation ``r`` (M, 2) passes the chi-square gate given the 2x2
+        blocks ``S`` (M, 2, 2) of H P H^T and the noise variance ``s2`` (M,)."""
+        a, b, d = S[:, 0, 0] + s2, S[:, 0, 1], S[:, 1, 1] + s2
+        r0, r1 = r[:, 0], r[:, 1]
+        d2 = (d * r0 * r0 - 2 * b * r0 * r1 + a * r1 * r1) / (a * d - b * b)
+        return ok & (d2 < self.cfg.chi2_gate)
+
+    def _update_with_gates(self, meas: "Measurement", z: np.ndarray, ok: np.ndarray, map_sigma_m) -> np.ndarray:
+        """:meth:`update_measured` for corners of map gates in the state: each corner depends
+        on the drone's 9 measured states and its gate's 6."""
+        M, gate = len(z), meas.gate
+        cols = np.empty((M, 15), dtype=np.intp)
+        cols[:, :9] = _MEASURED
+        cols[:, 9:] = (N_ERR + 6 * gate)[:, None] + _ARANGE6
+        H15 = np.concatenate([meas.H, meas.H_gate], axis=2)  # (M, 2, 15)
+        r = z - meas.px
+        s2 = self.cfg.pixel_sigma ** 2 + (self._K2[0, 0] * map_sigma_m / meas.depth) ** 2
+        Pb = self.P[cols[:, :, None], cols[:, None, :]]  # (M, 15, 15)
+        used = self._gated(H15 @ Pb @ H15.transpose(0, 2, 1), s2, r, ok)
+        m = int(np.count_nonzero(used))
+        if not m:
+            return used
+        # the columns this update touches: the drone's 9, then 6 per gate seen
+        g_used = gate[used]
+        seen = np.flatnonzero(np.bincount(g_used, minlength=len(self.gate_t)))
+        rank = np.empty(len(self.gate_t), dtype=np.intp)
+        rank[seen] = np.arange(len(seen))
+        act = np.concatenate([_MEASURED, ((N_ERR + 6 * seen)[:, None] + _ARANGE6).reshape(-1)])
+        Ha = np.zeros((m, 2, 9 + 6 * len(seen)))
+        Ha[:, :, :9] = meas.H[used]
+        one_hot = np.arange(len(seen)) == rank[g_used][:, None]  # (m, k)
+        Ha[:, :, 9:] = (meas.H_gate[used][:, :, None, :] * one_hot[:, None, :, None]).reshape(m, 2, -1)
+        Ha = Ha.reshape(2 * m, -1)
+        rs = r[used].reshape(-1)
+        Rn = np.repeat(s2[used], 2)
+        PHt = self.P[:, act] @ Ha.T  # (N, 2m)
+        Sa = Ha @ PHt[act]
+        Sa.reshape(-1)[::2 * m + 1] += Rn
+        K = np.linalg.solve(Sa, PHt.T).T
+        IKH = np.eye(self.n_states)
+        IKH[:, act] -= K @ Ha
+        self.P = IKH @ self.P @ IKH.T + (K * Rn) @ K.T
+        self._inject(K @ rs)
+        return used
+
     def _inject(self, dx: np.ndarray) -> None:
         self.p = self.p + dx[0:3]
         self.v = self.v + dx[3:6]
@@ -310,3 +441,7 @@ class Eskf:
         self.ba = self.ba + dx[9:12]
         self.bg = self.bg + dx[12:15]
         self.R_b_c = self.R_b_c @ _exp_so3(dx[15:18])
+        if len(dx) > N_ERR:
+            d = dx[N_ERR:].reshape(-1, 6)
+            self.gate_t = self.gate_t + d[:, :3]
+            self.gate_R = _exp_so3_many(d[:, 3:]) @ self.gate_R

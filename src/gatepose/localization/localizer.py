@@ -47,6 +47,10 @@ class LocalizerConfig:
             filters, undone before integration (0 = not filtered); the simulator's FC
             (:mod:`gatepose.synth.imu`) filters at 30 and 100 Hz.
         max_imu_gap_s: a longer gap between IMU samples is integrated in steps of this length.
+        map_in_state: the map gates' poses join the filter's state with the map's sigmas
+            as their prior (:meth:`~gatepose.localization.eskf.Eskf.set_landmarks`); False:
+            the map is taken as exact and its sigma added to each corner's pixel noise
+            (white noise: what a biased map is not).
     """
 
     filter: FilterConfig = field(default_factory=FilterConfig)
@@ -55,6 +59,7 @@ class LocalizerConfig:
     recover_missed: bool = True
     imu_lowpass_hz: tuple = (30.0, 100.0)
     max_imu_gap_s: float = 0.005
+    map_in_state: bool = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.camera_delay_s) and abs(self.camera_delay_s) < 1.0):
@@ -119,9 +124,12 @@ class GateLocalizer:
         self.T_b_c = np.asarray(T_b_c, float)
         self.gate_model = gate_model or GateModel()
         self.cfg = config
-        self.corners_w = gate_map.corners_w(self.gate_model)  # (G, 4, 3)
-        self._corners_flat = np.ascontiguousarray(self.corners_w.reshape(-1, 3))
+        self._corners_g = self.gate_model.inner_corners()  # (4, 3) gate frame
+        self._corners_flat = np.ascontiguousarray(gate_map.corners_w(self.gate_model).reshape(-1, 3))
         self.ekf = Eskf(self.T_b_c, camera, config.filter)
+        if config.map_in_state:
+            self.ekf.set_landmarks(gate_map.T_w_g, np.maximum(gate_map.sigma_m, 1e-4),
+                                   np.radians(np.maximum(gate_map.sigma_deg, 1e-3)))
         self.t: float | None = None
         self._imu: tuple[np.ndarray, np.ndarray] | None = None
         self._t_imu: float | None = None
@@ -180,6 +188,20 @@ class GateLocalizer:
     def T_w_b(self) -> np.ndarray:
         return self.ekf.T_w_b
 
+    @property
+    def corners_w(self) -> np.ndarray:
+        """The map gates' inner corners (G, 4, 3) in the world: the filter's estimates of
+        the gates when the map is in its state, else the map's."""
+        if self.cfg.map_in_state:
+            return self.ekf.landmark_points(self._corners_g).reshape(-1, 4, 3)
+        return self._corners_flat.reshape(-1, 4, 3)
+
+    def _measure_map(self):
+        """Every map corner measured at the current state (the prediction and the update)."""
+        if self.cfg.map_in_state:
+            return self.ekf.measure_landmarks(self._corners_g)
+        return self.ekf.measure(self._corners_flat)
+
     def predict(self, margin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Predicted corners (G, 4, 2) px (gate order) and in-image mask (G, 4) of every map gate."""
         pc = self.ekf.camera_points(self.corners_w.reshape(-1, 3)).reshape(-1, 4, 3)
@@ -200,8 +222,8 @@ class GateLocalizer:
         self.propagate_to(float(t_s) - self.cfg.camera_delay_s)
         tic = time.perf_counter()
         # every map corner measured once: the prediction, and the update's model of the matched ones
-        meas = self.ekf.measure(self._corners_flat)
-        G = len(self.corners_w)
+        meas = self._measure_map()
+        G = len(self.map)
         pred_ok = meas.projected.reshape(G, 4)
         pred_px = np.where(pred_ok[..., None], meas.px.reshape(G, 4, 2), np.nan)
         mc = self.cfg.match
@@ -239,7 +261,9 @@ class GateLocalizer:
                 idx.append(4 * g + perm)
                 px.append(corners)
         if idx:
-            used = self.ekf.update_measured(meas.take(np.concatenate(idx)), np.concatenate(px), self.map.sigma_m)
+            idx = np.concatenate(idx)
+            map_sigma = 0.0 if self.cfg.map_in_state else self.map.sigma_m[idx // 4]
+            used = self.ekf.update_measured(meas.take(idx), np.concatenate(px), map_sigma)
             rep.corners_used = int(np.count_nonzero(used))
             rep.gated = int(len(used) - rep.corners_used)
             rep.recovered = sum(1 for k in range(len(rec)) if used[n_det + 4 * k:n_det + 4 * k + 4].any())
