@@ -204,18 +204,16 @@ class Camera:
         K = self.K
         yd = (p[:, 1] - K[1, 2]) / K[1, 1]
         xd = (p[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
-        target = np.stack([xd, yd], axis=1)
-        k1, k2, p1, p2, k3 = self.dist
-        xy = target.copy()
+        k1, k2, p1, p2, k3 = self.dist.tolist()
+        x, y = xd.copy(), yd.copy()
         g = int(group) if group and len(p) % int(group) == 0 else len(p) or 1
-        active = np.ones(len(p) // g, dtype=bool)
+        live = np.ones(len(p), dtype=bool)  # per point: its group has not converged yet
         for _ in range(iterations):
-            x, y = xy[:, 0], xy[:, 1]
             r2 = x * x + y * y
             radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
             dradial = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r2
-            fx = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - target[:, 0]
-            fy = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - target[:, 1]
+            fx = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - xd
+            fy = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - yd
             j00 = radial + x * dradial * 2 * x + 2 * p1 * y + p2 * 6 * x
             j01 = x * dradial * 2 * y + 2 * p1 * x + p2 * 2 * y
             j10 = y * dradial * 2 * x + p1 * 2 * x + 2 * p2 * y
@@ -224,21 +222,23 @@ class Camera:
             det = np.where(np.abs(det) < 1e-12, 1e-12, det)
             dx = (j11 * fx - j01 * fy) / det
             dy = (-j10 * fx + j00 * fy) / det
-            step = np.abs(dx) + np.abs(dy)
-            if g == len(p) or len(p) == 0:
-                xy = xy - np.stack([dx, dy], axis=1)
+            if len(p) == 0:
+                break
+            if g == len(p):
+                x, y = x - dx, y - dy
                 # 1e-12 in normalised coordinates is ~3e-10 px: converged
-                if len(xy) == 0 or not np.nanmax(step) >= 1e-12:
+                if not np.nanmax(np.abs(dx) + np.abs(dy)) >= 1e-12:
                     break
                 continue
-            live = np.repeat(active, g)
-            xy[live] -= np.stack([dx, dy], axis=1)[live]
+            x, y = np.where(live, x - dx, x), np.where(live, y - dy, y)
             with np.errstate(invalid="ignore"):
-                big = np.where(np.isnan(step), -np.inf, step).reshape(-1, g).max(axis=1) >= 1e-12
-            active &= big
-            if not active.any():
+                step = np.abs(dx) + np.abs(dy)
+                # a group stops when all its points' steps are below 1e-12 (NaN counts as below)
+                big = (step >= 1e-12).reshape(-1, g).any(axis=1)
+            live &= np.repeat(big, g)
+            if not live.any():
                 break
-        return xy
+        return np.stack([x, y], axis=1)
 
     def undistort(self, pixels: np.ndarray) -> np.ndarray:
         """Pixels (N, 2) of the same rays in the ideal pinhole camera ``K`` (no distortion)."""

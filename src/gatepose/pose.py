@@ -50,6 +50,7 @@ R_G_Q = np.array([[0.0, 0.0, -1.0],
                   [-1.0, 0.0, 0.0],
                   [0.0, 1.0, 0.0]])
 _T_Q_G = se3(R_G_Q.T, np.zeros(3))
+_I3, _ZERO5 = np.eye(3), np.zeros(5)
 
 
 @dataclass(frozen=True)
@@ -147,9 +148,8 @@ def _solve_ippe(xy_n: np.ndarray, side: float) -> list[tuple[np.ndarray, np.ndar
     for undistorted corners (4, 2)."""
     import cv2
 
-    obj = square_object_points(side)
     try:
-        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, xy_n.reshape(4, 1, 2), np.eye(3), np.zeros(5),
+        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(square_object_points(side), xy_n.reshape(4, 1, 2), _I3, _ZERO5,
                                                     flags=cv2.SOLVEPNP_IPPE_SQUARE)
     except cv2.error:
         return []
