@@ -139,7 +139,7 @@ def speed(pred: np.ndarray, gate, impls: dict, rounds: int, repeat: int) -> dict
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--flight", type=Path, default=Path("/work/data/benchmark-new/autonomous/flight-06a-ellipse"))
+    ap.add_argument("--flight", type=Path, required=True, help="a benchmark flight folder (camera_*/, label_*/)")
     ap.add_argument("--stride", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--cache", type=Path, default=ROOT / "runs" / "bench" / "pnp-corners.npz")
