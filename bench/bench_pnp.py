@@ -14,7 +14,8 @@ translation (m) and rotation (deg) error median / p90, and the largest differenc
 between the two implementations' poses and the rejections they agree on. Speed:
 ``estimate_gate_poses`` on frames of 1, 2 and 4 gates, both implementations interleaved
 (``--rounds`` rounds, in each the best of ``--repeat`` passes over up to 160 gates),
-median over the rounds of the ms per frame and per gate.
+median over the rounds of the ms per frame and per gate; and one ``cv2.solvePnPRefineLM``
+call (two per gate: the floor of this PnP) from IPPE's start and from its own result.
 
 Usage::
 
@@ -137,6 +138,33 @@ def speed(pred: np.ndarray, gate, impls: dict, rounds: int, repeat: int) -> dict
     return out
 
 
+def lm_floor(data, camera, gate, repeat: int) -> dict:
+    """Microseconds of one ``cv2.solvePnPRefineLM`` call (the pipeline's criteria) on the
+    flight's first accepted gates, from IPPE's first solution and from the call's own result
+    (one iteration: the call's fixed cost); best of ``repeat`` passes, median over gates."""
+    from gatepose import pose
+
+    cfg = pose.PnPConfig()
+    reasons, xy = pose._input_reasons(np.asarray(data["pred"], float)[:40], None, camera, cfg)
+    out = {"from_ippe_us": [], "from_converged_us": []}
+    for k in np.flatnonzero(reasons == "")[:20]:
+        sols = pose._solve_ippe(xy[k], gate.inner_side)
+        if not sols:
+            continue
+        c = np.asarray(data["pred"][k], float)
+        r, t = sols[0][0], sols[0][1]
+        rc, tc = pose._refine_lm(c, camera, gate.inner_side, r, t, cfg.lm_iterations)
+        for key, (r0, t0) in (("from_ippe_us", (r, t)), ("from_converged_us", (rc, tc))):
+            best = np.inf
+            for _ in range(repeat):
+                t1 = time.perf_counter()
+                for _ in range(20):
+                    pose._refine_lm(c, camera, gate.inner_side, r0, t0, cfg.lm_iterations)
+                best = min(best, (time.perf_counter() - t1) / 20)
+            out[key].append(1e6 * best)
+    return {k: float(np.median(v)) for k, v in out.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flight", type=Path, required=True, help="a benchmark flight folder (camera_*/, label_*/)")
@@ -166,9 +194,10 @@ def main(argv: list[str] | None = None) -> int:
     gate = GateModel()
     acc = accuracy(data, gate, impls)
     spd = speed(data["pred"], gate, impls, args.rounds, args.repeat)
+    floor = lm_floor(data, camera, gate, args.repeat)
     result = {"machine": machine_label(), "load_before": load_before, "load_after": os.getloadavg(),
               "flight": str(args.flight), "stride": args.stride, "gates": len(data["pred"]), "baseline": args.baseline,
-              "accuracy": acc, "speed": spd}
+              "accuracy": acc, "speed": spd, "solvePnPRefineLM": floor}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     print(f"{result['machine']}, load {load_before[0]:.2f} -> {result['load_after'][0]:.2f}; "
@@ -181,6 +210,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {100 * a['t_median_m']:.2f} / {100 * a['t_p90_m']:.2f} | {a['r_median_deg']:.3f} / "
               f"{a['r_p90_deg']:.3f} | {a['max_diff_vs_baseline']:.1e} | {a['same_rejections']} | "
               f"{s[0]:.3f} / {s[1]:.3f} / {s[2]:.3f} | {spd['4'][name]['ms_per_gate']:.3f} |")
+    print(f"one cv2.solvePnPRefineLM call: {floor['from_ippe_us']:.0f} us from IPPE's solution, "
+          f"{floor['from_converged_us']:.0f} us from its own result (two per gate)")
     print(f"wrote {args.out}")
     return 0
 
