@@ -70,6 +70,25 @@ def test_undistort_round_trip_and_opencv():
     np.testing.assert_allclose(np.linalg.norm(rays, axis=1), 1)
 
 
+def test_grouped_undistortion_round_trips_and_ignores_broken_neighbours():
+    # group=4: each gate's corners iterate until that gate converged, whatever the others do
+    cam = Camera.preset("tii-ellipse-lemniscate")
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(-1.0, 1.0, size=(40, 2))
+    xy = xy[np.sum(xy**2, 1) < cam.r2_max * 0.9][:32]
+    pix = cam.distort_normalized(xy)
+    together = cam.undistort_points(pix, group=4)
+    np.testing.assert_allclose(together, xy, atol=1e-10)
+    broken = pix.copy()
+    broken[1] = np.nan  # gate 0: a missing corner
+    broken[6] = (5000.0, -4000.0)  # gate 1: far outside the calibrated radius
+    got = cam.undistort_points(broken, group=4)
+    assert np.all(np.isnan(got[1]))
+    assert np.array_equal(got[8:], together[8:])  # the other gates, bit for bit
+    for g in range(2, len(pix) // 4):
+        assert np.array_equal(got[4 * g:4 * g + 4], cam.undistort_points(pix[4 * g:4 * g + 4]))
+
+
 def test_from_file_json_and_npz(tmp_path):
     cam = Camera.preset("tii-ellipse-lemniscate")
     p = tmp_path / "c.json"
