@@ -12,11 +12,11 @@ Pipeline of :func:`estimate_gate_poses` (all gates of a frame in one pass; the s
    ``undistortPoints`` is only approximate on this lens) and solve
    ``cv2.SOLVEPNP_IPPE_SQUARE`` in normalised coordinates (identity K, no distortion).
    IPPE returns up to two solutions (the planar ambiguity); both are kept.
-3. Refine every candidate at once with a vectorised Levenberg-Marquardt on the *full
-   distorted model* in pixels (K and the 5 distortion coefficients, analytic Jacobian),
-   which minimises the true pixel reprojection error, the cost
-   ``cv2.solvePnPRefineLM`` minimises (same minimum to ~1e-9; tests/test_pose.py checks it
-   against OpenCV). A candidate whose IPPE pose already re-projects within
+3. Refine each candidate with ``cv2.solvePnPRefineLM`` on the *full distorted model* in
+   pixels (K and the 5 distortion coefficients): the true pixel reprojection error, one
+   OpenCV call per candidate (two per gate: its fixed cost, ~0.05-0.1 ms a call, is the
+   floor of this function; a vectorised refinement in numpy was measured and not kept,
+   docs/results.md, issue 17). A candidate whose IPPE pose already re-projects within
    ``PnPConfig.refine_above_px`` is not refined (noise-free input: exact already).
    The candidate with the smaller pixel error wins. An accepted pose carries how near
    its corners come to the image border (``GatePose.border_px``, :func:`image_border_px`):
