@@ -293,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--map-as-noise", action="store_true",
                     help="the map taken as exact, its sigma added to the pixel noise (LocalizerConfig.map_in_state "
                          "False; the default puts the map gates in the filter's state)")
+    ap.add_argument("--single-corner", action="store_true",
+                    help="also match a gate with one corner inside the lens model by that corner "
+                         "(MatchConfig.single_corner)")
     ap.add_argument("--cache", metavar="DIR", help="flights: keep each flight's detector outputs here between runs")
     ap.add_argument("--table-from", metavar="JSON", help="print the tables of a finished flights run's --out, run nothing")
     args = ap.parse_args(argv)
@@ -301,9 +304,10 @@ def main(argv: list[str] | None = None) -> int:
         print(table(runs) + "\n\n" + tracking_table(runs))
         return 0
     from gatepose.localization.localizer import LocalizerConfig
+    from gatepose.localization.matching import MatchConfig
 
-    lcfg = LocalizerConfig(map_in_state=not args.map_as_noise)
-    out = {"machine": machine_label(), "map_in_state": lcfg.map_in_state}
+    lcfg = LocalizerConfig(map_in_state=not args.map_as_noise, match=MatchConfig(single_corner=args.single_corner))
+    out = {"machine": machine_label(), "map_in_state": lcfg.map_in_state, "single_corner": args.single_corner}
     if "timing" in args.parts:
         out["timing"] = bench_timing(args.seconds, args.repeats, lcfg)
         print(json.dumps(out["timing"], indent=2), flush=True)

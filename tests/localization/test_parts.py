@@ -154,3 +154,43 @@ def test_pairing_is_the_hungarian_optimum():
         assert sum(cost[r, c] for r, c in got) == pytest.approx(sum(cost[r, c] for r, c in want))
         fast += len(set(cost[finite.any(axis=1)].argmin(axis=1).tolist())) == finite.any(axis=1).sum()
     assert 50 < fast < 250  # both paths ran
+
+
+@pytest.mark.parametrize("s", range(8))
+def test_a_gate_with_one_corner_in_the_lens_model_is_matched_by_that_corner(s):
+    rng = np.random.default_rng(10 + s)
+    full = np.array([[100, 100], [200, 100], [200, 200], [100, 200]], float)
+    edge = np.array([[560, 200], [640, 190], [650, 330], [575, 340]], float)  # gate 1, corners 1-3 beyond the model
+    k = s % 4                                    # the gate corner inside the model
+    pred = np.stack([full, np.where(np.arange(4)[:, None] == k, edge, np.nan)])
+    ok = np.stack([np.ones(4, bool), np.arange(4) == k])
+    perm = DIHEDRAL[s]                           # detection corner i is gate corner perm[i]
+    dets = np.stack([full + rng.normal(0, 1, (4, 2)), edge[perm] + rng.normal(0, 1, (4, 2))])
+    vis = np.ones((2, 4), bool)
+    assert [m.gate for m in match_detections(dets, vis, pred, ok)] == [0]  # off by default: spurious
+    m = match_detections(dets, vis, pred, ok, MatchConfig(single_corner=True))
+    assert sorted((x.det, x.gate) for x in m) == [(0, 0), (1, 1)]
+    m1 = next(x for x in m if x.gate == 1)
+    i = int(np.flatnonzero(perm == k)[0])        # the detection's corner that is gate corner k
+    assert m1.perm[i] == k and sorted(m1.perm) == [0, 1, 2, 3]
+    assert m1.cost_px == pytest.approx(np.linalg.norm(dets[1, i] - edge[k]))
+
+
+def test_single_corner_matching_refuses_a_guess_and_pairs_one_to_one():
+    from gatepose.localization.matching import single_corner_matches
+
+    pred = np.full((1, 4, 2), np.nan)
+    pred[0, 2] = [300, 300]
+    ok = np.array([[False, False, True, False]])
+    near = np.array([[[305, 300], [400, 300], [400, 400], [305, 400]],    # corner 0 at 5 px, the rest > 10
+                     [[290, 300], [400, 300], [400, 400], [300, 400]],    # corner 0 at 10 px
+                     [[303, 300], [304, 300], [400, 400], [300, 400]]], float)  # 3 and 4 px: a guess
+    vis = np.ones((3, 4), bool)
+    got = single_corner_matches(near, vis, pred, ok, np.ones(3, bool), np.ones(1, bool), 40.0)
+    assert [(m.det, m.gate, int(m.perm[0])) for m in got] == [(0, 0, 2)]
+    got = single_corner_matches(near, vis, pred, ok, np.array([False, True, True]), np.ones(1, bool), 40.0)
+    assert [m.det for m in got] == [1]
+    assert single_corner_matches(near, vis, pred, ok, np.ones(3, bool), np.ones(1, bool), 4.0) == []
+    vis[0, 0] = False  # its near corner not usable: corner 3 (5 px off in x, 100 in y) is far
+    got = single_corner_matches(near, vis, pred, ok, np.array([True, False, False]), np.ones(1, bool), 40.0)
+    assert got == []

@@ -8,6 +8,12 @@ one of them and keeps the best: the symmetry is resolved by the prediction, neve
 convention. Detections and predicted gates are then paired one-to-one by the Hungarian
 algorithm (``scipy.optimize.linear_sum_assignment``) on that mean corner distance, unless
 each detection's nearest gate is its own (then that is the optimum).
+
+A gate at the image's edge can have a single corner inside the lens model (the polynomial
+is monotonic only up to a radius the image's corners and side edges pass; the detector
+still finds the gate there): the detections left over are then paired with such gates by
+that one corner (``MatchConfig.single_corner``, off by default: measured worse), the
+only corner the update can model.
 """
 
 from __future__ import annotations
@@ -18,7 +24,8 @@ import numpy as np
 
 from gatepose.errors import ConfigError
 
-__all__ = ["MatchConfig", "GateMatch", "DIHEDRAL", "match_detections", "predict_gate_corners"]
+__all__ = ["MatchConfig", "GateMatch", "DIHEDRAL", "match_detections", "predict_gate_corners",
+           "single_corner_matches"]
 
 #: (8, 4): detection corner k <-> gate corner DIHEDRAL[s, k] for the 8 symmetries of a square
 DIHEDRAL = np.array([[(k + s) % 4 for k in range(4)] for s in range(4)]
@@ -39,6 +46,10 @@ class MatchConfig:
         border_px: ... and when it is farther than this from the image border.
         min_score: detections scoring less are not matched (the shipped detector's false
             positives on the test flights score 0.45 in the median, its true ones 0.9).
+        single_corner: a detection left unpaired is paired with a gate that has exactly one
+            corner inside the lens model when one of its usable corners, and only one, is
+            near that corner (within ``max_px`` plus the slack, the others at least twice
+            as far): :func:`single_corner_matches`.
     """
 
     max_px: float = 40.0
@@ -50,6 +61,11 @@ class MatchConfig:
     # border_margin_px rule, per corner
     border_px: float = 20.0
     min_score: float = 0.5
+    # off: on the test flights 611 (09a) and 242 (06a) true detections are of a gate with one
+    # corner inside the lens model; using that corner keeps them, yet the APE gets worse
+    # (09a MoCap map 0.040 -> 0.067 m: the edge corner carries the calibration's error;
+    # docs/results.md, issue 19, "The true detections the filter drops")
+    single_corner: bool = False
 
     def __post_init__(self) -> None:
         if not (self.max_px > 0 and self.max_rel >= 0 and 1 <= self.min_corners <= 4):
@@ -127,11 +143,47 @@ def match_detections(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarra
     limit = np.maximum(config.max_px + extra_px, config.max_rel * side)
     cost = np.where((cost < limit[None, :]) & (pred_ok.sum(axis=1) >= config.min_corners)[None, :], cost, np.inf)
     finite = np.isfinite(cost)
+    out = []
+    if finite.any():
+        rows, cols = _assign(cost, finite)
+        out = [GateMatch(int(d), int(g), DIHEDRAL[sym[d, g]].copy(), float(cost[d, g]))
+               for d, g in zip(rows, cols) if finite[d, g]]
+    if config.single_corner:
+        free_d = np.ones(D, bool)
+        free_g = np.ones(G, bool)
+        free_d[[m.det for m in out]] = False
+        free_g[[m.gate for m in out]] = False
+        free_d &= det_vis.sum(axis=1) >= config.min_corners
+        free_g &= pred_ok.sum(axis=1) == 1
+        out += single_corner_matches(det_px, det_vis, pred_px, pred_ok, free_d, free_g, config.max_px + extra_px)
+    return out
+
+
+def single_corner_matches(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarray, pred_ok: np.ndarray,
+                          free_det: np.ndarray, free_gate: np.ndarray, limit_px: float) -> list[GateMatch]:
+    """Detections ``free_det`` (D,) paired one-to-one with gates ``free_gate`` (G,) that have
+    one projected corner, by the distance of the detection's nearest usable corner to it.
+
+    A pair counts when that distance is under ``limit_px`` and the detection's other usable
+    corners are at least twice as far (else which corner it is would be a guess); its
+    ``perm`` names that corner right (the others' names are arbitrary: their gate corners
+    are not projected, so never measured)."""
+    dets, gates = np.flatnonzero(free_det), np.flatnonzero(free_gate & (pred_ok.sum(axis=1) == 1))
+    if len(dets) == 0 or len(gates) == 0:
+        return []
+    k = pred_ok[gates].argmax(axis=1)                     # (g,) the projected corner
+    p = pred_px[gates, k]                                 # (g, 2)
+    diff = det_px[dets][:, None] - p[None, :, None]       # (d, g, 4, 2)
+    dist = np.where(det_vis[dets][:, None], np.sqrt(np.einsum("...i,...i->...", diff, diff)), np.inf)
+    order = np.sort(dist, axis=-1)
+    cost = np.where((order[..., 0] < limit_px) & (order[..., 1] >= 2 * order[..., 0]), order[..., 0], np.inf)
+    finite = np.isfinite(cost)
     if not finite.any():
         return []
+    which = dist.argmin(axis=-1)                          # (d, g) the detection's corner
     rows, cols = _assign(cost, finite)
-    return [GateMatch(int(d), int(g), DIHEDRAL[sym[d, g]].copy(), float(cost[d, g]))
-            for d, g in zip(rows, cols) if finite[d, g]]
+    return [GateMatch(int(dets[r]), int(gates[c]), DIHEDRAL[(k[c] - which[r, c]) % 4].copy(), float(cost[r, c]))
+            for r, c in zip(rows, cols) if finite[r, c]]
 
 
 def _assign(cost: np.ndarray, finite: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
