@@ -296,6 +296,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--single-corner", action="store_true",
                     help="also match a gate with one corner inside the lens model by that corner "
                          "(MatchConfig.single_corner)")
+    ap.add_argument("--match", nargs="+", default=[], metavar="FIELD=VALUE",
+                    help="MatchConfig fields to override, e.g. border_px=15 (numbers)")
     ap.add_argument("--cache", metavar="DIR", help="flights: keep each flight's detector outputs here between runs")
     ap.add_argument("--table-from", metavar="JSON", help="print the tables of a finished flights run's --out, run nothing")
     args = ap.parse_args(argv)
@@ -306,8 +308,11 @@ def main(argv: list[str] | None = None) -> int:
     from gatepose.localization.localizer import LocalizerConfig
     from gatepose.localization.matching import MatchConfig
 
-    lcfg = LocalizerConfig(map_in_state=not args.map_as_noise, match=MatchConfig(single_corner=args.single_corner))
-    out = {"machine": machine_label(), "map_in_state": lcfg.map_in_state, "single_corner": args.single_corner}
+    over = {k: float(v) for k, v in (m.split("=", 1) for m in args.match)}
+    lcfg = LocalizerConfig(map_in_state=not args.map_as_noise,
+                           match=MatchConfig(single_corner=args.single_corner, **over))
+    out = {"machine": machine_label(), "map_in_state": lcfg.map_in_state, "single_corner": args.single_corner,
+           "match": over}
     if "timing" in args.parts:
         out["timing"] = bench_timing(args.seconds, args.repeats, lcfg)
         print(json.dumps(out["timing"], indent=2), flush=True)
