@@ -6,11 +6,12 @@ on the val split (sigma 0.025, ``gatepose.app.finetune.score_on_val``). Recipes:
 ``scratch`` (lr 2e-3), ``shipped`` (from the shipped synthetic crop model, frozen
 BatchNorms, lr 5e-4), and scratch plus the geometric augmentations of
 :class:`gatepose.train.crop_model.CropTrainConfig` (``transpose``, ``blur``, ``affine``,
-``all``; with ``--extra-data SIM.yaml`` also ``mixed`` and ``all+mixed``: simulated
+``all``, ``aspect`` (``aspect_jitter`` 0.3), ``transpose+aspect``, ``color``
+(``color_jitter`` 0.3), ``epochs15`` (half the epochs); with ``--extra-data SIM.yaml`` also ``mixed`` and ``all+mixed``: simulated
 corner crops join the real ones). The measurement behind ``FinetuneConfig``'s crop settings (docs/results.md).
 
 Usage: ``.venv/bin/python bench/bench_crop_recipe.py --run RUN --data DIR/data.yaml
-[--threads 1] [--variants scratch,all]``. Prints a table and writes ``runs/bench/crop_recipe.json``.
+[--threads 1] [--variants scratch,all] [--seed 0]``. Prints a table and writes ``runs/bench/crop_recipe.json``.
 """
 
 from __future__ import annotations
@@ -36,12 +37,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True, help="its dataset YAML")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--variants", default="scratch,shipped,transpose,blur,affine,all")
+    ap.add_argument("--seed", type=int, default=0, help="crop-model seed (another seed: the run-to-run noise)")
     ap.add_argument("--extra-data", help="a simulated dataset YAML for the 'mixed' and 'all+mixed' recipes")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "crop_recipe.json"))
     args = ap.parse_args(argv)
     run, out = Path(args.run), Path(args.out)
     detector = run / "detector.onnx"
-    base = replace(CropTrainConfig(), detector=str(detector), epochs=30, threads=args.threads, batch=64)
+    base = replace(CropTrainConfig(), detector=str(detector), epochs=30, threads=args.threads, batch=64,
+                   seed=args.seed)
     scratch = replace(base, init=None, lr=2e-3)
     affine = {"scale_jitter": 0.2, "rotate_deg": 10.0}
     variants = {"scratch": scratch,
@@ -49,7 +52,11 @@ def main(argv: list[str] | None = None) -> int:
                 "transpose": replace(scratch, transpose=True),
                 "blur": replace(scratch, blur_sigma_px=1.5),
                 "affine": replace(scratch, **affine),
-                "all": replace(scratch, transpose=True, blur_sigma_px=1.5, **affine)}
+                "all": replace(scratch, transpose=True, blur_sigma_px=1.5, **affine),
+                "aspect": replace(scratch, aspect_jitter=0.3),
+                "transpose+aspect": replace(scratch, transpose=True, aspect_jitter=0.3),
+                "color": replace(scratch, color_jitter=0.3),
+                "epochs15": replace(scratch, epochs=15)}
     if args.extra_data:
         variants["mixed"] = replace(scratch, extra_data=args.extra_data)
         variants["all+mixed"] = replace(variants["all"], extra_data=args.extra_data)
@@ -60,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = {}
     for name in chosen:
         cfg = variants[name]
-        onnx = out.parent / "crop_recipe" / f"{run.name}-{name}.onnx"
+        onnx = out.parent / "crop_recipe" / f"{run.name}-{name}{'' if args.seed == 0 else f'-seed{args.seed}'}.onnx"
         onnx.parent.mkdir(parents=True, exist_ok=True)
         r = train_crop_model(args.data, onnx, cfg, progress=False)
         rows[name] = {"own_val_median_px": r.val_median_px, "seconds": r.seconds,

@@ -152,7 +152,9 @@ def test_deterministic_for_a_seed(tiny_dataset, tmp_path):
                                            ({"tail_frac": 1.5}, "tail_frac"), ({"min_visibility": 0}, "min_visibility"),
                                            ({"quality_px": 0.0}, "quality_px"),
                                            ({"scale_jitter": 1.0}, "scale_jitter"), ({"rotate_deg": 45}, "rotate_deg"),
-                                           ({"blur_sigma_px": -1.0}, "blur_sigma_px")])
+                                           ({"blur_sigma_px": -1.0}, "blur_sigma_px"),
+                                           ({"aspect_jitter": 1.5}, "aspect_jitter"),
+                                           ({"color_jitter": 1.0}, "color_jitter")])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         CropTrainConfig(**kwargs)
@@ -201,6 +203,8 @@ def _centroids(win: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("aug", [{"transpose": True}, {"scale_jitter": 0.25, "rotate_deg": 20.0},
+                                 {"aspect_jitter": 0.4}, {"aspect_jitter": 0.3, "rotate_deg": 15.0},
+                                 {"color_jitter": 0.3},
                                  {"transpose": True, "scale_jitter": 0.2, "rotate_deg": 10.0, "blur_sigma_px": 1.5}])
 def test_augmented_windows_move_the_target_with_the_pixels(aug):
     """Geometric augmentation keeps each target on its drawn disc: the window's intensity
@@ -241,3 +245,56 @@ def test_extra_data_joins_training_only(tiny_dataset):
     assert val2.sum() == 7 and not val2[len(sm):].any()
     assert both.group[len(sm):].min() > sm.group.max()  # never the same image group
     np.testing.assert_array_equal(both.patches[len(sm):], extra.patches)
+
+
+def test_aspect_jitter_stretches_x_against_y():
+    """``aspect_jitter`` a: each window's disc becomes an ellipse whose x / y extent ratio
+    (from its second moments, an independent measure) lies in [1 / (1 + a), 1 + a], both
+    ways; the zoom stays 1 (x scale times y scale = 1: the disc's area is kept)."""
+    from gatepose.train.crop_model import _windows
+
+    a, n = 0.4, 64
+    cfg = CropTrainConfig(crop_px=32, margin_px=8, aspect_jitter=a)
+    P = 48
+    import cv2
+
+    patches = np.zeros((n, P, P, 3), np.uint8)
+    for i in range(n):
+        cv2.circle(patches[i], (P // 2 * 16 - 8, P // 2 * 16 - 8), 6 * 16, (255, 255, 255), -1, cv2.LINE_AA, shift=4)
+    uv = np.full((n, 2), (P - 1) / 2.0)
+    x, _ = _windows(patches, uv, np.zeros((n, 2), int), cfg, np.random.default_rng(0), augment=True)
+    w = np.clip(x.mean(axis=1) - np.median(x, axis=(1, 2, 3))[:, None, None] - 0.1, 0, None)
+    g = np.arange(32, dtype=float)
+    tot = w.sum(axis=(1, 2))
+    mx = (w * g[None, None, :]).sum(axis=(1, 2)) / tot
+    my = (w * g[None, :, None]).sum(axis=(1, 2)) / tot
+    vx = (w * (g[None, None, :] - mx[:, None, None]) ** 2).sum(axis=(1, 2)) / tot
+    vy = (w * (g[None, :, None] - my[:, None, None]) ** 2).sum(axis=(1, 2)) / tot
+    ratio = np.sqrt(vx / vy)  # = the x / y stretch r
+    assert np.all(ratio > 1 / (1 + a) - 0.05) and np.all(ratio < 1 + a + 0.05)
+    assert ratio.min() < 0.85 and ratio.max() > 1.15  # it does stretch, both ways
+    area = np.sqrt(vx * vy)
+    np.testing.assert_allclose(area, np.median(area), rtol=0.15)  # the gain jitter moves the edge a little
+
+
+def test_color_jitter_casts_colours_and_leaves_the_rest_alone():
+    """``color_jitter``: a grey window gets channel ratios within [1 - c, 1 + c] of each
+    other (a colour cast) where without it its channels stay equal; off, the windows are
+    those of the default config (same random stream)."""
+    from gatepose.train.crop_model import _windows
+
+    n, P = 32, 40
+    patches = np.full((n, P, P, 3), 128, np.uint8)
+    uv = np.full((n, 2), 19.5)
+    sh = np.zeros((n, 2), int)
+    base = CropTrainConfig(crop_px=32, margin_px=4)
+    x0, _ = _windows(patches, uv, sh, base, np.random.default_rng(2), augment=True)
+    x1, _ = _windows(patches, uv, sh, CropTrainConfig(crop_px=32, margin_px=4, color_jitter=0.0),
+                     np.random.default_rng(2), augment=True)
+    np.testing.assert_array_equal(x0, x1)
+    xc, _ = _windows(patches, uv, sh, CropTrainConfig(crop_px=32, margin_px=4, color_jitter=0.3),
+                     np.random.default_rng(2), augment=True)
+    m0, mc = x0.mean(axis=(2, 3)), xc.mean(axis=(2, 3))  # (n, 3) channel means
+    assert np.ptp(m0, axis=1).max() < 0.01  # the grey stays grey without it
+    r = mc / mc.mean(axis=1, keepdims=True)
+    assert r.min() > 0.7 / 1.3 - 0.02 and r.max() < 1.3 / 0.7 + 0.02 and np.ptp(r, axis=1).max() > 0.1

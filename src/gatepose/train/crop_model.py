@@ -62,8 +62,13 @@ class CropTrainConfig:
     Geometric augmentation (training windows only; each keeps a top-left corner a
     top-left corner): ``transpose`` swaps the axes of half the windows (a corner mirrored
     about its diagonal); ``scale_jitter`` / ``rotate_deg`` zoom each patch by a factor in
-    ``[1 - j, 1 + j]`` and turn it by up to +-``rotate_deg`` about its centre; half the
-    windows get a Gaussian blur of sigma up to ``blur_sigma_px``.
+    ``[1 - j, 1 + j]`` and turn it by up to +-``rotate_deg`` about its centre;
+    ``aspect_jitter`` a stretches x by ``sqrt(r)`` and y by ``1 / sqrt(r)``, r in
+    ``[1 / (1 + a), 1 + a]`` (log-uniform: gates seen foreshortened the other way, as the
+    two sequences of the real venue are, docs/results.md); half the windows get a
+    Gaussian blur of sigma up to ``blur_sigma_px``. ``color_jitter`` c: each window's
+    channels scaled by independent gains in ``[1 - c, 1 + c]`` (a colour cast, on top of
+    the common brightness / contrast jitter).
 
     ``extra_data``: a second dataset YAML (e.g. simulated scenes) whose label-centred
     corners (at most ``extra_max_corners``, a seeded subset of its images) join the
@@ -92,12 +97,16 @@ class CropTrainConfig:
     blur_sigma_px: float = 0.0
     scale_jitter: float = 0.0
     rotate_deg: float = 0.0
+    aspect_jitter: float = 0.0
+    color_jitter: float = 0.0
     extra_data: str | None = None
     extra_max_corners: int = 4000
 
     def __post_init__(self) -> None:
-        if not (self.blur_sigma_px >= 0 and 0 <= self.scale_jitter < 1 and 0 <= self.rotate_deg <= 30):
-            raise ConfigError("blur_sigma_px >= 0, scale_jitter in [0, 1) and rotate_deg in [0, 30] are required")
+        if not (self.blur_sigma_px >= 0 and 0 <= self.scale_jitter < 1 and 0 <= self.rotate_deg <= 30
+                and 0 <= self.aspect_jitter <= 1 and 0 <= self.color_jitter < 1):
+            raise ConfigError("blur_sigma_px >= 0, scale_jitter in [0, 1), rotate_deg in [0, 30], "
+                              "aspect_jitter in [0, 1], color_jitter in [0, 1) are required")
         if self.crop_px % 8 or self.crop_px < 32:
             raise ConfigError(f"crop_px must be a multiple of 8 and >= 32, got {self.crop_px}")
         if self.margin_px < 0 or self.epochs < 1 or self.batch < 1:
@@ -331,7 +340,7 @@ def _windows(patches, uv, shifts, cfg: CropTrainConfig, rng: np.random.Generator
     targets (N, 2) in window pixels (NaN where there is no corner)."""
     S, m = cfg.crop_px, cfg.margin_px
     n = len(patches)
-    if augment and (cfg.scale_jitter > 0 or cfg.rotate_deg > 0):
+    if augment and (cfg.scale_jitter > 0 or cfg.rotate_deg > 0 or cfg.aspect_jitter > 0):
         patches, uv = _warp_patches(patches, uv, cfg, rng)
     o = m + shifts  # window origin in the patch (the patch centre is the crop centre)
     idx = np.arange(S)
@@ -342,6 +351,9 @@ def _windows(patches, uv, shifts, cfg: CropTrainConfig, rng: np.random.Generator
         gain = rng.uniform(0.6, 1.4, (n, 1, 1, 1)).astype(np.float32)
         bias = rng.uniform(-0.08, 0.08, (n, 1, 1, 1)).astype(np.float32)
         noise = rng.uniform(0.0, 0.02, (n, 1, 1, 1)).astype(np.float32)
+        if cfg.color_jitter > 0:  # drawn only when on: the other settings' random streams stay as they were
+            c = cfg.color_jitter
+            gain = gain * rng.uniform(1 - c, 1 + c, (n, 1, 1, 3)).astype(np.float32)
         win = np.clip(win * gain + bias + noise * rng.standard_normal(win.shape).astype(np.float32), 0.0, 1.0)
     y = (uv - o).astype(np.float32)
     if augment and cfg.blur_sigma_px > 0:
@@ -354,19 +366,26 @@ def _windows(patches, uv, shifts, cfg: CropTrainConfig, rng: np.random.Generator
 
 
 def _warp_patches(patches: np.ndarray, uv: np.ndarray, cfg: CropTrainConfig, rng: np.random.Generator):
-    """Each (P, P, 3) patch zoomed by ``1 +- scale_jitter`` and turned by up to
-    ``rotate_deg`` about the patch centre (pixel centres at integers); targets ``uv``
-    (N, 2) moved with it (NaN stays NaN)."""
+    """Each (P, P, 3) patch zoomed by ``1 +- scale_jitter``, stretched by the aspect
+    ``aspect_jitter`` (x by sqrt(r), y by 1 / sqrt(r)) and turned by up to ``rotate_deg``
+    about the patch centre (pixel centres at integers); targets ``uv`` (N, 2) moved with
+    it (NaN stays NaN)."""
     import cv2
 
     n, P = len(patches), patches.shape[1]
     c = (P - 1) / 2.0
     scale = rng.uniform(1 - cfg.scale_jitter, 1 + cfg.scale_jitter, n)
     ang = rng.uniform(-cfg.rotate_deg, cfg.rotate_deg, n)
+    # drawn only when on: the other settings' random streams stay as they were
+    half_log_r = (0.5 * rng.uniform(-1.0, 1.0, n) * np.log1p(cfg.aspect_jitter) if cfg.aspect_jitter > 0
+                  else np.zeros(n))
     out = np.empty_like(patches)
     new_uv = np.array(uv, np.float64, copy=True)
     for i in range(n):
         A = cv2.getRotationMatrix2D((c, c), float(ang[i]), float(scale[i]))
+        if half_log_r[i]:  # stretch about the centre, then the zoom and turn
+            st = np.diag([np.exp(half_log_r[i]), np.exp(-half_log_r[i])])
+            A = np.hstack([A[:, :2] @ st, (A[:, :2] @ (np.eye(2) - st) @ np.array([c, c]) + A[:, 2])[:, None]])
         out[i] = cv2.warpAffine(patches[i], A, (P, P), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         new_uv[i] = A[:, :2] @ uv[i] + A[:, 2]
     return out, new_uv
