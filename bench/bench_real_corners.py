@@ -29,7 +29,10 @@ corner kind, per gate size and per image width.
 Usage::
 
     .venv/bin/python bench/bench_real_corners.py \\
-        --case seq-006-074 DATA.yaml DETECTOR.onnx CROP.onnx [--case ...] [--shift 2] [--threads 1]
+        --case seq-006-074 DATA.yaml DETECTOR.onnx CROP.onnx [--case ...] [--shift 2] [--threads 1] [--quick]
+
+``CROP`` may be ``a.onnx,b.onnx,...``: an ensemble, every variant on the mean output of
+those crop models (e.g. two seeds of one recipe; ``crop+edge`` is then left out).
 
 Prints Markdown tables and writes ``runs/bench/real_corners.json``. A case whose dataset
 is missing (the shared images are not on every machine) is skipped with a line.
@@ -216,28 +219,52 @@ def diagnose(err: np.ndarray, widths: np.ndarray) -> dict:
     return out
 
 
+class MeanBackend:
+    """Several crop models' backends as one: the mean of their outputs (u, v, spread,
+    quality in crop pixels, so the mean of the corners they place: an ensemble)."""
+
+    def __init__(self, backends):
+        self.backends = list(backends)
+
+    def run(self, x):
+        return np.mean([np.asarray(b.run(x)) for b in self.backends], axis=0)
+
+
+def crop_refiner(crop: Path, threads: int, config=None):
+    """A CropRefiner for ``crop``, or for ``a.onnx,b.onnx,...`` an ensemble of them (mean output)."""
+    from gatepose.runtime.refine.crop import CropRefiner
+
+    paths = str(crop).split(",")
+    refiner = CropRefiner(paths[0], threads=threads, config=config)
+    if len(paths) > 1:
+        refiner.backend = MeanBackend([refiner.backend] + [CropRefiner(p, threads=threads).backend
+                                                           for p in paths[1:]])
+    return refiner
+
+
 def run_case(name: str, data: Path, detector: Path, crop: Path, args) -> dict:
     from gatepose.camera import Camera
-    from gatepose.runtime.refine.crop import CropRefineConfig, CropRefiner
+    from gatepose.runtime.refine.crop import CropRefineConfig
     from gatepose.runtime.refine.modes import make_refiner
 
     paths, imgs, preds, gts = load_case(data, detector, args.threads)
-    refiner = CropRefiner(crop, threads=args.threads)
+    refiner = crop_refiner(crop, args.threads)
     rows = {"none": score(preds, gts)}
     variants = {}
-    for v in ("crop", "crop tta-flipLR", "crop dither 0,0;1,0", "crop dither 0,0;1,1",
+    quick = ("crop", "crop tta-T", "crop tta-T agree 2")
+    for v in quick if args.quick else ("crop", "crop tta-flipLR", "crop dither 0,0;1,0", "crop dither 0,0;1,1",
               "crop dither 0,0;1,0;0,1;1,1", "crop dither 0,0;2,0;0,2;2,2", "crop dither 0,0;-1,0;1,0;0,-1;0,1",
               "crop tta-T", "crop T-only", "crop tta-T qw", "crop tta-T agree 1", "crop tta-T agree 2", "crop tta-T agree 4", "crop tta-shift",
               "crop tta-T+shift", "crop x2"):
         variants[v] = refine_variant(v, refiner, imgs, preds, shift=args.shift)
         rows[v] = score(variants[v], gts)
-    for tta in (2, 4):  # the runtime's CropRefineConfig.tta
-        r = CropRefiner(crop, threads=args.threads, config=CropRefineConfig(tta=tta))
+    for tta in (4,) if args.quick else (2, 4):  # the runtime's CropRefineConfig.tta
+        r = crop_refiner(crop, args.threads, CropRefineConfig(tta=tta))
         rows[f"crop tta={tta}"] = score(refine_variant("crop", r, imgs, preds), gts)
-    for k in args.fallback:
+    for k in () if args.quick else args.fallback:
         rows[f"crop fallback {k:g}px"] = score(refine_variant("crop", refiner, imgs, preds, fallback_px=k), gts)
     edge_rows, by_size = [], {}
-    for img, dets in zip(imgs, preds):
+    for img, dets in zip(imgs, preds) if "," not in str(crop) and not args.quick else ():  # one model
         h, w = img.shape[:2]
         if (w, h) not in by_size:  # one refiner (one crop-model session) per image size
             by_size[w, h] = make_refiner("crop+edge", Camera.pixel(w, h), crop_model=crop, threads=args.threads)
@@ -247,10 +274,11 @@ def run_case(name: str, data: Path, detector: Path, crop: Path, args) -> dict:
         for i, d in zip(idx, ref(img, [dets[i] for i in idx])):
             new[i] = d
         edge_rows.append(new)
-    rows["crop+edge"] = score(edge_rows, gts)
+    if edge_rows:
+        rows["crop+edge"] = score(edge_rows, gts)
     widths = np.array([im.shape[1] for im in imgs])
     diag = {}
-    for v in ("none", "crop", "crop tta-T+shift"):
+    for v in ("none", "crop") if args.quick else ("none", "crop", "crop tta-T+shift"):
         err = signed_errors(preds if v == "none" else variants[v], gts)
         diag[v] = diagnose(err, widths)
         if v == "crop":
@@ -287,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shift", type=float, default=2.0, help="tta-shift offset (px, each axis)")
     ap.add_argument("--fallback", type=float, nargs="*", default=[4.0, 8.0])
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--quick", action="store_true",
+                    help="only none, crop, crop tta-T (+ agree 2), crop tta=4 and the oracle offsets")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "real_corners.json"))
     args = ap.parse_args(argv)
     cases = []
