@@ -34,7 +34,7 @@ def test_epochs_are_planned_in_images_seen():
     ({"imgsz": 100}, "multiple of 32"), ({"budget_min": 0}, "budget-min"),
     ({"detector_share": 1.0}, "detector_share"), ({"sigmas": (0.0, 0.025)}, "> 0"),
     ({"mix_ratio": 0.0}, "mix_ratio"), ({"crop": {"transpos": True}}, "unknown crop setting transpos"),
-    ({"crop": {"epochs": 3}}, "unknown crop setting epochs"),
+    ({"crop": {"epochs": 3}}, "unknown crop setting epochs"), ({"crop_seeds": 0}, "crop_seeds"),
 ])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
@@ -128,3 +128,23 @@ def test_mixed_yaml_is_the_real_train_split_plus_a_seeded_sim_subset(tiny_datase
     assert len(dataset_images(path, "train")[0]) == n
     again, _ = _mixed_yaml(Path(tiny_dataset.yaml_path), cfg, tmp_path / "b")
     assert (tmp_path / "b" / "mix-train.txt").read_text() == (tmp_path / "mix-train.txt").read_text()
+
+
+@pytest.mark.slow  # a tiny fine-tune with two crop models
+def test_crop_seeds_write_one_ensemble_crop_model(tiny_dataset, tmp_path):
+    """``crop_seeds: 2``: two members (seeds 0, 1) under crop-members/ and crop.onnx their
+    mean (its output on crops equals the mean of the members' ONNX outputs)."""
+    import numpy as np
+    import onnxruntime as ort
+
+    out = tmp_path / "run"
+    res = run_finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**{**TINY, "crop_seeds": 2}), progress=False)
+    members = [out / "crop-members" / f"crop-seed{k}.onnx" for k in (0, 1)]
+    assert all(m.is_file() for m in members) and len(res.crop["members"]) == 2
+    meta = json.loads((out / "crop.onnx.json").read_text())
+    assert meta["ensemble"] == [str(m) for m in members] and meta["crop_px"] == 64
+    x = np.random.default_rng(0).random((3, 3, 64, 64), dtype=np.float32)
+    outs = [ort.InferenceSession(str(p), providers=["CPUExecutionProvider"]).run(None, {"crops": x})[0]
+            for p in (*members, out / "crop.onnx")]
+    np.testing.assert_allclose(outs[2], (outs[0] + outs[1]) / 2, atol=1e-4)
+    assert set(res.val) == {"none", "crop"}

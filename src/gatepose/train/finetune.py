@@ -13,7 +13,8 @@ pre-training, then a few real images): the detector and the crop model, in one b
 3. **crop model**: trained on the real corners (:mod:`gatepose.train.crop_model`), with
    crops centred on the new detector's own corners too, written as ``crop.onnx``; from
    scratch by default (measured better on real crops than fine-tuning the shipped,
-   synthetic one: docs/results.md), or from ``crop_init``;
+   synthetic one: docs/results.md), or from ``crop_init``; with ``crop_seeds`` > 1 an
+   ensemble of that many seeds (:mod:`gatepose.train.crop_ensemble`);
 4. **scoring** (with ``score``, e.g. :func:`gatepose.app.finetune.score_on_val`, which
    ``gatepose finetune`` passes: training never imports the evaluation itself): the val
    split scored with the new detector alone and with crop refinement.
@@ -71,7 +72,10 @@ class FinetuneConfig:
     the pre-training and over-fitting one venue's look; the images seen per stage stay
     ``stage_samples``. ``crop``: :class:`gatepose.train.crop_model.CropTrainConfig`
     fields for the crop model (default :data:`FINETUNE_CROP`; a YAML's ``crop`` updates
-    it key by key, e.g. ``{transpose: true}``).
+    it key by key, e.g. ``{transpose: true}``). ``crop_seeds``: crop models trained (seeds
+    ``seed``, ``seed + 1``, ...) and written as one ensemble, the mean of their outputs
+    (:mod:`gatepose.train.crop_ensemble`; ``crop_seeds`` x the crop step's time and the
+    crop model's inference time).
     """
 
     weights: str | None = None
@@ -89,6 +93,7 @@ class FinetuneConfig:
     detector_share: float = 0.8
     crop_epochs: int = 30
     crop_lr: float = 2e-3
+    crop_seeds: int = 1
     mix_data: str | None = None
     mix_ratio: float = 1.0
     crop: dict = field(default_factory=lambda: dict(FINETUNE_CROP))
@@ -107,8 +112,9 @@ class FinetuneConfig:
             raise ConfigError(f"--budget-min must be > 0, got {self.budget_min}")
         if not 0 < self.detector_share < 1:
             raise ConfigError(f"detector_share must be in (0, 1), got {self.detector_share}")
-        if self.batch < 1 or self.crop_epochs < 1 or self.min_epochs < 1 or self.max_epochs < self.min_epochs:
-            raise ConfigError("finetune: batch, crop_epochs, min_epochs >= 1 and max_epochs >= min_epochs")
+        if (self.batch < 1 or self.crop_epochs < 1 or self.crop_seeds < 1 or self.min_epochs < 1
+                or self.max_epochs < self.min_epochs):
+            raise ConfigError("finetune: batch, crop_epochs, crop_seeds, min_epochs >= 1 and max_epochs >= min_epochs")
         if not self.mix_ratio > 0:
             raise ConfigError(f"finetune: mix_ratio must be > 0, got {self.mix_ratio}")
         from gatepose.train.crop_model import CropTrainConfig
@@ -346,7 +352,20 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
 
     ccfg = replace(CropTrainConfig(), **cfg.crop, init=None if init is None else str(init),
                    detector=str(detector), epochs=cfg.crop_epochs, lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads)
-    r = train_crop_model(data, target, ccfg, progress=progress)
-    d = r.to_dict()
-    d.pop("history", None)
-    return d
+    if cfg.crop_seeds == 1:
+        d = train_crop_model(data, target, ccfg, progress=progress).to_dict()
+        d.pop("history", None)
+        return d
+    from gatepose.train.crop_ensemble import export_crop_ensemble
+
+    members, summaries = [], []
+    for k in range(cfg.crop_seeds):  # each member resumes on its own (<member>.run/last.pt)
+        member = target.parent / "crop-members" / f"crop-seed{cfg.seed + k}.onnx"
+        member.parent.mkdir(parents=True, exist_ok=True)
+        r = train_crop_model(data, member, replace(ccfg, seed=cfg.seed + k), progress=progress).to_dict()
+        r.pop("history", None)
+        members.append(member)
+        summaries.append(r)
+    export_crop_ensemble(members, target)
+    return {**summaries[0], "onnx_path": str(target), "seconds": sum(m["seconds"] for m in summaries),
+            "members": summaries}
