@@ -7,7 +7,7 @@ on the val split (sigma 0.025, ``gatepose.app.finetune.score_on_val``). Recipes:
 BatchNorms, lr 5e-4), and scratch plus the geometric augmentations of
 :class:`gatepose.train.crop_model.CropTrainConfig` (``transpose``, ``blur``, ``affine``,
 ``all``, ``aspect`` (``aspect_jitter`` 0.3), ``transpose+aspect``, ``color``
-(``color_jitter`` 0.3), ``epochs15`` (half the epochs); with ``--extra-data SIM.yaml`` also ``mixed`` and ``all+mixed``: simulated
+(``color_jitter`` 0.3), ``epochs15`` (half the epochs), ``color+epochs60`` (twice); with ``--extra-data SIM.yaml`` also ``mixed`` and ``all+mixed``: simulated
 corner crops join the real ones). The measurement behind ``FinetuneConfig``'s crop settings (docs/results.md).
 
 Usage: ``.venv/bin/python bench/bench_crop_recipe.py --run RUN --data DIR/data.yaml
@@ -56,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
                 "aspect": replace(scratch, aspect_jitter=0.3),
                 "transpose+aspect": replace(scratch, transpose=True, aspect_jitter=0.3),
                 "color": replace(scratch, color_jitter=0.3),
-                "epochs15": replace(scratch, epochs=15)}
+                "epochs15": replace(scratch, epochs=15),
+                "color+epochs60": replace(scratch, color_jitter=0.3, epochs=60)}
     if args.extra_data:
         variants["mixed"] = replace(scratch, extra_data=args.extra_data)
         variants["all+mixed"] = replace(variants["all"], extra_data=args.extra_data)

@@ -51,7 +51,7 @@ def test_yaml_config_and_overrides(tmp_path):
     cfg = load_finetune_config(p, budget_min=12.0, seed=None)
     assert cfg.sigmas == (0.25, 0.05, 0.025) and cfg.budget_min == 12.0 and cfg.seed == 0
     assert cfg.augment["mosaic"] == 0.0 and cfg.augment["scale"] == 0.5  # merged with the defaults
-    assert cfg.crop == {"batch": 64, "transpose": True}  # likewise
+    assert cfg.crop == {"batch": 64, "color_jitter": 0.3, "transpose": True}  # likewise
     p.write_text("sigma: 0.05\n")
     with pytest.raises(ConfigError, match="unknown key 'sigma'"):
         load_finetune_config(p)
@@ -80,9 +80,10 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
 
 def test_crop_model_from_the_shipped_one(tiny_dataset, tmp_path):
     res = run_finetune(tiny_dataset.yaml_path, tmp_path / "run",
-                       FinetuneConfig(**{**TINY, "crop_init": "shipped"}), progress=False)
+                       FinetuneConfig(**{**TINY, "crop_init": "shipped", "crop_seeds": 1}), progress=False)
     meta = json.loads(Path(res.crop_model).with_suffix(".onnx.json").read_text())
     assert meta["config"]["init"].endswith("gatepose-corner-crop.onnx")
+    assert "ensemble" not in meta and "members" not in res.crop  # crop_seeds 1: one model
 
 
 def test_cli_errors(tiny_dataset, tmp_path, capsys):

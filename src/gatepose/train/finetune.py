@@ -50,10 +50,11 @@ FINETUNE_AUGMENT = {
 }
 
 #: Crop-model settings (:class:`gatepose.train.crop_model.CropTrainConfig` fields) on real
-#: crops. No augmentation beyond the shifts and mirrors: transposed windows, blur, zoom and
-#: turn together gained on one fold of the real venue and lost as much on the other
-#: (docs/results.md, "Crop-model recipe").
-FINETUNE_CROP = {"batch": 64}
+#: crops. A colour cast per window (``color_jitter`` 0.3) gained on both folds of the real
+#: venue (+1.3 and +2.0 mAP50-95 points at sigma 0.025, two seeds each); transposed
+#: windows, blur, zoom and turn, and aspect stretches gained on one fold at most and lost
+#: on the other (docs/results.md, "Crop-model recipe" and "Crop-model seeds, ensembles").
+FINETUNE_CROP = {"batch": 64, "color_jitter": 0.3}
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,9 @@ class FinetuneConfig:
     it key by key, e.g. ``{transpose: true}``). ``crop_seeds``: crop models trained (seeds
     ``seed``, ``seed + 1``, ...) and written as one ensemble, the mean of their outputs
     (:mod:`gatepose.train.crop_ensemble`; ``crop_seeds`` x the crop step's time and the
-    crop model's inference time).
+    crop model's inference time). Two by default: on both folds of the real venue the
+    mean of two seeds beat its members' mean by 0.8 and 2.9 mAP points (docs/results.md);
+    1 for the single, faster model.
     """
 
     weights: str | None = None
@@ -93,7 +96,7 @@ class FinetuneConfig:
     detector_share: float = 0.8
     crop_epochs: int = 30
     crop_lr: float = 2e-3
-    crop_seeds: int = 1
+    crop_seeds: int = 2
     mix_data: str | None = None
     mix_ratio: float = 1.0
     crop: dict = field(default_factory=lambda: dict(FINETUNE_CROP))
