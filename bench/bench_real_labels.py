@@ -7,7 +7,8 @@ Two measurements on ``../shared/data/real/washington-ob-race`` (or any import of
   transition nearest the label, at the half pixel between them), median per sequence
   (frames < / >= ``--split-frame``) and corner kind, gates >= 60 px wide. An independent
   reference for the labels: a labelling offset of one sequence against the other shows
-  as a difference between the sequences' rows.
+  as a difference between the sequences' rows. Also the gates' median inner width /
+  height per sequence (all labelled gates).
 - ``--case NAME DATA CROP``: the crop model with every crop centred on the label itself
   (no detector: the error the model makes where its start is perfect) and at 2 / 8 px
   from it, on ``DATA``'s val split, by gate width (inner corners' x extent).
@@ -63,15 +64,16 @@ def label_vs_mask(src: Path, split_frame: int, min_width: float = 60.0) -> dict:
     import cv2
 
     out: dict = {}
+    aspect: dict = {}  # inner width / height of every labelled gate (mean of opposite sides)
     for row in csv.reader(open(src / "corners.csv")):
         n = _frame(row[0])
-        mask = cv2.imread(str(src / f"mask_{n}.png"), cv2.IMREAD_GRAYSCALE)
-        if mask is None:
-            continue
         c = np.array(row[1:9], float).reshape(4, 2)
-        if np.ptp(c[:, 0]) < min_width:
-            continue
         part = f"frames < {split_frame}" if n < split_frame else f"frames >= {split_frame}"
+        side = np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)  # tl-tr, tr-br, br-bl, bl-tl
+        aspect.setdefault(part, []).append((side[0] + side[2]) / (side[1] + side[3]))
+        mask = cv2.imread(str(src / f"mask_{n}.png"), cv2.IMREAD_GRAYSCALE)
+        if mask is None or np.ptp(c[:, 0]) < min_width:
+            continue
         for k in range(4):
             x, y = c[k]
             top, left = k in (0, 1), k in (0, 3)
@@ -80,8 +82,11 @@ def label_vs_mask(src: Path, split_frame: int, min_width: float = 60.0) -> dict:
             edges = [e for e in edges if e is not None]
             if len(edges) >= 3:
                 out.setdefault(part, {}).setdefault(KINDS[k], []).append(x - float(np.median(edges)))
-    return {p: {k: {"n": len(v), "median_px": float(np.median(v)), "mean_px": float(np.mean(v))}
-                for k, v in kinds.items()} for p, kinds in sorted(out.items())}
+    res = {p: {k: {"n": len(v), "median_px": float(np.median(v)), "mean_px": float(np.mean(v))}
+               for k, v in kinds.items()} for p, kinds in sorted(out.items())}
+    for p, v in aspect.items():
+        res.setdefault(p, {})["aspect"] = {"n": len(v), "median": float(np.median(v))}
+    return res
 
 
 def label_centred(data: Path, crop: Path, threads: int, radii=(0, 2, 8), seed: int = 0) -> dict:
@@ -145,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
         for part, kinds in res["label_minus_mask_edge_x"].items():
             print(f"| {part} | " + " | ".join(f"{kinds[k]['median_px']:+.2f} (n {kinds[k]['n']})" for k in KINDS
                                               if k in kinds) + " |")
+        for part, kinds in res["label_minus_mask_edge_x"].items():
+            a = kinds["aspect"]
+            print(f"{part}: median inner width / height {a['median']:.2f} ({a['n']} gates)")
     elif args.masks:
         print(f"{args.masks}: no corners.csv (the shared real images are not here): skipped")
     for name, data, crop in args.case:
