@@ -75,8 +75,8 @@ class FinetuneConfig:
     fields for the crop model (default :data:`FINETUNE_CROP`; a YAML's ``crop`` updates
     it key by key, e.g. ``{transpose: true}``). ``crop_seeds``: crop models trained (seeds
     ``seed``, ``seed + 1``, ...) and written as one ensemble, the mean of their outputs
-    (:mod:`gatepose.train.crop_ensemble`; ``crop_seeds`` x the crop step's time and the
-    crop model's inference time). Two by default: on both folds of the real venue the
+    (:mod:`gatepose.train.crop_ensemble`; ``crop_seeds`` x the crop step's time, and the
+    crop model runs that many networks). Two by default: on both folds of the real venue the
     mean of two seeds beat its members' mean by 0.8 and 2.9 mAP points (docs/results.md);
     1 for the single, faster model.
     """
