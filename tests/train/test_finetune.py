@@ -34,7 +34,7 @@ def test_epochs_are_planned_in_images_seen():
     ({"imgsz": 100}, "multiple of 32"), ({"budget_min": 0}, "budget-min"),
     ({"detector_share": 1.0}, "detector_share"), ({"sigmas": (0.0, 0.025)}, "> 0"),
     ({"mix_ratio": 0.0}, "mix_ratio"), ({"crop": {"transpos": True}}, "unknown crop setting transpos"),
-    ({"crop": {"epochs": 3}}, "unknown crop setting epochs"),
+    ({"crop": {"epochs": 3}}, "unknown crop setting epochs"), ({"crop_seeds": 0}, "crop_seeds"),
 ])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
@@ -51,7 +51,7 @@ def test_yaml_config_and_overrides(tmp_path):
     cfg = load_finetune_config(p, budget_min=12.0, seed=None)
     assert cfg.sigmas == (0.25, 0.05, 0.025) and cfg.budget_min == 12.0 and cfg.seed == 0
     assert cfg.augment["mosaic"] == 0.0 and cfg.augment["scale"] == 0.5  # merged with the defaults
-    assert cfg.crop == {"batch": 64, "transpose": True}  # likewise
+    assert cfg.crop == {"batch": 64, "color_jitter": 0.3, "transpose": True}  # likewise
     p.write_text("sigma: 0.05\n")
     with pytest.raises(ConfigError, match="unknown key 'sigma'"):
         load_finetune_config(p)
@@ -80,9 +80,10 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
 
 def test_crop_model_from_the_shipped_one(tiny_dataset, tmp_path):
     res = run_finetune(tiny_dataset.yaml_path, tmp_path / "run",
-                       FinetuneConfig(**{**TINY, "crop_init": "shipped"}), progress=False)
+                       FinetuneConfig(**{**TINY, "crop_init": "shipped", "crop_seeds": 1}), progress=False)
     meta = json.loads(Path(res.crop_model).with_suffix(".onnx.json").read_text())
     assert meta["config"]["init"].endswith("gatepose-corner-crop.onnx")
+    assert "ensemble" not in meta and "members" not in res.crop  # crop_seeds 1: one model
 
 
 def test_cli_errors(tiny_dataset, tmp_path, capsys):
@@ -128,3 +129,23 @@ def test_mixed_yaml_is_the_real_train_split_plus_a_seeded_sim_subset(tiny_datase
     assert len(dataset_images(path, "train")[0]) == n
     again, _ = _mixed_yaml(Path(tiny_dataset.yaml_path), cfg, tmp_path / "b")
     assert (tmp_path / "b" / "mix-train.txt").read_text() == (tmp_path / "mix-train.txt").read_text()
+
+
+@pytest.mark.slow  # a tiny fine-tune with two crop models
+def test_crop_seeds_write_one_ensemble_crop_model(tiny_dataset, tmp_path):
+    """``crop_seeds: 2``: two members (seeds 0, 1) under crop-members/ and crop.onnx their
+    mean (its output on crops equals the mean of the members' ONNX outputs)."""
+    import numpy as np
+    import onnxruntime as ort
+
+    out = tmp_path / "run"
+    res = run_finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**{**TINY, "crop_seeds": 2}), progress=False)
+    members = [out / "crop-members" / f"crop-seed{k}.onnx" for k in (0, 1)]
+    assert all(m.is_file() for m in members) and len(res.crop["members"]) == 2
+    meta = json.loads((out / "crop.onnx.json").read_text())
+    assert meta["ensemble"] == [str(m) for m in members] and meta["crop_px"] == 64
+    x = np.random.default_rng(0).random((3, 3, 64, 64), dtype=np.float32)
+    outs = [ort.InferenceSession(str(p), providers=["CPUExecutionProvider"]).run(None, {"crops": x})[0]
+            for p in (*members, out / "crop.onnx")]
+    np.testing.assert_allclose(outs[2], (outs[0] + outs[1]) / 2, atol=1e-4)
+    assert set(res.val) == {"none", "crop"}
