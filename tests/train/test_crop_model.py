@@ -160,6 +160,29 @@ def test_bad_config(kwargs, match):
         CropTrainConfig(**kwargs)
 
 
+@pytest.mark.parametrize("yaml_text, flags, want, rc", [
+    ("color_jitter: 0.3\ntranspose: true\nepochs: 3\n", [], {"color_jitter": 0.3, "transpose": True, "epochs": 3}, 0),
+    ("epochs: 3\n", ["--epochs", "2"], {"epochs": 2}, 0),  # a flag overrides the file
+    ("colour_jitter: 0.3\n", [], None, 3),                 # unknown key: ConfigError naming it
+    ("color_jitter: 1.5\n", [], None, 3),                  # refused by CropTrainConfig
+])
+def test_cli_train_crop_config_file(tmp_path, monkeypatch, capsys, yaml_text, flags, want, rc):
+    import gatepose.train.crop_model as cm
+    from gatepose.cli.main import main
+
+    seen = {}
+    monkeypatch.setattr(cm, "train_crop_model", lambda data, out, cfg: seen.setdefault("cfg", cfg) and None)
+    (tmp_path / "crop.yaml").write_text(yaml_text)
+    got = main(["train-crop", "--data", "d.yaml", "--out", str(tmp_path / "c.onnx"),
+                "--config", str(tmp_path / "crop.yaml"), *flags])
+    err = capsys.readouterr().err
+    assert got == rc
+    if want is None:
+        assert "crop.yaml" in err and len(err.strip().splitlines()) == 1
+    else:
+        assert {k: getattr(seen["cfg"], k) for k in want} == want
+
+
 def test_cli_train_crop_and_val_with_it(tiny_dataset, tmp_path, capsys):
     from gatepose.cli.main import main
 

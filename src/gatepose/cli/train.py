@@ -34,6 +34,9 @@ def register(subparsers) -> None:
                     "<out>.run/last.pt.")
     c.add_argument("--data", required=True, help="dataset YAML (its train split)")
     c.add_argument("--out", default="models/gatepose-corner-crop.onnx", help="the .onnx to write")
+    c.add_argument("--config", default=None, metavar="YAML",
+                   help="crop-training YAML (keys of CropTrainConfig: augmentations such as color_jitter, "
+                        "transpose, scale_jitter; lr, init, extra_data, ...); the flags below override it")
     c.add_argument("--epochs", type=int, default=None, help="epochs (default 16)")
     c.add_argument("--max-corners", type=int, default=None, help="label corners used (default 100000: all)")
     c.add_argument("--batch", type=int, default=None, help="batch size (default 128)")
@@ -96,13 +99,12 @@ def _run(args) -> int:
 
 
 def _run_crop(args) -> int:
-    from dataclasses import replace
-
+    from gatepose.config import load_config
     from gatepose.train.crop_model import CropTrainConfig, train_crop_model
 
     over = {k: v for k, v in (("epochs", args.epochs), ("max_corners", args.max_corners),
                                ("batch", args.batch), ("seed", args.seed),
                                ("detector", args.detector)) if v is not None}
-    result = train_crop_model(args.data, args.out, replace(CropTrainConfig(), **over))
+    result = train_crop_model(args.data, args.out, load_config(CropTrainConfig, args.config, **over))
     emit(result, args)
     return 0
