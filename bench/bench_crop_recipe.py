@@ -61,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.extra_data:
         variants["mixed"] = replace(scratch, extra_data=args.extra_data)
         variants["all+mixed"] = replace(variants["all"], extra_data=args.extra_data)
+        variants["color+mixed"] = replace(variants["color"], extra_data=args.extra_data)
     chosen = args.variants.split(",")
     unknown = [v for v in chosen if v not in variants]
     if unknown:
