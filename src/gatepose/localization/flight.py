@@ -166,7 +166,8 @@ def _match_and_resect(loc: GateLocalizer, det_px, det_vis, T_prior, max_rms_px: 
     matches = match_detections(det_px, det_vis, pred_px, pred_ok, loc.cfg.match)
     if not matches:
         return None
-    X = np.concatenate([loc.corners_w[m.gate][m.perm][det_vis[m.det]] for m in matches])
+    corners_w = loc.corners_w  # (G, 4, 3), computed from the state on each access
+    X = np.concatenate([corners_w[m.gate][m.perm][det_vis[m.det]] for m in matches])
     px = np.concatenate([det_px[m.det][det_vis[m.det]] for m in matches])
     return resect(X, px, loc.camera, loc.T_b_c, T_prior, max_rms_px=max_rms_px)
 
@@ -177,12 +178,13 @@ def _hypotheses(loc: GateLocalizer, det_px, det_vis, max_rms_px: float) -> list:
     from gatepose.localization.matching import DIHEDRAL
 
     out = []
+    corners_w = loc.corners_w  # (G, 4, 3), computed from the state on each access
     for d in range(len(det_px)):
         if det_vis[d].sum() < 4:
             continue
-        for g in range(len(loc.corners_w)):
+        for g in range(len(corners_w)):
             for perm in DIHEDRAL:
-                T = resect(loc.corners_w[g][perm], det_px[d], loc.camera, loc.T_b_c, max_rms_px=max_rms_px)
+                T = resect(corners_w[g][perm], det_px[d], loc.camera, loc.T_b_c, max_rms_px=max_rms_px)
                 if T is not None and T[2, 2] > 0.0:  # thrust has an upward part (banks to 76 deg in 4 g turns)
                     out.append(T)
     return out
@@ -223,7 +225,8 @@ def _resect_associated(loc: GateLocalizer, det_px, det_vis, matches, T_prev, max
     when it fails."""
     if not matches:
         return np.full((4, 4), np.nan)
-    X = np.concatenate([loc.corners_w[g][perm][v] for d, g, perm, v in matches])
+    corners_w = loc.corners_w
+    X = np.concatenate([corners_w[g][perm][v] for d, g, perm, v in matches])
     px = np.concatenate([det_px[d][v] for d, g, perm, v in matches])
     T = resect(X, px, loc.camera, loc.T_b_c, T_prev, max_rms_px=max_rms_px)
     return np.full((4, 4), np.nan) if T is None else T

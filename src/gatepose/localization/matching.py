@@ -154,7 +154,6 @@ def match_detections(det_px: np.ndarray, det_vis: np.ndarray, pred_px: np.ndarra
         free_d[[m.det for m in out]] = False
         free_g[[m.gate for m in out]] = False
         free_d &= det_vis.sum(axis=1) >= config.min_corners
-        free_g &= pred_ok.sum(axis=1) == 1
         out += single_corner_matches(det_px, det_vis, pred_px, pred_ok, free_d, free_g, config.max_px + extra_px)
     return out
 

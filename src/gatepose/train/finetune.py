@@ -355,20 +355,21 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
 
     ccfg = replace(CropTrainConfig(), **cfg.crop, init=None if init is None else str(init),
                    detector=str(detector), epochs=cfg.crop_epochs, lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads)
-    if cfg.crop_seeds == 1:
-        d = train_crop_model(data, target, ccfg, progress=progress).to_dict()
+    def summary(out: Path, c) -> dict:
+        d = train_crop_model(data, out, c, progress=progress).to_dict()
         d.pop("history", None)
         return d
+
+    if cfg.crop_seeds == 1:
+        return summary(target, ccfg)
     from gatepose.train.crop_ensemble import export_crop_ensemble
 
     members, summaries = [], []
     for k in range(cfg.crop_seeds):  # each member resumes on its own (<member>.run/last.pt)
         member = target.parent / "crop-members" / f"crop-seed{cfg.seed + k}.onnx"
         member.parent.mkdir(parents=True, exist_ok=True)
-        r = train_crop_model(data, member, replace(ccfg, seed=cfg.seed + k), progress=progress).to_dict()
-        r.pop("history", None)
         members.append(member)
-        summaries.append(r)
+        summaries.append(summary(member, replace(ccfg, seed=cfg.seed + k)))
     export_crop_ensemble(members, target)
     return {**summaries[0], "onnx_path": str(target), "seconds": sum(m["seconds"] for m in summaries),
             "members": summaries}
