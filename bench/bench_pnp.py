@@ -11,7 +11,9 @@ revision, default ``main``), loaded from git beside this checkout's modules.
 Accuracy: every gate's pose from its predicted corners, against the pose from its label
 corners (the simulator's exact projections, same camera: noise-free, so exact):
 translation (m) and rotation (deg) error median / p90, and the largest difference
-between the two implementations' poses and the rejections they agree on. Speed:
+between the two implementations' poses and the rejections they agree on; and whether the
+checkout's output is the baseline's bit for bit (every field of every ``GatePose``, one
+frame's gates a call, on the flight's corners and on random quadruples). Speed:
 ``estimate_gate_poses`` on frames of 1, 2 and 4 gates, both implementations interleaved
 (``--rounds`` rounds, in each the best of ``--repeat`` passes over up to 160 gates),
 median over the rounds of the ms per frame and per gate; and one ``cv2.solvePnPRefineLM``
@@ -119,6 +121,41 @@ def accuracy(data, gate, impls: dict) -> dict:
     return out
 
 
+def _same(a, b) -> bool:
+    """Two GatePose lists equal bit for bit (reasons, transforms, errors, border distances; NaN = NaN)."""
+    return len(a) == len(b) and all(
+        p.reason == q.reason and p.ok == q.ok and np.array_equal(p.T_c_g, q.T_c_g, equal_nan=True)
+        and np.array_equal(p.reprojection_error_px, q.reprojection_error_px, equal_nan=True)
+        and p.border_px == q.border_px for p, q in zip(a, b))
+
+
+def identical(data, gate, impls: dict, seed: int = 0) -> dict:
+    """Whether every implementation gives the first one's output bit for bit, called as the
+    pipeline calls it (one frame's gates at a time): on the flight's predicted corners (with and
+    without their visibility), its label corners, and 2,000 random pixel quadruples in frames of
+    1-6 (inside and around the image, some near-square, some with a NaN)."""
+    rng = np.random.default_rng(seed)
+    rand = rng.uniform([-80, -80], [720, 560], size=(2000, 4, 2))
+    rand[::2] = rng.uniform([0, 0], [640, 480], size=(1000, 1, 2)) + rng.uniform(3, 120, size=(1000, 1, 1)) * \
+        np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) + rng.normal(0, 2, size=(1000, 4, 2))
+    rand[::37, 1] = np.nan
+    cuts = np.cumsum(rng.integers(1, 7, size=len(rand)))
+    sets = {"predicted": [(data["pred"][data["frame"] == f], None) for f in np.unique(data["frame"])],
+            "predicted, visibility": [(data["pred"][data["frame"] == f], (data["conf"][data["frame"] == f] >= 0.5)
+                                       .astype(float)) for f in np.unique(data["frame"])],
+            "labels": [(data["label"][data["frame"] == f], (data["label_vis"][data["frame"] == f] > 0).astype(float))
+                       for f in np.unique(data["frame"])],
+            "random": [(c, None) for c in np.split(rand, cuts[cuts < len(rand)])]}
+    first = next(iter(impls))
+    out = {}
+    for name, (fn, camera) in list(impls.items())[1:]:
+        ref_fn, ref_cam = impls[first]
+        out[name] = {key: all(_same(fn(c, camera, gate, v), ref_fn(c, ref_cam, gate, v)) for c, v in frames)
+                     for key, frames in sets.items()}
+    out["gates"] = {key: int(sum(len(c) for c, _ in frames)) for key, frames in sets.items()}
+    return out
+
+
 def speed(pred: np.ndarray, gate, impls: dict, rounds: int, repeat: int) -> dict:
     out = {}
     for n in (1, 2, 4):
@@ -193,11 +230,12 @@ def main(argv: list[str] | None = None) -> int:
              "this checkout": (estimate_gate_poses, camera)}
     gate = GateModel()
     acc = accuracy(data, gate, impls)
+    same = identical(data, gate, impls)
     spd = speed(data["pred"], gate, impls, args.rounds, args.repeat)
     floor = lm_floor(data, camera, gate, args.repeat)
     result = {"machine": machine_label(), "load_before": load_before, "load_after": os.getloadavg(),
               "flight": str(args.flight), "stride": args.stride, "gates": len(data["pred"]), "baseline": args.baseline,
-              "accuracy": acc, "speed": spd, "solvePnPRefineLM": floor}
+              "accuracy": acc, "identical": same, "speed": spd, "solvePnPRefineLM": floor}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     print(f"{result['machine']}, load {load_before[0]:.2f} -> {result['load_after'][0]:.2f}; "
@@ -210,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {100 * a['t_median_m']:.2f} / {100 * a['t_p90_m']:.2f} | {a['r_median_deg']:.3f} / "
               f"{a['r_p90_deg']:.3f} | {a['max_diff_vs_baseline']:.1e} | {a['same_rejections']} | "
               f"{s[0]:.3f} / {s[1]:.3f} / {s[2]:.3f} | {spd['4'][name]['ms_per_gate']:.3f} |")
+    print("bit for bit as the baseline, one frame's gates a call: " + "; ".join(
+        f"{key} ({same['gates'][key]} gates) {same['this checkout'][key]}" for key in same["gates"]))
     print(f"one cv2.solvePnPRefineLM call: {floor['from_ippe_us']:.0f} us from IPPE's solution, "
           f"{floor['from_converged_us']:.0f} us from its own result (two per gate)")
     print(f"wrote {args.out}")

@@ -118,3 +118,22 @@ def test_from_file_errors(tmp_path, content, message):
 def test_unknown_preset():
     with pytest.raises(CameraError, match="unknown camera preset"):
         Camera.preset("nope")
+
+
+def test_few_points_undistort_on_floats_bit_for_bit_as_the_array_loop(monkeypatch):
+    # up to 32 points iterate on Python floats: the same bits as the numpy loop, whatever the input
+    import gatepose.camera as camera_mod
+
+    rng = np.random.default_rng(8)
+    for name in ("tii-ellipse-lemniscate", "tii-trackRATM-autonomous"):
+        cam = Camera.preset(name)
+        for trial in range(200):
+            pix = rng.uniform(-1500, 2100, size=(int(rng.integers(1, 33)), 2))
+            pix[rng.integers(len(pix))] = [(np.nan, 3.0), (np.inf, 0.0), (1e300, -3e307), (320.0, 240.0)][trial % 4]
+            group, iterations = [0, 4, 2][trial % 3], [20, 5][trial % 2]
+            small = cam.undistort_points(pix, iterations=iterations, group=group)
+            monkeypatch.setattr(camera_mod, "_SCALAR_MAX_POINTS", -1)
+            with np.errstate(all="ignore"):  # the extreme points overflow
+                arrays = cam.undistort_points(pix, iterations=iterations, group=group)
+            monkeypatch.setattr(camera_mod, "_SCALAR_MAX_POINTS", 32)
+            assert np.array_equal(small, arrays, equal_nan=True)

@@ -297,3 +297,48 @@ def test_border_px_is_the_corners_nearest_distance_to_the_image_border():
     assert poses[0].ok and poses[0].border_px == 50.0
     assert poses[1].ok and poses[1].border_px == 3.0
     assert not poses[2].ok and poses[2].border_px == np.inf  # rejected (repeated corners): unknown
+
+
+@pytest.mark.parametrize("name", ["tii-ellipse-lemniscate", "tii-trackRATM-autonomous", "tii-trackRATM-piloted"])
+def test_lens_reach_bounds_every_pixel_the_calibrated_radius_projects_to(name):
+    # no point inside the calibrated radius, distorted and moved by up to the residual bound,
+    # lands beyond the reach below which PnP skips the Newton undistortion
+    cam = Camera.preset(name)
+    cfg = PnPConfig()
+    cc = pose_mod._camera_constants(cam)
+    reach2 = pose_mod._lens_reach2(cam, cc, cfg)
+    rng = np.random.default_rng(2)
+    r = np.sqrt(cam.r2_max) * np.concatenate([rng.uniform(0, 1, 4000), 1 - rng.uniform(0, 1e-6, 4000)])
+    phi = rng.uniform(0, 2 * np.pi, len(r))
+    pix = cam.distort_normalized(np.stack([r * np.cos(phi), r * np.sin(phi)], 1))
+    pix += cfg.max_undistort_residual_px * rng.uniform(-0.7, 0.7, pix.shape)
+    assert not any(pose_mod._beyond(u, v, cc, reach2) for u, v in pix.tolist())
+    # and the image corners are beyond it (none of the TII calibrations reaches them)
+    assert pose_mod._beyond(0.0, 0.0, cc, reach2) and pose_mod._beyond(639.0, 479.0, cc, reach2)
+
+
+def test_skipping_the_undistortion_beyond_the_lens_changes_no_rejection(monkeypatch):
+    from gatepose.pose import estimate_gate_poses
+
+    rng = np.random.default_rng(9)
+    corners = rng.uniform([-100, -100], [740, 580], size=(400, 4, 2))
+    corners[::2] = rng.uniform([0, 0], [640, 480], size=(200, 1, 2)) + \
+        rng.uniform(5, 60, size=(200, 1, 1)) * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
+    for name in ("tii-ellipse-lemniscate", "tii-trackRATM-autonomous"):
+        cam = Camera.preset(name)
+        fast = [p.reason for p in estimate_gate_poses(corners, cam, GATE)]
+        monkeypatch.setattr(pose_mod, "_lens_reach2", lambda *a: np.inf)
+        full = [p.reason for p in estimate_gate_poses(corners, cam, GATE)]
+        monkeypatch.undo()
+        assert fast == full
+        assert 20 < fast.count("outside calibrated radius") and 50 < fast.count("")
+
+
+def test_scalar_projection_matches_opencv():
+    # the per-corner distortion PnP scores candidates with, against cv2.projectPoints
+    rng = np.random.default_rng(6)
+    P = np.column_stack([rng.uniform(-1, 1, (200, 2)), rng.uniform(1.0, 5.0, 200)])
+    ref, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), CAM.K, CAM.dist)
+    cc = pose_mod._camera_constants(CAM)
+    got = np.array([pose_mod._distort(x / z, y / z, cc) for x, y, z in P.tolist()])
+    np.testing.assert_allclose(got, ref.reshape(-1, 2), atol=1e-9)

@@ -45,6 +45,53 @@ def _critical_r2(dist: np.ndarray) -> float:
     return float(min(real)) if real else float("inf")
 
 
+#: up to this many points :meth:`Camera.undistort_points` iterates on Python floats (the
+#: same operations in the same order, so bit for bit the numpy loop's result): numpy pays
+#: ~1-2 us per operation on a few points, dozens per Newton step
+_SCALAR_MAX_POINTS = 32
+
+
+def _newton_undistort_scalar(xd: list, yd: list, dist: tuple, iterations: int, group: int) -> list:
+    """[(x, y), ...] of :meth:`Camera.undistort_points`' Newton loop on Python floats: normalised
+    distorted ``xd``, ``yd`` (lists), ``dist`` = (k1, k2, p1, p2, k3); every ``group`` points
+    stop together when all their steps are below 1e-12 (NaN counts as below). Each product
+    below is one the array code computes (``2 * p1 * x`` is ``(2 * p1) * x`` there too), only
+    computed once."""
+    k1, k2, p1, p2, k3 = dist
+    p1_2, p2_2, p1_6, p2_6, k2_2, k3_3 = 2 * p1, 2 * p2, p1 * 6, p2 * 6, 2 * k2, 3 * k3
+    out = []
+    for s in range(0, len(xd), group):
+        gx, gy = xd[s:s + group], yd[s:s + group]
+        X, Y = list(gx), list(gy)
+        for _ in range(iterations):
+            big = False
+            for i in range(len(X)):
+                x, y = X[i], Y[i]
+                r2 = x * x + y * y
+                radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+                dradial = k1 + r2 * (k2_2 + k3_3 * r2)
+                xr2, yr2, p1x, p2x = x * dradial * 2, y * dradial * 2, p1_2 * x, p2_2 * x
+                p2y = p2_2 * y
+                fx = x * radial + p1x * y + p2 * (r2 + 2 * x * x) - gx[i]
+                fy = y * radial + p1 * (r2 + 2 * y * y) + p2x * y - gy[i]
+                j00 = radial + xr2 * x + p1_2 * y + p2_6 * x
+                j01 = xr2 * y + p1x + p2y
+                j10 = yr2 * x + p1x + p2y
+                j11 = radial + yr2 * y + p1_6 * y + p2x
+                det = j00 * j11 - j01 * j10
+                if abs(det) < 1e-12:
+                    det = 1e-12
+                dx = (j11 * fx - j01 * fy) / det
+                dy = (-j10 * fx + j00 * fy) / det
+                X[i], Y[i] = x - dx, y - dy
+                if abs(dx) + abs(dy) >= 1e-12:
+                    big = True
+            if not big:
+                break
+        out.extend(zip(X, Y))
+    return out
+
+
 @dataclass(frozen=True)
 class Camera:
     """Intrinsics ``K`` (3, 3), distortion ``dist`` (5,) = (k1, k2, p1, p2, k3), image size.
@@ -198,15 +245,20 @@ class Camera:
         (exact to ~1e-12 inside the monotonic radius; OpenCV's fixed-point
         ``undistortPoints`` is only approximate on this wide lens). ``group`` > 0: the
         points are groups of that many (a gate's 4 corners) that stop iterating each on
-        its own, so every group comes out bit for bit as if undistorted alone.
+        its own, so every group comes out bit for bit as if undistorted alone. Up to 32
+        points (a frame's gates) iterate on Python floats, more as numpy arrays: the same
+        operations in the same order, the same bits.
         """
         p = np.asarray(pixels, dtype=float).reshape(-1, 2)
         K = self.K
         yd = (p[:, 1] - K[1, 2]) / K[1, 1]
         xd = (p[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
         k1, k2, p1, p2, k3 = self.dist.tolist()
-        x, y = xd.copy(), yd.copy()
         g = int(group) if group and len(p) % int(group) == 0 else len(p) or 1
+        if len(p) <= _SCALAR_MAX_POINTS:
+            return np.array(_newton_undistort_scalar(xd.tolist(), yd.tolist(), (k1, k2, p1, p2, k3), iterations, g),
+                            dtype=float).reshape(-1, 2)
+        x, y = xd.copy(), yd.copy()
         live = np.ones(len(p), dtype=bool)  # per point: its group has not converged yet
         for _ in range(iterations):
             r2 = x * x + y * y

@@ -4,7 +4,9 @@ Pipeline of :func:`estimate_gate_poses` (all gates of a frame in one pass; the s
 :func:`estimate_gate_pose` is the same with one gate):
 
 1. Validate the input (4 finite corners, all visible, no repeated or collinear corners,
-   inside the radius the calibration models), as array operations over all gates.
+   inside the radius the calibration models), per gate on Python floats (a frame has a
+   few gates; numpy would pay per operation). A gate with a corner beyond anything the
+   lens model reaches (:func:`_lens_reach2`) is rejected before its undistortion.
    Anything else returns ``GatePose.rejected(reason)``; the per-frame loop never sees an
    exception.
 2. Undistort the pixels exactly (``Camera.undistort_points``: Newton on the full
@@ -32,12 +34,12 @@ q z -> gate -x), so ``T_c_g = T_c_q @ T_q_g``.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
+from math import copysign, inf, isfinite, nan, sqrt
 
 import numpy as np
 
-from gatepose.camera import Camera
+from gatepose.camera import _Z_MIN, Camera
 from gatepose.containers import GatePose
 from gatepose.gate import GateModel
 from gatepose.geometry import axis_angle_to_matrix, se3
@@ -51,6 +53,9 @@ R_G_Q = np.array([[0.0, 0.0, -1.0],
                   [0.0, 1.0, 0.0]])
 _T_Q_G = se3(R_G_Q.T, np.zeros(3))
 _I3, _ZERO5 = np.eye(3), np.zeros(5)
+_PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))  # np.triu_indices(4, 1)
+_OBJECT_POINTS: dict[float, np.ndarray] = {}
+_REJECTED: dict[str, "GatePose"] = {}
 
 
 @dataclass(frozen=True)
@@ -95,52 +100,132 @@ def reprojection_error_px(T_c_g: np.ndarray, corners_px: np.ndarray, camera: Cam
 
 
 # ---------------------------------------------------------------- input checks
+#
+# A frame has a few gates, and numpy costs ~1-2 us per operation whatever the size, so the
+# per-gate arithmetic below runs on Python floats: the same IEEE operations in the same order
+# as the array code it replaced (sums of 2 and 4 terms left to right, as numpy reduces them),
+# so the same bits and the same decisions. Transcendental functions (arccos, Rodrigues' sin
+# and cos) and numpy's matrix products stay numpy calls, one per frame.
 
-def _geometry_reasons(c: np.ndarray, xy_n: np.ndarray, cfg: PnPConfig) -> np.ndarray:
-    """Rejection reason per gate ("" = fine) for corners ``c`` (D, 4, 2) px and ``xy_n`` (D, 4, 2)."""
-    out = np.full(len(c), "", dtype=object)
-    if len(c) == 0:
-        return out
-    iu, ju = np.triu_indices(4, 1)
-    d = np.linalg.norm(c[:, iu] - c[:, ju], axis=-1)
-    repeated = d.min(axis=1) < cfg.min_corner_distance_px
-    # interior angles of the quadrilateral in undistorted (perspective) coordinates
-    a = np.roll(xy_n, 1, axis=1) - xy_n  # previous corner - this one
-    b = np.roll(xy_n, -1, axis=1) - xy_n  # next corner - this one
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
-    ang = np.arccos(np.clip(cos, -1.0, 1.0))
+def _camera_constants(camera: Camera) -> tuple:
+    """(fx, skew, cx, fy, cy, k1, k2, p1, p2, k3) of ``camera`` as Python floats."""
+    (fx, skew, cx), (_, fy, cy) = camera.K[:2].tolist()
+    return (fx, skew, cx, fy, cy, *camera.dist.tolist())
+
+
+def _distort(x: float, y: float, cc: tuple) -> tuple[float, float]:
+    """Pixel of normalised undistorted ``(x, y)``: :meth:`Camera.distort_normalized` on floats."""
+    fx, skew, cx, fy, cy, k1, k2, p1, p2, k3 = cc
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return fx * xd + skew * yd + cx, fy * yd + cy
+
+
+def _inside_radius(corners: list, xy: list, r2_max: float, cc: tuple, cfg: PnPConfig) -> bool:
+    """Whether a gate's undistorted corners ``xy`` (4 x [x, y]) are finite, inside the calibrated
+    radius and re-project onto its pixels ``corners`` (4 x [u, v]) within the residual bound."""
+    for (u, v), (x, y) in zip(corners, xy):
+        if not (isfinite(x) and isfinite(y)) or not x * x + y * y < r2_max:
+            return False
+        pu, pv = _distort(x, y, cc)
+        du, dv = pu - u, pv - v
+        if not sqrt(du * du + dv * dv) <= cfg.max_undistort_residual_px:
+            return False
+    return True
+
+
+def _lens_reach2(camera: Camera, cc: tuple, cfg: PnPConfig) -> float:
+    """Squared radius, in normalised distorted coordinates, beyond which no point inside the
+    calibrated radius re-projects within ``cfg.max_undistort_residual_px`` (inf: no limit).
+
+    For ``r^2 < r2_max`` the radial part ``r (1 + k1 r^2 + k2 r^4 + k3 r^6)`` increases with
+    ``r`` (``r2_max`` is where it stops), so it stays below its value at ``r2_max``; the
+    tangential part is at most ``4 (|p1| + |p2|) r^2``; the residual adds its pixels over the
+    focals; a relative and an absolute 1e-9 cover rounding."""
+    r2m = camera.r2_max
+    fx, skew, _, fy, _, k1, k2, p1, p2, k3 = cc
+    eps = cfg.max_undistort_residual_px
+    reach = (sqrt(r2m) * abs(1 + r2m * (k1 + r2m * (k2 + r2m * k3))) + 4 * (abs(p1) + abs(p2)) * r2m
+             + eps / fy + (eps + abs(skew) * eps / fy) / fx) if isfinite(r2m) else inf
+    reach = reach * (1 + 1e-9) + 1e-9
+    return reach * reach if reach == reach else inf
+
+
+def _beyond(u: float, v: float, cc: tuple, reach2: float) -> bool:
+    """Whether pixel ``(u, v)``'s normalised distorted coordinates lie beyond ``sqrt(reach2)``."""
+    fx, skew, cx, fy, cy = cc[:5]
+    y = (v - cy) / fy
+    x = (u - cx - skew * y) / fx
+    return x * x + y * y > reach2
+
+
+def _divide(a: float, b: float) -> float:
+    """``a / b`` as numpy divides (no exception at ``b == 0``)."""
+    if b != 0.0:
+        return a / b
+    return nan if a == 0.0 or a != a else copysign(inf, a) * copysign(1.0, b)
+
+
+def _geometry_reasons(corners: list, xy: list, cfg: PnPConfig) -> list[str]:
+    """Rejection reason per gate ("" = fine) for finite corners (D x 4 x [u, v]) px and their
+    undistorted ``xy`` (D x 4 x [x, y]): repeated corners (pixels), then collinear corners
+    (interior angles, undistorted), then not convex."""
+    cosines, reasons, convex = [], [], []
+    for c4, q in zip(corners, xy):
+        dmin = min(sqrt((c4[i][0] - c4[j][0]) * (c4[i][0] - c4[j][0]) + (c4[i][1] - c4[j][1]) * (c4[i][1] - c4[j][1]))
+                   for i, j in _PAIRS)
+        reasons.append("repeated corners" if dmin < cfg.min_corner_distance_px else "")
+        signs = []
+        for i in range(4):
+            (px, py), (x, y), (nx, ny) = q[i - 1], q[i], q[(i + 1) % 4]
+            a0, a1, b0, b1 = px - x, py - y, nx - x, ny - y
+            cos = _divide(a0 * b0 + a1 * b1, sqrt(a0 * a0 + a1 * a1) * sqrt(b0 * b0 + b1 * b1))
+            cosines.append(min(max(cos, -1.0), 1.0))
+            cross = a0 * b1 - a1 * b0
+            signs.append((cross > 0) - (cross < 0))
+        convex.append(signs.count(signs[0]) == 4)
+    if not reasons:
+        return reasons
+    ang = np.arccos(np.array(cosines)).reshape(-1, 4)
     lo = np.deg2rad(cfg.min_angle_deg)
-    collinear = np.any((ang < lo) | (ang > np.pi - lo), axis=1)
-    sign = np.sign(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
-    convex = np.all(sign == sign[:, :1], axis=1)
-    out[~convex] = "not a convex quadrilateral"
-    out[collinear] = "collinear corners"
-    out[repeated] = "repeated corners"
-    return out
+    collinear = np.any((ang < lo) | (ang > np.pi - lo), axis=1).tolist()
+    return [r or ("collinear corners" if col else "" if cvx else "not a convex quadrilateral")
+            for r, col, cvx in zip(reasons, collinear, convex)]
 
 
 def _input_reasons(c: np.ndarray, vis: np.ndarray | None, camera: Camera, cfg: PnPConfig
                    ) -> tuple[np.ndarray, np.ndarray]:
     """(reason per gate (D,) "" = fine, undistorted corners (D, 4, 2) NaN where rejected early)."""
-    reasons = np.full(len(c), "", dtype=object)
-    finite = np.all(np.isfinite(c), axis=(1, 2))
-    if vis is not None:
-        reasons[~np.all(np.nan_to_num(vis, nan=0.0) > 0, axis=1)] = "fewer than 4 visible corners"
-    reasons[~finite] = "non-finite corners"
+    rows = c.tolist()
+    reasons = [""] * len(rows)
+    vis_rows = vis.tolist() if vis is not None else None
+    cc = _camera_constants(camera)
+    reach2 = _lens_reach2(camera, cc, cfg)
+    live = []
+    for k, row in enumerate(rows):
+        if not all(isfinite(v) for corner in row for v in corner):
+            reasons[k] = "non-finite corners"
+        elif vis_rows is not None and not all(v > 0 for v in vis_rows[k]):  # NaN: not visible
+            reasons[k] = "fewer than 4 visible corners"
+        elif any(_beyond(u, v, cc, reach2) for u, v in row):
+            # beyond what the lens model reaches: Newton would not converge (20 steps), and the
+            # checks below would reject it
+            reasons[k] = "outside calibrated radius"
+        else:
+            live.append(k)
     xy_n = np.full_like(c, np.nan)
-    live = np.flatnonzero(reasons == "")
-    if len(live) == 0:
-        return reasons, xy_n
-    xy = camera.undistort_points(c[live].reshape(-1, 2), group=4).reshape(-1, 4, 2)
-    xy_n[live] = xy
-    with np.errstate(invalid="ignore"):
-        inside = np.all(np.isfinite(xy), axis=(1, 2)) & (np.sum(xy**2, axis=2).max(axis=1) < camera.r2_max)
-        resid = np.linalg.norm(camera.distort_normalized(xy.reshape(-1, 2)).reshape(-1, 4, 2) - c[live], axis=2)
-        inside &= np.all(resid <= cfg.max_undistort_residual_px, axis=1)
-    geo = _geometry_reasons(c[live], xy, cfg)
-    reasons[live] = np.where(inside, geo, "outside calibrated radius")
-    return reasons, xy_n
+    if live:
+        xy = camera.undistort_points(c[live].reshape(-1, 2), group=4).reshape(-1, 4, 2)
+        xy_n[live] = xy
+        inside = [(k, q) for k, q in zip(live, xy.tolist()) if _inside_radius(rows[k], q, camera.r2_max, cc, cfg)]
+        for k in live:
+            reasons[k] = "outside calibrated radius"
+        geo = _geometry_reasons([rows[k] for k, _ in inside], [q for _, q in inside], cfg)
+        for (k, _), reason in zip(inside, geo):
+            reasons[k] = reason
+    return np.array(reasons, dtype=object), xy_n
 
 
 def _solve_ippe(xy_n: np.ndarray, side: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -149,83 +234,113 @@ def _solve_ippe(xy_n: np.ndarray, side: float) -> list[tuple[np.ndarray, np.ndar
     import cv2
 
     try:
-        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(square_object_points(side), xy_n.reshape(4, 1, 2), _I3, _ZERO5,
+        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(_object_points(side), xy_n.reshape(4, 1, 2), _I3, _ZERO5,
                                                     flags=cv2.SOLVEPNP_IPPE_SQUARE)
     except cv2.error:
         return []
-    errs = np.asarray(errs, float).reshape(-1) if errs is not None else np.zeros(0)
+    errs = np.asarray(errs, float).reshape(-1).tolist() if errs is not None else []
     return [(np.asarray(rvecs[i], float).reshape(3), np.asarray(tvecs[i], float).reshape(3),
-             float(errs[i]) if i < len(errs) else float("inf")) for i in range(int(n))]
+             errs[i] if i < len(errs) else inf) for i in range(int(n))]
 
 
 # ---------------------------------------------------------------- refinement
+
+def _object_points(side: float) -> np.ndarray:
+    """:func:`square_object_points` of ``side``, made once (read-only)."""
+    q = _OBJECT_POINTS.get(side)
+    if q is None:
+        q = _OBJECT_POINTS[side] = square_object_points(side)
+        q.setflags(write=False)
+    return q
+
 
 def _refine_lm(corners_px: np.ndarray, camera: Camera, side: float, rvec: np.ndarray, tvec: np.ndarray,
                iterations: int) -> tuple[np.ndarray, np.ndarray]:
     import cv2
 
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, iterations, 1e-12)
-    r, t = cv2.solvePnPRefineLM(square_object_points(side), corners_px.reshape(4, 1, 2).astype(float),
-                                np.asarray(camera.K, float), np.asarray(camera.dist, float),
-                                rvec.reshape(3, 1).copy(), tvec.reshape(3, 1).copy(), crit)
-    return np.asarray(r, float).reshape(3), np.asarray(t, float).reshape(3)
+    r, t = cv2.solvePnPRefineLM(_object_points(side), np.asarray(corners_px, float).reshape(4, 1, 2),
+                                camera.K, camera.dist, rvec.reshape(3, 1).copy(), tvec.reshape(3, 1).copy(), crit)
+    return r.reshape(3), t.reshape(3)
 
 
-def _candidate_errors(gi: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray, c: np.ndarray, camera: Camera,
-                      gate_model: GateModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(T_c_g (M, 4, 4), RMS pixel error (M,) (inf where a corner does not project),
-    in front (M,) bool)`` of candidate poses (rvecs, tvecs (M, 3), q frame) of gates ``gi``."""
+def _candidate_errors(gi: list, rvecs: np.ndarray, tvecs: np.ndarray, corners: list, camera: Camera,
+                      gate_model: GateModel) -> tuple[np.ndarray, list, list]:
+    """``(T_c_g (M, 4, 4), RMS pixel error per candidate (inf where a corner does not project),
+    in front per candidate)`` of candidate poses (rvecs, tvecs (M, 3), q frame) of gates ``gi``
+    (M,) with pixel corners ``corners`` (per gate 4 x [u, v])."""
     T_c_q = np.zeros((len(gi), 4, 4))
     T_c_q[:, :3, :3], T_c_q[:, :3, 3], T_c_q[:, 3, 3] = axis_angle_to_matrix(rvecs), tvecs, 1.0
     T_c_g = T_c_q @ _T_Q_G
     P = np.einsum("mij,pj->mpi", T_c_g[:, :3, :3], gate_model.inner_corners()) + T_c_g[:, None, :3, 3]
-    with np.errstate(invalid="ignore"):
-        front = np.all(np.isfinite(T_c_g), axis=(1, 2)) & np.all(P[..., 2] > 1e-6, axis=1)
-    pix, ok = camera.project(P.reshape(-1, 3), require_in_image=False)
-    ok = ok.reshape(-1, 4).all(axis=1)
-    d2 = np.sum((pix.reshape(-1, 4, 2) - c[gi]) ** 2, axis=2)
-    err = np.where(ok, np.sqrt(np.mean(np.where(ok[:, None], d2, 0.0), axis=1)), np.inf)
+    finite_T = np.isfinite(T_c_g).all(axis=(1, 2)).tolist()
+    cc, r2_max = _camera_constants(camera), camera.r2_max
+    err, front = [], []
+    for k, fin, pts in zip(gi, finite_T, P.tolist()):
+        front.append(fin and all(z > 1e-6 for _, _, z in pts))
+        total = 0.0
+        for i, ((x, y, z), (u, v)) in enumerate(zip(pts, corners[k])):  # Camera.project, one point
+            if not (z > _Z_MIN and isfinite(x) and isfinite(y) and isfinite(z)):
+                break
+            xn, yn = x / z, y / z
+            if not xn * xn + yn * yn < r2_max:
+                break
+            pu, pv = _distort(xn, yn, cc)
+            du, dv = pu - u, pv - v
+            total = du * du + dv * dv if i == 0 else total + (du * du + dv * dv)
+        else:
+            err.append(sqrt(total / 4))
+            continue
+        err.append(inf)
     return T_c_g, err, front
 
 
 def _best_pose(c: np.ndarray, xy_n: np.ndarray, camera: Camera, gate_model: GateModel, cfg: PnPConfig
-               ) -> list[GatePose]:
+               ) -> list[tuple[np.ndarray, float] | str]:
     """Per gate of corners ``c`` (D, 4, 2), undistorted ``xy_n`` (D, 4, 2): the IPPE solutions,
     each refined on the pixels unless it re-projects within ``cfg.refine_above_px`` already,
-    and the one with the smaller pixel error (the first on ties, as IPPE orders them)."""
+    and the one with the smaller pixel error (the first on ties, as IPPE orders them):
+    ``(T_c_g (4, 4), RMS pixel error)`` or the rejection reason."""
     side = gate_model.inner_side
-    gi, rv, tv, e0 = [], [], [], []
+    # IPPE's own error is in normalised units; the focal makes it (about) pixels
+    focal = float(max(abs(camera.K[0, 0]), abs(camera.K[1, 1])))
+    gi, rv, tv = [], [], []
     for k in range(len(c)):
         for rvec, tvec, err_n in _solve_ippe(xy_n[k], side):
-            if np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
-                gi.append(k)
-                rv.append(rvec)
-                tv.append(tvec)
-                e0.append(err_n)
+            if not (all(map(isfinite, rvec.tolist())) and all(map(isfinite, tvec.tolist()))):
+                continue
+            if not err_n * focal <= cfg.refine_above_px:  # NaN/inf: refine too
+                try:
+                    rvec, tvec = _refine_lm(c[k], camera, side, rvec, tvec, cfg.lm_iterations)
+                except Exception:  # cv2.error on a numerically broken start: keep the IPPE pose
+                    pass
+            gi.append(k)
+            rv.append(rvec)
+            tv.append(tvec)
     if not gi:
-        return [GatePose.rejected("no PnP solution")] * len(c)
-    gi, rv, tv = np.array(gi), np.array(rv), np.array(tv)
-    # IPPE's own error is in normalised units; the focal makes it (about) pixels
-    err0 = np.asarray(e0) * float(max(abs(camera.K[0, 0]), abs(camera.K[1, 1])))
-    for j in np.flatnonzero(~(err0 <= cfg.refine_above_px)):  # NaN/inf: refine too
-        try:
-            rv[j], tv[j] = _refine_lm(c[gi[j]], camera, side, rv[j], tv[j], cfg.lm_iterations)
-        except Exception:  # cv2.error on a numerically broken start: keep the IPPE pose
-            pass
-    T_c_g, err, front = _candidate_errors(gi, rv, tv, c, camera, gate_model)
-    out = []
-    for k in range(len(c)):
-        rows = np.flatnonzero((gi == k) & front)
-        if len(rows) == 0:
-            out.append(GatePose.rejected("behind camera" if np.any(gi == k) else "no PnP solution"))
-            continue
-        j = rows[np.argmin(err[rows])]
-        out.append(GatePose(T_c_g[j], float(err[j]), ok=True, reason="") if np.isfinite(err[j])
-                   else GatePose.rejected("outside calibrated radius"))
+        return ["no PnP solution"] * len(c)
+    T_c_g, err, front = _candidate_errors(gi, np.array(rv, float), np.array(tv, float), c.tolist(), camera,
+                                          gate_model)
+    out: list[tuple[np.ndarray, float] | str] = ["no PnP solution"] * len(c)
+    best: dict[int, int] = {}
+    for j, k in enumerate(gi):
+        out[k] = "behind camera"
+        if front[j] and (k not in best or err[j] < err[best[k]]):
+            best[k] = j
+    for k, j in best.items():
+        out[k] = (T_c_g[j], err[j]) if isfinite(err[j]) else "outside calibrated radius"
     return out
 
 
 # ---------------------------------------------------------------- pose
+
+def _rejected(reason: str) -> GatePose:
+    """The rejected pose of ``reason``, made once per reason (frozen, read-only: shareable)."""
+    pose = _REJECTED.get(reason)
+    if pose is None:
+        pose = _REJECTED[reason] = GatePose.rejected(reason)
+    return pose
+
 
 def estimate_gate_poses(corners_px: np.ndarray, camera: Camera, gate_model: GateModel,
                         visibility: np.ndarray | None = None, config: PnPConfig | None = None
@@ -247,12 +362,16 @@ def estimate_gate_poses(corners_px: np.ndarray, camera: Camera, gate_model: Gate
     c = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)
     vis = None if visibility is None else np.asarray(visibility, dtype=float).reshape(len(c), 4)
     reasons, xy_n = _input_reasons(c, vis, camera, cfg)
-    live = np.flatnonzero(reasons == "")
-    out = [GatePose.rejected(str(r)) for r in reasons]
-    if len(live):
-        border = image_border_px(c[live], camera.width, camera.height)
-        for k, b, p in zip(live, border, _best_pose(c[live], xy_n[live], camera, gate_model, cfg)):
-            out[k] = dataclasses.replace(p, border_px=float(b)) if p.ok else p
+    out = [_rejected(r) if r else None for r in reasons.tolist()]
+    live = [k for k, r in enumerate(out) if r is None]
+    if live:
+        w1, h1 = camera.width - 1, camera.height - 1
+        for k, p in zip(live, _best_pose(c[live], xy_n[live], camera, gate_model, cfg)):
+            if isinstance(p, str):
+                out[k] = _rejected(p)
+                continue
+            border = min(min(x, y, w1 - x, h1 - y) for x, y in c[k].tolist())  # image_border_px
+            out[k] = GatePose(p[0], p[1], ok=True, reason="", border_px=border)
     return out
 
 
