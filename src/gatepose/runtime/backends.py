@@ -181,7 +181,9 @@ class OpenVinoBackend:
         out_shape = [d.get_length() if d.is_static else -1 for d in model.outputs[0].get_partial_shape()]
         self.input_shape, self.output_shape = _static_dims(shape), _static_dims(out_shape)
         self.input_hw, self.batch = _shape_hw(shape, path)
-        self.input_dtype = np.float16 if inp.get_element_type().get_type_name() == "f16" else np.float32
+        in_type = inp.get_element_type().get_type_name()
+        self.input_dtype = np.float16 if in_type == "f16" else np.float32
+        self._share = in_type in ("f32", "f16")  # a numpy array of input_dtype is the tensor as it is
         self.compiled = core.compile_model(model, "CPU", config)
         self.request = self.compiled.create_infer_request()
         self.threads = int(threads)
@@ -191,7 +193,13 @@ class OpenVinoBackend:
         self.version = ov.get_version()
 
     def run(self, x: np.ndarray) -> np.ndarray:
-        self.request.infer({0: x})
+        if self._share:
+            # handed over, not copied into the request's own tensor (~0.1 ms a frame's input);
+            # every call shares: a request that was given a shared tensor keeps it, and a
+            # later copy into it would fail on a larger batch
+            self.request.infer({0: np.ascontiguousarray(x, dtype=self.input_dtype)}, share_inputs=True)
+        else:
+            self.request.infer({0: x})
         y = self.request.get_output_tensor(0).data
         return np.array(y, dtype=np.float32, copy=True)  # the tensor is reused by the next call
 

@@ -34,7 +34,8 @@ from gatepose.gate import CORNER_NAMES, GateModel
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.metadata import CROP_MODEL, PACKAGE_MODEL_DIR, shipped_model
 
-__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
+__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "crop_input", "to_crop",
+           "uncrop", "DEFAULT_CROP_MODEL"]
 
 #: The committed crop model as package data (models/README.md); :class:`CropRefiner`
 #: looks it up with :func:`gatepose.runtime.metadata.shipped_model` (``$GATEPOSE_MODEL_DIR`` first).
@@ -47,6 +48,40 @@ _FLIPS = np.array([[name[1] == "r", name[0] == "b"] for name in CORNER_NAMES])
 def crop_flips(corner_index: np.ndarray) -> np.ndarray:
     """(N, 2) bool (flip x, flip y) that shows corner ``corner_index`` (N,) in 0..3 as a tl."""
     return _FLIPS[np.asarray(corner_index, dtype=int) % 4]
+
+
+def _crop_frame(image: np.ndarray, centres_px: np.ndarray, crop_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(image (H, W, 3), origin (N, 2) int)`` of :func:`corner_crops`: the image checked (a
+    grey one repeated to 3 channels) and every crop's top-left pixel before flipping."""
+    img = np.asarray(image)
+    if img.ndim == 2:
+        img = np.repeat(img[:, :, None], 3, axis=2)
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise ValueError(f"image must be (H, W, 3) or (H, W), got {img.shape}")
+    img = img[:, :, :3]
+    S = int(crop_px)
+    c = np.asarray(centres_px, dtype=float).reshape(-1, 2)
+    H, W = img.shape[:2]
+    origin = np.round(np.nan_to_num(c, nan=-1e6)).astype(np.int64) - S // 2
+    return img, np.clip(origin, -10 * S, np.array([W, H]) + 10 * S)
+
+
+def _crop_windows(shape: tuple, origin: np.ndarray, corner_index: np.ndarray, S: int):
+    """Per crop ``(image rows, image cols, crop rows, crop cols, flip x, flip y)`` as slices:
+    the part of the ``S`` x ``S`` window at ``origin`` inside an image of ``shape`` and where it
+    lands in the crop after the flip (None where the window misses the image)."""
+    H, W = shape[:2]
+    for (x0, y0), (fx, fy) in zip(origin.tolist(), crop_flips(corner_index).tolist()):
+        xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + S, W), min(y0 + S, H)
+        if not (xa < xb and ya < yb):
+            yield None
+            continue
+        c0, c1, r0, r1 = xa - x0, xb - x0, ya - y0, yb - y0
+        if fx:
+            c0, c1 = S - c1, S - c0
+        if fy:
+            r0, r1 = S - r1, S - r0
+        yield slice(ya, yb), slice(xa, xb), slice(r0, r1), slice(c0, c1), fx, fy
 
 
 def corner_crops(image: np.ndarray, centres_px: np.ndarray, corner_index: np.ndarray,
@@ -64,30 +99,32 @@ def corner_crops(image: np.ndarray, centres_px: np.ndarray, corner_index: np.nda
         the image pixel of crop pixel (0, 0) before flipping. A crop point (u, v) after the
         flip is image point ``origin + (S - 1 - u if flip x else u, ...)``.
     """
-    img = np.asarray(image)
-    if img.ndim == 2:
-        img = np.repeat(img[:, :, None], 3, axis=2)
-    if img.ndim != 3 or img.shape[2] < 3:
-        raise ValueError(f"image must be (H, W, 3) or (H, W), got {img.shape}")
-    img = img[:, :, :3]
+    img, origin = _crop_frame(image, centres_px, crop_px)
     S = int(crop_px)
-    c = np.asarray(centres_px, dtype=float).reshape(-1, 2)
-    n = len(c)
-    H, W = img.shape[:2]
-    origin = np.round(np.nan_to_num(c, nan=-1e6)).astype(np.int64) - S // 2
-    origin = np.clip(origin, -10 * S, np.array([W, H]) + 10 * S)
-    crops = np.zeros((n, S, S, 3), dtype=np.uint8)
-    flips = crop_flips(corner_index)
-    for i in range(n):
-        x0, y0 = int(origin[i, 0]), int(origin[i, 1])
-        xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + S, W), min(y0 + S, H)
-        if xa < xb and ya < yb:
-            crops[i, ya - y0:yb - y0, xa - x0:xb - x0] = img[ya:yb, xa:xb]
-        if flips[i, 0]:
-            crops[i] = crops[i, :, ::-1]
-        if flips[i, 1]:
-            crops[i] = crops[i, ::-1]
+    crops = np.zeros((len(origin), S, S, 3), dtype=np.uint8)
+    for i, win in enumerate(_crop_windows(img.shape, origin, corner_index, S)):
+        if win is not None:
+            rows, cols, r, c, fx, fy = win
+            crops[i, r, c] = img[rows, cols][::-1 if fy else 1, ::-1 if fx else 1]
     return crops, origin
+
+
+def crop_input(image: np.ndarray, centres_px: np.ndarray, corner_index: np.ndarray,
+               crop_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """The crop model's input for :func:`corner_crops`' crops: ``(x (N, 3, S, S) float32, origin
+    (N, 2) int)``, ``x`` the crops as NCHW BGR / 255, bit for bit: each crop is written flipped
+    and channel-first into one uint8 block (no flip of a whole crop, no transposed float
+    copy), converted and divided in place."""
+    img, origin = _crop_frame(image, centres_px, crop_px)
+    S = int(crop_px)
+    x8 = np.zeros((len(origin), 3, S, S), dtype=np.uint8)
+    for i, win in enumerate(_crop_windows(img.shape, origin, corner_index, S)):
+        if win is not None:
+            rows, cols, r, c, fx, fy = win
+            x8[i, :, r, c] = img[rows, cols][::-1 if fy else 1, ::-1 if fx else 1].transpose(2, 0, 1)
+    x = x8.astype(np.float32)
+    np.divide(x, np.float32(255.0), out=x)
+    return x, origin
 
 
 def _flip_uv(uv: np.ndarray, corner_index: np.ndarray, crop_px: int) -> np.ndarray:
@@ -203,14 +240,17 @@ class CropRefiner:
         at = np.asarray(corners_px, dtype=float).reshape(-1, 2)
         n, m = len(at), len(offsets)
         kinds = np.tile(np.asarray(corner_index, dtype=int).reshape(-1), m)
-        crops, origin = corner_crops(image, (at[None] + offsets[:, None]).reshape(-1, 2), kinds, self.crop_px)
-        if len(crops) == 0:
+        x, origin = crop_input(image, (at[None] + offsets[:, None]).reshape(-1, 2), kinds, self.crop_px)
+        if len(x) == 0:
             return np.zeros((0, 2)), np.zeros(0), (np.zeros(0) if self.has_quality else None)
-        x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
         out = np.asarray(self.backend.run(x))
-        uv = uncrop(out[:, :2], origin, kinds, self.crop_px).reshape(m, n, 2).mean(axis=0)
-        q = out[:, 3].astype(float).reshape(m, n).mean(axis=0) if out.shape[1] > 3 else None
-        return uv, out[:, 2].astype(float).reshape(m, n).mean(axis=0), q
+        uv = uncrop(out[:, :2], origin, kinds, self.crop_px)
+        spread = out[:, 2].astype(float)
+        q = out[:, 3].astype(float) if out.shape[1] > 3 else None
+        if m == 1:  # the mean of one view is that view
+            return uv, spread, q
+        return (uv.reshape(m, n, 2).mean(axis=0), spread.reshape(m, n).mean(axis=0),
+                None if q is None else q.reshape(m, n).mean(axis=0))
 
     def _look(self, image: np.ndarray, at_px: np.ndarray, corner_index: np.ndarray, max_move_px: float):
         """The crop model at ``at_px`` (N, 2): ``(corners_px (N, 2), spread_px (N,), passes (N,)
@@ -235,8 +275,9 @@ class CropRefiner:
         if not dets:
             return []
         cfg = self.config
-        coarse = np.stack([np.asarray(d.corners_px, float) for d in dets])  # (D, 4, 2)
-        conf = np.stack([np.nan_to_num(np.asarray(d.corner_conf, float), nan=1.0) for d in dets])
+        coarse = np.array([d.corners_px for d in dets], dtype=float).reshape(-1, 4, 2)  # (D, 4, 2)
+        conf = np.array([d.corner_conf for d in dets], dtype=float).reshape(-1, 4)
+        conf[np.isnan(conf)] = 1.0  # unknown confidence: refine the corner
         ok = np.all(np.isfinite(coarse), axis=2) & (conf >= cfg.min_corner_conf)
         H, W = np.asarray(image).shape[:2]
         ok &= (coarse[..., 0] >= 0) & (coarse[..., 0] <= W - 1) & (coarse[..., 1] >= 0) & (coarse[..., 1] <= H - 1)
