@@ -342,3 +342,19 @@ def test_scalar_projection_matches_opencv():
     cc = pose_mod._camera_constants(CAM)
     got = np.array([pose_mod._distort(x / z, y / z, cc) for x, y, z in P.tolist()])
     np.testing.assert_allclose(got, ref.reshape(-1, 2), atol=1e-9)
+
+
+def test_candidate_transforms_are_rodrigues_bit_for_bit():
+    # PnP's per-candidate transforms on floats: geometry.axis_angle_to_matrix's rotations exactly
+    rng = np.random.default_rng(12)
+    r = rng.normal(size=(300, 3)) * rng.choice([1e-14, 1e-6, 1.0, 3.0], size=(300, 1))
+    r[:3] = [[0.0, 0.0, 0.0], [np.pi, 0.0, 0.0], [0.0, -1e-13, 0.0]]
+    t = rng.normal(size=(300, 3))
+    for n in (1, 2, 5, 300):
+        T = pose_mod._transforms(r[:n].tolist(), t[:n].tolist())
+        assert np.array_equal(T[:, :3, :3], axis_angle_to_matrix(r[:n]))
+        assert np.array_equal(T[:, :3, 3], t[:n]) and np.array_equal(T[:, 3], np.tile([0.0, 0, 0, 1], (n, 1)))
+    # and against OpenCV's Rodrigues, an independent implementation
+    for v in r[3:40]:
+        np.testing.assert_allclose(pose_mod._transforms([v.tolist()], [[0.0, 0, 0]])[0, :3, :3], cv2.Rodrigues(v)[0],
+                                   atol=1e-12)

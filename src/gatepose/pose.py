@@ -42,7 +42,7 @@ import numpy as np
 from gatepose.camera import _Z_MIN, Camera
 from gatepose.containers import GatePose
 from gatepose.gate import GateModel
-from gatepose.geometry import axis_angle_to_matrix, se3
+from gatepose.geometry import se3
 
 __all__ = ["estimate_gate_pose", "estimate_gate_poses", "image_border_px", "PnPConfig", "R_G_Q",
            "square_object_points", "reprojection_error_px"]
@@ -53,6 +53,7 @@ R_G_Q = np.array([[0.0, 0.0, -1.0],
                   [0.0, 1.0, 0.0]])
 _T_Q_G = se3(R_G_Q.T, np.zeros(3))
 _I3, _ZERO5 = np.eye(3), np.zeros(5)
+_I3_ROWS = np.eye(3).tolist()
 _PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))  # np.triu_indices(4, 1)
 _OBJECT_POINTS: dict[float, np.ndarray] = {}
 _REJECTED: dict[str, "GatePose"] = {}
@@ -264,14 +265,36 @@ def _refine_lm(corners_px: np.ndarray, camera: Camera, side: float, rvec: np.nda
     return r.reshape(3), t.reshape(3)
 
 
-def _candidate_errors(gi: list, rvecs: np.ndarray, tvecs: np.ndarray, corners: list, camera: Camera,
+def _transforms(rvecs: list, tvecs: list) -> np.ndarray:
+    """``T`` (M, 4, 4) of rotation vectors and translations (M x [3] lists): the rotation is
+    :func:`gatepose.geometry.axis_angle_to_matrix`'s bit for bit (the same operations on
+    floats; its sin, cos and ``K @ K`` stay numpy calls, one each for all M)."""
+    thetas, axes = [], []
+    for a, b, c in rvecs:
+        theta = sqrt(a * a + b * b + c * c)  # np.linalg.norm sums left to right
+        d = 1.0 if theta < 1e-12 else theta
+        thetas.append(theta)
+        axes.append((a / d, b / d, c / d))
+    Kx = np.array([[[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]] for x, y, z in axes])
+    KK = (Kx @ Kx).tolist()
+    th = np.array(thetas)
+    out = []
+    for theta, s, co, K, K2, t in zip(thetas, np.sin(th).tolist(), np.cos(th).tolist(), Kx.tolist(), KK, tvecs):
+        if theta < 1e-12:
+            R = _I3_ROWS
+        else:
+            c1 = 1 - co
+            R = [[(float(i == j) + s * K[i][j]) + c1 * K2[i][j] for j in range(3)] for i in range(3)]
+        out.append([[*R[0], t[0]], [*R[1], t[1]], [*R[2], t[2]], [0.0, 0.0, 0.0, 1.0]])
+    return np.array(out, dtype=float).reshape(-1, 4, 4)
+
+
+def _candidate_errors(gi: list, rvecs: list, tvecs: list, corners: list, camera: Camera,
                       gate_model: GateModel) -> tuple[np.ndarray, list, list]:
     """``(T_c_g (M, 4, 4), RMS pixel error per candidate (inf where a corner does not project),
-    in front per candidate)`` of candidate poses (rvecs, tvecs (M, 3), q frame) of gates ``gi``
-    (M,) with pixel corners ``corners`` (per gate 4 x [u, v])."""
-    T_c_q = np.zeros((len(gi), 4, 4))
-    T_c_q[:, :3, :3], T_c_q[:, :3, 3], T_c_q[:, 3, 3] = axis_angle_to_matrix(rvecs), tvecs, 1.0
-    T_c_g = T_c_q @ _T_Q_G
+    in front per candidate)`` of candidate poses (rvecs, tvecs: M x [3] lists, q frame) of gates
+    ``gi`` (M,) with pixel corners ``corners`` (per gate 4 x [u, v])."""
+    T_c_g = _transforms(rvecs, tvecs) @ _T_Q_G
     P = np.einsum("mij,pj->mpi", T_c_g[:, :3, :3], gate_model.inner_corners()) + T_c_g[:, None, :3, 3]
     finite_T = np.isfinite(T_c_g).all(axis=(1, 2)).tolist()
     cc, r2_max = _camera_constants(camera), camera.r2_max
@@ -315,12 +338,11 @@ def _best_pose(c: np.ndarray, xy_n: np.ndarray, camera: Camera, gate_model: Gate
                 except Exception:  # cv2.error on a numerically broken start: keep the IPPE pose
                     pass
             gi.append(k)
-            rv.append(rvec)
-            tv.append(tvec)
+            rv.append(np.asarray(rvec, float).reshape(3).tolist())
+            tv.append(np.asarray(tvec, float).reshape(3).tolist())
     if not gi:
         return ["no PnP solution"] * len(c)
-    T_c_g, err, front = _candidate_errors(gi, np.array(rv, float), np.array(tv, float), c.tolist(), camera,
-                                          gate_model)
+    T_c_g, err, front = _candidate_errors(gi, rv, tv, c.tolist(), camera, gate_model)
     out: list[tuple[np.ndarray, float] | str] = ["no PnP solution"] * len(c)
     best: dict[int, int] = {}
     for j, k in enumerate(gi):

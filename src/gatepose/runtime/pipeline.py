@@ -230,8 +230,8 @@ class FramePipeline:
         corner is visible when its confidence is >= ``kpt_conf``."""
         if not detections:
             return []
-        corners = np.stack([np.asarray(d.corners_px, float).reshape(4, 2) for d in detections])
-        vis = np.stack([(np.asarray(d.corner_conf, float).reshape(4) >= self.kpt_conf) for d in detections])
+        corners = np.array([d.corners_px for d in detections], dtype=float).reshape(-1, 4, 2)
+        vis = np.array([d.corner_conf for d in detections], dtype=float).reshape(-1, 4) >= self.kpt_conf
         return estimate_gate_poses(corners, self.camera, self.gate_model, vis.astype(float), self.pnp_config)
 
     def camera_pose(self, T_w_b: np.ndarray) -> np.ndarray:
