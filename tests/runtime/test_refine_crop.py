@@ -12,7 +12,7 @@ import pytest
 from gatepose.containers import Detection
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.refine.crop import (DEFAULT_CROP_MODEL, CropRefineConfig, CropRefiner, corner_crops,
-                                          crop_flips, uncrop)
+                                          crop_flips, crop_input, uncrop)
 from gatepose.runtime.refine.modes import REFINE_MODES, make_refiner
 
 
@@ -53,6 +53,28 @@ def test_uncrop_inverts_the_flip(k):
     u2, v2 = (15 - u if fx else u), (15 - v if fy else v)
     np.testing.assert_array_equal(crops[0, v2, u2], img[19, 23])
     np.testing.assert_allclose(uncrop([[u2, v2]], origin, [k], 16), [q])
+
+
+def test_model_input_is_the_crops_channel_first_over_255():
+    # crop_input writes each crop flipped and channel-first at once: the same float32 bits as
+    # the crops of corner_crops transposed and divided, at the borders and off the image too
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        shape = (int(rng.integers(10, 90)), int(rng.integers(10, 90))) + ((3,) if trial % 4 else ())
+        img = rng.integers(0, 256, shape, dtype=np.uint8)
+        centres = rng.uniform(-30, 120, size=(int(rng.integers(0, 9)), 2))
+        kinds = rng.integers(0, 4, len(centres))
+        crops, origin = corner_crops(img, centres, kinds, 16)
+        x, origin2 = crop_input(img, centres, kinds, 16)
+        ref = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
+        assert x.dtype == np.float32 and x.flags.c_contiguous and np.array_equal(x, ref)
+        assert np.array_equal(origin, origin2)
+    # by hand: a br corner (both flips), its crop centred on (20, 10), so origin (12, 2): the
+    # image pixel (21, 12) is crop pixel (9, 10) before the flips, (15 - 9, 15 - 10) = (6, 5) after
+    img = np.zeros((40, 40, 3), np.uint8)
+    img[12, 21, 1] = 255
+    x, origin = crop_input(img, np.array([[20.0, 10.0]]), [2], 16)
+    assert origin.tolist() == [[12, 2]] and x[0, 1, 5, 6] == 1.0 and x.sum() == 1.0
 
 
 def test_crops_outside_the_image_are_zero_padded():

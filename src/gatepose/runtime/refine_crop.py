@@ -7,9 +7,11 @@ from gatepose.runtime.refine.crop import (  # noqa: F401
     PREDICTED_QUALITY,
     corner_crops,
     crop_flips,
+    crop_input,
     to_crop,
     uncrop,
     DEFAULT_CROP_MODEL,
 )
 
-__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
+__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "crop_input", "to_crop",
+           "uncrop", "DEFAULT_CROP_MODEL"]
