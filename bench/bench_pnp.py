@@ -16,7 +16,8 @@ checkout's output is the baseline's bit for bit (every field of every ``GatePose
 frame's gates a call, on the flight's corners and on random quadruples). Speed:
 ``estimate_gate_poses`` on frames of 1, 2 and 4 gates, both implementations interleaved
 (``--rounds`` rounds, in each the best of ``--repeat`` passes over up to 160 gates),
-median over the rounds of the ms per frame and per gate; and one ``cv2.solvePnPRefineLM``
+median over the rounds of the ms per frame and per gate, and the same with the LM calls'
+results replayed from a memo (everything but OpenCV's LM); and one ``cv2.solvePnPRefineLM``
 call (two per gate: the floor of this PnP) from IPPE's start and from its own result.
 
 Usage::
@@ -175,6 +176,30 @@ def speed(pred: np.ndarray, gate, impls: dict, rounds: int, repeat: int) -> dict
     return out
 
 
+def speed_without_lm(pred: np.ndarray, gate, impls: dict, modules: dict, rounds: int, repeat: int) -> dict:
+    """:func:`speed` with each module's ``_refine_lm`` answered from a memo of its own results
+    (filled by one untimed pass): the same outputs, the time of everything but OpenCV's LM."""
+    real = {name: mod._refine_lm for name, mod in modules.items()}
+
+    def memo(fn):
+        seen = {}
+
+        def refine(c, camera, side, r, t, it):
+            key = (np.asarray(c).tobytes(), np.asarray(r).tobytes(), np.asarray(t).tobytes())
+            if key not in seen:
+                seen[key] = fn(c, camera, side, r, t, it)
+            return seen[key]
+        return refine
+
+    try:
+        for name, mod in modules.items():
+            mod._refine_lm = memo(real[name])
+        return speed(pred, gate, impls, rounds, repeat)  # the first pass fills the memo: repeat >= 2
+    finally:
+        for name, mod in modules.items():
+            mod._refine_lm = real[name]
+
+
 def lm_floor(data, camera, gate, repeat: int) -> dict:
     """Microseconds of one ``cv2.solvePnPRefineLM`` call (the pipeline's criteria) on the
     flight's first accepted gates, from IPPE's first solution and from the call's own result
@@ -232,10 +257,15 @@ def main(argv: list[str] | None = None) -> int:
     acc = accuracy(data, gate, impls)
     same = identical(data, gate, impls)
     spd = speed(data["pred"], gate, impls, args.rounds, args.repeat)
+    from gatepose import pose as this_pose
+
+    no_lm = speed_without_lm(data["pred"], gate, impls, {"baseline": base, "this checkout": this_pose}, args.rounds,
+                             args.repeat)
     floor = lm_floor(data, camera, gate, args.repeat)
     result = {"machine": machine_label(), "load_before": load_before, "load_after": os.getloadavg(),
               "flight": str(args.flight), "stride": args.stride, "gates": len(data["pred"]), "baseline": args.baseline,
-              "accuracy": acc, "identical": same, "speed": spd, "solvePnPRefineLM": floor}
+              "accuracy": acc, "identical": same, "speed": spd, "speed_without_lm": no_lm,
+              "solvePnPRefineLM": floor}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     print(f"{result['machine']}, load {load_before[0]:.2f} -> {result['load_after'][0]:.2f}; "
@@ -248,6 +278,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {100 * a['t_median_m']:.2f} / {100 * a['t_p90_m']:.2f} | {a['r_median_deg']:.3f} / "
               f"{a['r_p90_deg']:.3f} | {a['max_diff_vs_baseline']:.1e} | {a['same_rejections']} | "
               f"{s[0]:.3f} / {s[1]:.3f} / {s[2]:.3f} | {spd['4'][name]['ms_per_gate']:.3f} |")
+    for name in impls:
+        s = [no_lm[n][name]["ms_per_frame"] for n in ("1", "2", "4")]
+        print(f"{name}, everything but the LM calls (their results replayed): ms/frame {s[0]:.3f} / {s[1]:.3f} / "
+              f"{s[2]:.3f}, ms/gate at 4 {no_lm['4'][name]['ms_per_gate']:.3f}")
     print("bit for bit as the baseline, one frame's gates a call: " + "; ".join(
         f"{key} ({same['gates'][key]} gates) {same['this checkout'][key]}" for key in same["gates"]))
     print(f"one cv2.solvePnPRefineLM call: {floor['from_ippe_us']:.0f} us from IPPE's solution, "
