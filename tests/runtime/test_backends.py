@@ -40,3 +40,5 @@ def test_openvino_shares_its_input_and_gives_openvinos_copying_outputs():
         ref = np.array(copying.get_output_tensor(0).data)
         assert np.array_equal(b.run(x), ref)
         assert np.array_equal(b.run(x.astype(np.float64)), ref)  # cast as the copy would
+        x.setflags(write=False)
+        assert np.array_equal(b.run(x), ref)  # a read-only array is handed over as well
