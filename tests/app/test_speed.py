@@ -191,6 +191,27 @@ def test_precision_check_on_tiny_dataset(tmp_path):
     assert json.loads((tmp_path / "precision.json").read_text())["rows"][0]["backend"] == "ort"
 
 
+def test_precision_check_with_crop_refinement_scores_as_val(tmp_path):
+    """``--refine crop``: the ONNX Runtime fp32 row is what ``gatepose val --refine crop`` scores."""
+    pytest.importorskip("openvino")
+    from tests.data.make_tiny_model import write_dataset
+
+    from gatepose.evaluation.keypoint_val import validate
+    from gatepose.evaluation.precision import PrecisionConfig, precision_check
+    from gatepose.runtime.config import load_pipeline_config
+
+    data = write_dataset(tmp_path / "ds", seed=5)
+    res = precision_check(TINY_ONNX, data, PrecisionConfig(sigmas=0.25, max_images=None, threads=1,
+                                                          refine="crop"))
+    ref = res.rows[0]
+    val = validate(TINY_ONNX, data, load_pipeline_config(**{"detector.threads": 1, "refine.mode": "crop"}),
+                   sigmas=0.25)
+    assert res.refine == "crop" and ref.n_images == val.n_images
+    assert ref.pose_map50_95 == pytest.approx(val.pose_map50_95, abs=1e-9)
+    none = precision_check(TINY_ONNX, data, PrecisionConfig(sigmas=0.25, max_images=None, threads=1))
+    assert none.rows[0].pose_map50_95 != ref.pose_map50_95  # the crop model moved the corners
+
+
 # ------------------------------------------------------------------ reduced JPEG decoding
 
 def test_auto_reduce_hand_cases():

@@ -120,6 +120,7 @@ def precision_check(model: str | Path, data: str | Path, config: PrecisionConfig
     from gatepose.dataset.labels import read_labels
     from gatepose.evaluation.keypoint_val import _refine_all, dataset_images
     from gatepose.evaluation.oks import evaluate_keypoints
+    from gatepose.runtime.config import RefinementConfig
     from gatepose.runtime.stream import read_image
 
     c = config
@@ -142,7 +143,7 @@ def precision_check(model: str | Path, data: str | Path, config: PrecisionConfig
     for backend, hint, red, m, crop in jobs:
         prec, preds = _predict(m, backend, hint, red, images, imgs, c.threads, c.conf)
         if refine != "none":
-            preds = _refine_all(images, preds, refine, crop_model=crop)
+            preds = _refine_all(images, preds, RefinementConfig(mode=refine, crop_model=crop))
         k = evaluate_keypoints(preds, gts, s)
         ref = ref or (float(k.map50_95), preds)
         shifts = [np.abs(a[0].corners_px - b[0].corners_px).max() for a, b in zip(preds, ref[1]) if a and b]
