@@ -27,10 +27,6 @@ def test_epochs_are_planned_in_images_seen():
     assert [s.sigma for s in few.stages] == [0.05, 0.025]
     # later stages without mosaic; no stage selects weights on the val split
     assert few.stages[1].args["mosaic"] == 0.0 and all(s.args["val"] is False for s in few.stages)
-    # an optimiser step per batch (Ultralytics accumulates to nbs / batch batches), unless set
-    assert few.common["nbs"] == cfg.batch == 16
-    assert _curriculum(FinetuneConfig(batch=8), 10).common["nbs"] == 8
-    assert _curriculum(FinetuneConfig(augment={"nbs": 64}), 10).common["nbs"] == 64
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -68,11 +64,6 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
     res = run_finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
     for name in ("detector.onnx", "detector.onnx.json", "crop.onnx", "crop.onnx.json", "finetune.json"):
         assert (out / name).is_file(), name
-    # the stage ran with one optimiser step per batch: Ultralytics' own record of its arguments
-    import yaml
-
-    args = yaml.safe_load((Path(res.stages[0]["last"]).parents[1] / "args.yaml").read_text())
-    assert args["nbs"] == args["batch"] == TINY["batch"] and args["perspective"] == 0.0005
     sess = ort.InferenceSession(str(out / "detector.onnx"), providers=["CPUExecutionProvider"])
     assert list(sess.get_inputs()[0].shape)[-2:] == [64, 64]
     crop_meta = json.loads((out / "crop.onnx.json").read_text())

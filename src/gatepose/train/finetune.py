@@ -41,17 +41,11 @@ __all__ = ["FinetuneConfig", "FinetuneResult", "finetune", "load_finetune_config
 DEFAULT_WEIGHTS = "gatepose-yolov8n-pose.pt"
 
 #: Ultralytics augmentation of the detector stages. Stronger than the simulator's
-#: recipe (scale 0.5, translate 0.2, a little rotation, shear and perspective): a few
-#: hundred real images are few, and mosaic in the first stage shows them in new contexts;
-#: shear and perspective show the gates from other angles (on both folds of the real
-#: venue the detector's own corners moved 0.5-1.3 px closer with them and ``nbs``).
-#: ``nbs``: Ultralytics accumulates gradients up to a nominal batch of 64, which on a
-#: few dozen images is one optimiser step per epoch; one step per batch instead
-#: (docs/results.md, "The detector's own corners").
+#: recipe (scale 0.5, translate 0.2, a little rotation): a few hundred real images are
+#: few, and mosaic in the first stage shows them in new contexts.
 FINETUNE_AUGMENT = {
     "optimizer": "AdamW", "cos_lr": False, "lrf": 0.05, "scale": 0.5, "translate": 0.2,
     "hsv_h": 0.015, "hsv_s": 0.7, "hsv_v": 0.4, "fliplr": 0.5, "flipud": 0.0, "degrees": 5.0,
-    "shear": 5.0, "perspective": 0.0005,
     "mosaic": 1.0, "close_mosaic": 0, "patience": 1000, "warmup_epochs": 1.0,
 }
 
@@ -209,9 +203,8 @@ def _curriculum(cfg: FinetuneConfig, n_train: int):
         args.update(val=False, plots=False, freeze=int(cfg.freeze) or None)
         stages.append(StageConfig(name=f"stage{i + 1}-sigma{sigma:g}", sigma=float(sigma), epochs=epochs,
                                   lr0=float(lr0), args=args))
-    common = {"nbs": cfg.batch, **cfg.augment}  # an optimiser step per batch unless augment says
     return CurriculumConfig(model="yolov8n-pose.yaml", imgsz=cfg.imgsz, batch=cfg.batch, seed=cfg.seed,
-                            threads=cfg.threads, common=common, stages=tuple(stages),
+                            threads=cfg.threads, common=dict(cfg.augment), stages=tuple(stages),
                             straight=stages[-1])
 
 
