@@ -102,3 +102,86 @@ def test_an_int8_model_reports_int8(tiny_int8):
     q, _ = tiny_int8
     assert GateDetector(q, threads=1).describe()["precision"] == "int8"
     assert GateDetector(TINY_ONNX, threads=1).describe()["precision"] == "fp32"
+
+
+@pytest.fixture()
+def model_with_int8(tiny_int8, tmp_path):
+    """The tiny fp32 model with its int8 copy beside it, as ``gatepose bench int8 --out`` leaves them."""
+    import shutil
+
+    q, images = tiny_int8
+    fp32 = tmp_path / TINY_ONNX.name
+    for src, dst in ((TINY_ONNX, fp32), (q, tmp_path / q.name)):
+        shutil.copy(src, dst)
+        shutil.copy(src.with_name(src.name + ".json"), dst.with_name(dst.name + ".json"))
+    return fp32, tmp_path / q.name, images
+
+
+@pytest.mark.parametrize("mode, beside, want, note, error", [
+    ("off", True, "fp32", "", None),
+    ("on", True, "int8", "int8: tiny-pose_int8.onnx", None),
+    ("on", False, None, None, "no int8 model beside tiny-pose.onnx"),
+    ("auto", False, "fp32", "no tiny-pose_int8.onnx beside the model", None),
+    ("fast", True, None, None, "detector.int8 must be one of"),
+])
+def test_resolve_int8_table(model_with_int8, mode, beside, want, note, error):
+    from gatepose.errors import ConfigError
+    from gatepose.runtime.quantize import resolve_int8
+
+    fp32, q, _ = model_with_int8
+    if not beside:
+        q.unlink()
+    if error:
+        with pytest.raises((InputError, ConfigError), match=error):
+            resolve_int8(fp32, mode, None, (128, 128), threads=1)
+        return
+    path, said = resolve_int8(fp32, mode, None, (128, 128), threads=1)
+    assert path == {"fp32": fp32, "int8": q}[want] and note in said
+
+
+def test_resolve_int8_auto_follows_the_timing(model_with_int8, monkeypatch):
+    import gatepose.runtime.quantize as quantize
+
+    fp32, q, _ = model_with_int8
+    seen = {}
+
+    def fake(a, b, backend, x, threads=2, **kw):  # the measurement is faster_model's (tested above)
+        seen.update(backend=backend, shape=x.shape)
+        return Path(b), {"fp32_ms": 2.0, "int8_ms": 1.0, "speedup": 2.0, "chosen": Path(b).name}
+
+    monkeypatch.setattr(quantize, "faster_model", fake)
+    path, said = quantize.resolve_int8(fp32, "auto", "openvino", (96, 128), threads=1)
+    assert path == q and seen == {"backend": "openvino", "shape": (1, 3, 96, 128)} and "-> tiny-pose_int8.onnx" in said
+    path, _ = quantize.resolve_int8(q, "auto", "openvino", (96, 128))  # already int8: as given
+    assert path == q
+
+
+def test_detector_config_int8_runs_the_copy(model_with_int8):
+    from gatepose.errors import ConfigError
+    from gatepose.runtime.config import DetectorConfig
+    from gatepose.runtime.detector import GateDetector
+
+    fp32, q, images = model_with_int8
+    det = DetectorConfig(int8="on", threads=1).make_detector(fp32)
+    ref = GateDetector(q, threads=1)
+    assert Path(det.model_path) == q and det.describe()["precision"] == "int8"
+    a, b = det.detect(images[0]), ref.detect(images[0])
+    assert len(a) == len(b) and np.array_equal(a[0].corners_px, b[0].corners_px)
+    assert Path(DetectorConfig(threads=1).make_detector(fp32).model_path) == fp32  # off by default
+    with pytest.raises(ConfigError, match="detector.int8"):
+        DetectorConfig(int8="yes")
+
+
+def test_val_with_int8_on_scores_the_copy(model_with_int8, tmp_path):
+    from tests.data.make_tiny_model import write_dataset
+
+    from gatepose.evaluation.keypoint_val import validate
+    from gatepose.runtime.config import load_pipeline_config
+
+    fp32, q, _ = model_with_int8
+    data = write_dataset(tmp_path / "ds", seed=5)
+    cfg = {"detector.threads": 1, "refine.mode": "none"}
+    via_flag = validate(fp32, data, load_pipeline_config(**cfg, **{"detector.int8": "on"}), sigmas=0.25)
+    direct = validate(q, data, load_pipeline_config(**cfg), sigmas=0.25)
+    assert via_flag.pose_map50_95 == direct.pose_map50_95 and via_flag.box_map50 == direct.box_map50
+    assert via_flag.corner_median_px == direct.corner_median_px

@@ -62,14 +62,14 @@ def fraction(text: str) -> float:
 PIPELINE_FLAGS = {"conf": "detector.conf", "iou": "detector.iou", "kpt_conf": "detector.kpt_conf",
                   "imgsz": "detector.imgsz", "backend": "detector.backend", "threads": "detector.threads",
                   "refine": "refine.mode", "crop_model": "refine.crop_model",
-                  "crop_backend": "refine.crop_backend", "mapper": "mapper.kind"}
+                  "crop_backend": "refine.crop_backend", "mapper": "mapper.kind", "int8": "detector.int8"}
 
 
 def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None = None) -> None:
     """The pipeline settings of every command that runs the pipeline, as one argument group:
     ``-c/--config YAML`` (a :class:`~gatepose.runtime.config.PipelineConfig` file) and
-    ``--conf --iou --kpt-conf --imgsz --backend --threads --refine --crop-model --crop-backend
-    --mapper`` on top of it (``skip``: flags the command defines its own way). Flags default
+    ``--conf --iou --kpt-conf --imgsz --backend --threads --int8 --refine --crop-model
+    --crop-backend --mapper`` on top of it (``skip``: flags the command defines its own way). Flags default
     to None, so the YAML file's value (else the dataclass default) holds unless given;
     :func:`pipeline_config` builds the config from the parsed arguments."""
     from gatepose.runtime.config import (BACKENDS, MAPPERS, REFINE_MODES, DetectorConfig, MapperConfig,
@@ -88,6 +88,9 @@ def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None
         "imgsz": dict(type=input_size, metavar="N", help="detector input size (default: the model's)"),
         "backend": dict(choices=BACKENDS, help="detector backend (default: by the model file, .onnx -> ort)"),
         "threads": dict(type=int_at_least(1), metavar="N", help=f"inference threads (default {d.threads})"),
+        "int8": dict(choices=("off", "auto", "on"),
+                     help=f"run the detector's <stem>_int8.onnx (gatepose bench int8): on, auto = where it "
+                          f"times faster on this machine and backend (default {d.int8})"),
         "refine": dict(choices=REFINE_MODES,
                        help=f"corner refinement on the full-resolution image (default {r.mode}): edge = line "
                             "fits, crop = the learned crop model, crop+edge = both"),

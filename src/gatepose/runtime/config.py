@@ -30,6 +30,7 @@ from gatepose.mapping.track import TrackMapperConfig
 from gatepose.pose import PnPConfig
 from gatepose.runtime.backends import BACKENDS
 from gatepose.runtime.detector import DEFAULT_CONF, DEFAULT_IOU, DEFAULT_THREADS, GateDetector
+from gatepose.runtime.quantize import INT8_MODES
 from gatepose.runtime.refine.edge import RefineConfig as EdgeRefineConfig
 from gatepose.runtime.refine.crop import CropRefineConfig
 from gatepose.runtime.refine.modes import REFINE_MODES
@@ -55,6 +56,10 @@ class DetectorConfig:
         imgsz: network input size (None: the model's own, from its metadata).
         backend: ``"ort"`` or ``"openvino"`` (None: by the model file, .onnx -> ort).
         threads: inference threads (2: the target machine's cores).
+        int8: ``off``, ``on`` (the ``<stem>_int8.onnx`` beside the model, from ``gatepose
+            bench int8``) or ``auto`` (that file where it runs >= 1.1 x faster on this
+            machine and backend, timed when the detector is built;
+            :func:`gatepose.runtime.quantize.resolve_int8`).
     """
 
     conf: float = DEFAULT_CONF
@@ -63,8 +68,11 @@ class DetectorConfig:
     imgsz: int | None = None
     backend: str | None = None
     threads: int = DEFAULT_THREADS
+    int8: str = "off"
 
     def __post_init__(self) -> None:
+        if self.int8 not in INT8_MODES:
+            raise ConfigError(f"detector.int8 must be one of {list(INT8_MODES)}, got {self.int8!r}")
         for name in ("conf", "iou", "kpt_conf"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"detector.{name} must be in [0, 1], got {getattr(self, name)}")
@@ -76,8 +84,23 @@ class DetectorConfig:
             raise ConfigError(f"detector.threads must be >= 1, got {self.threads}")
 
     def make_detector(self, model: str | os.PathLike):
-        """A :class:`~gatepose.runtime.detector.GateDetector` on ``model`` with these settings."""
-        return GateDetector.from_config(model, self)
+        """A :class:`~gatepose.runtime.detector.GateDetector` on ``model`` (or its int8 copy,
+        as ``int8`` says) with these settings."""
+        return GateDetector.from_config(self.model_file(model), self)
+
+    def model_file(self, model: str | os.PathLike) -> Path:
+        """The file the detector runs: ``model``, or its int8 copy as ``int8`` says."""
+        if self.int8 == "off":
+            return Path(model)
+        from gatepose.runtime.quantize import resolve_int8
+
+        hw = GateDetector.from_config(model, self).input_hw if self.int8 == "auto" else (0, 0)
+        path, note = resolve_int8(model, self.int8, self.backend, hw, self.threads)
+        if note:
+            import logging
+
+            logging.getLogger(__name__).info(note)
+        return path
 
 
 @dataclass(frozen=True)
