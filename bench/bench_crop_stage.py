@@ -24,12 +24,9 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -40,15 +37,9 @@ sys.path.insert(0, str(ROOT / "src"))
 
 def load_baseline(rev: str):
     """Revision ``rev``'s ``gatepose/runtime/refine/crop.py`` as a module of its own."""
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:src/gatepose/runtime/refine/crop.py"], check=True,
-                         capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp(prefix="bench-crop-")) / "_baseline_crop.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location("_baseline_crop", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["_baseline_crop"] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
-    return mod
+    from _revision import modules_at
+
+    return modules_at(rev, {"crop": "runtime/refine/crop.py"})["crop"]
 
 
 class Recorder:

@@ -32,12 +32,9 @@ average before and after.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import os
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -80,15 +77,11 @@ def collect(flight: Path, stride: int, threads: int, out: Path) -> None:
 
 def load_baseline(rev: str):
     """The pose module and Camera class of revision ``rev``'s pose.py on its camera.py."""
-    folder = Path(tempfile.mkdtemp(prefix="bench-pnp-"))
-    for name in ("camera", "pose"):
-        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:src/gatepose/{name}.py"], check=True,
-                             capture_output=True, text=True).stdout
-        src = src.replace("from gatepose.camera import", "from _baseline_camera import")
-        (folder / f"_baseline_{name}.py").write_text(src)
-    sys.path.insert(0, str(folder))
-    mod = importlib.import_module("_baseline_pose")
-    return mod, sys.modules["_baseline_camera"].Camera
+    from _revision import modules_at
+
+    mods = modules_at(rev, {"camera": "camera.py", "pose": "pose.py"},
+                      rewrite={"from gatepose.camera import": "from _baseline_camera import"})
+    return mods["pose"], mods["camera"].Camera
 
 
 def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -74,6 +74,7 @@ def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None
     :func:`pipeline_config` builds the config from the parsed arguments."""
     from gatepose.runtime.config import (BACKENDS, MAPPERS, REFINE_MODES, DetectorConfig, MapperConfig,
                                          RefinementConfig)
+    from gatepose.runtime.quantize import INT8_MODES
 
     d, r = DetectorConfig, RefinementConfig
     g = parser.add_argument_group("pipeline settings (override -c/--config)")
@@ -88,7 +89,7 @@ def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None
         "imgsz": dict(type=input_size, metavar="N", help="detector input size (default: the model's)"),
         "backend": dict(choices=BACKENDS, help="detector backend (default: by the model file, .onnx -> ort)"),
         "threads": dict(type=int_at_least(1), metavar="N", help=f"inference threads (default {d.threads})"),
-        "int8": dict(choices=("off", "auto", "on"),
+        "int8": dict(choices=INT8_MODES,
                      help=f"run the detector's <stem>_int8.onnx (gatepose bench int8): on, auto = where it "
                           f"times faster on this machine and backend (default {d.int8})"),
         "refine": dict(choices=REFINE_MODES,

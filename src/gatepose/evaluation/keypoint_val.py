@@ -165,7 +165,7 @@ def _detector_predictions(model: Path, images: Sequence[Path], detector) -> list
     except ImportError as e:
         raise MissingDependencyError(
             f"{model.suffix} models need gatepose.runtime.detector.GateDetector ({e})") from e
-    model = detector.model_file(model) if hasattr(detector, "model_file") else model
+    model = detector.model_file(model)
     det = GateDetector(str(model), backend=detector.backend, imgsz=detector.imgsz, conf=VAL_CONF,
                        iou=detector.iou, threads=detector.threads)
     out = []

@@ -94,7 +94,9 @@ class DetectorConfig:
             return Path(model)
         from gatepose.runtime.quantize import resolve_int8
 
-        hw = GateDetector.from_config(model, self).input_hw if self.int8 == "auto" else (0, 0)
+        from gatepose.runtime.metadata import read_metadata
+
+        hw = tuple(read_metadata(model)["imgsz"]) if self.int8 == "auto" else (0, 0)  # the export's input
         path, note = resolve_int8(model, self.int8, self.backend, hw, self.threads)
         if note:
             import logging

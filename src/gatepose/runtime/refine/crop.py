@@ -99,14 +99,7 @@ def corner_crops(image: np.ndarray, centres_px: np.ndarray, corner_index: np.nda
         the image pixel of crop pixel (0, 0) before flipping. A crop point (u, v) after the
         flip is image point ``origin + (S - 1 - u if flip x else u, ...)``.
     """
-    img, origin = _crop_frame(image, centres_px, crop_px)
-    S = int(crop_px)
-    crops = np.zeros((len(origin), S, S, 3), dtype=np.uint8)
-    for i, win in enumerate(_crop_windows(img.shape, origin, corner_index, S)):
-        if win is not None:
-            rows, cols, r, c, fx, fy = win
-            crops[i, r, c] = img[rows, cols][::-1 if fy else 1, ::-1 if fx else 1]
-    return crops, origin
+    return _cut(image, centres_px, corner_index, crop_px, channels_first=False)
 
 
 def crop_input(image: np.ndarray, centres_px: np.ndarray, corner_index: np.ndarray,
@@ -115,16 +108,27 @@ def crop_input(image: np.ndarray, centres_px: np.ndarray, corner_index: np.ndarr
     (N, 2) int)``, ``x`` the crops as NCHW BGR / 255, bit for bit: each crop is written flipped
     and channel-first into one uint8 block (no flip of a whole crop, no transposed float
     copy), converted and divided in place."""
-    img, origin = _crop_frame(image, centres_px, crop_px)
-    S = int(crop_px)
-    x8 = np.zeros((len(origin), 3, S, S), dtype=np.uint8)
-    for i, win in enumerate(_crop_windows(img.shape, origin, corner_index, S)):
-        if win is not None:
-            rows, cols, r, c, fx, fy = win
-            x8[i, :, r, c] = img[rows, cols][::-1 if fy else 1, ::-1 if fx else 1].transpose(2, 0, 1)
+    x8, origin = _cut(image, centres_px, corner_index, crop_px, channels_first=True)
     x = x8.astype(np.float32)
     np.divide(x, np.float32(255.0), out=x)
     return x, origin
+
+
+def _cut(image, centres_px, corner_index, crop_px: int, channels_first: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The uint8 crops of :func:`corner_crops` ((N, S, S, 3), or (N, 3, S, S) with
+    ``channels_first``), each window written flipped straight into its place, and the origins."""
+    img, origin = _crop_frame(image, centres_px, crop_px)
+    S = int(crop_px)
+    out = np.zeros((len(origin), 3, S, S) if channels_first else (len(origin), S, S, 3), dtype=np.uint8)
+    for i, win in enumerate(_crop_windows(img.shape, origin, corner_index, S)):
+        if win is not None:
+            rows, cols, r, c, fx, fy = win
+            part = img[rows, cols][::-1 if fy else 1, ::-1 if fx else 1]
+            if channels_first:
+                out[i, :, r, c] = part.transpose(2, 0, 1)
+            else:
+                out[i, r, c] = part
+    return out, origin
 
 
 def _flip_uv(uv: np.ndarray, corner_index: np.ndarray, crop_px: int) -> np.ndarray:
