@@ -371,6 +371,22 @@ def test_yolo_round_trip_keeps_labels(tmp_path):
 
 
 # --- CLI ----------------------------------------------------------------------------------
+def test_cli_json_into_a_closed_pipe_exits_141_without_traceback(tmp_path):
+    """`gatepose ... --json | head -c 0`: the reader is gone before the document is written."""
+    import subprocess
+    import sys
+
+    csv = make_set(tmp_path / "src", two_sequences())
+    cmd = [sys.executable, "-m", "gatepose.cli.main", "dataset", "import", str(csv), "--format", "corners-csv",
+           "--out", str(tmp_path / "ds"), "--json"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # before the child has imported anything
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err
+    assert (tmp_path / "ds" / "data.yaml").is_file()  # the work itself was done
+
+
 
 def test_cli_json_and_exit_codes(tmp_path, capsys):
     csv = make_set(tmp_path / "src", two_sequences())

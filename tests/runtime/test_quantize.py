@@ -185,3 +185,89 @@ def test_val_with_int8_on_scores_the_copy(model_with_int8, tmp_path):
     direct = validate(q, data, load_pipeline_config(**cfg), sigmas=0.25)
     assert via_flag.pose_map50_95 == direct.pose_map50_95 and via_flag.box_map50 == direct.box_map50
     assert via_flag.corner_median_px == direct.corner_median_px
+
+
+# --- the crop model's int8 copy (refine.crop_int8, --crop-int8) ---------------------------------
+
+@pytest.fixture(scope="module")
+def crop_with_int8(tmp_path_factory):
+    """The shipped crop model and its int8 copy beside it, calibrated on drawn gates."""
+    import shutil
+
+    from gatepose.runtime.refine.crop import DEFAULT_CROP_MODEL
+    from tests.runtime.conftest import make_gate_images
+
+    d = tmp_path_factory.mktemp("crop8")
+    fp32 = d / DEFAULT_CROP_MODEL.name
+    shutil.copy(DEFAULT_CROP_MODEL, fp32)
+    shutil.copy(str(DEFAULT_CROP_MODEL) + ".json", str(fp32) + ".json")
+    images, truth = make_gate_images(seed=6)
+    batches = crop_calibration(images, [np.asarray(c, float)[None] for _, c in truth], 64)
+    return fp32, quantize_model(fp32, batches), images, truth
+
+
+@pytest.mark.parametrize("mode, refine, beside, want, error", [
+    ("off", "crop", True, "fp32", None),
+    ("on", "crop", True, "int8", None),
+    ("on", "crop+edge", True, "int8", None),
+    ("on", "none", False, "fp32", None),   # no crop model runs: nothing to resolve
+    ("on", "crop", False, None, "no int8 model beside gatepose-corner-crop.onnx.*refine.crop_int8 on"),
+    ("auto", "crop", False, "fp32", None),
+    ("fast", "crop", True, None, "refine.crop_int8 must be one of"),
+])
+def test_crop_int8_table(crop_with_int8, tmp_path, mode, refine, beside, want, error):
+    import shutil
+
+    from gatepose.errors import ConfigError
+    from gatepose.runtime.config import RefinementConfig
+
+    fp32, q, _, _ = crop_with_int8
+    here = tmp_path / fp32.name
+    for src in (fp32, q) if beside else (fp32,):
+        shutil.copy(src, tmp_path / src.name)
+    if error:
+        with pytest.raises((InputError, ConfigError), match=error):
+            RefinementConfig(mode=refine, crop_model=str(here), crop_int8=mode).crop_model_file(threads=1)
+        return
+    got = RefinementConfig(mode=refine, crop_model=str(here), crop_int8=mode).crop_model_file(threads=1)
+    assert Path(got) == {"fp32": here, "int8": tmp_path / q.name}[want]
+
+
+def test_crop_int8_auto_times_a_frame_of_crops(crop_with_int8, monkeypatch):
+    import gatepose.runtime.quantize as quantize
+    from gatepose.runtime.config import CROP_INT8_PROBE_BATCH, RefinementConfig
+
+    fp32, q, _, _ = crop_with_int8
+    seen = {}
+
+    def fake(a, b, backend, x, threads=2, **kw):
+        seen.update(backend=backend, shape=x.shape)
+        return Path(b), {"fp32_ms": 2.0, "int8_ms": 1.0, "speedup": 2.0, "chosen": Path(b).name}
+
+    monkeypatch.setattr(quantize, "faster_model", fake)
+    got = RefinementConfig(crop_model=str(fp32), crop_int8="auto", crop_backend="openvino").crop_model_file(1)
+    assert Path(got) == q and seen == {"backend": "openvino", "shape": (CROP_INT8_PROBE_BATCH, 3, 64, 64)}
+
+
+def test_crop_int8_on_refines_as_the_int8_file_does(crop_with_int8):
+    """The pipeline's refiner with crop_int8 on places the corners the int8 file places."""
+    from gatepose.camera import Camera
+    from gatepose.containers import Detection
+    from gatepose.gate import GateModel
+    from gatepose.runtime.config import PipelineConfig, RefinementConfig
+    from gatepose.runtime.pipeline import FramePipeline
+    from gatepose.runtime.refine.modes import make_refiner
+
+    fp32, q, images, truth = crop_with_int8
+    img, (box, corners) = images[0], truth[0]
+    h, w = img.shape[:2]
+    cam = Camera.pixel(w, h)
+    c = np.asarray(corners, float) + 1.5
+    det = Detection(box_xyxy=np.r_[c.min(0) - 5, c.max(0) + 5], score=0.9, corners_px=c, corner_conf=np.ones(4))
+    cfg = PipelineConfig(refine=RefinementConfig(crop_model=str(fp32), crop_int8="on"))
+    pipe = FramePipeline.from_config(cfg, cam, GateModel(), np.eye(4), mapper=False)
+    got = pipe._refine_fn(img, [det])[0].corners_px
+    ref = make_refiner("crop", cam, crop_model=q, threads=2)(img, [det])[0].corners_px
+    plain = make_refiner("crop", cam, crop_model=fp32, threads=2)(img, [det])[0].corners_px
+    np.testing.assert_array_equal(got, ref)
+    assert not np.array_equal(got, plain)  # the int8 file places them (slightly) elsewhere

@@ -279,3 +279,58 @@ def test_tta_averages_the_crops_one_pixel_over(tmp_path, tta, shift):
     assert ref.predict(img, np.zeros((0, 2)), np.zeros(0, int))[0].shape == (0, 2)
     with pytest.raises(ConfigError, match="tta must be one of"):
         CropRefineConfig(tta=3)
+
+
+def test_small_gates_are_refined_enlarged(tmp_path):
+    """A constant model answers "2 px right, 1 px below the crop centre" (as a tl). A gate
+    narrower than ``zoom_below_px`` is looked at enlarged 2x, so the answer is 1 and 0.5
+    image px from its crop centre; a wider gate is looked at as it is."""
+    model = _constant_model(tmp_path / "c.onnx", 8 + 2.0, 8 + 1.0, 1.0, quality=0.7)
+    cfg = CropRefineConfig(max_shift_px=5, zoom_below_px=40, zoom=2.0)
+    img = np.zeros((100, 120, 3), np.uint8)
+    small = np.array([[40.25, 30.25], [70.25, 30.25], [70.25, 60.25], [40.25, 60.25]])  # 30 px wide
+    wide = small * [1.5, 1.0] - [20, 0]                                              # 45 px wide
+    ref = CropRefiner(model, config=cfg)
+    out_s, out_w = ref.refine(img, [Detection([0, 0, 99, 99], 0.9, c, np.ones(4)) for c in (small, wide)])
+    # unzoomed the answer is +2 / +1 px from the corner, mirrored -3 / -2 (the flip is about the
+    # crop's pixel centres: 15 - u); enlarged 2x (the part from x 30, y 20 on: 10 px around the
+    # corners), the corners sit on whole pixels of it (2 * 10.25 + 0.5 = 21) and every answer
+    # is half as far in the image: tl +1 / +0.5, tr -1.5 / +0.5, br -1.5 / -1, bl +1 / -1
+    np.testing.assert_allclose(out_s.corners_px, small + [[1.0, 0.5], [-1.5, 0.5], [-1.5, -1.0], [1.0, -1.0]])
+    plain = CropRefiner(model, config=CropRefineConfig(max_shift_px=5)).refine(img, [out_w.with_corners(wide, out_w.corner_quality)])[0]
+    np.testing.assert_allclose(out_w.corners_px, plain.corners_px)  # wide gate: as without zoom
+    for bad in ({"zoom": 1.0}, {"zoom_below_px": -1}):
+        with pytest.raises(ConfigError, match="zoom"):
+            CropRefineConfig(**bad)
+    # unset, the model's own setting holds (its sidecar's inference.zoom_below_px); 0 is off
+    import json
+
+    side = Path(str(model) + ".json")
+    side.write_text(json.dumps({**json.loads(side.read_text()), "inference": {"zoom_below_px": 40}}))
+    own = CropRefiner(model, config=CropRefineConfig(max_shift_px=5))
+    assert own.zoom_below_px == 40 and own.describe()["zoom_below_px"] == 40
+    np.testing.assert_allclose(own.refine(img, [Detection([0, 0, 99, 99], 0.9, small, np.ones(4))])[0].corners_px,
+                               out_s.corners_px)
+    off = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, zoom_below_px=0))
+    np.testing.assert_allclose(off.refine(img, [Detection([0, 0, 99, 99], 0.9, small, np.ones(4))])[0].corners_px,
+                               small + [[2.0, 1.0], [-3.0, 1.0], [-3.0, -2.0], [2.0, -2.0]], atol=0.5)
+
+
+@pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")
+def test_zoomed_refinement_is_the_refinement_of_the_enlarged_image():
+    """The independent reference: OpenCV's resize of the whole image and the plain refiner
+    on it, corners mapped back by the pixel-centre rule."""
+    import cv2
+
+    from tests.runtime.test_refine import SCENES, perturb, render_gate, true_corners
+
+    T = next(iter(SCENES.values()))
+    img = render_gate(T)
+    c = perturb(true_corners(T), 0)
+    det = Detection([0, 0, 10, 10], 0.9, c, np.ones(4))
+    span = c[:, 0].max() - c[:, 0].min()
+    got = CropRefiner(config=CropRefineConfig(zoom_below_px=span + 1)).refine(img, [det])[0]
+    big = cv2.resize(img, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR)
+    ref = CropRefiner().refine(big, [det.with_corners((c + 0.5) * 2 - 0.5, det.corner_quality)])[0]
+    np.testing.assert_allclose(got.corners_px, (ref.corners_px + 0.5) / 2 - 0.5, atol=1e-4)
+    np.testing.assert_allclose(got.corner_quality, ref.corner_quality, atol=1e-6)

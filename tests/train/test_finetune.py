@@ -35,6 +35,7 @@ def test_epochs_are_planned_in_images_seen():
     ({"detector_share": 1.0}, "detector_share"), ({"sigmas": (0.0, 0.025)}, "> 0"),
     ({"mix_ratio": 0.0}, "mix_ratio"), ({"crop": {"transpos": True}}, "unknown crop setting transpos"),
     ({"crop": {"epochs": 3}}, "unknown crop setting epochs"), ({"crop_seeds": 0}, "crop_seeds"),
+    ({"detector_seeds": 0}, "detector_seeds"), ({"crop_zoom_below_px": -1.0}, "crop_zoom_below_px"),
 ])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
@@ -69,9 +70,17 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
     crop_meta = json.loads((out / "crop.onnx.json").read_text())
     assert crop_meta["config"]["init"] is None  # from scratch by default
     assert crop_meta["config"]["detector"] == str(out / "detector.onnx")
+    assert crop_meta["inference"] == {"zoom_below_px": 60.0}  # small gates enlarged by the refiner
     assert set(res.val) == {"none", "crop"} and res.val["none"]["n_gt"] > 0
     assert res.n_train_images == tiny_dataset.n_images["train"] and res.n_val_images == tiny_dataset.n_images["val"]
     assert json.loads((out / "finetune.json").read_text())["val"] == json.loads(json.dumps(res.val))
+    # two detectors by default (seeds 0, 1), each trained and exported, detector.onnx their mean
+    members = [out / "detector-members" / f"detector-seed{k}.onnx" for k in (0, 1)]
+    assert all(m.is_file() for m in members)
+    assert (out / "detector-train").is_dir() and (out / "detector-train-seed1").is_dir()
+    det_meta = json.loads((out / "detector.onnx.json").read_text())
+    assert [m["model"] for m in det_meta["ensemble"]] == [m.name for m in members]
+    assert len(res.stages) == 2  # one stage per member
     # a second call finds every step done and trains nothing
     mtime = (out / "detector.onnx").stat().st_mtime_ns
     again = run_finetune(tiny_dataset.yaml_path, out, FinetuneConfig(**TINY), progress=False)
@@ -80,10 +89,14 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
 
 def test_crop_model_from_the_shipped_one(tiny_dataset, tmp_path):
     res = run_finetune(tiny_dataset.yaml_path, tmp_path / "run",
-                       FinetuneConfig(**{**TINY, "crop_init": "shipped", "crop_seeds": 1}), progress=False)
+                       FinetuneConfig(**{**TINY, "crop_init": "shipped", "crop_seeds": 1, "detector_seeds": 1}),
+                       progress=False)
     meta = json.loads(Path(res.crop_model).with_suffix(".onnx.json").read_text())
     assert meta["config"]["init"].endswith("gatepose-corner-crop.onnx")
     assert "ensemble" not in meta and "members" not in res.crop  # crop_seeds 1: one model
+    # detector_seeds 1: one detector, as a single run names it
+    assert "ensemble" not in json.loads((tmp_path / "run" / "detector.onnx.json").read_text())
+    assert not (tmp_path / "run" / "detector-members").exists() and len(res.stages) == 1
 
 
 def test_cli_errors(tiny_dataset, tmp_path, capsys):

@@ -62,14 +62,15 @@ def fraction(text: str) -> float:
 PIPELINE_FLAGS = {"conf": "detector.conf", "iou": "detector.iou", "kpt_conf": "detector.kpt_conf",
                   "imgsz": "detector.imgsz", "backend": "detector.backend", "threads": "detector.threads",
                   "refine": "refine.mode", "crop_model": "refine.crop_model",
-                  "crop_backend": "refine.crop_backend", "mapper": "mapper.kind", "int8": "detector.int8"}
+                  "crop_backend": "refine.crop_backend", "mapper": "mapper.kind", "int8": "detector.int8",
+                  "crop_int8": "refine.crop_int8"}
 
 
 def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None = None) -> None:
     """The pipeline settings of every command that runs the pipeline, as one argument group:
     ``-c/--config YAML`` (a :class:`~gatepose.runtime.config.PipelineConfig` file) and
     ``--conf --iou --kpt-conf --imgsz --backend --threads --int8 --refine --crop-model
-    --crop-backend --mapper`` on top of it (``skip``: flags the command defines its own way). Flags default
+    --crop-backend --crop-int8 --mapper`` on top of it (``skip``: flags the command defines its own way). Flags default
     to None, so the YAML file's value (else the dataclass default) holds unless given;
     :func:`pipeline_config` builds the config from the parsed arguments."""
     from gatepose.runtime.config import (BACKENDS, MAPPERS, REFINE_MODES, DetectorConfig, MapperConfig,
@@ -97,6 +98,8 @@ def add_pipeline_flags(parser, *, skip: tuple = (), mapper_choices: tuple | None
                             "fits, crop = the learned crop model, crop+edge = both"),
         "crop_model": dict(metavar="ONNX", help="crop model of the crop modes (default: the shipped one)"),
         "crop_backend": dict(choices=BACKENDS, help="backend of the crop model (default ort)"),
+        "crop_int8": dict(choices=INT8_MODES, help=f"the crop model's <stem>_int8.onnx, as --int8 for the "
+                                                   f"detector (default {r.crop_int8})"),
         "mapper": dict(choices=mapper_choices or MAPPERS,
                        help=f"paper = thesis Algorithms 1-2, track = SE(3) fusion (default {MapperConfig.kind})"),
     }

@@ -144,7 +144,7 @@ def _refine_all(images: Sequence[Path], preds: list[list], refine, min_score: fl
             raise InputError(f"{path}: cannot read image")
         key = (source_of(path), img.shape[1], img.shape[0])
         if key not in refiners:
-            refiners[key] = make_refiner(refine.mode, _camera_for(*key), gate, crop_model=refine.crop_model,
+            refiners[key] = make_refiner(refine.mode, _camera_for(*key), gate, crop_model=refine.crop_model_file(),
                                          edge_config=refine.edge, crop_config=refine.crop,
                                          crop_backend=refine.crop_backend)
         idx = [i for i, d in enumerate(dets) if d.score >= min_score]

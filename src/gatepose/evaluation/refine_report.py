@@ -217,7 +217,7 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine, tag: tupl
     from gatepose.runtime.refine.modes import make_refiner
 
     refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine.edge, crop_config=refine.crop,
-                                crop_backend=refine.crop_backend, crop_model=refine.crop_model) for m in modes}
+                                crop_backend=refine.crop_backend, crop_model=refine.crop_model_file()) for m in modes}
     gts, raw = [], []
     ref = {m: [] for m in modes}
     t_ref = dict.fromkeys(modes, 0.0)

@@ -414,7 +414,8 @@ class _Run:
             return None
         from gatepose.runtime.refine.crop import DEFAULT_CROP_MODEL
 
-        crop_model = Path(self.pipe.refine.crop_model) if self.pipe.refine.crop_model else DEFAULT_CROP_MODEL
+        chosen = self.pipe.refine.crop_model_file(self.pipe.detector.threads)
+        crop_model = Path(chosen) if chosen else DEFAULT_CROP_MODEL
         if not crop_model.is_file():
             raise InputError(f"{crop_model}: crop model not found")
         return crop_model

@@ -43,6 +43,10 @@ __all__ = ["DetectorConfig", "RefinementConfig", "MapperConfig", "PipelineConfig
 #: ``thesis``: the thesis' pipeline (Algorithms 1-2 mapper, no corner refinement).
 PRESETS = ("thesis",)
 
+#: ``refine.crop_int8: auto`` times the crop model on this many crops: two gates' corners,
+#: the test flights' usual frame.
+CROP_INT8_PROBE_BATCH = 8
+
 
 @dataclass(frozen=True)
 class DetectorConfig:
@@ -114,6 +118,10 @@ class RefinementConfig:
             learned crop model), ``crop+edge``).
         crop_model: the crop model's ``.onnx`` (None: the shipped one).
         crop_backend: the crop model's backend (None: ``ort``).
+        crop_int8: ``off``, ``on`` (the crop model's ``<stem>_int8.onnx`` beside it, from
+            ``gatepose bench int8``) or ``auto`` (that file where it runs >= 1.1 x faster on
+            this machine and backend for a batch of :data:`CROP_INT8_PROBE_BATCH` crops,
+            timed when the refiner is built), as ``detector.int8`` for the detector.
         crop: when the crop model's corner is used (:class:`CropRefineConfig`).
         edge: the edge fit's settings (:class:`EdgeRefineConfig`).
     """
@@ -121,16 +129,42 @@ class RefinementConfig:
     mode: str = "crop"
     crop_model: str | None = None
     crop_backend: str | None = None
+    crop_int8: str = "off"
     crop: CropRefineConfig = field(default_factory=CropRefineConfig)
     edge: EdgeRefineConfig = field(default_factory=EdgeRefineConfig)
 
     def __post_init__(self) -> None:
         if self.mode not in REFINE_MODES:
             raise ConfigError(f"refine.mode must be one of {list(REFINE_MODES)}, got {self.mode!r}")
+        if self.crop_int8 not in INT8_MODES:
+            raise ConfigError(f"refine.crop_int8 must be one of {list(INT8_MODES)}, got {self.crop_int8!r}")
         if self.crop_backend is not None and self.crop_backend not in BACKENDS:
             raise ConfigError(f"refine.crop_backend must be one of {list(BACKENDS)}, got {self.crop_backend!r}")
         if self.crop_model is not None:
             object.__setattr__(self, "crop_model", str(self.crop_model))
+
+    def crop_model_file(self, threads: int = DEFAULT_THREADS) -> str | None:
+        """The crop model the refiner runs: :attr:`crop_model` (None: the shipped one), or
+        its int8 copy as :attr:`crop_int8` says (timed on ``threads`` threads for ``auto``)."""
+        if self.crop_int8 == "off" or "crop" not in self.mode:
+            return self.crop_model
+        import json
+        import logging
+
+        from gatepose.runtime.metadata import CROP_MODEL, shipped_model
+        from gatepose.runtime.quantize import resolve_int8
+
+        model = Path(self.crop_model) if self.crop_model else shipped_model(CROP_MODEL)
+        hw = (0, 0)
+        if self.crop_int8 == "auto":
+            side = model.with_name(model.name + ".json")
+            px = int(json.loads(side.read_text()).get("crop_px", 64)) if side.is_file() else 64
+            hw = (px, px)
+        path, note = resolve_int8(model, self.crop_int8, self.crop_backend, hw, threads,
+                                  batch=CROP_INT8_PROBE_BATCH, setting="refine.crop_int8")
+        if note:
+            logging.getLogger(__name__).info("crop model: %s", note)
+        return str(path)
 
 
 @dataclass(frozen=True)

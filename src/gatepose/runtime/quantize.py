@@ -189,29 +189,30 @@ INT8_MODES = ("off", "auto", "on")
 
 
 def resolve_int8(model: str | Path, mode: str, backend: str | None, input_hw: tuple[int, int],
-                 threads: int = 2) -> tuple[Path, str]:
+                 threads: int = 2, batch: int = 1, setting: str = "detector.int8") -> tuple[Path, str]:
     """The model file ``mode`` asks for, and a one-line note of the choice.
 
     ``on``: the int8 copy beside ``model`` (:func:`int8_path`, as ``gatepose bench int8``
     names it; InputError naming it when absent). ``auto``: that copy where it runs at least
-    1.1 x faster than ``model`` on ``backend`` (None: ``ort``) for a (1, 3, *input_hw*) input
-    (20 timed runs each), else ``model``; without the copy, ``model``. Outputs then depend on
-    the machine, so ``auto`` is opt-in."""
+    1.1 x faster than ``model`` on ``backend`` (None: ``ort``) for a (``batch``, 3,
+    *input_hw*) input (20 timed runs each), else ``model``; without the copy, ``model``.
+    Outputs then depend on the machine, so ``auto`` is opt-in. ``setting``: the config field
+    an error names (``detector.int8``, ``refine.crop_int8``)."""
     src = Path(model)
     if mode not in INT8_MODES:
         from gatepose.errors import ConfigError
 
-        raise ConfigError(f"detector.int8 must be one of {list(INT8_MODES)}, got {mode!r}")
+        raise ConfigError(f"{setting} must be one of {list(INT8_MODES)}, got {mode!r}")
     q = int8_path(src)
     if mode == "off" or src.suffix.lower() != ".onnx" or src.stem.endswith("_int8"):
         return src, ""
     if not q.is_file():
         if mode == "on":
-            raise InputError(f"{q}: no int8 model beside {src.name} (gatepose bench int8 --model {src} writes it)")
+            raise InputError(f"{q}: no int8 model beside {src.name} (gatepose bench int8 writes it; {setting} on)")
         return src, f"int8 auto: no {q.name} beside the model, fp32"
     if mode == "on":
         return q, f"int8: {q.name}"
-    x = np.zeros((1, 3, *input_hw), np.float32)
+    x = np.zeros((int(batch), 3, *input_hw), np.float32)
     pick, t = faster_model(src, q, backend or "ort", x, threads=threads)
     return pick, (f"int8 auto on {backend or 'ort'}: fp32 {t['fp32_ms']:.2f} ms, int8 {t['int8_ms']:.2f} ms "
                   f"-> {pick.name}")

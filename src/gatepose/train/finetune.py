@@ -9,7 +9,10 @@ pre-training, then a few real images): the detector and the crop model, in one b
    images seen (``stage_samples``), so 10 and 300 images cost about the same; a stage
    stops early when its share of ``budget_min`` runs out. The final weights are the
    last epoch's (no selection on the val split, which stays a clean measure);
-2. **export**: ``detector.onnx`` at ``imgsz`` with its sidecar;
+2. **export**: ``detector.onnx`` at ``imgsz`` with its sidecar. With ``detector_seeds``
+   > 1, steps 1-2 run once per seed (``detector-train-seed<k>/``,
+   ``detector-members/detector-seed<k>.onnx``) and ``detector.onnx`` is their ensemble
+   (:mod:`gatepose.train.detector_ensemble`: their raw outputs averaged before NMS);
 3. **crop model**: trained on the real corners (:mod:`gatepose.train.crop_model`), with
    crops centred on the new detector's own corners too, written as ``crop.onnx``; from
    scratch by default (measured better on real crops than fine-tuning the shipped,
@@ -78,7 +81,16 @@ class FinetuneConfig:
     (:mod:`gatepose.train.crop_ensemble`; ``crop_seeds`` x the crop step's time, and the
     crop model runs that many networks). Two by default: on both folds of the real venue the
     mean of two seeds beat its members' mean by 0.8 and 2.9 mAP points (docs/results.md);
-    1 for the single, faster model.
+    1 for the single, faster model. ``detector_seeds``: detectors fine-tuned (seeds
+    ``seed``, ``seed + 1``, ...; the detector share of the budget split between them) and
+    written as one network averaging their raw outputs before NMS
+    (:mod:`gatepose.train.detector_ensemble`); the crop model then trains on that
+    ensemble's corners. Two by default (docs/results.md, "Detector ensembles"); 1 for one
+    detector at half the inference time. ``crop_zoom_below_px``: written into the crop
+    model's sidecar (``inference.zoom_below_px``): the refiner looks at gates narrower than
+    this (px) enlarged 2x (:class:`gatepose.runtime.refine.crop.CropRefineConfig`; on both
+    folds of the real venue that gained with every detector: docs/results.md, "Small gates
+    enlarged"); 0 for none.
     """
 
     weights: str | None = None
@@ -97,6 +109,8 @@ class FinetuneConfig:
     crop_epochs: int = 30
     crop_lr: float = 2e-3
     crop_seeds: int = 2
+    detector_seeds: int = 2
+    crop_zoom_below_px: float = 60.0
     mix_data: str | None = None
     mix_ratio: float = 1.0
     crop: dict = field(default_factory=lambda: dict(FINETUNE_CROP))
@@ -115,9 +129,12 @@ class FinetuneConfig:
             raise ConfigError(f"--budget-min must be > 0, got {self.budget_min}")
         if not 0 < self.detector_share < 1:
             raise ConfigError(f"detector_share must be in (0, 1), got {self.detector_share}")
-        if (self.batch < 1 or self.crop_epochs < 1 or self.crop_seeds < 1 or self.min_epochs < 1
-                or self.max_epochs < self.min_epochs):
-            raise ConfigError("finetune: batch, crop_epochs, crop_seeds, min_epochs >= 1 and max_epochs >= min_epochs")
+        if (self.batch < 1 or self.crop_epochs < 1 or self.crop_seeds < 1 or self.detector_seeds < 1
+                or self.min_epochs < 1 or self.max_epochs < self.min_epochs):
+            raise ConfigError("finetune: batch, crop_epochs, crop_seeds, detector_seeds, min_epochs >= 1 and "
+                              "max_epochs >= min_epochs")
+        if not self.crop_zoom_below_px >= 0:
+            raise ConfigError(f"finetune: crop_zoom_below_px must be >= 0, got {self.crop_zoom_below_px}")
         if not self.mix_ratio > 0:
             raise ConfigError(f"finetune: mix_ratio must be > 0, got {self.mix_ratio}")
         from gatepose.train.crop_model import CropTrainConfig
@@ -210,7 +227,7 @@ def _curriculum(cfg: FinetuneConfig, n_train: int):
 
 def _deadline_callback(cfg: FinetuneConfig, curriculum):
     """Ultralytics callback: stop a stage when its share of the budget is spent."""
-    total = sum(int(k) for k in cfg.stage_samples)
+    total = sum(int(k) for k in cfg.stage_samples) * cfg.detector_seeds  # each member its part
     share = {s.name: cfg.budget_min * 60 * cfg.detector_share * int(k) / total
              for s, k in zip(curriculum.stages, cfg.stage_samples)}
     started: dict = {}
@@ -266,17 +283,17 @@ def finetune(data: str | Path, out: str | Path, config: FinetuneConfig | None = 
     detector, crop_path = out / "detector.onnx", out / "crop.onnx"
     scored = bool(n_val and score is not None)
     det_data, n_det = (data, n_train) if cfg.mix_data is None else _mixed_yaml(data, cfg, out)
-    plan = {"detector": lambda: _train_detector(cfg, det_data, out, weights, n_det),
-            "export": lambda: _export(steps["detector"]["best"], cfg.imgsz, detector),
-            "crop": lambda: _train_crop(cfg, data, crop_path, crop_init, detector, progress)}
+    steps: dict = {}  # each step's result, read by the steps after it
+    plan = _detector_plan(cfg, det_data, out, weights, n_det, detector, steps)
+    plan["crop"] = lambda: _train_crop(cfg, data, crop_path, crop_init, detector, progress)
     if scored:
         plan["val"] = lambda: score(detector, crop_path, data)
-    steps: dict = {}
     for name, fn in tqdm(plan.items(), desc="finetune", unit="step", disable=not progress or None):
         steps[name] = _step(out, name, fn)
     val = {k: v for k, v in steps.get("val", {}).items() if k != "seconds"}
     res = FinetuneResult(out_dir=str(out), detector=str(detector), crop_model=str(crop_path),
-                         n_train_images=n_train, n_val_images=n_val, stages=steps["detector"]["stages"],
+                         n_train_images=n_train, n_val_images=n_val,
+                         stages=[st for k, v in steps.items() if k.startswith("detector") for st in v["stages"]],
                          crop=steps["crop"], val=val, seconds=sum(float(st["seconds"]) for st in steps.values()),
                          config=_jsonable_config(cfg))
     atomic_write_text(out / "finetune.json", json.dumps(res.to_dict(), indent=2, default=str) + "\n")
@@ -308,12 +325,36 @@ def _jsonable_config(cfg: FinetuneConfig) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
-def _train_detector(cfg: FinetuneConfig, data: Path, out: Path, weights: Path, n_train: int) -> dict:
+def _detector_plan(cfg: FinetuneConfig, data: Path, out: Path, weights: Path, n_train: int, detector: Path,
+                   steps: dict) -> dict:
+    """The detector's steps: train and export each member (seeds ``seed + k``), then, with
+    ``detector_seeds`` > 1, their ensemble as ``detector``. One member keeps the names of a
+    single run (steps ``detector`` / ``export``, ``detector-train/``, ``detector.onnx``)."""
+    n = cfg.detector_seeds
+    plan: dict = {}
+    members = []
+    for k in range(n):
+        tag = "" if k == 0 else f"-seed{cfg.seed + k}"
+        member = detector if n == 1 else out / "detector-members" / f"detector-seed{cfg.seed + k}.onnx"
+        members.append(member)
+        mcfg = replace(cfg, seed=cfg.seed + k)
+        plan[f"detector{tag}"] = (lambda c=mcfg, t=tag: _train_detector(c, data, out / f"detector-train{t}",
+                                                                        weights, n_train))
+        plan[f"export{tag}"] = lambda t=tag, m=member: _export(steps[f"detector{t}"]["best"], cfg.imgsz, m)
+    if n > 1:
+        from gatepose.train.detector_ensemble import export_detector_ensemble
+
+        plan["ensemble"] = lambda: {"model": str(detector), "members": [str(m) for m in members],
+                                    "meta": export_detector_ensemble(members, detector)["ensemble"]}
+    return plan
+
+
+def _train_detector(cfg: FinetuneConfig, data: Path, train_dir: Path, weights: Path, n_train: int) -> dict:
     from gatepose.train.config import TrainRun
     from gatepose.train.curriculum import train_curriculum
 
     curriculum = _curriculum(cfg, n_train)
-    res = train_curriculum(curriculum, TrainRun(data=data, weights=weights, out_dir=out / "detector-train"),
+    res = train_curriculum(curriculum, TrainRun(data=data, weights=weights, out_dir=train_dir),
                            callbacks=_deadline_callback(cfg, curriculum))
     # the last epoch's weights: no model selection on the val split
     last = res.stages[-1].last if res.stages[-1].last.is_file() else res.best
@@ -361,15 +402,27 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
         return d
 
     if cfg.crop_seeds == 1:
-        return summary(target, ccfg)
-    from gatepose.train.crop_ensemble import export_crop_ensemble
+        res = summary(target, ccfg)
+    else:
+        from gatepose.train.crop_ensemble import export_crop_ensemble
 
-    members, summaries = [], []
-    for k in range(cfg.crop_seeds):  # each member resumes on its own (<member>.run/last.pt)
-        member = target.parent / "crop-members" / f"crop-seed{cfg.seed + k}.onnx"
-        member.parent.mkdir(parents=True, exist_ok=True)
-        members.append(member)
-        summaries.append(summary(member, replace(ccfg, seed=cfg.seed + k)))
-    export_crop_ensemble(members, target)
-    return {**summaries[0], "onnx_path": str(target), "seconds": sum(m["seconds"] for m in summaries),
-            "members": summaries}
+        members, summaries = [], []
+        for k in range(cfg.crop_seeds):  # each member resumes on its own (<member>.run/last.pt)
+            member = target.parent / "crop-members" / f"crop-seed{cfg.seed + k}.onnx"
+            member.parent.mkdir(parents=True, exist_ok=True)
+            members.append(member)
+            summaries.append(summary(member, replace(ccfg, seed=cfg.seed + k)))
+        export_crop_ensemble(members, target)
+        res = {**summaries[0], "onnx_path": str(target), "seconds": sum(m["seconds"] for m in summaries),
+               "members": summaries}
+    _set_inference(target, {"zoom_below_px": float(cfg.crop_zoom_below_px)})
+    return res
+
+
+def _set_inference(model: Path, settings: dict) -> None:
+    """Record inference settings of a trained crop model in its sidecar (``inference``), which
+    :class:`gatepose.runtime.refine.crop.CropRefiner` reads as its defaults."""
+    side = model.with_name(model.name + ".json")
+    meta = json.loads(side.read_text()) if side.is_file() else {}
+    meta["inference"] = {**meta.get("inference", {}), **settings}
+    atomic_write_text(side, json.dumps(meta, indent=2) + "\n")

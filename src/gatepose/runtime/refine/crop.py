@@ -182,6 +182,16 @@ class CropRefineConfig:
             are the crops at the 2 or 2 x 2 whole-pixel offsets (the image mirrored
             left-right, and top-bottom). Costs ``tta`` x the crop model's time; measured
             on real images in docs/results.md (off by default).
+        zoom_below_px: gates whose corners span less than this in x (image px) are
+            refined on the image around them enlarged ``zoom`` x (bilinear), so the crop
+            window holds one corner of a small gate, not half the gate and its checker
+            border; 0 turns it off; None (default): the crop model's own setting, its
+            sidecar's ``inference.zoom_below_px`` (``gatepose finetune`` writes 60 for the
+            crop models it trains on a few real images), else 0. The shift limit then
+            applies in the enlarged crop's pixels. Measured in docs/results.md ("Small
+            gates enlarged"): it helps crop models fine-tuned on a few real images, and
+            costs the shipped (simulation-trained) one 1.4 points on the test flights.
+        zoom: the enlargement of those gates (> 1).
     """
 
     max_shift_px: float = 32.0
@@ -192,8 +202,12 @@ class CropRefineConfig:
     complete_max_shift_px: float = 8.0
     complete_fallback: str = "prediction"
     tta: int = 1
+    zoom_below_px: float | None = None
+    zoom: float = 2.0
 
     def __post_init__(self) -> None:
+        if not ((self.zoom_below_px is None or self.zoom_below_px >= 0) and self.zoom > 1):
+            raise ConfigError(f"zoom_below_px must be >= 0 and zoom > 1, got {self.zoom_below_px!r}, {self.zoom!r}")
         if self.tta not in TTA_OFFSETS_PX:
             raise ConfigError(f"tta must be one of {sorted(TTA_OFFSETS_PX)} (crops per corner), got {self.tta!r}")
         if self.complete_fallback not in ("prediction", "coarse"):
@@ -230,6 +244,9 @@ class CropRefiner:
         self.has_quality = len(self.metadata.get("outputs", ())) > 3
         self.path = path
         self.config = config or CropRefineConfig()
+        zoom = self.config.zoom_below_px
+        own = (self.metadata.get("inference") or {}).get("zoom_below_px", 0.0)
+        self.zoom_below_px = float(own if zoom is None else zoom)  # what refine() uses
         # completion needs the geometry; without a camera the refiner places corners only
         self.camera = camera
         self.gate_model = gate_model or GateModel()
@@ -272,6 +289,23 @@ class CropRefiner:
             quality = np.clip(learned, 1e-3, 1.0)
         return pred, spread, passes, quality
 
+    def _look_zoomed(self, image: np.ndarray, at_px: np.ndarray, corner_index: np.ndarray, max_move_px: float):
+        """:meth:`_look` on the part of ``image`` around ``at_px`` (N, 2) enlarged
+        ``config.zoom`` x (one resize for all of them; the answers in image pixels)."""
+        import cv2
+
+        z = float(self.config.zoom)
+        img = np.asarray(image)
+        H, W = img.shape[:2]
+        pad = self.crop_px / z + 2  # every crop window lies inside the enlarged part
+        x0, y0 = (max(int(np.floor(v - pad)), 0) for v in at_px.min(axis=0))
+        x1, y1 = min(int(np.ceil(at_px[:, 0].max() + pad)) + 1, W), min(int(np.ceil(at_px[:, 1].max() + pad)) + 1, H)
+        big = cv2.resize(img[y0:y1, x0:x1], None, fx=z, fy=z, interpolation=cv2.INTER_LINEAR)
+        off = np.array([x0, y0], dtype=float)
+        zxy = np.array([big.shape[1] / (x1 - x0), big.shape[0] / (y1 - y0)])  # OpenCV's own scale (rounded sizes)
+        pred, spread, passes, quality = self._look(big, (at_px - off + 0.5) * zxy - 0.5, corner_index, max_move_px)
+        return (pred + 0.5) / zxy - 0.5 + off, spread / z, passes, quality
+
     def refine(self, image: np.ndarray, detections) -> list[Detection]:
         """Each detection with crop-model corners where they pass :class:`CropRefineConfig`
         (``corner_quality`` in (0, 1]) and its coarse ones elsewhere (quality 0)."""
@@ -285,11 +319,19 @@ class CropRefiner:
         ok = np.all(np.isfinite(coarse), axis=2) & (conf >= cfg.min_corner_conf)
         H, W = np.asarray(image).shape[:2]
         ok &= (coarse[..., 0] >= 0) & (coarse[..., 0] <= W - 1) & (coarse[..., 1] >= 0) & (coarse[..., 1] <= H - 1)
-        di, ki = np.nonzero(ok)
+        small = np.zeros(len(dets), bool)
+        if self.zoom_below_px > 0:
+            with np.errstate(invalid="ignore"):
+                span = np.nanmax(coarse[..., 0], axis=1) - np.nanmin(coarse[..., 0], axis=1)
+            small = span < self.zoom_below_px
         new = coarse.copy()
         quality = np.zeros(coarse.shape[:2])
-        if len(di):
-            pred, _, good, q = self._look(image, coarse[di, ki], ki, cfg.max_shift_px)
+        for zoomed in (False, True):
+            di, ki = np.nonzero(ok & (small[:, None] == zoomed))
+            if not len(di):
+                continue
+            look = self._look_zoomed if zoomed else self._look
+            pred, _, good, q = look(image, coarse[di, ki], ki, cfg.max_shift_px)
             new[di[good], ki[good]] = pred[good]
             quality[di[good], ki[good]] = q[good]
         if cfg.complete and self.camera is not None:
@@ -334,4 +376,5 @@ class CropRefiner:
 
     def describe(self) -> dict:
         return {"model": str(self.path), "crop_px": self.crop_px, "backend": self.backend.describe(),
+                "zoom_below_px": self.zoom_below_px,
                 **{k: v for k, v in self.metadata.items() if k in ("trained", "metrics")}}
