@@ -125,7 +125,7 @@ def register(subparsers) -> None:
     s.add_argument("--out", default="runs/bench", metavar="DIR",
                    help="where speed.json and speed.png go (default runs/bench)")
     # the pipeline settings the benchmark uses (sizes and backends are lists above)
-    add_pipeline_flags(s, skip=("imgsz", "backend", "iou", "kpt_conf", "crop_model", "int8"))  # --model names int8 files
+    add_pipeline_flags(s, skip=("imgsz", "backend", "iou", "kpt_conf", "crop_model", "int8", "crop_int8"))  # --model names int8 files
     add_output_flags(s)
     s.set_defaults(func=_speed)
 
