@@ -71,7 +71,8 @@ def run_case(name: str, data: Path, crop: Path, detectors: list[Path], threads: 
 
 def print_case(c: dict) -> None:
     print(f"\n### {c['name']}\n")
-    print("| detectors | mAP50-95 @0.025 none | crop | crop: members' mean | corner median crop (px) | box mAP50 | matched |")
+    print("| detectors | mAP50-95 @0.025 none | crop | crop: members' mean | corner median crop (px) | box mAP50 "
+          "| matched |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in c["rows"]:
         n, k = r["none"], r["crop"]

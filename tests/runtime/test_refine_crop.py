@@ -297,7 +297,8 @@ def test_small_gates_are_refined_enlarged(tmp_path):
     # corners), the corners sit on whole pixels of it (2 * 10.25 + 0.5 = 21) and every answer
     # is half as far in the image: tl +1 / +0.5, tr -1.5 / +0.5, br -1.5 / -1, bl +1 / -1
     np.testing.assert_allclose(out_s.corners_px, small + [[1.0, 0.5], [-1.5, 0.5], [-1.5, -1.0], [1.0, -1.0]])
-    plain = CropRefiner(model, config=CropRefineConfig(max_shift_px=5)).refine(img, [out_w.with_corners(wide, out_w.corner_quality)])[0]
+    plain_ref = CropRefiner(model, config=CropRefineConfig(max_shift_px=5))
+    plain = plain_ref.refine(img, [Detection([0, 0, 99, 99], 0.9, wide, np.ones(4))])[0]
     np.testing.assert_allclose(out_w.corners_px, plain.corners_px)  # wide gate: as without zoom
     for bad in ({"zoom": 1.0}, {"zoom_below_px": -1}):
         with pytest.raises(ConfigError, match="zoom"):
