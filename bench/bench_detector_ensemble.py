@@ -33,21 +33,23 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 
-def score(detector: Path, data: Path, crop: Path, threads: int) -> dict:
+def score(detector: Path, data: Path, crop: Path, threads: int, zoom_below_px: float) -> dict:
     """``{"none": ..., "crop": ...}``: sigma-0.025 mAP50-95, corner median, box mAP50, matched."""
     from gatepose.evaluation.keypoint_val import validate
     from gatepose.runtime.config import load_pipeline_config
 
     out = {}
     for mode in ("none", "crop"):
-        cfg = load_pipeline_config(**{"detector.threads": threads, "refine.mode": mode, "refine.crop_model": str(crop)})
+        cfg = load_pipeline_config(**{"detector.threads": threads, "refine.mode": mode, "refine.crop_model": str(crop),
+                                      "refine.crop.zoom_below_px": zoom_below_px})
         r = validate(detector, data, cfg, sigmas=0.025)
         out[mode] = {"pose_map50_95": r.pose_map50_95, "corner_median_px": r.corner_median_px,
                      "box_map50": r.box_map50, "n_matched": r.n_matched, "n_gt": r.n_gt}
     return out
 
 
-def run_case(name: str, data: Path, crop: Path, detectors: list[Path], threads: int) -> dict:
+def run_case(name: str, data: Path, crop: Path, detectors: list[Path], threads: int,
+             zoom_below_px: float = 0.0) -> dict:
     from gatepose.train.detector_ensemble import export_detector_ensemble
 
     rows = []
@@ -59,7 +61,7 @@ def run_case(name: str, data: Path, crop: Path, detectors: list[Path], threads: 
                 else:
                     model = Path(tmp) / f"ens{''.join(map(str, combo))}.onnx"
                     export_detector_ensemble([detectors[i] for i in combo], model)
-                rows.append({"members": list(combo), **score(model, data, crop, threads)})
+                rows.append({"members": list(combo), **score(model, data, crop, threads, zoom_below_px)})
     singles = {r["members"][0]: r for r in rows if len(r["members"]) == 1}
     for r in rows:
         if len(r["members"]) > 1:
@@ -89,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--case", nargs="+", action="append", required=True,
                     metavar="NAME DATA CROP DETECTOR", help="NAME DATA.yaml CROP.onnx DETECTOR.onnx [DETECTOR ...]")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--zoom-below-px", type=float, default=0.0,
+                    help="refine.crop.zoom_below_px for every row (default 0: off, whatever the crop model's "
+                         "sidecar says; the table of docs/results.md 'Detector ensembles')")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench" / "detector_ensemble.json"))
     args = ap.parse_args(argv)
     cases = []
@@ -99,11 +104,14 @@ def main(argv: list[str] | None = None) -> int:
         if not Path(data).is_file():
             print(f"{name}: {data} not found (the shared real images are not here): skipped")
             continue
-        cases.append(run_case(name, Path(data), Path(crop), [Path(d) for d in dets], args.threads))
+        cases.append(run_case(name, Path(data), Path(crop), [Path(d) for d in dets], args.threads, args.zoom_below_px))
         print_case(cases[-1])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"machine": machine_label(), "cases": cases}, indent=2))
+    from gatepose.atomic import atomic_write_text
+
+    atomic_write_text(out, json.dumps({"machine": machine_label(), "zoom_below_px": args.zoom_below_px,
+                                       "cases": cases}, indent=2))
     print(f"\nmachine: {machine_label()}; wrote {out}")
     return 0
 

@@ -371,14 +371,16 @@ def test_yolo_round_trip_keeps_labels(tmp_path):
 
 
 # --- CLI ----------------------------------------------------------------------------------
-def test_cli_json_into_a_closed_pipe_exits_141_without_traceback(tmp_path):
-    """`gatepose ... --json | head -c 0`: the reader is gone before the document is written."""
+@pytest.mark.parametrize("json_flag", [["--json"], []])
+def test_cli_into_a_closed_pipe_exits_141_without_traceback(tmp_path, json_flag):
+    """`gatepose ... [--json] | head -c 0`: the reader is gone before the output is written
+    (with --json the command's stdout is stderr until it returns: the real one is closed)."""
     import subprocess
     import sys
 
     csv = make_set(tmp_path / "src", two_sequences())
     cmd = [sys.executable, "-m", "gatepose.cli.main", "dataset", "import", str(csv), "--format", "corners-csv",
-           "--out", str(tmp_path / "ds"), "--json"]
+           "--out", str(tmp_path / "ds"), *json_flag]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()  # before the child has imported anything
     err = proc.stderr.read().decode()

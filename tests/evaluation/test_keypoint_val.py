@@ -115,7 +115,7 @@ def test_the_pipeline_config_reaches_detector_and_refinement(two_flight_dataset,
     preds = _gt_detections(imgs, 0.0)
     seen = {}
     monkeypatch.setattr(kv, "_detector_predictions", lambda m, i, det: seen.setdefault("det", det) and preds)
-    monkeypatch.setattr(kv, "_refine_all", lambda i, p, refine: seen.setdefault("refine", refine) and p)
+    monkeypatch.setattr(kv, "_refine_all", lambda i, p, refine, threads: seen.setdefault("refine", refine) and p)
     model = tmp_path / "m.onnx"
     model.write_bytes(b"")
     cfg = load_pipeline_config(**{"detector.iou": 0.6, "detector.threads": 1, "refine.crop_model": "c.onnx"})

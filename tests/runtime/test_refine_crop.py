@@ -335,3 +335,21 @@ def test_zoomed_refinement_is_the_refinement_of_the_enlarged_image():
     ref = CropRefiner().refine(big, [det.with_corners((c + 0.5) * 2 - 0.5, det.corner_quality)])[0]
     np.testing.assert_allclose(got.corners_px, (ref.corners_px + 0.5) / 2 - 0.5, atol=1e-4)
     np.testing.assert_allclose(got.corner_quality, ref.corner_quality, atol=1e-6)
+
+
+@pytest.mark.parametrize("zoom", [2.0, 1.5])
+def test_zoomed_corners_map_back_as_from_the_whole_enlarged_image(tmp_path, zoom):
+    """The constant model (answer u, v = 10, 9 in a 16-px crop) on the whole image enlarged
+    ``zoom`` x, by hand: centre (c + 0.5) z - 0.5, crop origin round() - 8, answer (mirrored
+    for tr / br in x, br / bl in y: 15 - u), back (X + 0.5) / z - 0.5. The refiner enlarges
+    only the part around the gate (from x 40, y 20 here: whole pixels of the enlarged image
+    at 1.5x too), which must land on the same image points."""
+    model = _constant_model(tmp_path / "c.onnx", 10.0, 9.0, 1.0, quality=0.7)
+    ref = CropRefiner(model, config=CropRefineConfig(max_shift_px=8, zoom_below_px=40, zoom=zoom))
+    img = np.zeros((100, 120, 3), np.uint8)
+    c = np.array([[53.0, 33.0], [83.0, 33.0], [83.0, 63.0], [53.0, 63.0]])
+    got = ref.refine(img, [Detection([0, 0, 99, 99], 0.9, c, np.ones(4))])[0].corners_px
+    flip = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], bool)
+    origin = np.round((c + 0.5) * zoom - 0.5) - 8
+    answer = np.where(flip, 15 - np.array([10.0, 9.0]), np.array([10.0, 9.0]))
+    np.testing.assert_allclose(got, (origin + answer + 0.5) / zoom - 0.5, atol=1e-9)

@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # e.g. `gatepose val --json | head`: the reader left, no traceback
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        os.dup2(os.open(os.devnull, os.O_WRONLY), real_stdout.fileno())  # not stderr, which --json swaps in
         return 141
     finally:
         if json_mode:

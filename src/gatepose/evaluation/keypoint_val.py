@@ -123,16 +123,21 @@ REFINE_MIN_SCORE = 0.1
 VAL_CONF = 0.001
 
 
-def _refine_all(images: Sequence[Path], preds: list[list], refine, min_score: float = REFINE_MIN_SCORE
-                ) -> list[list]:
+def _refine_all(images: Sequence[Path], preds: list[list], refine, min_score: float = REFINE_MIN_SCORE,
+                threads: int = 2) -> list[list]:
     """``preds`` with the corners of every detection scoring >= ``min_score`` refined by
-    ``refine`` (a :class:`~gatepose.runtime.config.RefinementConfig`)."""
+    ``refine`` (a :class:`~gatepose.runtime.config.RefinementConfig`; an int8 crop model
+    chosen on ``threads`` threads)."""
     import cv2
+
+    from dataclasses import replace
 
     from gatepose.gate import GateModel
     from gatepose.runtime.refine.modes import make_refiner
 
     gate = GateModel()
+    # the int8 choice once for the whole evaluation, not once per image size
+    refine = replace(refine, crop_model=refine.crop_model_file(threads), crop_int8="off")
     refiners: dict = {}
     out = []
     for path, dets in zip(images, preds):
@@ -144,7 +149,7 @@ def _refine_all(images: Sequence[Path], preds: list[list], refine, min_score: fl
             raise InputError(f"{path}: cannot read image")
         key = (source_of(path), img.shape[1], img.shape[0])
         if key not in refiners:
-            refiners[key] = make_refiner(refine.mode, _camera_for(*key), gate, crop_model=refine.crop_model_file(),
+            refiners[key] = make_refiner(refine.mode, _camera_for(*key), gate, crop_model=refine.crop_model,
                                          edge_config=refine.edge, crop_config=refine.crop,
                                          crop_backend=refine.crop_backend)
         idx = [i for i, d in enumerate(dets) if d.score >= min_score]
@@ -245,7 +250,7 @@ def validate(model: str | Path, data: str | Path, config=None, *, sigmas=None, s
     else:
         raise ConfigError(f"{model}: unsupported model type {suffix!r} (use .pt, .onnx or .xml)")
     if refine != "none":
-        preds = _refine_all(images, preds, config.refine)
+        preds = _refine_all(images, preds, config.refine, threads=threads)
 
     overall = _metrics(preds, gts, s)
     per_flight: dict = {}

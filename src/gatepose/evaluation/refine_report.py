@@ -22,7 +22,7 @@ from __future__ import annotations
 import hashlib
 import platform
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -217,7 +217,7 @@ def _rows_for(flight, rows_idx, detect_fn, camera, gate_model, refine, tag: tupl
     from gatepose.runtime.refine.modes import make_refiner
 
     refiners = {m: make_refiner(m, camera, gate_model, edge_config=refine.edge, crop_config=refine.crop,
-                                crop_backend=refine.crop_backend, crop_model=refine.crop_model_file()) for m in modes}
+                                crop_backend=refine.crop_backend, crop_model=refine.crop_model) for m in modes}
     gts, raw = [], []
     ref = {m: [] for m in modes}
     t_ref = dict.fromkeys(modes, 0.0)
@@ -329,6 +329,9 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
     from gatepose.runtime.config import PipelineConfig
 
     config = config or PipelineConfig()
+    # the int8 choice once for the whole report, not once per flight
+    config = replace(config, refine=replace(config.refine, crop_model=config.refine.crop_model_file(
+        config.detector.threads), crop_int8="off"))
     opt = options or RefineReportOptions()
     if not models and opt.noise_px is None:
         raise InputError("give a model (--model) or --noise-px for the labels + noise stand-in")

@@ -118,19 +118,25 @@ class ModelLabelConfig:
         return d
 
 
-def _settings(cfg: ModelLabelConfig, pipe) -> dict:
+def _crop_setting(pipe, crop_model: Path | None) -> str | None:
+    """The crop model as a review folder records it: as configured, or the file ``--crop-int8``
+    chose (so a resumed run with another choice is told)."""
+    return str(crop_model) if pipe.refine.crop_int8 != "off" and crop_model else pipe.refine.crop_model
+
+
+def _settings(cfg: ModelLabelConfig, pipe, crop_model: Path | None = None) -> dict:
     """What a review folder records of its settings: the labelling ones and the pipeline's
     detector and refinement (flat keys, as ``summary.json`` has always had them)."""
     det, ref = pipe.detector, pipe.refine
     return {"conf": det.conf, "kpt_conf": det.kpt_conf, "imgsz": det.imgsz, "refine": ref.mode,
-            "crop_model": ref.crop_model, "threads": det.threads, **cfg.to_dict()}
+            "crop_model": _crop_setting(pipe, crop_model), "threads": det.threads, **cfg.to_dict()}
 
 
-def _detection_key(model: str, cfg: ModelLabelConfig, pipe) -> str:
+def _detection_key(model: str, cfg: ModelLabelConfig, pipe, crop_model: Path | None = None) -> str:
     """Short hash of what the detections depend on (a resumed run with other settings is told)."""
     d = {"model": str(model), "conf": pipe.detector.conf, "kpt_conf": pipe.detector.kpt_conf,
          "imgsz": pipe.detector.imgsz, "refine": pipe.refine.mode,
-         "crop_model": pipe.refine.crop_model if "crop" in pipe.refine.mode else None, "camera": cfg.camera}
+         "crop_model": _crop_setting(pipe, crop_model) if "crop" in pipe.refine.mode else None, "camera": cfg.camera}
     return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -332,13 +338,13 @@ def label_with_model(src: str | Path, out_dir: str | Path, model: str | Path | N
         detector = run.pipe.detector.make_detector(model)
     run.detector = detector
     model_name = str(model) if model is not None else type(detector).__name__
-    run.key = _detection_key(model_name, run.cfg, run.pipe)
+    run.key = _detection_key(model_name, run.cfg, run.pipe, run.crop_model)
     cfg, mode = run.cfg, run.pipe.refine.mode
     res = run.res = ModelReviewResult(
         str(run.src), str(run.out), "tii-flight" if run.tii else "folder", model_name, mode,
         str(run.crop_model) if run.crop_model else None,
         run.camera.name if run.camera is not None else "none (pixel space)",
-        doubt_threshold=cfg.review.doubt_threshold, settings=_settings(cfg, run.pipe))
+        doubt_threshold=cfg.review.doubt_threshold, settings=_settings(cfg, run.pipe, run.crop_model))
     if run.camera is None:
         note = "no camera model given: corners stay in image pixels and no PnP is done"
         if "edge" in mode:

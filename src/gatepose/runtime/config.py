@@ -158,7 +158,7 @@ class RefinementConfig:
         hw = (0, 0)
         if self.crop_int8 == "auto":
             side = model.with_name(model.name + ".json")
-            px = int(json.loads(side.read_text()).get("crop_px", 64)) if side.is_file() else 64
+            px = int((json.loads(side.read_text()).get("crop_px") if side.is_file() else None) or 64)
             hw = (px, px)
         path, note = resolve_int8(model, self.crop_int8, self.crop_backend, hw, threads,
                                   batch=CROP_INT8_PROBE_BATCH, setting="refine.crop_int8")

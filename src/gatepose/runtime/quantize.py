@@ -208,7 +208,8 @@ def resolve_int8(model: str | Path, mode: str, backend: str | None, input_hw: tu
         return src, ""
     if not q.is_file():
         if mode == "on":
-            raise InputError(f"{q}: no int8 model beside {src.name} (gatepose bench int8 writes it; {setting} on)")
+            raise InputError(f"{q}: no int8 model beside {src.name} ({setting} on): `gatepose bench int8 --out DIR` "
+                             f"writes it to DIR; copy {src.name} (+ .json) there and pass that copy")
         return src, f"int8 auto: no {q.name} beside the model, fp32"
     if mode == "on":
         return q, f"int8: {q.name}"

@@ -246,6 +246,8 @@ class CropRefiner:
         self.config = config or CropRefineConfig()
         zoom = self.config.zoom_below_px
         own = (self.metadata.get("inference") or {}).get("zoom_below_px", 0.0)
+        if zoom is None and not (isinstance(own, (int, float)) and own >= 0):
+            raise InputError(f"{meta_path}: inference.zoom_below_px must be a number >= 0, got {own!r}")
         self.zoom_below_px = float(own if zoom is None else zoom)  # what refine() uses
         # completion needs the geometry; without a camera the refiner places corners only
         self.camera = camera
@@ -302,9 +304,9 @@ class CropRefiner:
         x1, y1 = min(int(np.ceil(at_px[:, 0].max() + pad)) + 1, W), min(int(np.ceil(at_px[:, 1].max() + pad)) + 1, H)
         big = cv2.resize(img[y0:y1, x0:x1], None, fx=z, fy=z, interpolation=cv2.INTER_LINEAR)
         off = np.array([x0, y0], dtype=float)
-        zxy = np.array([big.shape[1] / (x1 - x0), big.shape[0] / (y1 - y0)])  # OpenCV's own scale (rounded sizes)
-        pred, spread, passes, quality = self._look(big, (at_px - off + 0.5) * zxy - 0.5, corner_index, max_move_px)
-        return (pred + 0.5) / zxy - 0.5 + off, spread / z, passes, quality
+        # given fx, OpenCV samples at exactly that scale (the output size is rounded, not the scale)
+        pred, spread, passes, quality = self._look(big, (at_px - off + 0.5) * z - 0.5, corner_index, max_move_px)
+        return (pred + 0.5) / z - 0.5 + off, spread / z, passes, quality
 
     def refine(self, image: np.ndarray, detections) -> list[Detection]:
         """Each detection with crop-model corners where they pass :class:`CropRefineConfig`
@@ -321,9 +323,10 @@ class CropRefiner:
         ok &= (coarse[..., 0] >= 0) & (coarse[..., 0] <= W - 1) & (coarse[..., 1] >= 0) & (coarse[..., 1] <= H - 1)
         small = np.zeros(len(dets), bool)
         if self.zoom_below_px > 0:
-            with np.errstate(invalid="ignore"):
-                span = np.nanmax(coarse[..., 0], axis=1) - np.nanmin(coarse[..., 0], axis=1)
-            small = span < self.zoom_below_px
+            x = coarse[..., 0]
+            fin = np.isfinite(x)
+            span = np.where(fin, x, -np.inf).max(axis=1) - np.where(fin, x, np.inf).min(axis=1)
+            small = fin.any(axis=1) & (span < self.zoom_below_px)
         new = coarse.copy()
         quality = np.zeros(coarse.shape[:2])
         for zoomed in (False, True):
