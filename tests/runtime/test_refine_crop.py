@@ -312,6 +312,9 @@ def test_small_gates_are_refined_enlarged(tmp_path):
     assert own.zoom_below_px == 40 and own.describe()["zoom_below_px"] == 40
     np.testing.assert_allclose(own.refine(img, [Detection([0, 0, 99, 99], 0.9, small, np.ones(4))])[0].corners_px,
                                out_s.corners_px)
+    side.write_text(json.dumps({**json.loads(side.read_text()), "inference": {"zoom_below_px": "big"}}))
+    with pytest.raises(InputError, match=r"c.onnx.json: inference.zoom_below_px must be a number >= 0"):
+        CropRefiner(model)
     off = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, zoom_below_px=0))
     np.testing.assert_allclose(off.refine(img, [Detection([0, 0, 99, 99], 0.9, small, np.ones(4))])[0].corners_px,
                                small + [[2.0, 1.0], [-3.0, 1.0], [-3.0, -2.0], [2.0, -2.0]], atol=0.5)
