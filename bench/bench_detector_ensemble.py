@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 def score(detector: Path, data: Path, crop: Path, threads: int, zoom_below_px: float) -> dict:
     """``{"none": ..., "crop": ...}``: sigma-0.025 mAP50-95, corner median, box mAP50, matched."""
+    from gatepose.app.finetune import SCORE_KEYS
     from gatepose.evaluation.keypoint_val import validate
     from gatepose.runtime.config import load_pipeline_config
 
@@ -43,8 +44,7 @@ def score(detector: Path, data: Path, crop: Path, threads: int, zoom_below_px: f
         cfg = load_pipeline_config(**{"detector.threads": threads, "refine.mode": mode, "refine.crop_model": str(crop),
                                       "refine.crop.zoom_below_px": zoom_below_px})
         r = validate(detector, data, cfg, sigmas=0.025)
-        out[mode] = {"pose_map50_95": r.pose_map50_95, "corner_median_px": r.corner_median_px,
-                     "box_map50": r.box_map50, "n_matched": r.n_matched, "n_gt": r.n_gt}
+        out[mode] = {k: getattr(r, k) for k in SCORE_KEYS}
     return out
 
 

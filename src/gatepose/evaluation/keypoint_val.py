@@ -130,14 +130,11 @@ def _refine_all(images: Sequence[Path], preds: list[list], refine, min_score: fl
     chosen on ``threads`` threads)."""
     import cv2
 
-    from dataclasses import replace
-
     from gatepose.gate import GateModel
     from gatepose.runtime.refine.modes import make_refiner
 
     gate = GateModel()
-    # the int8 choice once for the whole evaluation, not once per image size
-    refine = replace(refine, crop_model=refine.crop_model_file(threads), crop_int8="off")
+    refine = refine.with_crop_model_chosen(threads)  # once for the whole evaluation
     refiners: dict = {}
     out = []
     for path, dets in zip(images, preds):

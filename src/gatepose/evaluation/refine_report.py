@@ -329,9 +329,7 @@ def evaluate_refinement(flight_dirs: Sequence[str | Path], models: Sequence[str 
     from gatepose.runtime.config import PipelineConfig
 
     config = config or PipelineConfig()
-    # the int8 choice once for the whole report, not once per flight
-    config = replace(config, refine=replace(config.refine, crop_model=config.refine.crop_model_file(
-        config.detector.threads), crop_int8="off"))
+    config = replace(config, refine=config.refine.with_crop_model_chosen(config.detector.threads))  # once per report
     opt = options or RefineReportOptions()
     if not models and opt.noise_px is None:
         raise InputError("give a model (--model) or --noise-px for the labels + noise stand-in")

@@ -20,7 +20,7 @@ YAML file shipped as package data: ``gatepose map ... -c thesis`` (:data:`PRESET
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from gatepose.errors import ConfigError
@@ -165,6 +165,12 @@ class RefinementConfig:
         if note:
             logging.getLogger(__name__).info("crop model: %s", note)
         return str(path)
+
+    def with_crop_model_chosen(self, threads: int = DEFAULT_THREADS) -> "RefinementConfig":
+        """This config with :meth:`crop_model_file`'s choice made once (``crop_int8`` then
+        ``off``), for callers that build several refiners from it (one per image size or
+        flight) and must neither time again nor mix fp32 and int8."""
+        return replace(self, crop_model=self.crop_model_file(threads), crop_int8="off")
 
 
 @dataclass(frozen=True)

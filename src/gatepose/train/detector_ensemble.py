@@ -21,7 +21,6 @@ their sidecars (``gatepose export``).
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 from gatepose.errors import ConfigError, InputError
@@ -40,10 +39,6 @@ def _member_graph(model, k: int):
     for node in g.node:
         node.input[:] = [INPUT if x == f"m{k}_{INPUT}" else x for x in node.input]
     return g
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _check_members(models, paths) -> None:
@@ -66,13 +61,12 @@ def export_detector_ensemble(members: list[str | Path], out: str | Path) -> dict
     The sidecar is the first member's with ``ensemble`` (each member's file name and
     SHA-256) added. Returns it.
     """
-    import json
-
     import onnx
     from onnx import helper
 
     from gatepose.atomic import atomic_path
     from gatepose.runtime.metadata import read_metadata, write_metadata
+    from gatepose.train.export import _sha256
 
     out = Path(out)
     if out.suffix != ".onnx":
@@ -100,5 +94,5 @@ def export_detector_ensemble(members: list[str | Path], out: str | Path) -> dict
             "ensemble": [{"model": p.name, "sha256": _sha256(p)} for p in paths]}
     with atomic_path(out) as tmp:
         onnx.save(model, str(tmp))
-    write_metadata(out, json.loads(json.dumps(meta)))
+    write_metadata(out, meta)
     return meta
