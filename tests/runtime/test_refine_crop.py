@@ -11,8 +11,8 @@ import pytest
 
 from gatepose.containers import Detection
 from gatepose.errors import ConfigError, InputError
-from gatepose.runtime.refine.crop import (DEFAULT_CROP_MODEL, CropRefineConfig, CropRefiner, corner_crops,
-                                          crop_flips, crop_input, uncrop)
+from gatepose.runtime.refine.crop import (DEFAULT_CROP_MODEL, CropRefineConfig, CropRefiner, corner_confidence,
+                                          corner_crops, crop_flips, crop_input, uncrop)
 from gatepose.runtime.refine.modes import REFINE_MODES, make_refiner
 
 
@@ -229,6 +229,68 @@ def test_committed_crop_model_knows_when_no_corner_is_there():
         assert np.all(q_middle < ref.config.min_quality) and np.all(q_blank < ref.config.min_quality), name
         blank = ref.refine(np.zeros_like(img), [Detection([0, 0, 10, 10], 0.9, c, np.ones(4))])[0]
         np.testing.assert_array_equal(blank.corners_px, c)
+
+
+@pytest.mark.parametrize("quality, expected", [
+    ([0.25, 1.0, 0.0, np.nan], 0.5),      # sqrt(0.25 * 1): unplaced corners (0, NaN) left out
+    ([0.5, 0.5, 0.5, 0.5], 0.5),
+    ([0.1, 0.2, 0.4, 0.8], 0.2828427124746190),  # (0.1 * 0.2 * 0.4 * 0.8) ** 0.25
+    ([0.0, 0.0, 0.0, 0.0], 1.0),           # nothing placed: the score stays
+    ([np.nan] * 4, 1.0),
+])
+def test_corner_confidence_is_the_geometric_mean_of_placed_corners(quality, expected):
+    assert corner_confidence(np.array(quality)) == pytest.approx(expected, rel=1e-12)
+
+
+def test_rescore_multiplies_the_score_by_the_corners_quality(tmp_path):
+    """A constant model of quality 0.7: a gate with its four corners placed scores 0.9 * 0.7;
+    one with a corner off the image (not placed) too; off, or for a model without a learned
+    quality, the score stays; unset, the sidecar's ``inference.rescore`` decides."""
+    import json
+
+    model = _constant_model(tmp_path / "c.onnx", 8 + 2.0, 8 + 1.0, 1.0, quality=0.7)
+    img = np.zeros((100, 120, 3), np.uint8)
+    inside = np.array([[30.0, 30.0], [80.0, 30.0], [80.0, 70.0], [30.0, 70.0]])
+    cut = inside.copy()
+    cut[1, 0] = 130.0  # tr off the image: kept coarse, quality 0
+    dets = [Detection([20, 20, 90, 80], 0.9, c, np.ones(4)) for c in (inside, cut)]
+    on = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, rescore=True))
+    a, b = on.refine(img, dets)
+    assert a.score == pytest.approx(0.9 * 0.7, rel=1e-6) and b.score == pytest.approx(0.9 * 0.7, rel=1e-6)
+    assert b.corner_quality[1] == 0 and on.describe()["rescore"] is True
+    off = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, rescore=False)).refine(img, dets)
+    assert [d.score for d in off] == [0.9, 0.9]
+    np.testing.assert_allclose(off[0].corners_px, a.corners_px)  # the corners do not change
+    assert CropRefiner(model, config=CropRefineConfig(max_shift_px=5)).refine(img, dets)[0].score == 0.9
+    side = Path(str(model) + ".json")
+    meta = json.loads(side.read_text())
+    side.write_text(json.dumps({**meta, "inference": {"rescore": True}}))
+    assert CropRefiner(model, config=CropRefineConfig(max_shift_px=5)).refine(img, dets)[0].score == pytest.approx(0.63)
+    side.write_text(json.dumps({**meta, "inference": {"rescore": "yes"}}))
+    with pytest.raises(InputError, match=r"c.onnx.json: inference.rescore must be true or false"):
+        CropRefiner(model)
+    three = _constant_model(tmp_path / "s.onnx", 8 + 2.0, 8 + 1.0, 1.0)  # no learned quality
+    assert CropRefiner(three, config=CropRefineConfig(max_shift_px=5, max_spread_px=4, rescore=True)
+                       ).refine(img, dets)[0].score == 0.9
+
+
+@pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")
+def test_rescore_with_the_committed_model_uses_its_own_qualities():
+    """Independent reference: SciPy's geometric mean of the qualities the refiner reports
+    without rescoring, on the ray-cast scenes (qualities differ per corner there)."""
+    from scipy.stats import gmean
+
+    from tests.runtime.test_refine import SCENES, perturb, render_gate, true_corners
+
+    plain = CropRefiner(config=CropRefineConfig(rescore=False))
+    rescored = CropRefiner(config=CropRefineConfig(rescore=True))
+    for name, T in SCENES.items():
+        img = render_gate(T)
+        det = Detection([0, 0, 10, 10], 0.8, perturb(true_corners(T), 1), np.ones(4))
+        q = plain.refine(img, [det])[0].corner_quality
+        placed = q > 0
+        assert placed.any(), name
+        assert rescored.refine(img, [det])[0].score == pytest.approx(0.8 * gmean(q[placed]), rel=1e-6), name
 
 
 @pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")

@@ -70,7 +70,7 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
     crop_meta = json.loads((out / "crop.onnx.json").read_text())
     assert crop_meta["config"]["init"] is None  # from scratch by default
     assert crop_meta["config"]["detector"] == str(out / "detector.onnx")
-    assert crop_meta["inference"] == {"zoom_below_px": 60.0}  # small gates enlarged by the refiner
+    assert crop_meta["inference"] == {"zoom_below_px": 60.0, "rescore": True}  # small gates enlarged, gates rescored
     assert set(res.val) == {"none", "crop"} and res.val["none"]["n_gt"] > 0
     assert res.n_train_images == tiny_dataset.n_images["train"] and res.n_val_images == tiny_dataset.n_images["val"]
     assert json.loads((out / "finetune.json").read_text())["val"] == json.loads(json.dumps(res.val))

@@ -115,7 +115,9 @@ def _camera_for(source: str, width: int, height: int):
 
 #: Predictions below this score are scored unrefined: mAP needs conf 0.001, i.e. ~20
 #: candidates per image, and those low-score ones only shape the precision-recall tail.
-REFINE_MIN_SCORE = 0.1
+#: 0.01, not 0.1: small real gates behind near ones score 0.01-0.1 and count only refined
+#: (docs/results.md "Gates ranked by their corners"), for no measurable time.
+REFINE_MIN_SCORE = 0.01
 
 
 #: The score threshold of every mAP: the precision-recall curve runs down to it

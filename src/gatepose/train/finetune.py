@@ -90,7 +90,9 @@ class FinetuneConfig:
     model's sidecar (``inference.zoom_below_px``): the refiner looks at gates narrower than
     this (px) enlarged 2x (:class:`gatepose.runtime.refine.crop.CropRefineConfig`; on both
     folds of the real venue that gained with every detector: docs/results.md, "Small gates
-    enlarged"); 0 for none.
+    enlarged"); 0 for none. ``crop_rescore``: written there too (``inference.rescore``): a
+    refined gate's score is multiplied by its corners' learned quality (docs/results.md,
+    "Gates ranked by their corners").
     """
 
     weights: str | None = None
@@ -111,6 +113,7 @@ class FinetuneConfig:
     crop_seeds: int = 2
     detector_seeds: int = 2
     crop_zoom_below_px: float = 60.0
+    crop_rescore: bool = True
     mix_data: str | None = None
     mix_ratio: float = 1.0
     crop: dict = field(default_factory=lambda: dict(FINETUNE_CROP))
@@ -415,7 +418,7 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
         export_crop_ensemble(members, target)
         res = {**summaries[0], "onnx_path": str(target), "seconds": sum(m["seconds"] for m in summaries),
                "members": summaries}
-    _set_inference(target, {"zoom_below_px": float(cfg.crop_zoom_below_px)})
+    _set_inference(target, {"zoom_below_px": float(cfg.crop_zoom_below_px), "rescore": bool(cfg.crop_rescore)})
     return res
 
 

@@ -24,7 +24,7 @@ truth; trained on crops with no corner and occluded ones too). A JSON sidecar
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +34,7 @@ from gatepose.gate import CORNER_NAMES, GateModel
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.metadata import CROP_MODEL, PACKAGE_MODEL_DIR, shipped_model
 
-__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_crops", "crop_flips", "crop_input", "to_crop",
+__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_confidence", "corner_crops", "crop_flips", "crop_input", "to_crop",
            "uncrop", "DEFAULT_CROP_MODEL"]
 
 #: The committed crop model as package data (models/README.md); :class:`CropRefiner`
@@ -147,6 +147,14 @@ def to_crop(points_px: np.ndarray, origin: np.ndarray, corner_index: np.ndarray,
     return _flip_uv(np.asarray(points_px, dtype=float) - np.asarray(origin, dtype=float), corner_index, crop_px)
 
 
+def corner_confidence(corner_quality: np.ndarray) -> float:
+    """The geometric mean of the placed corners' quality (``corner_quality`` (4,); 0 or NaN
+    = not placed, left out); 1.0 when no corner was placed."""
+    q = np.asarray(corner_quality, dtype=float)
+    q = q[np.isfinite(q) & (q > 0)]
+    return float(np.exp(np.mean(np.log(q)))) if q.size else 1.0
+
+
 #: Crop-centre offsets (px, x y) per :attr:`CropRefineConfig.tta`: 2 = the crop one pixel
 #: right (what the left-right mirrored image gives), 4 = the 2 x 2 pixel grid.
 TTA_OFFSETS_PX = {1: ((0, 0),), 2: ((0, 0), (1, 0)), 4: ((0, 0), (1, 0), (0, 1), (1, 1))}
@@ -192,6 +200,18 @@ class CropRefineConfig:
             gates enlarged"): it helps crop models fine-tuned on a few real images, and
             costs the shipped (simulation-trained) one 1.4 points on the test flights.
         zoom: the enlargement of those gates (> 1).
+        rescore: a refined gate's ``score`` becomes the detector's score times the
+            geometric mean of the learned quality of the corners the crop model placed
+            (corners it did not place do not count; a gate with none keeps its score), so
+            a gate whose corners the model doubts ranks below one it is sure of, as
+            top-down keypoint estimators rescore their boxes. Only for models with a
+            learned quality. None (default): the crop model's own setting, its sidecar's
+            ``inference.rescore`` (``gatepose finetune`` writes true), else off. Measured in
+            docs/results.md ("Gates ranked by their corners"): +0.4 / +4.2 points on the
+            real folds with their fine-tuned crop models, +4.2 on the test flights with the
+            shipped one, but -8 zero-shot on the real venue, whose corners the shipped
+            model's quality does not know, so it stays off there (its sidecar has no
+            setting).
     """
 
     max_shift_px: float = 32.0
@@ -204,6 +224,7 @@ class CropRefineConfig:
     tta: int = 1
     zoom_below_px: float | None = None
     zoom: float = 2.0
+    rescore: bool | None = None
 
     def __post_init__(self) -> None:
         if not ((self.zoom_below_px is None or self.zoom_below_px >= 0) and self.zoom > 1):
@@ -249,6 +270,10 @@ class CropRefiner:
         if zoom is None and not (isinstance(own, (int, float)) and own >= 0):
             raise InputError(f"{meta_path}: inference.zoom_below_px must be a number >= 0, got {own!r}")
         self.zoom_below_px = float(own if zoom is None else zoom)  # what refine() uses
+        own = (self.metadata.get("inference") or {}).get("rescore", False)
+        if self.config.rescore is None and not isinstance(own, bool):
+            raise InputError(f"{meta_path}: inference.rescore must be true or false, got {own!r}")
+        self.rescore = bool(own if self.config.rescore is None else self.config.rescore) and self.has_quality
         # completion needs the geometry; without a camera the refiner places corners only
         self.camera = camera
         self.gate_model = gate_model or GateModel()
@@ -339,7 +364,10 @@ class CropRefiner:
             quality[di[good], ki[good]] = q[good]
         if cfg.complete and self.camera is not None:
             new, quality = self._complete(image, coarse, new, quality)
-        return [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
+        out = [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
+        if self.rescore:
+            out = [replace(d, score=d.score * corner_confidence(d.corner_quality)) for d in out]
+        return out
 
     def _complete(self, image, coarse: np.ndarray, new: np.ndarray, quality: np.ndarray):
         """Second look at the one missing corner of each three-corner gate: the crop model at
@@ -379,5 +407,5 @@ class CropRefiner:
 
     def describe(self) -> dict:
         return {"model": str(self.path), "crop_px": self.crop_px, "backend": self.backend.describe(),
-                "zoom_below_px": self.zoom_below_px,
+                "zoom_below_px": self.zoom_below_px, "rescore": self.rescore,
                 **{k: v for k, v in self.metadata.items() if k in ("trained", "metrics")}}
