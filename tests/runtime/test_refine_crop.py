@@ -274,6 +274,42 @@ def test_rescore_multiplies_the_score_by_the_corners_quality(tmp_path):
                        ).refine(img, dets)[0].score == 0.9
 
 
+def test_second_look_is_centred_on_the_first_answer(tmp_path):
+    """A constant model answers "+2, +1 px from the crop centre" (as a tl; mirrored for the
+    other kinds: tr -3 / +1, br -3 / -2, bl +2 / -2, test above). The second look starts
+    from the first answer and moves as far again, so the mean of the two is 1.5 x the first
+    move; a corner the first look did not place is not looked at again."""
+    import json
+
+    model = _constant_model(tmp_path / "c.onnx", 8 + 2.0, 8 + 1.0, 1.0, quality=0.7)
+    img = np.zeros((100, 120, 3), np.uint8)
+    c = np.array([[30.0, 30.0], [80.0, 30.0], [80.0, 70.0], [30.0, 70.0]])
+    cut = c.copy()
+    cut[1, 0] = 130.0  # off the image: never looked at
+    ref = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, looks=2))
+    a, b = ref.refine(img, [Detection([20, 20, 90, 80], 0.9, x, np.ones(4)) for x in (c, cut)])
+    move = np.array([[2, 1], [-3, 1], [-3, -2], [2, -2]], float)
+    np.testing.assert_allclose(a.corners_px, c + 1.5 * move)
+    np.testing.assert_allclose(b.corners_px[[0, 2, 3]], cut[[0, 2, 3]] + 1.5 * move[[0, 2, 3]])
+    np.testing.assert_array_equal(b.corners_px[1], cut[1])
+    np.testing.assert_allclose(a.corner_quality, 0.7, rtol=1e-6)  # the first look's quality
+    one = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, looks=1))
+    np.testing.assert_allclose(one.refine(img, [Detection([20, 20, 90, 80], 0.9, c, np.ones(4))])[0].corners_px, c + move)
+    with pytest.raises(ConfigError, match="looks must be 1 or 2"):
+        CropRefineConfig(looks=3)
+    side = Path(str(model) + ".json")  # unset: the sidecar's inference.looks, else 1
+    meta = json.loads(side.read_text())
+    assert CropRefiner(model).looks == 1
+    side.write_text(json.dumps({**meta, "inference": {"looks": 2}}))
+    own = CropRefiner(model, config=CropRefineConfig(max_shift_px=5))
+    assert own.looks == 2 and own.describe()["looks"] == 2
+    np.testing.assert_allclose(own.refine(img, [Detection([20, 20, 90, 80], 0.9, c, np.ones(4))])[0].corners_px,
+                               a.corners_px)
+    side.write_text(json.dumps({**meta, "inference": {"looks": 3}}))
+    with pytest.raises(InputError, match=r"c.onnx.json: inference.looks must be 1 or 2"):
+        CropRefiner(model)
+
+
 @pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")
 def test_rescore_with_the_committed_model_uses_its_own_qualities():
     """Independent reference: SciPy's geometric mean of the qualities the refiner reports

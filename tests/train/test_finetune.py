@@ -35,7 +35,7 @@ def test_epochs_are_planned_in_images_seen():
     ({"detector_share": 1.0}, "detector_share"), ({"sigmas": (0.0, 0.025)}, "> 0"),
     ({"mix_ratio": 0.0}, "mix_ratio"), ({"crop": {"transpos": True}}, "unknown crop setting transpos"),
     ({"crop": {"epochs": 3}}, "unknown crop setting epochs"), ({"crop_seeds": 0}, "crop_seeds"),
-    ({"detector_seeds": 0}, "detector_seeds"), ({"crop_zoom_below_px": -1.0}, "crop_zoom_below_px"),
+    ({"detector_seeds": 0}, "detector_seeds"), ({"crop_zoom_below_px": -1.0}, "crop_zoom_below_px"), ({"crop_looks": 3}, "crop_looks"),
 ])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
@@ -70,7 +70,7 @@ def test_finetune_writes_both_models_scores_and_resumes(tiny_dataset, tmp_path, 
     crop_meta = json.loads((out / "crop.onnx.json").read_text())
     assert crop_meta["config"]["init"] is None  # from scratch by default
     assert crop_meta["config"]["detector"] == str(out / "detector.onnx")
-    assert crop_meta["inference"] == {"zoom_below_px": 60.0, "rescore": True}  # small gates enlarged, gates rescored
+    assert crop_meta["inference"] == {"zoom_below_px": 60.0, "rescore": True, "looks": 2}
     assert set(res.val) == {"none", "crop"} and res.val["none"]["n_gt"] > 0
     assert res.n_train_images == tiny_dataset.n_images["train"] and res.n_val_images == tiny_dataset.n_images["val"]
     assert json.loads((out / "finetune.json").read_text())["val"] == json.loads(json.dumps(res.val))

@@ -92,7 +92,9 @@ class FinetuneConfig:
     folds of the real venue that gained with every detector: docs/results.md, "Small gates
     enlarged"); 0 for none. ``crop_rescore``: written there too (``inference.rescore``): a
     refined gate's score is multiplied by its corners' learned quality (docs/results.md,
-    "Gates ranked by their corners").
+    "Gates ranked by their corners"). ``crop_looks``: written there too (``inference.looks``):
+    2 = a second crop-model look centred on the first answer, the two averaged
+    (docs/results.md, "A second look").
     """
 
     weights: str | None = None
@@ -114,6 +116,7 @@ class FinetuneConfig:
     detector_seeds: int = 2
     crop_zoom_below_px: float = 60.0
     crop_rescore: bool = True
+    crop_looks: int = 2
     mix_data: str | None = None
     mix_ratio: float = 1.0
     crop: dict = field(default_factory=lambda: dict(FINETUNE_CROP))
@@ -136,6 +139,8 @@ class FinetuneConfig:
                 or self.min_epochs < 1 or self.max_epochs < self.min_epochs):
             raise ConfigError("finetune: batch, crop_epochs, crop_seeds, detector_seeds, min_epochs >= 1 and "
                               "max_epochs >= min_epochs")
+        if self.crop_looks not in (1, 2):
+            raise ConfigError(f"finetune: crop_looks must be 1 or 2, got {self.crop_looks}")
         if not self.crop_zoom_below_px >= 0:
             raise ConfigError(f"finetune: crop_zoom_below_px must be >= 0, got {self.crop_zoom_below_px}")
         if not self.mix_ratio > 0:
@@ -418,7 +423,8 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
         export_crop_ensemble(members, target)
         res = {**summaries[0], "onnx_path": str(target), "seconds": sum(m["seconds"] for m in summaries),
                "members": summaries}
-    _set_inference(target, {"zoom_below_px": float(cfg.crop_zoom_below_px), "rescore": bool(cfg.crop_rescore)})
+    _set_inference(target, {"zoom_below_px": float(cfg.crop_zoom_below_px), "rescore": bool(cfg.crop_rescore),
+                            "looks": int(cfg.crop_looks)})
     return res
 
 

@@ -212,6 +212,12 @@ class CropRefineConfig:
             shipped one, but -8 zero-shot on the real venue, whose corners the shipped
             model's quality does not know, so it stays off there (its sidecar has no
             setting).
+        looks: 2 = a second look at each placed corner with the crop centred on the first
+            answer, the corner then the mean of the two answers where both pass (twice the
+            crop model's time); 1 = one look. None (default): the crop model's sidecar's
+            ``inference.looks`` (``gatepose finetune`` writes 2), else 1. Measured in
+            docs/results.md ("A second look"): +1.7 / +0.9 points on the real folds with
+            their fine-tuned crop models, +0.1 on the test flights with the shipped one.
     """
 
     max_shift_px: float = 32.0
@@ -225,8 +231,11 @@ class CropRefineConfig:
     zoom_below_px: float | None = None
     zoom: float = 2.0
     rescore: bool | None = None
+    looks: int | None = None
 
     def __post_init__(self) -> None:
+        if self.looks not in (None, 1, 2):
+            raise ConfigError(f"looks must be 1 or 2 (crop-model looks per corner), got {self.looks!r}")
         if not ((self.zoom_below_px is None or self.zoom_below_px >= 0) and self.zoom > 1):
             raise ConfigError(f"zoom_below_px must be >= 0 and zoom > 1, got {self.zoom_below_px!r}, {self.zoom!r}")
         if self.tta not in TTA_OFFSETS_PX:
@@ -270,6 +279,10 @@ class CropRefiner:
         if zoom is None and not (isinstance(own, (int, float)) and own >= 0):
             raise InputError(f"{meta_path}: inference.zoom_below_px must be a number >= 0, got {own!r}")
         self.zoom_below_px = float(own if zoom is None else zoom)  # what refine() uses
+        own = (self.metadata.get("inference") or {}).get("looks", 1)
+        if self.config.looks is None and own not in (1, 2):
+            raise InputError(f"{meta_path}: inference.looks must be 1 or 2, got {own!r}")
+        self.looks = int(own if self.config.looks is None else self.config.looks)
         own = (self.metadata.get("inference") or {}).get("rescore", False)
         if self.config.rescore is None and not isinstance(own, bool):
             raise InputError(f"{meta_path}: inference.rescore must be true or false, got {own!r}")
@@ -352,22 +365,34 @@ class CropRefiner:
             fin = np.isfinite(x)
             span = np.where(fin, x, -np.inf).max(axis=1) - np.where(fin, x, np.inf).min(axis=1)
             small = fin.any(axis=1) & (span < self.zoom_below_px)
-        new = coarse.copy()
-        quality = np.zeros(coarse.shape[:2])
-        for zoomed in (False, True):
-            di, ki = np.nonzero(ok & (small[:, None] == zoomed))
-            if not len(di):
-                continue
-            look = self._look_zoomed if zoomed else self._look
-            pred, _, good, q = look(image, coarse[di, ki], ki, cfg.max_shift_px)
-            new[di[good], ki[good]] = pred[good]
-            quality[di[good], ki[good]] = q[good]
+        new, quality = self._place(image, coarse, ok, small)
+        if self.looks == 2:  # centred on the first answer; the mean where both looks pass
+            placed = (quality > 0) & (new[..., 0] >= 0) & (new[..., 0] <= W - 1) & (new[..., 1] >= 0) & (new[..., 1] <= H - 1)
+            again, q2 = self._place(image, new, placed, small)
+            both = placed & (q2 > 0)
+            new[both] = (new[both] + again[both]) / 2
         if cfg.complete and self.camera is not None:
             new, quality = self._complete(image, coarse, new, quality)
         out = [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
         if self.rescore:
             out = [replace(d, score=d.score * corner_confidence(d.corner_quality)) for d in out]
         return out
+
+    def _place(self, image, at_px: np.ndarray, ok: np.ndarray, small: np.ndarray):
+        """One look at the corners ``at_px`` (D, 4, 2) where ``ok`` (D, 4), enlarged for the
+        ``small`` (D,) gates: ``(corners (D, 4, 2), quality (D, 4))``, ``at_px`` and 0 where
+        a corner was not looked at or did not pass."""
+        new = at_px.copy()
+        quality = np.zeros(at_px.shape[:2])
+        for zoomed in (False, True):
+            di, ki = np.nonzero(ok & (small[:, None] == zoomed))
+            if not len(di):
+                continue
+            look = self._look_zoomed if zoomed else self._look
+            pred, _, good, q = look(image, at_px[di, ki], ki, self.config.max_shift_px)
+            new[di[good], ki[good]] = pred[good]
+            quality[di[good], ki[good]] = q[good]
+        return new, quality
 
     def _complete(self, image, coarse: np.ndarray, new: np.ndarray, quality: np.ndarray):
         """Second look at the one missing corner of each three-corner gate: the crop model at
@@ -407,5 +432,5 @@ class CropRefiner:
 
     def describe(self) -> dict:
         return {"model": str(self.path), "crop_px": self.crop_px, "backend": self.backend.describe(),
-                "zoom_below_px": self.zoom_below_px, "rescore": self.rescore,
+                "zoom_below_px": self.zoom_below_px, "rescore": self.rescore, "looks": self.looks,
                 **{k: v for k, v in self.metadata.items() if k in ("trained", "metrics")}}
