@@ -292,6 +292,29 @@ def test_refine_stage_is_timed(tiny_detector_speed, refine):
         SpeedConfig(decode_reduce=3)
 
 
+def test_the_crop_model_and_its_settings_are_the_configs(tiny_detector_speed, tmp_path):
+    """``bench speed -c`` times the YAML's crop model with its crop settings (it timed the
+    shipped one whatever the YAML said), and names it in the row."""
+    from gatepose.app.speed import _pipeline
+    from gatepose.camera import Camera
+    from gatepose.gate import GateModel
+    from gatepose.runtime.refine.crop import DEFAULT_CROP_MODEL, CropRefineConfig
+
+    if not DEFAULT_CROP_MODEL.is_file():
+        pytest.skip("no committed crop model")
+    mine = tmp_path / "mine.onnx"
+    shutil.copy(DEFAULT_CROP_MODEL, mine)
+    shutil.copy(str(DEFAULT_CROP_MODEL) + ".json", str(mine) + ".json")
+    cam, gate = Camera.preset("tii-ellipse-lemniscate"), GateModel()
+    cfg = SpeedConfig(frames=1, warmup=0, refine="crop", crop_model=str(mine), crop=CropRefineConfig(looks=2, zoom_below_px=50))
+    pipe, _, label = _pipeline(tiny_detector_speed, cam, gate, np.eye(4), cfg, None)
+    refiner = pipe._refine_fn.__self__
+    assert Path(refiner.path) == mine and refiner.looks == 2 and refiner.zoom_below_px == 50
+    assert label.endswith(" mine")
+    pipe, _, label = _pipeline(tiny_detector_speed, cam, gate, np.eye(4), SpeedConfig(refine="crop"), None)
+    assert Path(pipe._refine_fn.__self__.path) == DEFAULT_CROP_MODEL and pipe._refine_fn.__self__.looks == 1
+
+
 def test_machine_label_reads_this_machine():
     import os
     from pathlib import Path

@@ -76,7 +76,8 @@ def _pipeline(detector, camera, gate_model, T_b_c, config: SpeedConfig, truth_px
     from gatepose.runtime.pipeline import FramePipeline
 
     crop_backend = config.crop_backend or detector.backend_name
-    refine = RefinementConfig(mode=config.refine_mode, crop_backend=crop_backend, crop_model=_crop_model_for(detector))
+    refine = RefinementConfig(mode=config.refine_mode, crop_backend=crop_backend, crop=config.crop,
+                              crop_model=config.crop_model or _crop_model_for(detector))
     det = _TruthFallback(detector, truth_px)
     pipe = FramePipeline(det, camera, gate_model, T_b_c, MapperConfig(kind=config.mapper).make(), refine=refine)
     if config.refine_mode == "none":

@@ -40,7 +40,8 @@ def _speed(args) -> int:
     pipe = pipeline_config(args)
     config = SpeedConfig(frames=args.max_frames, warmup=args.warmup, threads=pipe.detector.threads,
                          precision=args.precision, mapper=pipe.mapper.kind, refine=pipe.refine.mode,
-                         crop_backend=pipe.refine.crop_backend, overlap=not args.no_overlap,
+                         crop_backend=pipe.refine.crop_backend, crop_model=pipe.refine.crop_model,
+                         crop=pipe.refine.crop, overlap=not args.no_overlap,
                          conf=pipe.detector.conf, decode_reduce=args.decode_reduce,
                          versus_ultralytics=args.versus_ultralytics)
     if args.ultralytics_pt is not None and not Path(args.ultralytics_pt).is_file():

@@ -116,7 +116,7 @@ def _camera_for(source: str, width: int, height: int):
 #: Predictions below this score are scored unrefined: mAP needs conf 0.001, i.e. ~20
 #: candidates per image, and those low-score ones only shape the precision-recall tail.
 #: 0.01, not 0.1: small real gates behind near ones score 0.01-0.1 and count only refined
-#: (docs/results.md "Gates ranked by their corners"), for no measurable time.
+#: (docs/results.md "Gates ranked by their corners, and a second look").
 REFINE_MIN_SCORE = 0.01
 
 

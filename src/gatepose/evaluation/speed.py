@@ -36,7 +36,7 @@ import numpy as np
 
 from gatepose.atomic import atomic_path
 from gatepose.errors import ConfigError, InputError
-from gatepose.runtime.config import DetectorConfig, MapperConfig
+from gatepose.runtime.config import CropRefineConfig, DetectorConfig, MapperConfig
 from gatepose.evaluation.precision import PrecisionResult, PrecisionRow, precision_check  # noqa: F401 (moved)
 
 __all__ = ["SpeedConfig", "StageStats", "SpeedRow", "SpeedResult", "synthetic_frames",
@@ -60,6 +60,8 @@ class SpeedConfig:
     mapper: str = MapperConfig.kind
     refine: bool | str = False  # False / "none", True / "edge", "crop", "crop+edge"
     crop_backend: str | None = None  # the crop model's backend; None: the row's own backend
+    crop_model: str | None = None  # None: the shipped one (an int8 detector: the int8 crop model beside it)
+    crop: CropRefineConfig = field(default_factory=CropRefineConfig)  # the crop refiner's settings
     overlap: bool = True
     jpeg_quality: int = 90
     conf: float = DetectorConfig.conf

@@ -92,9 +92,9 @@ class FinetuneConfig:
     folds of the real venue that gained with every detector: docs/results.md, "Small gates
     enlarged"); 0 for none. ``crop_rescore``: written there too (``inference.rescore``): a
     refined gate's score is multiplied by its corners' learned quality (docs/results.md,
-    "Gates ranked by their corners"). ``crop_looks``: written there too (``inference.looks``):
-    2 = a second crop-model look centred on the first answer, the two averaged
-    (docs/results.md, "A second look").
+    "Gates ranked by their corners, and a second look"). ``crop_looks``: written there too
+    (``inference.looks``): 2 = a second crop-model look centred on the first answer, the
+    two averaged (the same section).
     """
 
     weights: str | None = None

@@ -18,7 +18,7 @@ them), so importing this package is cheap.
 
 from gatepose.runtime.refine.complete import complete_corners, corner_candidates, predict_missing_corner
 from gatepose.runtime.refine.crop import (DEFAULT_CROP_MODEL, PREDICTED_QUALITY, CropRefineConfig, CropRefiner,
-                                          corner_crops, crop_flips, crop_input, to_crop, uncrop)
+                                          corner_confidence, corner_crops, crop_flips, crop_input, to_crop, uncrop)
 from gatepose.runtime.refine.edge import (RefineConfig, RefineResult, refine_corners, refine_corners_full,
                                           refine_detection, refine_detections)
 from gatepose.runtime.refine.modes import REFINE_MODES, Refiner, make_refiner
@@ -27,7 +27,7 @@ from gatepose.runtime.refine.pose import refine_gate_pose
 __all__ = ["REFINE_MODES", "Refiner", "make_refiner",
            "RefineConfig", "RefineResult", "refine_corners", "refine_corners_full", "refine_detection",
            "refine_detections",
-           "DEFAULT_CROP_MODEL", "PREDICTED_QUALITY", "CropRefineConfig", "CropRefiner", "corner_crops",
+           "DEFAULT_CROP_MODEL", "PREDICTED_QUALITY", "CropRefineConfig", "CropRefiner", "corner_confidence", "corner_crops",
            "crop_flips", "crop_input", "to_crop", "uncrop",
            "complete_corners", "corner_candidates", "predict_missing_corner",
            "refine_gate_pose"]

@@ -206,18 +206,19 @@ class CropRefineConfig:
             a gate whose corners the model doubts ranks below one it is sure of, as
             top-down keypoint estimators rescore their boxes. Only for models with a
             learned quality. None (default): the crop model's own setting, its sidecar's
-            ``inference.rescore`` (``gatepose finetune`` writes true), else off. Measured in
-            docs/results.md ("Gates ranked by their corners"): +0.4 / +4.2 points on the
-            real folds with their fine-tuned crop models, +4.2 on the test flights with the
-            shipped one, but -8 zero-shot on the real venue, whose corners the shipped
-            model's quality does not know, so it stays off there (its sidecar has no
-            setting).
+            ``inference.rescore`` (``gatepose finetune`` writes true), else off. Measured
+            in docs/results.md ("Gates ranked by their corners, and a second look"): +0.6
+            / +4.2 points on the real folds with their fine-tuned crop models, +4.1 on the
+            test flights with the shipped one, but -8.5 zero-shot on the real venue, whose
+            corners the shipped model's quality does not know, so it stays off there (its
+            sidecar has no setting).
         looks: 2 = a second look at each placed corner with the crop centred on the first
             answer, the corner then the mean of the two answers where both pass (twice the
             crop model's time); 1 = one look. None (default): the crop model's sidecar's
             ``inference.looks`` (``gatepose finetune`` writes 2), else 1. Measured in
-            docs/results.md ("A second look"): +1.7 / +0.9 points on the real folds with
-            their fine-tuned crop models, +0.1 on the test flights with the shipped one.
+            docs/results.md ("Gates ranked by their corners, and a second look"): +1.7 /
+            +1.0 points on the real folds with their fine-tuned crop models, +0.1 on the
+            test flights with the shipped one.
     """
 
     max_shift_px: float = 32.0
