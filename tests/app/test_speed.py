@@ -306,7 +306,8 @@ def test_the_crop_model_and_its_settings_are_the_configs(tiny_detector_speed, tm
     shutil.copy(DEFAULT_CROP_MODEL, mine)
     shutil.copy(str(DEFAULT_CROP_MODEL) + ".json", str(mine) + ".json")
     cam, gate = Camera.preset("tii-ellipse-lemniscate"), GateModel()
-    cfg = SpeedConfig(frames=1, warmup=0, refine="crop", crop_model=str(mine), crop=CropRefineConfig(looks=2, zoom_below_px=50))
+    cfg = SpeedConfig(frames=1, warmup=0, refine="crop", crop_model=str(mine),
+                      crop=CropRefineConfig(looks=2, zoom_below_px=50))
     pipe, _, label = _pipeline(tiny_detector_speed, cam, gate, np.eye(4), cfg, None)
     refiner = pipe._refine_fn.__self__
     assert Path(refiner.path) == mine and refiner.looks == 2 and refiner.zoom_below_px == 50

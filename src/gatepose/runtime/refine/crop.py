@@ -34,8 +34,8 @@ from gatepose.gate import CORNER_NAMES, GateModel
 from gatepose.errors import ConfigError, InputError
 from gatepose.runtime.metadata import CROP_MODEL, PACKAGE_MODEL_DIR, shipped_model
 
-__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_confidence", "corner_crops", "crop_flips", "crop_input", "to_crop",
-           "uncrop", "DEFAULT_CROP_MODEL"]
+__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_confidence", "corner_crops", "crop_flips",
+           "crop_input", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]
 
 #: The committed crop model as package data (models/README.md); :class:`CropRefiner`
 #: looks it up with :func:`gatepose.runtime.metadata.shipped_model` (``$GATEPOSE_MODEL_DIR`` first).
@@ -368,7 +368,8 @@ class CropRefiner:
             small = fin.any(axis=1) & (span < self.zoom_below_px)
         new, quality = self._place(image, coarse, ok, small)
         if self.looks == 2:  # centred on the first answer; the mean where both looks pass
-            placed = (quality > 0) & (new[..., 0] >= 0) & (new[..., 0] <= W - 1) & (new[..., 1] >= 0) & (new[..., 1] <= H - 1)
+            x, y = new[..., 0], new[..., 1]
+            placed = (quality > 0) & (x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1)
             again, q2 = self._place(image, new, placed, small)
             both = placed & (q2 > 0)
             new[both] = (new[both] + again[both]) / 2
