@@ -69,6 +69,31 @@ def test_faster_model_picks_by_measurement(tiny_int8):
     assert never == TINY_ONNX
 
 
+def test_the_two_models_are_timed_in_turn(monkeypatch, tmp_path):
+    """Interleaved ABBA rounds (block timing flipped the choice between runs on a 2-core
+    machine): a model that takes 6 ms more per run is the slower one, and the runs alternate."""
+    import time as _time
+
+    import gatepose.runtime.backends as backends
+    from gatepose.runtime import quantize
+
+    calls = []
+
+    class Slow:
+        def __init__(self, path):
+            self.name, self.ms = Path(path).stem, (6.0 if Path(path).stem == "a" else 0.0)
+
+        def run(self, x):
+            calls.append(self.name)
+            _time.sleep(self.ms / 1e3)
+
+    monkeypatch.setattr(backends, "open_backend", lambda path, backend, threads=2: Slow(path))
+    a, b = tmp_path / "a.onnx", tmp_path / "b_int8.onnx"
+    pick, t = quantize.faster_model(a, b, "ort", np.zeros((1, 3, 8, 8), np.float32), runs=4)
+    assert pick == b and t["fp32_ms"] > 5.0 > t["int8_ms"] and t["speedup"] > 1.1
+    assert calls[6:] == ["a", "b_int8", "b_int8", "a"] * 2  # after 3 warm-up runs each
+
+
 def test_crop_calibration_cuts_flipped_crops_around_corners():
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (100, 120, 3), np.uint8)

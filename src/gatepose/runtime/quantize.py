@@ -159,26 +159,32 @@ def _write_sidecar(src: Path, dst: Path, n: int) -> None:
     atomic_write_text(dst.with_name(dst.name + ".json"), json.dumps(meta, indent=2) + "\n")
 
 
-def _median_run_ms(path: Path, backend: str, x: np.ndarray, threads: int, n: int) -> float:
+def _interleaved_median_ms(paths: Sequence[Path], backend: str, x: np.ndarray, threads: int, n: int) -> list[float]:
+    """Median latency (ms) of each model in ``paths`` over ``n`` rounds that run them in
+    turn (ABBA order), so a drift of the machine (clock, a neighbour's load) hits both alike;
+    timed in blocks, one model after the other, the choice flipped between runs on a
+    2-core machine (docs/results.md, "int8 auto")."""
     from gatepose.runtime.backends import open_backend
 
-    b = open_backend(path, backend, threads=threads)
-    for _ in range(3):
-        b.run(x)
-    ms = []
-    for _ in range(n):
-        t = time.perf_counter()
-        b.run(x)
-        ms.append((time.perf_counter() - t) * 1e3)
-    return float(np.median(ms))
+    runners = [open_backend(p, backend, threads=threads) for p in paths]
+    for b in runners:
+        for _ in range(3):
+            b.run(x)
+    ms: list[list[float]] = [[] for _ in runners]
+    for i in range(n):
+        order = range(len(runners)) if i % 2 == 0 else reversed(range(len(runners)))
+        for k in order:
+            t = time.perf_counter()
+            runners[k].run(x)
+            ms[k].append((time.perf_counter() - t) * 1e3)
+    return [float(np.median(m)) for m in ms]
 
 
 def faster_model(fp32: str | Path, int8: str | Path, backend: str, x: np.ndarray, threads: int = 2,
-                 runs: int = 20, min_gain: float = 1.1) -> tuple[Path, dict]:
+                 runs: int = 30, min_gain: float = 1.1) -> tuple[Path, dict]:
     """The int8 model where it runs at least ``min_gain`` x faster than fp32 on ``backend``
-    for input ``x`` (else fp32), and both median latencies (ms)."""
-    t32 = _median_run_ms(Path(fp32), backend, x, threads, runs)
-    t8 = _median_run_ms(Path(int8), backend, x, threads, runs)
+    for input ``x`` (else fp32), and both median latencies (ms) over ``runs`` interleaved rounds."""
+    t32, t8 = _interleaved_median_ms([Path(fp32), Path(int8)], backend, x, threads, runs)
     pick = Path(int8) if t32 / t8 >= min_gain else Path(fp32)
     return pick, {"fp32_ms": t32, "int8_ms": t8, "speedup": t32 / t8, "chosen": pick.name}
 
@@ -195,7 +201,7 @@ def resolve_int8(model: str | Path, mode: str, backend: str | None, input_hw: tu
     ``on``: the int8 copy beside ``model`` (:func:`int8_path`, as ``gatepose bench int8``
     names it; InputError naming it when absent). ``auto``: that copy where it runs at least
     1.1 x faster than ``model`` on ``backend`` (None: ``ort``) for a (``batch``, 3,
-    *input_hw*) input (20 timed runs each), else ``model``; without the copy, ``model``.
+    *input_hw*) input (30 interleaved timed runs each), else ``model``; without the copy, ``model``.
     Outputs then depend on the machine, so ``auto`` is opt-in. ``setting``: the config field
     an error names (``detector.int8``, ``refine.crop_int8``)."""
     src = Path(model)
