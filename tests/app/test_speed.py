@@ -316,6 +316,30 @@ def test_the_crop_model_and_its_settings_are_the_configs(tiny_detector_speed, tm
     assert Path(pipe._refine_fn.__self__.path) == DEFAULT_CROP_MODEL and pipe._refine_fn.__self__.looks == 1
 
 
+def test_bench_speed_cli_hands_the_yaml_crop_settings_on(monkeypatch, tmp_path):
+    """``gatepose bench speed -c Y.yaml``: the YAML's ``refine.crop_model`` and ``refine.crop``
+    reach the benchmark's config (the timing itself is stubbed)."""
+    import gatepose.app.speed as app_speed
+    from gatepose.cli.main import main
+
+    seen = {}
+
+    def fake(models, config, **kw):
+        seen["config"] = config
+        raise SystemExit(0)
+
+    monkeypatch.setattr(app_speed, "run_speed_benchmark", fake)
+    crop = tmp_path / "mine.onnx"
+    crop.write_bytes(b"")
+    y = tmp_path / "y.yaml"
+    y.write_text(f"refine:\n  mode: crop\n  crop_model: {crop}\n  crop:\n    looks: 2\n    zoom_below_px: 50\n")
+    with pytest.raises(SystemExit):
+        main(["bench", "speed", "--model", str(TINY_ONNX), "-c", str(y), "--json"])
+    cfg = seen["config"]
+    assert cfg.crop_model == str(crop) and cfg.crop.looks == 2 and cfg.crop.zoom_below_px == 50
+    assert cfg.refine_mode == "crop"
+
+
 def test_machine_label_reads_this_machine():
     import os
     from pathlib import Path

@@ -121,6 +121,23 @@ def test_crop_refiner_second_look(tmp_path):
         CropRefineConfig(complete_fallback="guess")
 
 
+def test_rescore_leaves_predicted_corners_out(tmp_path):
+    """A corner completion predicted (quality PREDICTED_QUALITY, its second look too far) is
+    no corner the model placed: the rescored score is 0.9 x the three placed corners' 0.7."""
+    from tests.runtime.test_refine_crop import _constant_model
+
+    model = _constant_model(tmp_path / "c.onnx", 8.0, 8.0, 1.0, quality=0.7)
+    _, corners = _view(2)
+    corners = np.round(corners)
+    img = np.zeros((CAM.height, CAM.width, 3), np.uint8)
+    det = Detection([0, 0, 10, 10], 0.9, corners, np.array([1.0, 1.0, 0.05, 1.0]))
+    cfg = CropRefineConfig(complete=True, complete_max_shift_px=0.1, rescore=True)
+    out = CropRefiner(model, config=cfg, camera=CAM, gate_model=GATE).refine(img, [det])[0]
+    assert out.corner_quality[2] == PREDICTED_QUALITY
+    np.testing.assert_allclose(out.corner_quality[[0, 1, 3]], 0.7, rtol=1e-6)
+    assert out.score == pytest.approx(0.9 * 0.7, rel=1e-6)
+
+
 def _brightness_model(path, crop_px=8):
     """ONNX: corner at the crop centre, spread 6 - 60 * mean(crop): bright crops are sure."""
     import onnx

@@ -293,10 +293,17 @@ def test_second_look_is_centred_on_the_first_answer(tmp_path):
     np.testing.assert_allclose(b.corners_px[[0, 2, 3]], cut[[0, 2, 3]] + 1.5 * move[[0, 2, 3]])
     np.testing.assert_array_equal(b.corners_px[1], cut[1])
     np.testing.assert_allclose(a.corner_quality, 0.7, rtol=1e-6)  # the first look's quality
+    # a first answer off the image (tr moved 3 px left of x = 2) is not looked at again
+    edge = np.array([[10.0, 30.0], [2.0, 30.0], [2.0, 70.0], [10.0, 70.0]])
+    e = ref.refine(img, [Detection([0, 20, 10, 80], 0.9, edge, np.ones(4))])[0]
+    np.testing.assert_allclose(e.corners_px[[1, 2]], edge[[1, 2]] + move[[1, 2]])  # one move: x = -1
+    np.testing.assert_allclose(e.corners_px[[0, 3]], edge[[0, 3]] + 1.5 * move[[0, 3]])  # in the image: two
     one = CropRefiner(model, config=CropRefineConfig(max_shift_px=5, looks=1))
-    np.testing.assert_allclose(one.refine(img, [Detection([20, 20, 90, 80], 0.9, c, np.ones(4))])[0].corners_px, c + move)
-    with pytest.raises(ConfigError, match="looks must be 1 or 2"):
-        CropRefineConfig(looks=3)
+    once = one.refine(img, [Detection([20, 20, 90, 80], 0.9, c, np.ones(4))])[0]
+    np.testing.assert_allclose(once.corners_px, c + move)
+    for bad in ({"looks": 3}, {"looks": True}, {"rescore": "no"}):
+        with pytest.raises(ConfigError, match="looks must be 1 or 2|rescore must be true or false"):
+            CropRefineConfig(**bad)
     side = Path(str(model) + ".json")  # unset: the sidecar's inference.looks, else 1
     meta = json.loads(side.read_text())
     assert CropRefiner(model).looks == 1
@@ -305,9 +312,10 @@ def test_second_look_is_centred_on_the_first_answer(tmp_path):
     assert own.looks == 2 and own.describe()["looks"] == 2
     np.testing.assert_allclose(own.refine(img, [Detection([20, 20, 90, 80], 0.9, c, np.ones(4))])[0].corners_px,
                                a.corners_px)
-    side.write_text(json.dumps({**meta, "inference": {"looks": 3}}))
-    with pytest.raises(InputError, match=r"c.onnx.json: inference.looks must be 1 or 2"):
-        CropRefiner(model)
+    for bad in (3, True):
+        side.write_text(json.dumps({**meta, "inference": {"looks": bad}}))
+        with pytest.raises(InputError, match=r"c.onnx.json: inference.looks must be 1 or 2"):
+            CropRefiner(model)
 
 
 @pytest.mark.skipif(not DEFAULT_CROP_MODEL.is_file(), reason="no committed crop model")

@@ -35,7 +35,8 @@ def test_epochs_are_planned_in_images_seen():
     ({"detector_share": 1.0}, "detector_share"), ({"sigmas": (0.0, 0.025)}, "> 0"),
     ({"mix_ratio": 0.0}, "mix_ratio"), ({"crop": {"transpos": True}}, "unknown crop setting transpos"),
     ({"crop": {"epochs": 3}}, "unknown crop setting epochs"), ({"crop_seeds": 0}, "crop_seeds"),
-    ({"detector_seeds": 0}, "detector_seeds"), ({"crop_zoom_below_px": -1.0}, "crop_zoom_below_px"), ({"crop_looks": 3}, "crop_looks"),
+    ({"detector_seeds": 0}, "detector_seeds"), ({"crop_zoom_below_px": -1.0}, "crop_zoom_below_px"),
+    ({"crop_looks": 3}, "crop_looks"),
 ])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):

@@ -14,5 +14,5 @@ from gatepose.runtime.refine.crop import (  # noqa: F401
     DEFAULT_CROP_MODEL,
 )
 
-__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_confidence", "corner_crops", "crop_flips", "crop_input", "to_crop",
-           "uncrop", "DEFAULT_CROP_MODEL"]
+__all__ = ["CropRefineConfig", "CropRefiner", "PREDICTED_QUALITY", "corner_confidence", "corner_crops", "crop_flips",
+           "crop_input", "to_crop", "uncrop", "DEFAULT_CROP_MODEL"]

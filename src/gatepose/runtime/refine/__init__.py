@@ -27,7 +27,7 @@ from gatepose.runtime.refine.pose import refine_gate_pose
 __all__ = ["REFINE_MODES", "Refiner", "make_refiner",
            "RefineConfig", "RefineResult", "refine_corners", "refine_corners_full", "refine_detection",
            "refine_detections",
-           "DEFAULT_CROP_MODEL", "PREDICTED_QUALITY", "CropRefineConfig", "CropRefiner", "corner_confidence", "corner_crops",
-           "crop_flips", "crop_input", "to_crop", "uncrop",
+           "DEFAULT_CROP_MODEL", "PREDICTED_QUALITY", "CropRefineConfig", "CropRefiner", "corner_confidence",
+           "corner_crops", "crop_flips", "crop_input", "to_crop", "uncrop",
            "complete_corners", "corner_candidates", "predict_missing_corner",
            "refine_gate_pose"]

@@ -202,7 +202,9 @@ class CropRefineConfig:
         zoom: the enlargement of those gates (> 1).
         rescore: a refined gate's ``score`` becomes the detector's score times the
             geometric mean of the learned quality of the corners the crop model placed
-            (corners it did not place do not count; a gate with none keeps its score), so
+            (corners it did not place do not count, nor corners completion predicts; a gate
+            with none keeps its score: counting the corners it looked at and rejected at
+            ``min_quality`` instead cost the test flights 0.9 points), so
             a gate whose corners the model doubts ranks below one it is sure of, as
             top-down keypoint estimators rescore their boxes. Only for models with a
             learned quality. None (default): the crop model's own setting, its sidecar's
@@ -235,8 +237,10 @@ class CropRefineConfig:
     looks: int | None = None
 
     def __post_init__(self) -> None:
-        if self.looks not in (None, 1, 2):
+        if self.looks is not None and (isinstance(self.looks, bool) or self.looks not in (1, 2)):
             raise ConfigError(f"looks must be 1 or 2 (crop-model looks per corner), got {self.looks!r}")
+        if self.rescore is not None and not isinstance(self.rescore, bool):
+            raise ConfigError(f"rescore must be true or false, got {self.rescore!r}")
         if not ((self.zoom_below_px is None or self.zoom_below_px >= 0) and self.zoom > 1):
             raise ConfigError(f"zoom_below_px must be >= 0 and zoom > 1, got {self.zoom_below_px!r}, {self.zoom!r}")
         if self.tta not in TTA_OFFSETS_PX:
@@ -281,7 +285,7 @@ class CropRefiner:
             raise InputError(f"{meta_path}: inference.zoom_below_px must be a number >= 0, got {own!r}")
         self.zoom_below_px = float(own if zoom is None else zoom)  # what refine() uses
         own = (self.metadata.get("inference") or {}).get("looks", 1)
-        if self.config.looks is None and own not in (1, 2):
+        if self.config.looks is None and (isinstance(own, bool) or own not in (1, 2)):
             raise InputError(f"{meta_path}: inference.looks must be 1 or 2, got {own!r}")
         self.looks = int(own if self.config.looks is None else self.config.looks)
         own = (self.metadata.get("inference") or {}).get("rescore", False)
@@ -349,7 +353,9 @@ class CropRefiner:
 
     def refine(self, image: np.ndarray, detections) -> list[Detection]:
         """Each detection with crop-model corners where they pass :class:`CropRefineConfig`
-        (``corner_quality`` in (0, 1]) and its coarse ones elsewhere (quality 0)."""
+        (``corner_quality`` in (0, 1]) and its coarse ones elsewhere (quality 0), after one
+        or two looks (``looks``); with ``rescore`` its ``score`` times its placed corners'
+        :func:`corner_confidence`."""
         dets = list(detections)
         if not dets:
             return []
@@ -373,11 +379,12 @@ class CropRefiner:
             again, q2 = self._place(image, new, placed, small)
             both = placed & (q2 > 0)
             new[both] = (new[both] + again[both]) / 2
+        placed = quality.copy()  # the rescore's corners: not the ones completion predicts
         if cfg.complete and self.camera is not None:
             new, quality = self._complete(image, coarse, new, quality)
         out = [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
         if self.rescore:
-            out = [replace(d, score=d.score * corner_confidence(d.corner_quality)) for d in out]
+            out = [replace(d, score=d.score * corner_confidence(placed[i])) for i, d in enumerate(out)]
         return out
 
     def _place(self, image, at_px: np.ndarray, ok: np.ndarray, small: np.ndarray):

@@ -37,8 +37,9 @@ def make_refiner(mode: str, camera: Camera, gate_model: GateModel | None = None,
 
     Returns ``refine(image_bgr (H, W, 3) uint8, detections) -> list[Detection]`` (new
     objects; ``corner_quality`` (4,) set by the refining modes, 0 where a corner kept
-    the position it came with). ``crop_model``: the crop model's ``.onnx`` (default the
-    committed one); it is loaded once, here, on ``crop_backend`` (``"ort"`` default, or
+    the position it came with; the crop modes may lower ``score`` by the corners' quality,
+    :attr:`~gatepose.runtime.refine.crop.CropRefineConfig.rescore`). ``crop_model``: the
+    crop model's ``.onnx`` (default the committed one); it is loaded once, here, on ``crop_backend`` (``"ort"`` default, or
     ``"openvino"``: :class:`gatepose.runtime.refine.crop.CropRefiner`).
     """
     if mode not in REFINE_MODES:
