@@ -2,7 +2,7 @@
 
 For each case (a dataset import of ``../shared/data/real/washington-ob-race`` with its
 fine-tuned detector and crop model), the detector runs once on the val split, then each
-refinement variant places the corners of the detections scoring >= 0.1 (as ``gatepose
+refinement variant places the corners of the detections scoring >= 0.01 (as ``gatepose
 val``) and is scored at OKS sigma 0.025 (and the corner errors of matched gates):
 
 - ``none``, ``crop`` (the runtime's :class:`~gatepose.runtime.refine.crop.CropRefiner`),
@@ -50,7 +50,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-MIN_SCORE = 0.1  # gatepose.evaluation.keypoint_val.REFINE_MIN_SCORE
+from gatepose.evaluation.keypoint_val import REFINE_MIN_SCORE as MIN_SCORE  # noqa: E402 (as gatepose val)
 SIGMA = 0.025
 
 
