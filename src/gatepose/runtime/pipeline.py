@@ -96,7 +96,8 @@ class FramePipeline:
         if refine.mode != "none":
             from gatepose.runtime.refine.modes import make_refiner  # lazy: only when asked for
 
-            self._refine_fn = make_refiner(refine.mode, self.camera, self.gate_model, crop_model=refine.crop_model_file(threads),
+            self._refine_fn = make_refiner(refine.mode, self.camera, self.gate_model,
+                                           crop_model=refine.crop_model_file(threads),
                                            edge_config=refine.edge, crop_config=refine.crop,
                                            crop_backend=refine.crop_backend, threads=threads)
 

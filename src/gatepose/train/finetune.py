@@ -431,7 +431,8 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
 def _set_inference(model: Path, settings: dict) -> None:
     """Record inference settings of a trained crop model in its sidecar (``inference``), which
     :class:`gatepose.runtime.refine.crop.CropRefiner` reads as its defaults."""
-    side = model.with_name(model.name + ".json")
+    from gatepose.runtime.metadata import metadata_path_for, write_metadata
+
+    side = metadata_path_for(model)
     meta = json.loads(side.read_text()) if side.is_file() else {}
-    meta["inference"] = {**meta.get("inference", {}), **settings}
-    atomic_write_text(side, json.dumps(meta, indent=2) + "\n")
+    write_metadata(model, {**meta, "inference": {**meta.get("inference", {}), **settings}})

@@ -147,12 +147,25 @@ def to_crop(points_px: np.ndarray, origin: np.ndarray, corner_index: np.ndarray,
     return _flip_uv(np.asarray(points_px, dtype=float) - np.asarray(origin, dtype=float), corner_index, crop_px)
 
 
+def _in_image(points_px: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(...,) True where ``points_px`` (..., 2) lie on the image's pixel centres' span."""
+    x, y = points_px[..., 0], points_px[..., 1]
+    return (x >= 0) & (x <= width - 1) & (y >= 0) & (y <= height - 1)
+
+
 def corner_confidence(corner_quality: np.ndarray) -> float:
     """The geometric mean of the placed corners' quality (``corner_quality`` (4,); 0 or NaN
     = not placed, left out); 1.0 when no corner was placed."""
     q = np.asarray(corner_quality, dtype=float)
     q = q[np.isfinite(q) & (q > 0)]
     return float(np.exp(np.mean(np.log(q)))) if q.size else 1.0
+
+
+#: The :class:`CropRefineConfig` fields a crop model's sidecar may set (``inference``): each
+#: one's value when neither sets it, its check, and what the error says it must be.
+SIDECAR_SETTINGS = {"zoom_below_px": (0.0, lambda v: isinstance(v, (int, float)) and v >= 0, "a number >= 0"),
+                    "looks": (1, lambda v: not isinstance(v, bool) and v in (1, 2), "1 or 2"),
+                    "rescore": (False, lambda v: isinstance(v, bool), "true or false")}
 
 
 #: Crop-centre offsets (px, x y) per :attr:`CropRefineConfig.tta`: 2 = the crop one pixel
@@ -279,19 +292,19 @@ class CropRefiner:
         self.has_quality = len(self.metadata.get("outputs", ())) > 3
         self.path = path
         self.config = config or CropRefineConfig()
-        zoom = self.config.zoom_below_px
-        own = (self.metadata.get("inference") or {}).get("zoom_below_px", 0.0)
-        if zoom is None and not (isinstance(own, (int, float)) and own >= 0):
-            raise InputError(f"{meta_path}: inference.zoom_below_px must be a number >= 0, got {own!r}")
-        self.zoom_below_px = float(own if zoom is None else zoom)  # what refine() uses
-        own = (self.metadata.get("inference") or {}).get("looks", 1)
-        if self.config.looks is None and (isinstance(own, bool) or own not in (1, 2)):
-            raise InputError(f"{meta_path}: inference.looks must be 1 or 2, got {own!r}")
-        self.looks = int(own if self.config.looks is None else self.config.looks)
-        own = (self.metadata.get("inference") or {}).get("rescore", False)
-        if self.config.rescore is None and not isinstance(own, bool):
-            raise InputError(f"{meta_path}: inference.rescore must be true or false, got {own!r}")
-        self.rescore = bool(own if self.config.rescore is None else self.config.rescore) and self.has_quality
+        # unset in the config: the crop model's own inference settings (its sidecar), checked
+        inference = self.metadata.get("inference") or {}
+        chosen = {}
+        for name, (default, valid, what) in SIDECAR_SETTINGS.items():
+            value = getattr(self.config, name)
+            if value is None:
+                value = inference.get(name, default)
+                if not valid(value):
+                    raise InputError(f"{meta_path}: inference.{name} must be {what}, got {value!r}")
+            chosen[name] = value
+        self.zoom_below_px = float(chosen["zoom_below_px"])  # what refine() uses
+        self.looks = int(chosen["looks"])
+        self.rescore = bool(chosen["rescore"]) and self.has_quality
         # completion needs the geometry; without a camera the refiner places corners only
         self.camera = camera
         self.gate_model = gate_model or GateModel()
@@ -365,7 +378,7 @@ class CropRefiner:
         conf[np.isnan(conf)] = 1.0  # unknown confidence: refine the corner
         ok = np.all(np.isfinite(coarse), axis=2) & (conf >= cfg.min_corner_conf)
         H, W = np.asarray(image).shape[:2]
-        ok &= (coarse[..., 0] >= 0) & (coarse[..., 0] <= W - 1) & (coarse[..., 1] >= 0) & (coarse[..., 1] <= H - 1)
+        ok &= _in_image(coarse, W, H)
         small = np.zeros(len(dets), bool)
         if self.zoom_below_px > 0:
             x = coarse[..., 0]
@@ -374,17 +387,16 @@ class CropRefiner:
             small = fin.any(axis=1) & (span < self.zoom_below_px)
         new, quality = self._place(image, coarse, ok, small)
         if self.looks == 2:  # centred on the first answer; the mean where both looks pass
-            x, y = new[..., 0], new[..., 1]
-            placed = (quality > 0) & (x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1)
-            again, q2 = self._place(image, new, placed, small)
-            both = placed & (q2 > 0)
+            again_ok = (quality > 0) & _in_image(new, W, H)
+            again, q2 = self._place(image, new, again_ok, small)
+            both = again_ok & (q2 > 0)
             new[both] = (new[both] + again[both]) / 2
-        placed = quality.copy()  # the rescore's corners: not the ones completion predicts
+        placed_quality = quality.copy()  # the rescore's corners: not the ones completion predicts
         if cfg.complete and self.camera is not None:
             new, quality = self._complete(image, coarse, new, quality)
         out = [d.with_corners(new[i], quality[i]) for i, d in enumerate(dets)]
         if self.rescore:
-            out = [replace(d, score=d.score * corner_confidence(placed[i])) for i, d in enumerate(out)]
+            out = [replace(d, score=d.score * corner_confidence(placed_quality[i])) for i, d in enumerate(out)]
         return out
 
     def _place(self, image, at_px: np.ndarray, ok: np.ndarray, small: np.ndarray):
