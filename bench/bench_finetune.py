@@ -54,9 +54,17 @@ def _run(src: Path, fold: str, size: str, args, work: Path) -> dict:
             "finetune_min": res.seconds / 60, "this_call_s": time.time() - t0, "val": res.val}
 
 
+def _all(m: dict) -> str:
+    """The median over every matched gate (score >= 0.01), when the run recorded it."""
+    if "corner_median_all_px" not in m:  # runs scored before gatepose val reported it
+        return ""
+    return f"{m['corner_median_all_px']:.2f} ({m['n_matched_all']}/{m['n_gt']})"
+
+
 def _table(rows: list[dict]) -> str:
     head = ("| val sequence | train images | refine | pose mAP50-95 @0.025 | pose mAP50-95 @0.25 | box mAP50 "
-            "| corner median / p90 (px) | gates found | fine-tune min |\n|---|---|---|---|---|---|---|---|---|")
+            "| corner median / p90 (px) | gates found | median, every matched gate (px) | fine-tune min |\n"
+            "|---|---|---|---|---|---|---|---|---|---|")
     out = [head]
     for r in rows:
         for mode, m in r["val"].items():
@@ -64,7 +72,7 @@ def _table(rows: list[dict]) -> str:
             out.append(f"| {r['val_name']} | {r['size_label']} | {mode} | {100 * m['pose_map50_95']:.1f} | "
                        f"{'' if s25 is None else f'{100 * s25:.1f}'} | {100 * m['box_map50']:.1f} | "
                        f"{m['corner_median_px']:.2f} / {m['corner_p90_px']:.2f} | {m['n_matched']}/{m['n_gt']} | "
-                       f"{r.get('finetune_min', 0):.1f} |")
+                       f"{_all(m)} | {r.get('finetune_min', 0):.1f} |")
     return "\n".join(out)
 
 

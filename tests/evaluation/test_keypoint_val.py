@@ -96,6 +96,30 @@ def test_sigmas_change_the_score(two_flight_dataset, tmp_path, monkeypatch):
     assert 0.3 < tight.corner_median_px < 3.0  # 1 px jitter per axis -> ~1.2 px
 
 
+def test_every_matched_gate_counts_in_the_all_figures(two_flight_dataset, tmp_path, monkeypatch):
+    """A gate whose score a rescoring refiner pushed below 0.25 leaves the 0.25 median but
+    stays in the "all" one: exact on 0-px and 10-px corners, by a hand count."""
+    imgs, _ = kv.dataset_images(two_flight_dataset.yaml_path, "val")
+    preds = _gt_detections(imgs, 0.0)
+    first = next(i for i, d in enumerate(preds) if d)
+    d = preds[first][0]  # its corners 10 px off in x, its score between the two thresholds
+    preds[first][0] = Detection(d.box_xyxy, 0.1, d.corners_px + [10.0, 0.0], d.corner_conf)
+    monkeypatch.setattr(kv, "_detector_predictions", lambda *a, **k: preds)
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"")
+    r = kv.validate(model, two_flight_dataset.yaml_path, RAW)
+    n = sum(len(d) for d in preds)
+    assert (r.n_matched, r.n_matched_all) == (n - 1, n)
+    assert r.corner_median_px == pytest.approx(0.0, abs=1e-9)
+    assert r.corner_median_all_px == pytest.approx(0.0, abs=1e-9)  # 4 of 4n corners are off
+    k = 4 * n  # every corner visible in these flights: p90 sits 10 px up where the 4 begin
+    assert r.corner_p90_all_px == pytest.approx(np.percentile([0.0] * (k - 4) + [10.0] * 4, 90))
+    assert "every matched gate (score >= 0.01)" in r.summary()
+    for bad in (0.005, 0.0):  # below val's refinement threshold: in neither
+        preds[first][0] = Detection(d.box_xyxy, bad, d.corners_px + [10.0, 0.0], d.corner_conf)
+        assert kv.validate(model, two_flight_dataset.yaml_path, RAW).n_matched_all == n - 1
+
+
 @pytest.mark.parametrize("kw,err", [({"sigmas": [0.1, 0.2]}, "ConfigError")])
 def test_bad_options(two_flight_dataset, tmp_path, kw, err):
     import gatepose.errors as ge

@@ -14,65 +14,9 @@ pytest.importorskip("torch")
 
 from gatepose.errors import ConfigError  # noqa: E402
 from gatepose.train.crop_model import (  # noqa: E402
-    DETECTOR, LABEL, CropTrainConfig, PatchConfig, collect_corner_patches, train_crop_model)
+    CropTrainConfig, PatchConfig, collect_corner_patches, train_crop_model)
 
 TINY = CropTrainConfig(crop_px=32, margin_px=4, epochs=2, batch=16, max_corners=200, val_frac=0.2)
-
-
-def test_patches_hold_the_corner_as_a_top_left(tiny_dataset):
-    from gatepose.dataset.labels import read_labels
-    from gatepose.dataset.yolo_yaml import dataset_images, label_path
-
-    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", PatchConfig(patch_px=24), progress=False)
-    n_corners = sum(int(np.sum(np.asarray(lab.visibility) >= 2))
-                    for p in dataset_images(tiny_dataset.yaml_path, "train")[0]
-                    for lab in read_labels(label_path(p), 128, 96))
-    assert len(sm) == len(sm.uv) == len(sm.group) == n_corners
-    assert np.all(sm.source == LABEL) and np.all(sm.visibility == 2)
-    assert sm.patches.shape[1:] == (24, 24, 3) and sm.patches.dtype == np.uint8
-    # rounded corner at index 12, or 11 along a flipped axis (i -> 23 - i)
-    assert np.all(np.abs(sm.uv - 11.5) <= 1.0)
-    # drawn gates are dark frames on brighter noise: the opening's side (lower right of a
-    # tl-looking corner) is brighter than the frame's (upper left) on average
-    q = sm.patches.astype(float).mean(axis=(0, 3))
-    assert q[14:20, 14:20].mean() > q[4:10, 4:10].mean()
-
-
-def test_detector_centred_crops_target_the_matched_label(tiny_dataset):
-    """A detector that reports every label shifted by (+5, -3) px plus one box matching
-    nothing: its crops are centred on the shifted corners and target the label's corner
-    (5 px left / 3 px down of the centre, mirrored by the flip), the stray box's have no
-    target."""
-    from gatepose.containers import Detection
-
-    class Shifted:
-        def __init__(self, labels):
-            self.labels = labels
-
-        def detect(self, img):
-            labs = self.labels.pop(0)
-            dets = [Detection(lab.box_xyxy, 0.9, lab.corners_px + [5.0, -3.0], np.ones(4)) for lab in labs]
-            return dets + [Detection([0, 0, 5, 5], 0.5, np.full((4, 2), 2.0), np.ones(4))]
-
-    from gatepose.dataset.labels import read_labels
-    from gatepose.dataset.yolo_yaml import dataset_images, label_path
-
-    order = np.random.default_rng(0).permutation(len(dataset_images(tiny_dataset.yaml_path, "train")[0]))
-    imgs = dataset_images(tiny_dataset.yaml_path, "train")[0]
-    labels = [read_labels(label_path(imgs[i]), 128, 96) for i in order]
-    n_img = len(labels)
-    sm = collect_corner_patches(tiny_dataset.yaml_path, "train", PatchConfig(patch_px=32), progress=False,
-                                detector=Shifted(labels))
-    det = sm.source == DETECTOR
-    n_label = int(np.sum(~det))
-    assert int(det.sum()) == n_label + 4 * n_img  # every label corner (in image) + the stray box
-    has = np.isfinite(sm.uv[:, 0]) & det
-    assert int(has.sum()) == n_label and np.all(sm.visibility[det & ~has] == 0)
-    # the shifted centre is rounded to patch index 16, so the label sits at 16 + (-5, +3)
-    # + (rounding, within 0.5 px) before the flip, at 31 - that along a flipped axis:
-    # 4..5 px from the patch centre 15.5 in x, 3..4 px in y, whatever the flip
-    d = np.abs(sm.uv[has] - 15.5)
-    assert np.all((d[:, 0] >= 4 - 1e-9) & (d[:, 0] <= 5 + 1e-9) & (d[:, 1] >= 3 - 1e-9) & (d[:, 1] <= 4 + 1e-9))
 
 
 @pytest.mark.slow  # trains or exports a network on the CPU
@@ -121,7 +65,7 @@ def test_train_export_parity_and_resume(tiny_dataset, tmp_path):
     res = train_crop_model(tiny_dataset.yaml_path, out, TINY, progress=False)
     assert out.is_file() and res.epochs == 2 and len(res.history) == 2 and res.n_val > 0
     meta = json.loads(out.with_suffix(".onnx.json").read_text())
-    assert meta["crop_px"] == 32 and meta["config"]["seed"] == 0
+    assert meta["crop_px"] == 32 and meta["config"]["seed"] == 0 and "inference" not in meta
     # ONNX Runtime == torch on the trained weights (from the checkpoint)
     st = torch.load(tmp_path / "crop.run" / "last.pt", weights_only=False)
     net = _build_net(32)
@@ -140,6 +84,20 @@ def test_train_export_parity_and_resume(tiny_dataset, tmp_path):
     assert again.val_median_px == pytest.approx(res.val_median_px)
 
 
+def test_trained_on_enlarged_small_gates_the_refiner_enlarges_them(tiny_dataset, tmp_path):
+    """``zoom_below_px`` goes into the sidecar, and the refiner takes it as its default."""
+    from dataclasses import replace
+
+    from gatepose.runtime.refine.crop import CropRefineConfig, CropRefiner
+
+    out = tmp_path / "crop.onnx"
+    train_crop_model(tiny_dataset.yaml_path, out, replace(TINY, epochs=1, zoom_below_px=40.0), progress=False)
+    meta = json.loads(out.with_suffix(".onnx.json").read_text())
+    assert meta["inference"] == {"zoom_below_px": 40.0}
+    assert CropRefiner(str(out), config=CropRefineConfig()).zoom_below_px == 40.0
+    assert CropRefiner(str(out), config=CropRefineConfig(zoom_below_px=0.0)).zoom_below_px == 0.0  # the config wins
+
+
 @pytest.mark.slow  # trains or exports a network on the CPU
 def test_deterministic_for_a_seed(tiny_dataset, tmp_path):
     one = CropTrainConfig(**{**TINY.__dict__, "epochs": 1})
@@ -154,7 +112,8 @@ def test_deterministic_for_a_seed(tiny_dataset, tmp_path):
                                            ({"scale_jitter": 1.0}, "scale_jitter"), ({"rotate_deg": 45}, "rotate_deg"),
                                            ({"blur_sigma_px": -1.0}, "blur_sigma_px"),
                                            ({"aspect_jitter": 1.5}, "aspect_jitter"),
-                                           ({"color_jitter": 1.0}, "color_jitter")])
+                                           ({"color_jitter": 1.0}, "color_jitter"),
+                                           ({"zoom_below_px": -1.0}, "zoom_below_px")])
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         CropTrainConfig(**kwargs)

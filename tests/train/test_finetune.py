@@ -35,6 +35,7 @@ def test_epochs_are_planned_in_images_seen():
     ({"detector_share": 1.0}, "detector_share"), ({"sigmas": (0.0, 0.025)}, "> 0"),
     ({"mix_ratio": 0.0}, "mix_ratio"), ({"crop": {"transpos": True}}, "unknown crop setting transpos"),
     ({"crop": {"epochs": 3}}, "unknown crop setting epochs"), ({"crop_seeds": 0}, "crop_seeds"),
+    ({"crop": {"zoom_below_px": 30.0}}, "unknown crop setting zoom_below_px"),
     ({"detector_seeds": 0}, "detector_seeds"), ({"crop_zoom_below_px": -1.0}, "crop_zoom_below_px"),
     ({"crop_looks": 3}, "crop_looks"),
 ])

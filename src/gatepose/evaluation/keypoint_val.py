@@ -72,6 +72,11 @@ class ValResult:
     corner_p90_px: float = float("nan")
     corner_mean_px: float = float("nan")
     n_matched: int = 0  # GT gates matched by a detection (conf >= 0.25, IoU >= 0.5)
+    # the same over every gate matched by a refined detection (conf >= REFINE_MIN_SCORE): a
+    # refiner that rescores gates by its own corners cannot drop its worst ones from these
+    corner_median_all_px: float = float("nan")
+    corner_p90_all_px: float = float("nan")
+    n_matched_all: int = 0
     per_flight: dict = field(default_factory=dict)
     ultralytics: dict | None = None
     time_s: float = 0.0
@@ -85,7 +90,9 @@ class ValResult:
                  f"  pose mAP50-95 {100 * self.pose_map50_95:.2f}  mAP50 {100 * self.pose_map50:.2f}"
                  f"  | box mAP50-95 {100 * self.box_map50_95:.2f}  mAP50 {100 * self.box_map50:.2f}",
                  f"  corner error median {self.corner_median_px:.2f} px, p90 {self.corner_p90_px:.2f} px"
-                 f"  ({self.n_matched}/{self.n_gt} gates matched, {self.n_images} images)"]
+                 f"  ({self.n_matched}/{self.n_gt} gates matched, {self.n_images} images)",
+                 f"  every matched gate (score >= {REFINE_MIN_SCORE:g}): median {self.corner_median_all_px:.2f} px, "
+                 f"p90 {self.corner_p90_all_px:.2f} px ({self.n_matched_all}/{self.n_gt} gates)"]
         if self.per_flight:
             lines.append(f"  {'flight':<28} {'images':>6} {'pose mAP':>9} {'mAP50':>7} "
                          f"{'box mAP':>8} {'median px':>9}")
@@ -185,10 +192,13 @@ def _metrics(preds, gts, sigmas) -> dict:
     k = evaluate_keypoints(preds, gts, sigmas)
     b = evaluate_boxes(preds, gts)
     ce = corner_errors(preds, gts)
+    ca = corner_errors(preds, gts, conf=REFINE_MIN_SCORE)
     return {"pose_map50_95": k.map50_95, "pose_map50": k.map50, "box_map50_95": b.map50_95,
             "box_map50": b.map50, "n_images": len(gts), "n_gt": k.n_gt, "n_pred": k.n_pred,
             "n_matched": ce["n_matched"], "corner_median_px": ce["median_px"],
-            "corner_p90_px": ce["p90_px"], "corner_mean_px": ce["mean_px"]}
+            "corner_p90_px": ce["p90_px"], "corner_mean_px": ce["mean_px"],
+            "n_matched_all": ca["n_matched"], "corner_median_all_px": ca["median_px"],
+            "corner_p90_all_px": ca["p90_px"]}
 
 
 def validate(model: str | Path, data: str | Path, config=None, *, sigmas=None, split: str = "val",
@@ -269,4 +279,6 @@ def validate(model: str | Path, data: str | Path, config=None, *, sigmas=None, s
                      corner_median_px=overall["corner_median_px"],
                      corner_p90_px=overall["corner_p90_px"],
                      corner_mean_px=overall["corner_mean_px"], n_matched=overall["n_matched"],
+                     corner_median_all_px=overall["corner_median_all_px"],
+                     corner_p90_all_px=overall["corner_p90_all_px"], n_matched_all=overall["n_matched_all"],
                      per_flight=per_flight, ultralytics=ultra, time_s=time.time() - t0, **head)

@@ -39,14 +39,13 @@ import numpy as np
 
 from gatepose.atomic import atomic_path, atomic_write_text
 from gatepose.errors import ConfigError, InputError
+from gatepose.train.crop_patches import DETECTOR, LABEL, CropSamples, PatchConfig, collect_corner_patches
 
 __all__ = ["CropSamples", "CropTrainConfig", "CropTrainResult", "PatchConfig", "collect_corner_patches",
            "train_crop_model"]
 
 log = logging.getLogger(__name__)
 
-#: sample source codes in :attr:`CropSamples.source`
-LABEL, DETECTOR = 0, 1
 
 
 @dataclass(frozen=True)
@@ -69,6 +68,11 @@ class CropTrainConfig:
     Gaussian blur of sigma up to ``blur_sigma_px``. ``color_jitter`` c: each window's
     channels scaled by independent gains in ``[1 - c, 1 + c]`` (a colour cast, on top of
     the common brightness / contrast jitter).
+
+    ``zoom_below_px``: the corners of gates spanning less than this in x (px) are cut from
+    the image enlarged 2x (bilinear, the refiner's ``refine.crop.zoom``), and the value is
+    written into the sidecar (``inference.zoom_below_px``), so the refiner looks at them
+    the same way (0: none).
 
     ``extra_data``: a second dataset YAML (e.g. simulated scenes) whose label-centred
     corners (at most ``extra_max_corners``, a seeded subset of its images) join the
@@ -101,6 +105,7 @@ class CropTrainConfig:
     color_jitter: float = 0.0
     extra_data: str | None = None
     extra_max_corners: int = 4000
+    zoom_below_px: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.blur_sigma_px >= 0 and 0 <= self.scale_jitter < 1 and 0 <= self.rotate_deg <= 30
@@ -117,6 +122,8 @@ class CropTrainConfig:
             raise ConfigError(f"min_visibility must be 1 (occluded corners too) or 2, got {self.min_visibility}")
         if self.quality_px <= 0:
             raise ConfigError(f"quality_px must be > 0, got {self.quality_px}")
+        if not self.zoom_below_px >= 0:
+            raise ConfigError(f"zoom_below_px must be >= 0, got {self.zoom_below_px}")
 
 
 @dataclass
@@ -156,120 +163,6 @@ class CropTrainResult:
             s += (f"; detector crops: {100 * self.det_accept_frac:.0f}% accepted, median "
                   f"{self.det_accepted_median_px:.2f} px, {100 * self.det_accepted_bad_frac:.1f}% of them bad")
         return s + f" [{self.seconds:.0f} s]"
-
-
-@dataclass
-class CropSamples:
-    """Training crops: ``patches`` (N, P, P, 3) uint8 flipped to look like tl corners,
-    ``uv`` (N, 2) the labelled corner in patch pixels (NaN: no corner of that kind),
-    ``visibility`` (N,) its label visibility (0 with no corner), ``source`` (N,)
-    :data:`LABEL` or :data:`DETECTOR`, ``group`` (N,) the image index."""
-
-    patches: np.ndarray
-    uv: np.ndarray
-    visibility: np.ndarray
-    source: np.ndarray
-    group: np.ndarray
-
-    def __post_init__(self) -> None:
-        n = len(self.patches)
-        if self.patches.ndim != 4 or self.uv.shape != (n, 2) or not (
-                len(self.visibility) == len(self.source) == len(self.group) == n):
-            raise ValueError("CropSamples: patches (N, P, P, 3), uv (N, 2) and (N,) visibility, source, group")
-
-    def __len__(self) -> int:
-        return len(self.patches)
-
-
-@dataclass(frozen=True)
-class PatchConfig:
-    """What :func:`collect_corner_patches` crops: ``patch_px`` the square patch's side;
-    ``max_corners`` stop after this many label-centred samples (None: all); corners with
-    visibility >= ``min_visibility``; ``seed`` of the image order; detector corners with a
-    confidence of at least ``min_corner_conf``."""
-
-    patch_px: int = 96
-    max_corners: int | None = None
-    min_visibility: int = 2
-    seed: int = 0
-    min_corner_conf: float = 0.3
-
-
-def collect_corner_patches(data_yaml: str | Path, split: str = "train", config: PatchConfig | None = None, *,
-                           progress: bool = True, detector=None) -> CropSamples:
-    """Crops around the labelled corners of a dataset split (and the detector's corners).
-
-    Label-centred samples: every corner with visibility >= ``config.min_visibility``, the
-    patch centred on its rounded position. With ``detector`` (a
-    :class:`gatepose.runtime.detector.GateDetector`): one more sample per in-image corner
-    of each detection whose corner confidence is at least ``config.min_corner_conf`` (the
-    runtime's rule), centred on the detected corner; its target is the same corner of
-    the label the detection's box matches (IoU >= 0.5), NaN where there is none or that
-    corner lies outside the image. With ``config.max_corners`` a seeded random subset of
-    the images is used (label-centred samples counted). ``config``: default ``PatchConfig()``.
-    """
-    pc = config if config is not None else PatchConfig()
-    patch_px, max_corners, min_visibility, seed = pc.patch_px, pc.max_corners, pc.min_visibility, pc.seed
-    min_corner_conf = pc.min_corner_conf
-    import cv2
-    from tqdm import tqdm
-
-    from gatepose.boxes import match_boxes
-    from gatepose.dataset.labels import read_labels
-    from gatepose.dataset.yolo_yaml import dataset_images, label_path
-    from gatepose.runtime.refine.crop import corner_crops, to_crop
-
-    images, _ = dataset_images(data_yaml, split)
-    order = np.random.default_rng(seed).permutation(len(images))
-    parts: list[tuple] = []
-    n = 0
-    for gi in tqdm(order, desc="corner patches", unit="img", disable=not progress or None, leave=False):
-        path = images[gi]
-        lp = label_path(path)
-        if not lp.is_file():
-            continue
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise InputError(f"{path}: cannot read image")
-        H, W = img.shape[:2]
-        labels = read_labels(lp, W, H)
-        centres, targets, kinds, vis, src = [], [], [], [], []
-        for lab in labels:
-            c = np.asarray(lab.corners_px, float)
-            for k in range(4):
-                if int(lab.visibility[k]) >= min_visibility:
-                    centres.append(c[k])
-                    targets.append(c[k])
-                    kinds.append(k)
-                    vis.append(int(lab.visibility[k]))
-                    src.append(LABEL)
-        n += len(centres)
-        if detector is not None:
-            dets = detector.detect(img)
-            gt_boxes = np.array([np.asarray(lab.box_xyxy, float) for lab in labels]).reshape(-1, 4)
-            match = match_boxes(np.array([d.box_xyxy for d in dets]).reshape(-1, 4), gt_boxes)
-            for d, g in zip(dets, match):
-                for k in range(4):
-                    p = np.asarray(d.corners_px[k], float)
-                    if not (np.all(np.isfinite(p)) and 0 <= p[0] <= W - 1 and 0 <= p[1] <= H - 1
-                            and float(d.corner_conf[k]) >= min_corner_conf):
-                        continue
-                    v = int(labels[g].visibility[k]) if g >= 0 else 0
-                    centres.append(p)
-                    targets.append(np.asarray(labels[g].corners_px[k], float) if v > 0 else np.full(2, np.nan))
-                    kinds.append(k)
-                    vis.append(v)
-                    src.append(DETECTOR)
-        if centres:
-            cs, ks = np.asarray(centres), np.asarray(kinds)
-            crops, origin = corner_crops(img, cs, ks, patch_px)
-            parts.append((crops, to_crop(np.asarray(targets), origin, ks, patch_px), np.asarray(vis),
-                          np.asarray(src), np.full(len(cs), gi)))
-        if max_corners is not None and n >= max_corners:
-            break
-    if not parts or n == 0:
-        raise InputError(f"{data_yaml}: no corners with visibility >= {min_visibility} in split '{split}'")
-    return CropSamples(*(np.concatenate([p[i] for p in parts]) for i in range(5)))
 
 
 def _build_net(crop_px: int):
@@ -446,7 +339,8 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     P = cfg.crop_px + 2 * cfg.margin_px
-    patches = PatchConfig(patch_px=P, max_corners=cfg.max_corners, min_visibility=cfg.min_visibility, seed=cfg.seed)
+    patches = PatchConfig(patch_px=P, max_corners=cfg.max_corners, min_visibility=cfg.min_visibility, seed=cfg.seed,
+                          zoom_below_px=cfg.zoom_below_px)
     sm = collect_corner_patches(data, "train", patches, progress=progress, detector=detector)
     rng = np.random.default_rng(cfg.seed)
     ug = np.unique(sm.group)
@@ -532,6 +426,8 @@ def train_crop_model(data: str | Path, out: str | Path, config: CropTrainConfig 
                         "val_shifted_start_median_px": res.val_coarse_median_px,
                         "n_train": len(tr), "n_val": len(va), "n_detector": res.n_detector, **ds},
             "history": history}
+    if cfg.zoom_below_px > 0:  # the refiner's default for this model: the view it was trained on
+        meta["inference"] = {"zoom_below_px": float(cfg.zoom_below_px)}
     atomic_write_text(out.with_suffix(out.suffix + ".json"), json.dumps(meta, indent=2) + "\n")
     return res
 

@@ -86,11 +86,11 @@ class FinetuneConfig:
     written as one network averaging their raw outputs before NMS
     (:mod:`gatepose.train.detector_ensemble`); the crop model then trains on that
     ensemble's corners. Two by default (docs/results.md, "Detector ensembles"); 1 for one
-    detector at half the inference time. ``crop_zoom_below_px``: written into the crop
-    model's sidecar (``inference.zoom_below_px``): the refiner looks at gates narrower than
-    this (px) enlarged 2x (:class:`gatepose.runtime.refine.crop.CropRefineConfig`; on both
-    folds of the real venue that gained with every detector: docs/results.md, "Small gates
-    enlarged"); 0 for none. ``crop_rescore``: written there too (``inference.rescore``): a
+    detector at half the inference time. ``crop_zoom_below_px``: the crop model trains on
+    the corners of gates narrower than this (px) cut from the image enlarged 2x, and it is
+    written into its sidecar (``inference.zoom_below_px``), so the refiner looks at them the
+    same way (:class:`gatepose.runtime.refine.crop.CropRefineConfig`; docs/results.md,
+    "Small gates enlarged" and "Small gates enlarged in training too"); 0 for none. ``crop_rescore``: written there too (``inference.rescore``): a
     refined gate's score is multiplied by its corners' learned quality (docs/results.md,
     "Gates ranked by their corners, and a second look"). ``crop_looks``: written there too
     (``inference.looks``): 2 = a second crop-model look centred on the first answer, the
@@ -147,7 +147,8 @@ class FinetuneConfig:
             raise ConfigError(f"finetune: mix_ratio must be > 0, got {self.mix_ratio}")
         from gatepose.train.crop_model import CropTrainConfig
 
-        known = {f.name for f in fields(CropTrainConfig)} - {"init", "detector", "epochs", "lr", "seed", "threads"}
+        known = {f.name for f in fields(CropTrainConfig)} - {"init", "detector", "epochs", "lr", "seed", "threads",
+                                                             "zoom_below_px"}  # crop_zoom_below_px sets it
         bad = sorted(set(self.crop) - known)
         if bad:
             raise ConfigError(f"finetune: unknown crop setting {', '.join(bad)} (known: {', '.join(sorted(known))})")
@@ -403,7 +404,8 @@ def _train_crop(cfg: FinetuneConfig, data: Path, target: Path, init: Path | None
     from gatepose.train.crop_model import CropTrainConfig, train_crop_model
 
     ccfg = replace(CropTrainConfig(), **cfg.crop, init=None if init is None else str(init),
-                   detector=str(detector), epochs=cfg.crop_epochs, lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads)
+                   detector=str(detector), epochs=cfg.crop_epochs, lr=cfg.crop_lr, seed=cfg.seed, threads=cfg.threads,
+                   zoom_below_px=cfg.crop_zoom_below_px)  # trained on the view the refiner will give it
     def summary(out: Path, c) -> dict:
         d = train_crop_model(data, out, c, progress=progress).to_dict()
         d.pop("history", None)
