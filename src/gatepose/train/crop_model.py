@@ -47,7 +47,6 @@ __all__ = ["CropSamples", "CropTrainConfig", "CropTrainResult", "PatchConfig", "
 log = logging.getLogger(__name__)
 
 
-
 @dataclass(frozen=True)
 class CropTrainConfig:
     """Crop-model training settings (defaults: the committed model, models/README.md).
@@ -437,7 +436,7 @@ def _with_extra(sm: CropSamples, is_val: np.ndarray, cfg: CropTrainConfig, patch
     """``sm`` plus the label-centred crops of ``cfg.extra_data`` (training only; their
     image groups numbered after ``sm``'s so they never share one)."""
     pc = PatchConfig(patch_px=patch_px, max_corners=cfg.extra_max_corners, min_visibility=cfg.min_visibility,
-                     seed=cfg.seed)
+                     seed=cfg.seed, zoom_below_px=cfg.zoom_below_px)
     ex = collect_corner_patches(cfg.extra_data, "train", pc, progress=progress)
     ex.group = ex.group + int(sm.group.max()) + 1
     both = CropSamples(*(np.concatenate([getattr(sm, k), getattr(ex, k)])
