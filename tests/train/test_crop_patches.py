@@ -5,6 +5,7 @@ from the enlarged image."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from gatepose.train.crop_patches import DETECTOR, LABEL, PatchConfig, collect_corner_patches
 
@@ -73,27 +74,44 @@ def test_small_gates_are_cut_from_the_enlarged_image(tiny_dataset):
 
     from gatepose.dataset.labels import read_labels
     from gatepose.dataset.yolo_yaml import dataset_images, label_path
-    from gatepose.runtime.refine.crop import corner_crops
+    from gatepose.runtime.refine.crop import corner_crops, to_crop
 
     imgs = dataset_images(tiny_dataset.yaml_path, "train")[0]
     order = np.random.default_rng(0).permutation(len(imgs))  # collect_corner_patches' order
-    want, small = [], []
-    spans = [np.ptp(lab.corners_px[:, 0]) for p in imgs for lab in read_labels(label_path(p), 128, 96)]
-    below = float(np.median(spans))
+    def span(lab):  # of the visible corners: a hidden one is stored at (0, 0)
+        return np.ptp(lab.corners_px[np.asarray(lab.visibility) > 0, 0])
+
+    want, want_uv, small = [], [], []
+    below = float(np.median([span(lab) for p in imgs for lab in read_labels(label_path(p), 128, 96)]))
     for i in order:
         img = cv2.imread(str(imgs[i]))
         big = cv2.resize(img, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR)
         for lab in read_labels(label_path(imgs[i]), 128, 96):
-            tiny = np.ptp(lab.corners_px[:, 0]) < below
+            tiny = span(lab) < below
             for k in np.flatnonzero(np.asarray(lab.visibility) >= 2):
-                c = lab.corners_px[k] * 2 + 0.5 if tiny else lab.corners_px[k]
-                want.append(corner_crops(big if tiny else img, c[None], np.array([k]), 24)[0][0])
+                c = lab.corners_px[k] * 2 + 0.5 if tiny else lab.corners_px[k]  # (c + 0.5) * 2 - 0.5
+                crop, origin = corner_crops(big if tiny else img, c[None], np.array([k]), 24)
+                want.append(crop[0])
+                want_uv.append(to_crop(c[None], origin, np.array([k]), 24)[0])
                 small.append(tiny)
     sm = collect_corner_patches(tiny_dataset.yaml_path, "train", PatchConfig(patch_px=24, zoom_below_px=below),
                                 progress=False)
     small = np.array(small)
     assert 0 < small.sum() < len(small) and np.array_equal(sm.patches, np.array(want))
-    assert np.all(np.abs(sm.uv - 11.5) <= 1.0)  # the corner, at either scale, at the patch centre
+    np.testing.assert_allclose(sm.uv, np.array(want_uv), atol=1e-12)  # the target moved with the pixels
     plain = collect_corner_patches(tiny_dataset.yaml_path, "train", PatchConfig(patch_px=24), progress=False)
     assert np.array_equal(plain.patches[~small], sm.patches[~small])
     assert not np.array_equal(plain.patches[small], sm.patches[small])
+
+
+def test_span_and_zoom_settings():
+    from gatepose.errors import ConfigError
+    from gatepose.train.crop_patches import _span_x
+
+    c = np.array([[10.0, 5.0], [40.0, 5.0], [0.0, 0.0], [12.0, 30.0]])
+    assert _span_x(c) == 40.0 and _span_x(c, np.array([2, 2, 0, 1])) == 30.0  # the hidden (0, 0) left out
+    assert _span_x(np.full((4, 2), np.nan)) == np.inf  # no corner: never small, as the refiner says
+    assert _span_x(c, np.zeros(4)) == np.inf
+    for bad in ({"zoom_below_px": -1.0}, {"zoom": 1.0}, {"zoom": 0.5}):
+        with pytest.raises(ConfigError, match="zoom"):
+            PatchConfig(**bad)

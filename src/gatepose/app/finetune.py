@@ -12,7 +12,8 @@ from pathlib import Path
 __all__ = ["run_finetune", "score_on_val", "SCORE_KEYS"]
 
 SCORE_KEYS = ("pose_map50_95", "pose_map50", "box_map50_95", "box_map50", "corner_median_px",
-              "corner_p90_px", "n_matched", "corner_median_all_px", "n_matched_all", "n_gt", "n_images")
+              "corner_p90_px", "n_matched", "corner_median_all_px",
+              "corner_p90_all_px", "n_matched_all", "n_gt", "n_images")
 
 
 def score_on_val(detector: Path, crop_model: Path | None, data: Path, threads: int = 2) -> dict:

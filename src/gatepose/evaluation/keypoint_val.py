@@ -72,8 +72,8 @@ class ValResult:
     corner_p90_px: float = float("nan")
     corner_mean_px: float = float("nan")
     n_matched: int = 0  # GT gates matched by a detection (conf >= 0.25, IoU >= 0.5)
-    # the same over every gate matched by a refined detection (conf >= REFINE_MIN_SCORE): a
-    # refiner that rescores gates by its own corners cannot drop its worst ones from these
+    # the same over every gate a refined detection matches (conf >= REFINE_MIN_SCORE): a
+    # refiner that rescores gates by its own corners moves these far less than the 0.25 ones
     corner_median_all_px: float = float("nan")
     corner_p90_all_px: float = float("nan")
     n_matched_all: int = 0

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gatepose.errors import InputError
+from gatepose.errors import ConfigError, InputError
 
 __all__ = ["CropSamples", "PatchConfig", "collect_corner_patches", "LABEL", "DETECTOR"]
 
@@ -57,12 +57,18 @@ class PatchConfig:
     zoom_below_px: float = 0.0
     zoom: float | None = None  # None: the refiner's (CropRefineConfig.zoom)
 
+    def __post_init__(self) -> None:
+        if not (self.zoom_below_px >= 0 and (self.zoom is None or self.zoom > 1)):
+            raise ConfigError(f"zoom_below_px must be >= 0 and zoom > 1, got {self.zoom_below_px}, {self.zoom}")
 
-def _span_x(corners_px: np.ndarray) -> float:
-    """Extent in x of a gate's finite corners (4, 2) (the refiner's zoom test; -inf if none)."""
+
+def _span_x(corners_px: np.ndarray, visible: np.ndarray | None = None) -> float:
+    """Extent in x of a gate's finite corners (4, 2), those with ``visible`` (4,) > 0 if
+    given (a label's hidden corners are stored at 0, 0); +inf with none, which is never
+    small (the refiner's zoom test)."""
     x = np.asarray(corners_px, float)[:, 0]
-    x = x[np.isfinite(x)]
-    return float(x.max() - x.min()) if x.size else -np.inf
+    keep = np.isfinite(x) if visible is None else np.isfinite(x) & (np.asarray(visible) > 0)
+    return float(x[keep].max() - x[keep].min()) if keep.any() else np.inf
 
 
 def _cut(img: np.ndarray, centres, targets, kinds, small, pc: PatchConfig):
@@ -70,9 +76,7 @@ def _cut(img: np.ndarray, centres, targets, kinds, small, pc: PatchConfig):
     ``img`` enlarged ``pc.zoom`` x, pixel centres mapped as the refiner maps them."""
     import cv2
 
-    from gatepose.runtime.refine.crop import corner_crops, to_crop
-
-    from gatepose.runtime.refine.crop import CropRefineConfig
+    from gatepose.runtime.refine.crop import CropRefineConfig, corner_crops, to_crop
 
     cs, ts, ks, small = np.asarray(centres), np.asarray(targets, float), np.asarray(kinds), np.asarray(small)
     patches = np.zeros((len(cs), pc.patch_px, pc.patch_px, 3), img.dtype)
@@ -81,10 +85,14 @@ def _cut(img: np.ndarray, centres, targets, kinds, small, pc: PatchConfig):
         i = np.flatnonzero(small == zoomed)
         if not i.size:
             continue
-        z = (pc.zoom or CropRefineConfig.zoom) if zoomed else 1.0
-        src = cv2.resize(img, None, fx=z, fy=z, interpolation=cv2.INTER_LINEAR) if zoomed else img
-        crops, origin = corner_crops(src, (cs[i] + 0.5) * z - 0.5, ks[i], pc.patch_px)
-        patches[i], uv[i] = crops, to_crop((ts[i] + 0.5) * z - 0.5, origin, ks[i], pc.patch_px)
+        if zoomed:
+            z = pc.zoom or CropRefineConfig.zoom
+            src, c, t = (cv2.resize(img, None, fx=z, fy=z, interpolation=cv2.INTER_LINEAR),
+                         (cs[i] + 0.5) * z - 0.5, (ts[i] + 0.5) * z - 0.5)
+        else:  # untouched, so that no zoom is the recipe as it was, to the bit
+            src, c, t = img, cs[i], ts[i]
+        crops, origin = corner_crops(src, c, ks[i], pc.patch_px)
+        patches[i], uv[i] = crops, to_crop(t, origin, ks[i], pc.patch_px)
     return patches, uv
 
 
@@ -128,7 +136,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", config: 
         centres, targets, kinds, vis, src, small = [], [], [], [], [], []
         for lab in labels:
             c = np.asarray(lab.corners_px, float)
-            tiny = _span_x(c) < pc.zoom_below_px
+            tiny = _span_x(c, lab.visibility) < pc.zoom_below_px
             for k in range(4):
                 if int(lab.visibility[k]) >= min_visibility:
                     centres.append(c[k])
