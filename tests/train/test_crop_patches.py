@@ -106,7 +106,10 @@ def test_small_gates_are_cut_from_the_enlarged_image(tiny_dataset):
 
 def test_span_and_zoom_settings():
     from gatepose.errors import ConfigError
-    from gatepose.train.crop_patches import _span_x
+    from gatepose.runtime.refine.crop import gate_span_x
+
+    def _span_x(c, visible=None):
+        return gate_span_x(c, None if visible is None else visible[None])[0]
 
     c = np.array([[10.0, 5.0], [40.0, 5.0], [0.0, 0.0], [12.0, 30.0]])
     assert _span_x(c) == 40.0 and _span_x(c, np.array([2, 2, 0, 1])) == 30.0  # the hidden (0, 0) left out

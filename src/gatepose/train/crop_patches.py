@@ -62,21 +62,12 @@ class PatchConfig:
             raise ConfigError(f"zoom_below_px must be >= 0 and zoom > 1, got {self.zoom_below_px}, {self.zoom}")
 
 
-def _span_x(corners_px: np.ndarray, visible: np.ndarray | None = None) -> float:
-    """Extent in x of a gate's finite corners (4, 2), those with ``visible`` (4,) > 0 if
-    given (a label's hidden corners are stored at 0, 0); +inf with none, which is never
-    small (the refiner's zoom test)."""
-    x = np.asarray(corners_px, float)[:, 0]
-    keep = np.isfinite(x) if visible is None else np.isfinite(x) & (np.asarray(visible) > 0)
-    return float(x[keep].max() - x[keep].min()) if keep.any() else np.inf
-
-
 def _cut(img: np.ndarray, centres, targets, kinds, small, pc: PatchConfig):
     """Patches (N, P, P, 3) and their targets in patch pixels: the ``small`` samples from
     ``img`` enlarged ``pc.zoom`` x, pixel centres mapped as the refiner maps them."""
     import cv2
 
-    from gatepose.runtime.refine.crop import CropRefineConfig, corner_crops, to_crop
+    from gatepose.runtime.refine.crop import CropRefineConfig, corner_crops, to_crop, zoomed_px
 
     cs, ts, ks, small = np.asarray(centres), np.asarray(targets, float), np.asarray(kinds), np.asarray(small)
     patches = np.zeros((len(cs), pc.patch_px, pc.patch_px, 3), img.dtype)
@@ -87,8 +78,8 @@ def _cut(img: np.ndarray, centres, targets, kinds, small, pc: PatchConfig):
             continue
         if zoomed:
             z = pc.zoom or CropRefineConfig.zoom
-            src, c, t = (cv2.resize(img, None, fx=z, fy=z, interpolation=cv2.INTER_LINEAR),
-                         (cs[i] + 0.5) * z - 0.5, (ts[i] + 0.5) * z - 0.5)
+            src, c, t = cv2.resize(img, None, fx=z, fy=z, interpolation=cv2.INTER_LINEAR), zoomed_px(cs[i], z), \
+                zoomed_px(ts[i], z)
         else:  # untouched, so that no zoom is the recipe as it was, to the bit
             src, c, t = img, cs[i], ts[i]
         crops, origin = corner_crops(src, c, ks[i], pc.patch_px)
@@ -118,6 +109,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", config: 
     from gatepose.boxes import match_boxes
     from gatepose.dataset.labels import read_labels
     from gatepose.dataset.yolo_yaml import dataset_images, label_path
+    from gatepose.runtime.refine.crop import gate_span_x
 
     images, _ = dataset_images(data_yaml, split)
     order = np.random.default_rng(seed).permutation(len(images))
@@ -136,7 +128,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", config: 
         centres, targets, kinds, vis, src, small = [], [], [], [], [], []
         for lab in labels:
             c = np.asarray(lab.corners_px, float)
-            tiny = _span_x(c, lab.visibility) < pc.zoom_below_px
+            tiny = gate_span_x(c, lab.visibility)[0] < pc.zoom_below_px
             for k in range(4):
                 if int(lab.visibility[k]) >= min_visibility:
                     centres.append(c[k])
@@ -151,7 +143,7 @@ def collect_corner_patches(data_yaml: str | Path, split: str = "train", config: 
             gt_boxes = np.array([np.asarray(lab.box_xyxy, float) for lab in labels]).reshape(-1, 4)
             match = match_boxes(np.array([d.box_xyxy for d in dets]).reshape(-1, 4), gt_boxes)
             for d, g in zip(dets, match):
-                tiny = _span_x(d.corners_px) < pc.zoom_below_px
+                tiny = gate_span_x(d.corners_px)[0] < pc.zoom_below_px
                 for k in range(4):
                     p = np.asarray(d.corners_px[k], float)
                     if not (np.all(np.isfinite(p)) and 0 <= p[0] <= W - 1 and 0 <= p[1] <= H - 1

@@ -153,6 +153,25 @@ def _in_image(points_px: np.ndarray, width: int, height: int) -> np.ndarray:
     return (x >= 0) & (x <= width - 1) & (y >= 0) & (y <= height - 1)
 
 
+def gate_span_x(corners_px: np.ndarray, visible: np.ndarray | None = None) -> np.ndarray:
+    """(D,) extent in x (px) of each gate's finite corners ``corners_px`` (D, 4, 2), only
+    those with ``visible`` (D, 4) > 0 when given; +inf for a gate with none (never small).
+    The gates under :attr:`CropRefineConfig.zoom_below_px` are the ones enlarged, at
+    inference and in training (:mod:`gatepose.train.crop_patches`)."""
+    x = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)[..., 0]
+    keep = np.isfinite(x)
+    if visible is not None:
+        keep &= np.asarray(visible).reshape(-1, 4) > 0
+    span = np.where(keep, x, -np.inf).max(axis=1) - np.where(keep, x, np.inf).min(axis=1)
+    return np.where(keep.any(axis=1), span, np.inf)
+
+
+def zoomed_px(points_px: np.ndarray, zoom: float) -> np.ndarray:
+    """``points_px`` (..., 2) in the image enlarged ``zoom`` x by ``cv2.resize`` (pixel
+    centres at integers: ``(p + 0.5) * zoom - 0.5``)."""
+    return (np.asarray(points_px, dtype=float) + 0.5) * zoom - 0.5
+
+
 def corner_confidence(corner_quality: np.ndarray) -> float:
     """The geometric mean of the placed corners' quality (``corner_quality`` (4,); 0 or NaN
     = not placed, left out); 1.0 when no corner was placed."""
@@ -361,7 +380,7 @@ class CropRefiner:
         big = cv2.resize(img[y0:y1, x0:x1], None, fx=z, fy=z, interpolation=cv2.INTER_LINEAR)
         off = np.array([x0, y0], dtype=float)
         # given fx, OpenCV samples at exactly that scale (the output size is rounded, not the scale)
-        pred, spread, passes, quality = self._look(big, (at_px - off + 0.5) * z - 0.5, corner_index, max_move_px)
+        pred, spread, passes, quality = self._look(big, zoomed_px(at_px - off, z), corner_index, max_move_px)
         return (pred + 0.5) / z - 0.5 + off, spread / z, passes, quality
 
     def refine(self, image: np.ndarray, detections) -> list[Detection]:
@@ -379,12 +398,7 @@ class CropRefiner:
         ok = np.all(np.isfinite(coarse), axis=2) & (conf >= cfg.min_corner_conf)
         H, W = np.asarray(image).shape[:2]
         ok &= _in_image(coarse, W, H)
-        small = np.zeros(len(dets), bool)
-        if self.zoom_below_px > 0:
-            x = coarse[..., 0]
-            fin = np.isfinite(x)
-            span = np.where(fin, x, -np.inf).max(axis=1) - np.where(fin, x, np.inf).min(axis=1)
-            small = fin.any(axis=1) & (span < self.zoom_below_px)
+        small = gate_span_x(coarse) < self.zoom_below_px
         new, quality = self._place(image, coarse, ok, small)
         if self.looks == 2:  # centred on the first answer; the mean where both looks pass
             again_ok = (quality > 0) & _in_image(new, W, H)
